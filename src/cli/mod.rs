@@ -1,0 +1,35 @@
+//! Command-line interface: one file per subcommand, each with a clap `Args` struct.
+use clap::{Parser, Subcommand};
+
+pub mod phase_diagram;
+
+/// crossnorm: where off-policy TD diverges, and why feature normalization fixes it.
+#[derive(Parser, Debug)]
+#[command(name = "crossnorm", version, about, long_about = None)]
+pub struct Cli {
+    /// Worker threads for parallel sweeps (default: all cores). Results do not depend on it.
+    #[arg(long, global = true)]
+    pub threads: Option<usize>,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// ln V̄ heatmap of expected TD(0) over an (α, β) grid of recentering mixtures.
+    PhaseDiagram(phase_diagram::Args),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    // One level of parallelism: rayon over pixels / MDPs, faer inside sequential.
+    faer::set_global_parallelism(faer::Par::Seq);
+    if let Some(t) = cli.threads {
+        if t == 0 {
+            anyhow::bail!("--threads: value 0 is invalid, expected a positive integer");
+        }
+        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().ok();
+    }
+    match cli.command {
+        Command::PhaseDiagram(args) => phase_diagram::run(args),
+    }
+}

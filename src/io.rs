@@ -1,0 +1,92 @@
+//! File output shared by every command: atomic writes (temporary name, then rename),
+//! `.npy` arrays, JSON, and output-directory checks.
+//!
+//! Every result file is written to `DIR/.NAME.tmp-PID` and renamed onto `DIR/NAME`,
+//! so an interrupted run never leaves a half-written result under its final name.
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+/// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().with_context(|| format!("{}: not a file path", path.display()))?;
+    let tmp = dir.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    let result = (|| -> std::io::Result<()> {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("{}: cannot write", path.display()));
+    }
+    Ok(())
+}
+
+/// Serialize `value` as pretty JSON and write it atomically.
+pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    let mut bytes = serde_json::to_vec_pretty(value)?;
+    bytes.push(b'\n');
+    write_atomic(path, &bytes)
+}
+
+/// Encode a 2-D float64 array (row-major, `rows × cols`) as `.npy` bytes.
+pub fn npy_f64_2d(rows: usize, cols: usize, data: &[f64]) -> Vec<u8> {
+    assert_eq!(rows * cols, data.len(), "npy_f64_2d: shape does not match data");
+    let arr = ndarray::Array2::from_shape_vec((rows, cols), data.to_vec()).expect("shape checked");
+    let mut out = Vec::new();
+    ndarray_npy::WriteNpyExt::write_npy(&arr, &mut out).expect("writing to a Vec cannot fail");
+    out
+}
+
+/// Encode a 2-D float32 array (row-major) as `.npy` bytes.
+pub fn npy_f32_2d(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
+    assert_eq!(rows * cols, data.len(), "npy_f32_2d: shape does not match data");
+    let arr = ndarray::Array2::from_shape_vec((rows, cols), data.to_vec()).expect("shape checked");
+    let mut out = Vec::new();
+    ndarray_npy::WriteNpyExt::write_npy(&arr, &mut out).expect("writing to a Vec cannot fail");
+    out
+}
+
+/// Check that `dir` can be an output directory (absent, or an existing directory),
+/// without creating anything. Call before any work so bad input leaves nothing behind.
+pub fn check_out_dir(dir: &Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        bail!("--out {}: exists and is not a directory, expected a directory path", dir.display());
+    }
+    Ok(())
+}
+
+/// Create the output directory (after all input has been validated).
+pub fn create_out_dir(dir: &Path) -> Result<PathBuf> {
+    check_out_dir(dir)?;
+    fs::create_dir_all(dir).with_context(|| format!("--out {}: cannot create directory", dir.display()))?;
+    Ok(dir.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_replaces_and_leaves_no_temp() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.txt");
+        write_atomic(&p, b"one").unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(fs::read(&p).unwrap(), b"two");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn npy_roundtrip_header() {
+        let b = npy_f64_2d(2, 3, &[1., 2., 3., 4., 5., 6.]);
+        assert_eq!(&b[..6], b"\x93NUMPY");
+        let arr: ndarray::Array2<f64> = ndarray_npy::ReadNpyExt::read_npy(&b[..]).unwrap();
+        assert_eq!(arr[[1, 2]], 6.0);
+    }
+}

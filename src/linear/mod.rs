@@ -1,0 +1,17 @@
+//! The linear half: expected TD(0) semi-gradient dynamic programming with
+//! mean-recentered linear features (design.md, "The math of the linear half").
+//!
+//! Every source (Baird, random-feature Baird, an MDP file, a critic's features)
+//! only builds a [`Problem`]; [`solve`] and [`grid`] never know where it came from.
+
+pub mod baird;
+pub mod grid;
+pub mod load;
+pub mod mdp;
+pub mod problem;
+pub mod random;
+pub mod solve;
+
+pub use grid::{Axis, Grid, GridResult};
+pub use problem::{Moments, Problem, ProblemError, Rows};
+pub use solve::{Method, PixelResult, SolveSettings, Verdict};

@@ -1,0 +1,437 @@
+//! The reduced policy-evaluation problem and its moments.
+//!
+//! Rows i = 1..n (states, state-action pairs or buffer transitions) with weight dᵢ
+//! (Σd = 1), features φᵢ ∈ ℝᵏ, expected next features φ'ᵢ, reward rᵢ, discount γ,
+//! start vector θ₀. Moments, computed once (one GEMM each):
+//!
+//! ```text
+//! μ = Σ dᵢ φᵢ   μ' = Σ dᵢ φ'ᵢ   C = Σ dᵢ φᵢ φᵢᵀ   X = Σ dᵢ φᵢ φ'ᵢᵀ   b = Σ dᵢ rᵢ φᵢ   r̄ = Σ dᵢ rᵢ
+//! ```
+//!
+//! Recentering by m = α μ + β μ' then costs O(k²) per grid pixel ([`Moments::recentered`]).
+use faer::{Accum, Mat, MatRef, Par};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// A bad problem: names the field and the value, and what would be accepted.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ProblemError {
+    #[error("field \"{field}\": {detail}")]
+    Invalid { field: String, detail: String },
+}
+
+pub(crate) fn invalid(field: impl Into<String>, detail: impl Into<String>) -> ProblemError {
+    ProblemError::Invalid { field: field.into(), detail: detail.into() }
+}
+
+/// All rows of a tabular problem (kept so `problem.json` can store them and the
+/// solver can use the rank-n form when n < k).
+#[derive(Clone, Debug)]
+pub struct Rows {
+    /// dᵢ, Σd = 1.
+    pub weights: Vec<f64>,
+    /// n × k, row i is φᵢ.
+    pub phi: Mat<f64>,
+    /// n × k, row i is φ'ᵢ = E_π[φ(S', A') | row i].
+    pub next_phi: Mat<f64>,
+    /// rᵢ.
+    pub reward: Vec<f64>,
+}
+
+/// First and second moments of (φ, φ') under d.
+#[derive(Clone, Debug)]
+pub struct Moments {
+    /// μ = Σ dᵢ φᵢ
+    pub mu: Vec<f64>,
+    /// μ' = Σ dᵢ φ'ᵢ
+    pub mu_next: Vec<f64>,
+    /// C = Σ dᵢ φᵢ φᵢᵀ (k × k)
+    pub c: Mat<f64>,
+    /// X = Σ dᵢ φᵢ φ'ᵢᵀ (k × k)
+    pub x: Mat<f64>,
+    /// b = Σ dᵢ rᵢ φᵢ
+    pub b: Vec<f64>,
+    /// r̄ = Σ dᵢ rᵢ
+    pub rbar: f64,
+}
+
+impl Moments {
+    pub fn k(&self) -> usize {
+        self.mu.len()
+    }
+
+    /// Moments of explicit rows: C = Φᵀ D Φ, X = Φᵀ D Φ' (one GEMM each, `par` inside).
+    pub fn from_rows(rows: &Rows, par: Par) -> Moments {
+        let (n, k) = (rows.phi.nrows(), rows.phi.ncols());
+        let dphi = Mat::from_fn(n, k, |i, j| rows.weights[i] * rows.phi[(i, j)]);
+        let mut c = Mat::zeros(k, k);
+        let mut x = Mat::zeros(k, k);
+        faer::linalg::matmul::matmul(c.as_mut(), Accum::Replace, dphi.transpose(), rows.phi.as_ref(), 1.0, par);
+        faer::linalg::matmul::matmul(x.as_mut(), Accum::Replace, dphi.transpose(), rows.next_phi.as_ref(), 1.0, par);
+        let col_sum = |m: MatRef<f64>, scale: &dyn Fn(usize) -> f64| -> Vec<f64> {
+            (0..k).map(|j| (0..n).map(|i| scale(i) * m[(i, j)]).sum()).collect()
+        };
+        let mu = col_sum(rows.phi.as_ref(), &|i| rows.weights[i]);
+        let mu_next = col_sum(rows.next_phi.as_ref(), &|i| rows.weights[i]);
+        let b = col_sum(rows.phi.as_ref(), &|i| rows.weights[i] * rows.reward[i]);
+        let rbar = (0..n).map(|i| rows.weights[i] * rows.reward[i]).sum();
+        Moments { mu, mu_next, c, x, b, rbar }
+    }
+
+    /// The recentering mixture m = α μ + β μ' (paper eq. 2).
+    pub fn mixture(&self, alpha: f64, beta: f64) -> Vec<f64> {
+        self.mu.iter().zip(&self.mu_next).map(|(a, b)| alpha * a + beta * b).collect()
+    }
+
+    /// Â and b̂ for the recentering m:
+    ///
+    /// ```text
+    /// Â = γ (X − μ mᵀ − m μ'ᵀ + m mᵀ) − (C − μ mᵀ − m μᵀ + m mᵀ)      b̂ = b − r̄ m
+    /// ```
+    ///
+    /// so that the expected semi-gradient TD(0) update is θ ← θ + η (Â θ + b̂).
+    pub fn recentered(&self, gamma: f64, m: &[f64]) -> (Mat<f64>, Vec<f64>) {
+        let k = self.k();
+        assert_eq!(m.len(), k, "recentered: m has the wrong length");
+        let (mu, mun) = (&self.mu, &self.mu_next);
+        let a = Mat::from_fn(k, k, |i, j| {
+            let mm = m[i] * m[j];
+            let x = self.x[(i, j)] - mu[i] * m[j] - m[i] * mun[j] + mm;
+            let c = self.c[(i, j)] - mu[i] * m[j] - m[i] * mu[j] + mm;
+            gamma * x - c
+        });
+        let b = self.b.iter().zip(m).map(|(b, m)| b - self.rbar * m).collect();
+        (a, b)
+    }
+}
+
+/// A policy-evaluation problem in reduced form: moments, evaluation rows, γ, θ₀.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    pub name: String,
+    pub gamma: f64,
+    pub theta0: Vec<f64>,
+    pub moments: Moments,
+    /// Weights of the evaluation rows (Σ = 1); V̄ = Σ wₑ |θᵀ(φₑ − m)|.
+    pub eval_weights: Vec<f64>,
+    /// Evaluation rows' features (n_eval × k): all rows of a tabular problem,
+    /// a fixed sample of a buffer.
+    pub eval_phi: Mat<f64>,
+    /// All rows, when the problem is tabular (None for buffer-sized problems).
+    pub rows: Option<Rows>,
+}
+
+fn check_finite(field: &str, values: impl Iterator<Item = f64>) -> Result<(), ProblemError> {
+    for (i, v) in values.enumerate() {
+        if !v.is_finite() {
+            return Err(invalid(format!("{field}[{i}]"), format!("value {v} is not finite, expected a finite number")));
+        }
+    }
+    Ok(())
+}
+
+/// Tolerance on Σd = 1 and on probability rows.
+pub const PROB_TOL: f64 = 1e-6;
+
+pub(crate) fn check_distribution(field: &str, p: &[f64]) -> Result<(), ProblemError> {
+    check_finite(field, p.iter().copied())?;
+    if let Some((i, v)) = p.iter().enumerate().find(|(_, v)| **v < 0.0) {
+        return Err(invalid(format!("{field}[{i}]"), format!("value {v} is negative, expected a probability ≥ 0")));
+    }
+    let s: f64 = p.iter().sum();
+    if (s - 1.0).abs() > PROB_TOL {
+        return Err(invalid(field, format!("sums to {s}, expected 1 (tolerance {PROB_TOL:e})")));
+    }
+    Ok(())
+}
+
+impl Problem {
+    /// A tabular problem from explicit rows. Validates shapes, finiteness, Σd = 1, γ ∈ [0, 1].
+    pub fn from_rows(name: impl Into<String>, gamma: f64, rows: Rows, theta0: Vec<f64>) -> Result<Problem, ProblemError> {
+        let (n, k) = (rows.phi.nrows(), rows.phi.ncols());
+        if n == 0 {
+            return Err(invalid("phi", "has 0 rows, expected at least one"));
+        }
+        if k == 0 {
+            return Err(invalid("phi", "has 0 features, expected at least one"));
+        }
+        if rows.next_phi.nrows() != n || rows.next_phi.ncols() != k {
+            return Err(invalid(
+                "next_phi",
+                format!("is {}×{}, expected {n}×{k} like phi", rows.next_phi.nrows(), rows.next_phi.ncols()),
+            ));
+        }
+        if rows.weights.len() != n {
+            return Err(invalid("weights", format!("has length {}, expected {n} (rows of phi)", rows.weights.len())));
+        }
+        if rows.reward.len() != n {
+            return Err(invalid("reward", format!("has length {}, expected {n} (rows of phi)", rows.reward.len())));
+        }
+        if theta0.len() != k {
+            return Err(invalid("theta0", format!("has length {}, expected {k} (features)", theta0.len())));
+        }
+        check_gamma(gamma)?;
+        check_distribution("weights", &rows.weights)?;
+        check_finite("phi", (0..n * k).map(|i| rows.phi[(i / k, i % k)]))?;
+        check_finite("next_phi", (0..n * k).map(|i| rows.next_phi[(i / k, i % k)]))?;
+        check_finite("reward", rows.reward.iter().copied())?;
+        check_finite("theta0", theta0.iter().copied())?;
+        let moments = Moments::from_rows(&rows, Par::Seq);
+        Ok(Problem {
+            name: name.into(),
+            gamma,
+            theta0,
+            moments,
+            eval_weights: rows.weights.clone(),
+            eval_phi: rows.phi.clone(),
+            rows: Some(rows),
+        })
+    }
+
+    /// A buffer-sized problem from precomputed moments and a sample of evaluation rows
+    /// (uniformly weighted).
+    pub fn from_moments(
+        name: impl Into<String>,
+        gamma: f64,
+        moments: Moments,
+        eval_phi: Mat<f64>,
+        theta0: Vec<f64>,
+    ) -> Result<Problem, ProblemError> {
+        let k = moments.k();
+        check_gamma(gamma)?;
+        if k == 0 {
+            return Err(invalid("moments.mu", "has 0 features, expected at least one"));
+        }
+        if eval_phi.ncols() != k || eval_phi.nrows() == 0 {
+            return Err(invalid(
+                "eval_phi",
+                format!("is {}×{}, expected n×{k} with n ≥ 1", eval_phi.nrows(), eval_phi.ncols()),
+            ));
+        }
+        if theta0.len() != k {
+            return Err(invalid("theta0", format!("has length {}, expected {k} (features)", theta0.len())));
+        }
+        for (field, v) in [("moments.mu_next", &moments.mu_next), ("moments.b", &moments.b)] {
+            if v.len() != k {
+                return Err(invalid(field, format!("has length {}, expected {k}", v.len())));
+            }
+        }
+        for (field, m) in [("moments.c", &moments.c), ("moments.x", &moments.x)] {
+            if m.nrows() != k || m.ncols() != k {
+                return Err(invalid(field, format!("is {}×{}, expected {k}×{k}", m.nrows(), m.ncols())));
+            }
+            check_finite(field, (0..k * k).map(|i| m[(i / k, i % k)]))?;
+        }
+        check_finite("moments.mu", moments.mu.iter().copied())?;
+        check_finite("moments.mu_next", moments.mu_next.iter().copied())?;
+        check_finite("moments.b", moments.b.iter().copied())?;
+        check_finite("moments.rbar", std::iter::once(moments.rbar))?;
+        let ne = eval_phi.nrows();
+        check_finite("eval_phi", (0..ne * k).map(|i| eval_phi[(i / k, i % k)]))?;
+        check_finite("theta0", theta0.iter().copied())?;
+        Ok(Problem {
+            name: name.into(),
+            gamma,
+            theta0,
+            moments,
+            eval_weights: vec![1.0 / ne as f64; ne],
+            eval_phi,
+            rows: None,
+        })
+    }
+
+    pub fn k(&self) -> usize {
+        self.moments.k()
+    }
+
+    /// The reduced problem as `problem.json` (design.md "Formats").
+    pub fn to_json(&self) -> ProblemFile {
+        let mat = |m: &Mat<f64>| -> Vec<Vec<f64>> {
+            (0..m.nrows()).map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect()).collect()
+        };
+        match &self.rows {
+            Some(r) => ProblemFile {
+                name: self.name.clone(),
+                gamma: self.gamma,
+                theta0: self.theta0.clone(),
+                weights: Some(r.weights.clone()),
+                phi: Some(mat(&r.phi)),
+                next_phi: Some(mat(&r.next_phi)),
+                reward: Some(r.reward.clone()),
+                moments: None,
+                eval_phi: None,
+            },
+            None => ProblemFile {
+                name: self.name.clone(),
+                gamma: self.gamma,
+                theta0: self.theta0.clone(),
+                weights: None,
+                phi: None,
+                next_phi: None,
+                reward: None,
+                moments: Some(MomentsFile {
+                    mu: self.moments.mu.clone(),
+                    mu_next: self.moments.mu_next.clone(),
+                    c: mat(&self.moments.c),
+                    x: mat(&self.moments.x),
+                    b: self.moments.b.clone(),
+                    rbar: self.moments.rbar,
+                }),
+                eval_phi: Some(mat(&self.eval_phi)),
+            },
+        }
+    }
+}
+
+pub(crate) fn check_gamma(gamma: f64) -> Result<(), ProblemError> {
+    if !(0.0..=1.0).contains(&gamma) {
+        return Err(invalid("gamma", format!("value {gamma} is outside [0, 1]")));
+    }
+    Ok(())
+}
+
+/// `problem.json`: the reduced problem actually solved. Tabular problems store all
+/// rows (`weights`, `phi`, `next_phi`, `reward`); buffer-sized problems store
+/// `moments` and their evaluation rows `eval_phi` instead.
+#[derive(Serialize, Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct ProblemFile {
+    pub name: String,
+    pub gamma: f64,
+    pub theta0: Vec<f64>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub weights: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub phi: Option<Vec<Vec<f64>>>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub next_phi: Option<Vec<Vec<f64>>>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub reward: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub moments: Option<MomentsFile>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub eval_phi: Option<Vec<Vec<f64>>>,
+}
+
+#[derive(Serialize, Deserialize, Debug, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct MomentsFile {
+    pub mu: Vec<f64>,
+    pub mu_next: Vec<f64>,
+    pub c: Vec<Vec<f64>>,
+    pub x: Vec<Vec<f64>>,
+    pub b: Vec<f64>,
+    pub rbar: f64,
+}
+
+/// Rows of nested lists into an n × k matrix; every row must have length k.
+pub(crate) fn matrix(field: &str, rows: &[Vec<f64>], k: Option<usize>) -> Result<Mat<f64>, ProblemError> {
+    let k = k.unwrap_or_else(|| rows.first().map_or(0, |r| r.len()));
+    for (i, r) in rows.iter().enumerate() {
+        if r.len() != k {
+            return Err(invalid(format!("{field}[{i}]"), format!("has length {}, expected {k}", r.len())));
+        }
+    }
+    Ok(Mat::from_fn(rows.len(), k, |i, j| rows[i][j]))
+}
+
+impl ProblemFile {
+    pub fn into_problem(self) -> Result<Problem, ProblemError> {
+        match (self.phi, self.moments) {
+            (Some(phi), None) => {
+                let phi = matrix("phi", &phi, None)?;
+                let next_phi = matrix("next_phi", &self.next_phi.ok_or_else(|| invalid("next_phi", "is missing"))?, Some(phi.ncols()))?;
+                let weights = self.weights.ok_or_else(|| invalid("weights", "is missing"))?;
+                let reward = self.reward.ok_or_else(|| invalid("reward", "is missing"))?;
+                Problem::from_rows(self.name, self.gamma, Rows { weights, phi, next_phi, reward }, self.theta0)
+            }
+            (None, Some(m)) => {
+                let k = m.mu.len();
+                let moments = Moments {
+                    c: matrix("moments.c", &m.c, Some(k))?,
+                    x: matrix("moments.x", &m.x, Some(k))?,
+                    mu: m.mu,
+                    mu_next: m.mu_next,
+                    b: m.b,
+                    rbar: m.rbar,
+                };
+                if moments.c.nrows() != k || moments.x.nrows() != k {
+                    return Err(invalid("moments.c", format!("has {} rows, expected {k}", moments.c.nrows())));
+                }
+                let eval_phi = matrix("eval_phi", &self.eval_phi.ok_or_else(|| invalid("eval_phi", "is missing"))?, Some(k))?;
+                Problem::from_moments(self.name, self.gamma, moments, eval_phi, self.theta0)
+            }
+            (Some(_), Some(_)) => Err(invalid("moments", "given together with phi; a problem file has either rows or moments")),
+            (None, None) => Err(invalid("phi", "is missing (and so is moments); expected rows or moments")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn random_rows(n: usize, k: usize, seed: u64) -> Rows {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let w: Vec<f64> = (0..n).map(|_| rng.random_range(0.1..1.0)).collect();
+        let s: f64 = w.iter().sum();
+        Rows {
+            weights: w.iter().map(|x| x / s).collect(),
+            phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0)),
+            next_phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0)),
+            reward: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+        }
+    }
+
+    /// Â from the moment formula equals Σ dᵢ φ̂ᵢ (γ φ̂'ᵢ − φ̂ᵢ)ᵀ computed row by row.
+    #[test]
+    fn recentered_matches_rowwise_definition() {
+        for (n, k) in [(5, 3), (7, 8), (20, 20)] {
+            let rows = random_rows(n, k, (n * k) as u64);
+            let m_all = Moments::from_rows(&rows, Par::Seq);
+            let m = m_all.mixture(0.3, 0.9);
+            let (a, b) = m_all.recentered(0.9, &m);
+            for i in 0..k {
+                for j in 0..k {
+                    let direct: f64 = (0..n)
+                        .map(|r| {
+                            let ph = rows.phi[(r, i)] - m[i];
+                            rows.weights[r] * ph * (0.9 * (rows.next_phi[(r, j)] - m[j]) - (rows.phi[(r, j)] - m[j]))
+                        })
+                        .sum();
+                    assert!((a[(i, j)] - direct).abs() < 1e-13 * (n as f64), "A[{i},{j}]");
+                }
+                let db: f64 = (0..n).map(|r| rows.weights[r] * rows.reward[r] * (rows.phi[(r, i)] - m[i])).sum();
+                assert!((b[i] - db).abs() < 1e-13 * n as f64);
+            }
+        }
+    }
+
+    #[test]
+    fn validation_names_field() {
+        let mut rows = random_rows(4, 2, 1);
+        rows.weights[0] += 0.1;
+        let e = Problem::from_rows("x", 0.9, rows, vec![0.0; 2]).unwrap_err();
+        assert!(e.to_string().contains("\"weights\""), "{e}");
+        let rows = random_rows(4, 2, 1);
+        let e = Problem::from_rows("x", 1.5, rows, vec![0.0; 2]).unwrap_err();
+        assert!(e.to_string().contains("gamma") && e.to_string().contains("1.5"), "{e}");
+    }
+
+    #[test]
+    fn problem_file_roundtrip() {
+        let rows = random_rows(6, 3, 2);
+        let p = Problem::from_rows("rt", 0.95, rows, vec![1.0, 2.0, 3.0]).unwrap();
+        let json = serde_json::to_string(&p.to_json()).unwrap();
+        let q: ProblemFile = serde_json::from_str(&json).unwrap();
+        let q = q.into_problem().unwrap();
+        assert_eq!(q.moments.c, p.moments.c);
+        // A moments-only problem round-trips too.
+        let b = Problem::from_moments("m", 0.9, p.moments.clone(), p.eval_phi.clone(), p.theta0.clone()).unwrap();
+        let json = serde_json::to_string(&b.to_json()).unwrap();
+        let c = serde_json::from_str::<ProblemFile>(&json).unwrap().into_problem().unwrap();
+        assert_eq!(c.moments.x, p.moments.x);
+        assert!(c.rows.is_none());
+    }
+}

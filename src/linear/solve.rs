@@ -1,0 +1,342 @@
+//! Solving one pixel: ln V̄ after T expected TD(0) updates, the growth rate and a verdict.
+//!
+//! For a recentering m the expected semi-gradient update is
+//!
+//! ```text
+//! θ ← θ + η (Â θ + b̂),     V(row) = θᵀ(φ − m),     V̄ = Σₑ wₑ |V(e)|
+//! ```
+//!
+//! * [`Method::Iterate`] runs that loop literally: the reference.
+//! * [`Method::Power`] computes the same θ_T from the augmented matrix
+//!   `[[I + ηK, u], [0, 1]]` raised to T by repeated squaring, rescaling every product
+//!   and keeping its log-scale, so a divergent pixel gives a finite ln V̄.
+//!
+//! **The rank-n form.** θ only ever moves inside span{φ̂ᵢ}: Âθ + b̂ = Σᵢ dᵢ φ̂ᵢ δᵢ(θ) with
+//! δᵢ(θ) = rᵢ + (γφ̂'ᵢ − φ̂ᵢ)ᵀθ. Writing θ_t = θ₀ + Φ̂ᵀ c_t (c₀ = 0, c ∈ ℝⁿ) gives
+//!
+//! ```text
+//! c ← c + η (D G Φ̂ᵀ c + D (r + G θ₀)),     G = γ Φ̂' − Φ̂  (n × k)
+//! ```
+//!
+//! an n-dimensional system with the same nonzero spectrum as Â (the nonzero eigenvalues
+//! of F·DG and DG·F agree). When a tabular problem has fewer rows than features (a
+//! 7-state Baird variant with 64 random features) the solver works with n + 1 instead
+//! of k + 1 dimensions — the same θ_T, hundreds of times cheaper.
+//!
+//! **Growth rate.** The asymptotic ln-growth per update is max ln|1 + ηλ| over the
+//! eigenvalues λ of K (= Â, or DGΦ̂ᵀ in the rank-n form) whose eigenvectors predictions
+//! can see (‖H v‖ > [`VISIBLE_TOL`]·‖H‖‖v‖, H the map from system state to V).
+//! Eigenvalue-1 directions (λ = 0) hold their component fixed and do not decide the
+//! verdict; invisible ones (Baird: 8 features, 7 states; recentering adds more) never
+//! reach V. So the raw spectral radius of I + ηÂ is exactly 1 at α = β = ½ on Baird,
+//! yet the rate is negative and V̄ → 0.
+//!
+//! **Floor.** Rounding in θ (size ‖θ‖) accumulates like a random walk over T updates,
+//! so below ln(ε √T ‖θ‖ max‖φ̂ₑ‖) the two methods disagree and ln V̄ is noise.
+use faer::{Accum, Mat, MatRef, Par};
+use serde::{Deserialize, Serialize};
+
+use super::problem::Problem;
+
+/// Relative size of ‖Hv‖ under which an eigenvector counts as invisible to predictions.
+pub const VISIBLE_TOL: f64 = 1e-8;
+/// |λ| ≤ ZERO_TOL·max(1, ‖K‖_F) counts as an eigenvalue-1 direction of I + ηK.
+pub const ZERO_TOL: f64 = 1e-11;
+/// ln V̄ of an exactly-zero prediction: ln of the smallest positive normal double.
+pub const LN_ZERO: f64 = -708.3964185322641;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Repeated squaring of the augmented matrix with log-scaling (finite for divergent pixels).
+    Power,
+    /// The literal loop of T updates (the reference; divergent pixels overflow to inf).
+    Iterate,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Verdict {
+    Converges,
+    Diverges,
+    Marginal,
+}
+
+/// Solver settings; defaults are the paper's (η = 10⁻³, T = 50 000, power).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct SolveSettings {
+    pub eta: f64,
+    pub iters: u64,
+    pub method: Method,
+    /// |rate| ≤ this (per update) is `marginal`: numerically indistinguishable from 0.
+    /// Rates are ln|1 + ηλ| from eigenvalues accurate to about ε‖Â‖, so 10⁻¹² is
+    /// far above noise, yet far below real slow modes (off the line α + β = 1, Baird
+    /// has modes at −3·10⁻¹⁰ per update: they do converge, over ~10¹⁰ updates).
+    pub marginal_tol: f64,
+}
+
+impl Default for SolveSettings {
+    fn default() -> Self {
+        SolveSettings { eta: 1e-3, iters: 50_000, method: Method::Power, marginal_tol: 1e-12 }
+    }
+}
+
+/// What one (α, β) pixel gives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelResult {
+    /// ln V̄ after T updates (finite for `power`; may be +inf for `iterate`).
+    pub ln_vbar: f64,
+    /// Asymptotic ln-growth per update of the prediction-visible spectrum.
+    pub rate: f64,
+    /// ln ρ(I + ηÂ), all directions counted (for comparison with `rate`).
+    pub raw_rate: f64,
+    /// ln V̄ below this is floating-point noise.
+    pub floor: f64,
+    pub verdict: Verdict,
+}
+
+/// The linear system of one pixel: state x ∈ ℝʳ, x ← (I + ηK) x + u, V = H x + v₀.
+struct System {
+    /// K (r × r): Â in the full form, D G Φ̂ᵀ in the rank-n form.
+    k: Mat<f64>,
+    /// u = η b̂ (full) or η D (r + G θ₀) (rank-n).
+    u: Vec<f64>,
+    /// x₀ = θ₀ (full) or 0 (rank-n).
+    x0: Vec<f64>,
+    /// H (n_eval × r): Φ̂ₑ (full) or Φ̂ₑ Φ̂ᵀ (rank-n).
+    h: Mat<f64>,
+    /// v₀ = 0 (full) or Φ̂ₑ θ₀ (rank-n): the part of V that θ₀ carries outside span{φ̂ᵢ}.
+    v0: Vec<f64>,
+    /// Only in the rank-n form: Φ̂ᵀ (k × n), to recover θ = θ₀ + Φ̂ᵀ c.
+    lift: Option<Mat<f64>>,
+}
+
+fn matmul(a: MatRef<f64>, b: MatRef<f64>) -> Mat<f64> {
+    let mut out = Mat::zeros(a.nrows(), b.ncols());
+    faer::linalg::matmul::matmul(out.as_mut(), Accum::Replace, a, b, 1.0, Par::Seq);
+    out
+}
+
+fn matvec(a: MatRef<f64>, x: &[f64]) -> Vec<f64> {
+    (0..a.nrows()).map(|i| (0..a.ncols()).map(|j| a[(i, j)] * x[j]).sum()).collect()
+}
+
+fn centered(phi: MatRef<f64>, m: &[f64]) -> Mat<f64> {
+    Mat::from_fn(phi.nrows(), phi.ncols(), |i, j| phi[(i, j)] - m[j])
+}
+
+fn norm(x: &[f64]) -> f64 {
+    x.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+impl System {
+    fn new(problem: &Problem, alpha: f64, beta: f64, eta: f64) -> System {
+        let m = problem.moments.mixture(alpha, beta);
+        let phi_e = centered(problem.eval_phi.as_ref(), &m);
+        match &problem.rows {
+            Some(rows) if rows.phi.nrows() < problem.k() => {
+                let n = rows.phi.nrows();
+                let phi_h = centered(rows.phi.as_ref(), &m);
+                let g = Mat::from_fn(n, problem.k(), |i, j| {
+                    problem.gamma * (rows.next_phi[(i, j)] - m[j]) - phi_h[(i, j)]
+                });
+                let lift = phi_h.transpose().to_owned();
+                let mut k = matmul(g.as_ref(), lift.as_ref());
+                let g_theta0 = matvec(g.as_ref(), &problem.theta0);
+                let mut u = vec![0.0; n];
+                for i in 0..n {
+                    let d = rows.weights[i];
+                    for j in 0..n {
+                        k[(i, j)] *= d;
+                    }
+                    u[i] = eta * d * (rows.reward[i] + g_theta0[i]);
+                }
+                System {
+                    k,
+                    u,
+                    x0: vec![0.0; n],
+                    h: matmul(phi_e.as_ref(), lift.as_ref()),
+                    v0: matvec(phi_e.as_ref(), &problem.theta0),
+                    lift: Some(lift),
+                }
+            }
+            _ => {
+                let (a, b) = problem.moments.recentered(problem.gamma, &m);
+                System {
+                    k: a,
+                    u: b.iter().map(|v| eta * v).collect(),
+                    x0: problem.theta0.clone(),
+                    v0: vec![0.0; phi_e.nrows()],
+                    h: phi_e,
+                    lift: None,
+                }
+            }
+        }
+    }
+
+    fn dim(&self) -> usize {
+        self.k.nrows()
+    }
+
+    /// ln V̄ and ln‖θ‖ for a state given as e^scale · (x, last), where `last` is the
+    /// coefficient of the constant (1 in exact arithmetic, up to the common scale).
+    fn evaluate(&self, problem: &Problem, x: &[f64], last: f64, scale: f64) -> (f64, f64) {
+        let hx = matvec(self.h.as_ref(), x);
+        let vbar: f64 =
+            problem.eval_weights.iter().zip(hx.iter().zip(&self.v0)).map(|(w, (a, b))| w * (a + last * b).abs()).sum();
+        let theta: Vec<f64> = match &self.lift {
+            Some(lift) => {
+                let lx = matvec(lift.as_ref(), x);
+                problem.theta0.iter().zip(lx).map(|(t, l)| last * t + l).collect()
+            }
+            None => x.to_vec(),
+        };
+        let ln_vbar = if vbar > 0.0 { scale + vbar.ln() } else if vbar.is_nan() { f64::INFINITY } else { LN_ZERO };
+        (ln_vbar, scale + norm(&theta).ln())
+    }
+
+    /// θ_T by repeated squaring of B = [[I + ηK, u], [0, 1]] applied to z = [x₀; 1].
+    /// Powers of one matrix commute, so z is multiplied by B^(2^j) for each set bit j of
+    /// T as the squarings are formed: log₂T squarings and matrix–vector products.
+    /// Every product is divided by its largest entry, whose log is added to a scale.
+    fn power(&self, problem: &Problem, eta: f64, iters: u64) -> (f64, f64) {
+        let r = self.dim();
+        let mut b = Mat::from_fn(r + 1, r + 1, |i, j| {
+            if i == r {
+                if j == r { 1.0 } else { 0.0 }
+            } else if j == r {
+                self.u[i]
+            } else {
+                eta * self.k[(i, j)] + if i == j { 1.0 } else { 0.0 }
+            }
+        });
+        let mut b_scale = 0.0f64;
+        let mut z: Vec<f64> = self.x0.iter().copied().chain(std::iter::once(1.0)).collect();
+        let mut z_scale = 0.0f64;
+        let mut t = iters;
+        let mut sq = Mat::zeros(r + 1, r + 1);
+        loop {
+            if t & 1 == 1 {
+                let mut nz = matvec(b.as_ref(), &z);
+                let mx = nz.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                if mx > 0.0 && mx.is_finite() {
+                    nz.iter_mut().for_each(|v| *v /= mx);
+                    z_scale += b_scale + mx.ln();
+                }
+                z = nz;
+            }
+            t >>= 1;
+            if t == 0 {
+                break;
+            }
+            faer::linalg::matmul::matmul(sq.as_mut(), Accum::Replace, b.as_ref(), b.as_ref(), 1.0, Par::Seq);
+            let mx = sq.norm_max();
+            b_scale *= 2.0;
+            if mx > 0.0 && mx.is_finite() {
+                let inv = 1.0 / mx;
+                for j in 0..=r {
+                    for i in 0..=r {
+                        b[(i, j)] = sq[(i, j)] * inv;
+                    }
+                }
+                b_scale += mx.ln();
+            } else {
+                std::mem::swap(&mut b, &mut sq);
+            }
+        }
+        self.evaluate(problem, &z[..r], z[r], z_scale)
+    }
+
+    /// (rate, raw_rate): max ln|1 + ηλ| over visible non-zero eigenvalues of K, and over all.
+    fn rates(&self, eta: f64, has_hidden_ones: bool) -> (f64, f64) {
+        // ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
+        let ln_abs = |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
+        let r = self.dim();
+        let Ok(evd) = self.k.eigen() else {
+            return (f64::NAN, f64::NAN);
+        };
+        let (u, s) = (evd.U(), evd.S());
+        let h_norm = self.h.norm_l2();
+        let zero = ZERO_TOL * self.k.norm_l2().max(1.0);
+        let mut rate = f64::NEG_INFINITY;
+        let mut raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
+        for c in 0..r {
+            let lam = s[c];
+            let lr = ln_abs(lam.re, lam.im);
+            raw = raw.max(lr);
+            if (lam.re * lam.re + lam.im * lam.im).sqrt() <= zero {
+                continue;
+            }
+            let v_re: Vec<f64> = (0..r).map(|i| u[(i, c)].re).collect();
+            let v_im: Vec<f64> = (0..r).map(|i| u[(i, c)].im).collect();
+            let hv = norm(&matvec(self.h.as_ref(), &v_re)).hypot(norm(&matvec(self.h.as_ref(), &v_im)));
+            let v = norm(&v_re).hypot(norm(&v_im));
+            if hv > VISIBLE_TOL * h_norm * v {
+                rate = rate.max(lr);
+            }
+        }
+        // Nothing visible moves: predictions stay where θ₀ put them.
+        if rate == f64::NEG_INFINITY {
+            rate = 0.0;
+        }
+        (rate, raw)
+    }
+}
+
+/// θ_T by the literal loop θ ← θ + η(Âθ + b̂), in the full k-dimensional space.
+/// Returns (ln V̄, ln‖θ_T‖); an overflowing θ gives +inf.
+pub fn iterate_theta(problem: &Problem, alpha: f64, beta: f64, eta: f64, iters: u64) -> (Vec<f64>, f64) {
+    let m = problem.moments.mixture(alpha, beta);
+    let (a, b) = problem.moments.recentered(problem.gamma, &m);
+    let k = problem.k();
+    let mut theta = problem.theta0.clone();
+    let mut next = vec![0.0; k];
+    for _ in 0..iters {
+        for i in 0..k {
+            let mut acc = b[i];
+            for j in 0..k {
+                acc += a[(i, j)] * theta[j];
+            }
+            next[i] = theta[i] + eta * acc;
+        }
+        std::mem::swap(&mut theta, &mut next);
+    }
+    let phi_e = centered(problem.eval_phi.as_ref(), &m);
+    let v = matvec(phi_e.as_ref(), &theta);
+    let vbar: f64 = problem.eval_weights.iter().zip(&v).map(|(w, x)| w * x.abs()).sum();
+    (theta, vbar)
+}
+
+/// Solve one (α, β) pixel.
+pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> PixelResult {
+    let sys = System::new(problem, alpha, beta, settings.eta);
+    let (ln_vbar, ln_theta) = match settings.method {
+        Method::Power => sys.power(problem, settings.eta, settings.iters),
+        Method::Iterate => {
+            let (theta, vbar) = iterate_theta(problem, alpha, beta, settings.eta, settings.iters);
+            let ln = if vbar.is_finite() { if vbar > 0.0 { vbar.ln() } else { LN_ZERO } } else { f64::INFINITY };
+            (ln, norm(&theta).ln())
+        }
+    };
+    let has_hidden_ones = sys.lift.is_some();
+    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones);
+    let m = problem.moments.mixture(alpha, beta);
+    let phi_e = centered(problem.eval_phi.as_ref(), &m);
+    let max_phi = (0..phi_e.nrows())
+        .map(|i| (0..phi_e.ncols()).map(|j| phi_e[(i, j)].powi(2)).sum::<f64>().sqrt())
+        .fold(0.0f64, f64::max);
+    let ln_theta = ln_theta.max(norm(&problem.theta0).ln());
+    let floor = if ln_theta.is_finite() {
+        f64::EPSILON.ln() + 0.5 * (settings.iters.max(1) as f64).ln() + ln_theta + max_phi.max(f64::MIN_POSITIVE).ln()
+    } else {
+        f64::INFINITY
+    };
+    let verdict = if rate.is_nan() || rate > settings.marginal_tol {
+        Verdict::Diverges
+    } else if rate < -settings.marginal_tol {
+        Verdict::Converges
+    } else {
+        Verdict::Marginal
+    };
+    PixelResult { ln_vbar, rate, raw_rate, floor, verdict }
+}

@@ -1,0 +1,207 @@
+//! The phase-diagram heatmap: ln V̄ over (α, β), as in the paper's Figure 6.
+//!
+//! α on x, β on y, a colour bar labelled ln V̄, the line α + β = 1 dashed, a red cross
+//! at (0, 0) (no normalization), markers at CrossNorm (½, ½) and CrossRenorm
+//! (0.99, 0.01), the converge/diverge boundary (growth rate = 0) in white, and pixels
+//! below the floating-point floor drawn in grey rather than coloured as structure.
+use std::path::Path;
+
+use anyhow::Result;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::{draw_err, init_font, viridis};
+use crate::linear::{GridResult, Verdict};
+
+/// What the figure shows besides the grid itself.
+pub struct HeatmapLabels<'a> {
+    pub title: &'a str,
+    pub subtitle: &'a str,
+    /// Values above this take the top colour (the colour bar says "≥"); None: the maximum.
+    pub vmax: Option<f64>,
+}
+
+const BELOW_FLOOR: RGBColor = RGBColor(200, 200, 200);
+
+/// Colour range [lo, hi] of ln V̄: from the floor (or the smallest value) to the largest
+/// finite value, so the floor never takes colour.
+pub fn colour_range(grid: &GridResult, vmax: Option<f64>) -> (f64, f64) {
+    let floor = grid.floor();
+    let vals = grid.pixels.iter().filter(|p| p.ln_vbar.is_finite() && p.ln_vbar >= p.floor).map(|p| p.ln_vbar);
+    let (mut lo, mut hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        (lo, hi) = (floor, floor + 1.0);
+    }
+    if floor.is_finite() {
+        lo = lo.max(floor);
+    }
+    if let Some(v) = vmax {
+        hi = hi.min(v);
+    }
+    if hi - lo < 1e-9 {
+        hi = lo + 1.0;
+    }
+    (lo, hi)
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, grid: &GridResult, labels: &HeatmapLabels) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(draw_err)?;
+    let (header, body) = root.split_vertically(62);
+    header
+        .draw(&Text::new(labels.title.to_string(), (20, 8), ("sans-serif", 21).into_font().color(&BLACK)))
+        .map_err(draw_err)?;
+    header
+        .draw(&Text::new(labels.subtitle.to_string(), (20, 36), ("sans-serif", 14).into_font().color(&BLACK.mix(0.7))))
+        .map_err(draw_err)?;
+    let (w, _h) = body.dim_in_pixel();
+    let (main, bar) = body.split_horizontally(w as i32 - 130);
+    let (na, nb) = (grid.alpha.len(), grid.beta.len());
+    let half = |v: &[f64]| if v.len() > 1 { (v[1] - v[0]) / 2.0 } else { 0.5 };
+    let (ha, hb) = (half(&grid.alpha), half(&grid.beta));
+    let (xa, xb) = (grid.alpha[0] - ha, grid.alpha[na - 1] + ha);
+    let (ya, yb) = (grid.beta[0] - hb, grid.beta[nb - 1] + hb);
+    let mut chart = ChartBuilder::on(&main)
+        .margin(12)
+        .x_label_area_size(48)
+        .y_label_area_size(58)
+        .build_cartesian_2d(xa..xb, ya..yb)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("α  (weight of E[φ(s, a)], the replay batch)")
+        .y_desc("β  (weight of E[φ(s', π(s'))], the policy batch)")
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(draw_err)?;
+    let (lo, hi) = colour_range(grid, labels.vmax);
+    chart
+        .draw_series((0..nb).flat_map(|ib| (0..na).map(move |ia| (ia, ib))).map(|(ia, ib)| {
+            let p = grid.at(ia, ib);
+            let colour = if p.ln_vbar < p.floor { BELOW_FLOOR } else { viridis((p.ln_vbar - lo) / (hi - lo)) };
+            let (a, b) = (grid.alpha[ia], grid.beta[ib]);
+            Rectangle::new([(a - ha, b - hb), (a + ha, b + hb)], colour.filled())
+        }))
+        .map_err(draw_err)?;
+    // Converge/diverge boundary: pixels whose verdict differs from a right or upper neighbour.
+    let diverges = |ia: usize, ib: usize| grid.at(ia, ib).verdict == Verdict::Diverges;
+    let mut edges = Vec::new();
+    for ib in 0..nb {
+        for ia in 0..na {
+            if ia + 1 < na && diverges(ia, ib) != diverges(ia + 1, ib) {
+                let x = grid.alpha[ia] + ha;
+                edges.push([(x, grid.beta[ib] - hb), (x, grid.beta[ib] + hb)]);
+            }
+            if ib + 1 < nb && diverges(ia, ib) != diverges(ia, ib + 1) {
+                let y = grid.beta[ib] + hb;
+                edges.push([(grid.alpha[ia] - ha, y), (grid.alpha[ia] + ha, y)]);
+            }
+        }
+    }
+    chart
+        .draw_series(edges.into_iter().map(|e| PathElement::new(e.to_vec(), WHITE.stroke_width(2))))
+        .map_err(draw_err)?
+        .label("growth rate = 0 (converge | diverge)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], WHITE.stroke_width(2)));
+    // α + β = 1, dashed.
+    let lo_x = xa.max(1.0 - yb);
+    let hi_x = xb.min(1.0 - ya);
+    if lo_x < hi_x {
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(lo_x, 1.0 - lo_x), (hi_x, 1.0 - hi_x)],
+                6,
+                8,
+                BLACK.mix(0.8).stroke_width(1),
+            ))
+            .map_err(draw_err)?
+            .label("α + β = 1")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+    }
+    let inside = |a: f64, b: f64| a >= xa && a <= xb && b >= ya && b <= yb;
+    if inside(0.0, 0.0) {
+        chart
+            .draw_series(std::iter::once(Cross::new((0.0, 0.0), 9, RED.stroke_width(3))))
+            .map_err(draw_err)?
+            .label("(0, 0): no normalization")
+            .legend(|(x, y)| Cross::new((x + 10, y), 6, RED.stroke_width(3)));
+    }
+    if inside(0.5, 0.5) {
+        chart
+            .draw_series(std::iter::once(Circle::new((0.5, 0.5), 6, WHITE.stroke_width(2))))
+            .map_err(draw_err)?
+            .label("(½, ½): CrossNorm")
+            .legend(|(x, y)| Circle::new((x + 10, y), 5, WHITE.stroke_width(2)));
+    }
+    if inside(0.99, 0.01) {
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new((0.99, 0.01), 7, MAGENTA.filled())))
+            .map_err(draw_err)?
+            .label("(0.99, 0.01): CrossRenorm")
+            .legend(|(x, y)| TriangleMarker::new((x + 10, y), 5, MAGENTA.filled()));
+    }
+    if grid.below_floor() > 0 {
+        chart
+            .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
+            .map_err(draw_err)?
+            .label(format!("below float64 floor (ln V̄ < {:.1})", grid.floor()))
+            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], BELOW_FLOOR.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(draw_err)?;
+    // Colour bar.
+    let saturated = grid.pixels.iter().any(|p| p.ln_vbar > hi);
+    let mut cb = ChartBuilder::on(&bar)
+        .margin_top(20)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(60)
+        .right_y_label_area_size(0)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(draw_err)?;
+    cb.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc(if saturated { "ln V̄   (top: ≥)" } else { "ln V̄" })
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(draw_err)?;
+    let steps = 256;
+    cb.draw_series((0..steps).map(|i| {
+        let (a, b) = (lo + (hi - lo) * i as f64 / steps as f64, lo + (hi - lo) * (i + 1) as f64 / steps as f64);
+        Rectangle::new([(0.0, a), (1.0, b)], viridis((i as f64 + 0.5) / steps as f64).filled())
+    }))
+    .map_err(draw_err)?;
+    root.present().map_err(draw_err)?;
+    Ok(())
+}
+
+/// Draw `heatmap.png` and `heatmap.svg` (each written to a temporary name, then renamed).
+pub fn write_heatmaps(dir: &Path, grid: &GridResult, labels: &HeatmapLabels) -> Result<()> {
+    init_font();
+    let (w, h) = (900u32, 760u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        draw(root, grid, labels)?;
+    }
+    crate::io::write_atomic(&dir.join("heatmap.png"), &crate::plot::encode_png(&rgb, w, h)?)?;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
+        draw(root, grid, labels)?;
+    }
+    crate::io::write_atomic(&dir.join("heatmap.svg"), svg.as_bytes())?;
+    Ok(())
+}
