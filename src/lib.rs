@@ -1,0 +1,10 @@
+//! crossnorm: stability of off-policy TD learning under feature normalization.
+//!
+//! The linear half (`linear`, `stress`, `plot`) needs no Python; the deep-RL half
+//! (`nn`, `rl`, `env`) reaches gymnasium / MuJoCo through pyo3 behind the `python`
+//! cargo feature (see `env`).
+
+pub mod cli;
+pub mod io;
+pub mod linear;
+pub mod plot;
