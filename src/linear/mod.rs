@@ -14,4 +14,4 @@ pub mod solve;
 
 pub use grid::{Axis, Grid, GridResult};
 pub use problem::{Moments, Problem, ProblemError, Rows};
-pub use solve::{Method, PixelResult, SolveSettings, Verdict};
+pub use solve::{growth_rate, solve_pixel, Method, PixelResult, SolveSettings, Verdict};

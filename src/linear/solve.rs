@@ -284,7 +284,7 @@ impl System {
 }
 
 /// θ_T by the literal loop θ ← θ + η(Âθ + b̂), in the full k-dimensional space.
-/// Returns (ln V̄, ln‖θ_T‖); an overflowing θ gives +inf.
+/// Returns (θ_T, V̄); an overflowing θ gives non-finite values.
 pub fn iterate_theta(problem: &Problem, alpha: f64, beta: f64, eta: f64, iters: u64) -> (Vec<f64>, f64) {
     let m = problem.moments.mixture(alpha, beta);
     let (a, b) = problem.moments.recentered(problem.gamma, &m);
@@ -331,12 +331,25 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
     } else {
         f64::INFINITY
     };
-    let verdict = if rate.is_nan() || rate > settings.marginal_tol {
+    let verdict = verdict_of(rate, settings.marginal_tol);
+    PixelResult { ln_vbar, rate, raw_rate, floor, verdict }
+}
+
+/// The growth rate alone (no T-step solve): (rate, raw_rate) as in [`PixelResult`],
+/// and its verdict. This is what stress sweeps call per MDP and point.
+pub fn growth_rate(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> (f64, f64, Verdict) {
+    let sys = System::new(problem, alpha, beta, settings.eta);
+    let (rate, raw) = sys.rates(settings.eta, sys.lift.is_some());
+    (rate, raw, verdict_of(rate, settings.marginal_tol))
+}
+
+/// converges if rate < −tol, diverges if rate > tol (or NaN), marginal otherwise.
+pub fn verdict_of(rate: f64, tol: f64) -> Verdict {
+    if rate.is_nan() || rate > tol {
         Verdict::Diverges
-    } else if rate < -settings.marginal_tol {
+    } else if rate < -tol {
         Verdict::Converges
     } else {
         Verdict::Marginal
-    };
-    PixelResult { ln_vbar, rate, raw_rate, floor, verdict }
+    }
 }
