@@ -1,6 +1,7 @@
 //! Command-line interface: one file per subcommand, each with a clap `Args` struct.
 use clap::{Parser, Subcommand};
 
+pub mod export_mdp;
 pub mod phase_diagram;
 
 /// crossnorm: where off-policy TD diverges, and why feature normalization fixes it.
@@ -18,6 +19,8 @@ pub struct Cli {
 pub enum Command {
     /// ln V̄ heatmap of expected TD(0) over an (α, β) grid of recentering mixtures.
     PhaseDiagram(phase_diagram::Args),
+    /// Write a built-in problem (baird, random-baird) as an MDP file.
+    ExportMdp(export_mdp::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -31,5 +34,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::PhaseDiagram(args) => phase_diagram::run(args),
+        Command::ExportMdp(args) => export_mdp::run(args),
     }
 }

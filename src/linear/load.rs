@@ -8,12 +8,14 @@ use super::{baird, mdp::MdpFile, problem::ProblemFile, random, Problem, ProblemE
 
 #[derive(Debug, Error)]
 pub enum LoadError {
-    #[error("{path}: cannot read: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
-    #[error("{path}: malformed JSON: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
-    #[error("{path}: {source}")]
-    Invalid { path: PathBuf, source: ProblemError },
+    // The causes are part of the one-line message, not chained sources, so the CLI
+    // prints each once.
+    #[error("{path}: cannot read: {cause}")]
+    Read { path: PathBuf, cause: std::io::Error },
+    #[error("{path}: malformed JSON: {cause}")]
+    Json { path: PathBuf, cause: serde_json::Error },
+    #[error("{path}: {cause}")]
+    Invalid { path: PathBuf, cause: ProblemError },
 }
 
 /// Where a problem comes from.
@@ -30,7 +32,7 @@ impl ProblemSpec {
             ProblemSpec::Baird => Ok(baird::problem()),
             ProblemSpec::RandomBaird { features, dist, seed } => {
                 let m = random::random_baird(*features, *dist, *seed);
-                m.to_problem().map_err(|source| LoadError::Invalid { path: "random-baird".into(), source })
+                m.to_problem().map_err(|cause| LoadError::Invalid { path: "random-baird".into(), cause })
             }
             ProblemSpec::File(p) => load_file(p),
         }
@@ -39,10 +41,10 @@ impl ProblemSpec {
 
 /// An MDP file (has `transitions`) or a reduced problem file (has `phi` or `moments`).
 pub fn load_file(path: &Path) -> Result<Problem, LoadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Read { path: path.into(), source })?;
-    let json = |source| LoadError::Json { path: path.into(), source };
+    let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Read { path: path.into(), cause })?;
+    let json = |cause| LoadError::Json { path: path.into(), cause };
     let value: serde_json::Value = serde_json::from_str(&text).map_err(json)?;
-    let invalid = |source| LoadError::Invalid { path: path.into(), source };
+    let invalid = |cause| LoadError::Invalid { path: path.into(), cause };
     if value.get("transitions").is_some() {
         let mdp: MdpFile = serde_json::from_value(value).map_err(json)?;
         mdp.to_problem().map_err(invalid)
@@ -54,8 +56,8 @@ pub fn load_file(path: &Path) -> Result<Problem, LoadError> {
 
 /// Read an MDP file (for tools that need the MDP itself, not its reduction).
 pub fn load_mdp(path: &Path) -> Result<MdpFile, LoadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Read { path: path.into(), source })?;
-    let mdp: MdpFile = serde_json::from_str(&text).map_err(|source| LoadError::Json { path: path.into(), source })?;
-    mdp.validate().map_err(|source| LoadError::Invalid { path: path.into(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Read { path: path.into(), cause })?;
+    let mdp: MdpFile = serde_json::from_str(&text).map_err(|cause| LoadError::Json { path: path.into(), cause })?;
+    mdp.validate().map_err(|cause| LoadError::Invalid { path: path.into(), cause })?;
     Ok(mdp)
 }

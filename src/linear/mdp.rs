@@ -214,3 +214,59 @@ impl MdpFile {
         Problem::from_rows(self.name.clone(), self.gamma, rows, self.theta0.clone())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Baird's behaviour chain (dashed 6/7, solid 1/7) has the uniform stationary distribution.
+    #[test]
+    fn baird_stationary_distribution_is_uniform() {
+        let d = crate::linear::baird::mdp().behaviour_distribution().unwrap();
+        for v in d {
+            assert!((v - 1.0 / 7.0).abs() < 1e-12);
+        }
+    }
+
+    /// Two states, two actions, state-action features (one-hot): rows are (s, a) with
+    /// weight d(s)μ(a|s); φ'(s,a) = Σ_{s'} P(s'|s,a) Σ_{a'} π(a'|s') φ(s',a').
+    #[test]
+    fn state_action_reduction_by_hand() {
+        let one_hot = |i: usize| (0..4).map(|j| if i == j { 1.0 } else { 0.0 }).collect::<Vec<f64>>();
+        let m = MdpFile {
+            name: "two".into(),
+            gamma: 0.5,
+            states: 2,
+            actions: 2,
+            // action 0 stays, action 1 switches
+            transitions: vec![vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![vec![0.0, 1.0], vec![1.0, 0.0]]],
+            rewards: vec![vec![1.0, 2.0], vec![3.0, 4.0]],
+            target_policy: vec![vec![1.0, 0.0], vec![0.25, 0.75]],
+            behaviour_policy: Some(vec![vec![0.5, 0.5], vec![0.5, 0.5]]),
+            state_distribution: Some(vec![0.4, 0.6]),
+            state_features: None,
+            state_action_features: Some(vec![vec![one_hot(0), one_hot(1)], vec![one_hot(2), one_hot(3)]]),
+            theta0: vec![0.0; 4],
+            comment: None,
+        };
+        let p = m.to_problem().unwrap();
+        let r = p.rows.as_ref().unwrap();
+        assert_eq!(r.weights, vec![0.2, 0.2, 0.3, 0.3]);
+        assert_eq!(r.reward, vec![1.0, 2.0, 3.0, 4.0]);
+        // (s=0, a=1) switches to s'=1, where π = (0.25, 0.75): φ' = 0.25 e₂ + 0.75 e₃.
+        assert_eq!((0..4).map(|j| r.next_phi[(1, j)]).collect::<Vec<_>>(), vec![0.0, 0.0, 0.25, 0.75]);
+        // (s=1, a=1) switches to s'=0, where π = (1, 0): φ' = e₀.
+        assert_eq!((0..4).map(|j| r.next_phi[(3, j)]).collect::<Vec<_>>(), vec![1.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn missing_behaviour_for_state_action_features_is_an_error() {
+        let mut m = crate::linear::baird::mdp();
+        m.state_distribution = Some(vec![1.0 / 7.0; 7]);
+        m.behaviour_policy = None;
+        m.state_action_features = Some(vec![vec![vec![1.0; 8]; 2]; 7]);
+        m.state_features = None;
+        let e = m.validate().unwrap_err().to_string();
+        assert!(e.contains("behaviour_policy"), "{e}");
+    }
+}

@@ -5,6 +5,7 @@
 //! only builds a [`Problem`]; [`solve`] and [`grid`] never know where it came from.
 
 pub mod baird;
+pub mod fast;
 pub mod grid;
 pub mod load;
 pub mod mdp;
