@@ -8,3 +8,4 @@ pub mod cli;
 pub mod io;
 pub mod linear;
 pub mod plot;
+pub mod stress;

@@ -3,6 +3,7 @@ use clap::{Parser, Subcommand};
 
 pub mod export_mdp;
 pub mod phase_diagram;
+pub mod stress;
 
 /// crossnorm: where off-policy TD diverges, and why feature normalization fixes it.
 #[derive(Parser, Debug)]
@@ -21,6 +22,8 @@ pub enum Command {
     PhaseDiagram(phase_diagram::Args),
     /// Write a built-in problem (baird, random-baird) as an MDP file.
     ExportMdp(export_mdp::Args),
+    /// Random-MDP stress sweeps: divergence fractions per (α, β) point, counterexamples.
+    Stress(stress::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -34,6 +37,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::PhaseDiagram(args) => phase_diagram::run(args),
+        Command::Stress(args) => stress::run(args),
         Command::ExportMdp(args) => export_mdp::run(args),
     }
 }

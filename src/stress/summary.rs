@@ -1,0 +1,208 @@
+//! Per-point statistics of a sweep, `summary.json`, and the table printed on stdout.
+//!
+//! For each family and point: how many MDPs converge / diverge / are marginal, the
+//! fraction diverging with a 95 % Wilson score interval, and against the baseline
+//! (0, 0): how often the point *stabilizes* an MDP that diverges unnormalized (the
+//! baseline diverges, the point converges) and how often it *destabilizes* one that
+//! converges unnormalized (the baseline converges, the point diverges).
+use serde::{Deserialize, Serialize};
+
+use super::{families::Family, sweep::SweepConfig};
+use crate::linear::{solve::verdict_of, Verdict};
+
+/// z for a two-sided 95 % interval.
+const Z95: f64 = 1.959963984540054;
+
+/// The Wilson score interval for `x` successes in `n` trials (95 %); [0, 1] when n = 0.
+pub fn wilson95(x: u64, n: u64) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (x, n) = (x as f64, n as f64);
+    let p = x / n;
+    let z2 = Z95 * Z95;
+    let denom = 1.0 + z2 / n;
+    let centre = (p + z2 / (2.0 * n)) / denom;
+    let half = Z95 / denom * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PointStats {
+    pub name: String,
+    pub alpha: f64,
+    pub beta: f64,
+    pub converging: u64,
+    pub diverging: u64,
+    pub marginal: u64,
+    pub fraction_diverging: f64,
+    /// 95 % Wilson interval of the diverging fraction.
+    pub ci95: [f64; 2],
+    /// Baseline (0, 0) diverges, this point converges.
+    pub stabilizes: u64,
+    /// Baseline (0, 0) converges, this point diverges.
+    pub destabilizes: u64,
+    /// stabilizes / (MDPs diverging at the baseline); null when there are none.
+    pub stabilized_fraction: Option<f64>,
+    /// destabilizes / (MDPs converging at the baseline); null when there are none.
+    pub destabilized_fraction: Option<f64>,
+    /// Growth rate per update: min, median, max over the MDPs (null when none).
+    pub rate_min: Option<f64>,
+    pub rate_median: Option<f64>,
+    pub rate_max: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FamilyStats {
+    pub family: Family,
+    /// The first MDP index covered and one past the last.
+    pub index_range: [u64; 2],
+    pub mdps: u64,
+    pub points: Vec<PointStats>,
+    /// MDPs diverging at one or more normalized points (every point but (0, 0)).
+    pub counterexamples: u64,
+}
+
+/// Statistics of `rates` (row-major MDP × point) of MDPs `lo..lo + rows`.
+pub fn family_stats(config: &SweepConfig, family: Family, lo: u64, rates: &[f64]) -> FamilyStats {
+    let np = config.points.len();
+    assert_eq!(rates.len() % np, 0, "family_stats: rates are not MDPs × points");
+    let rows = rates.len() / np;
+    let verdict = |r: usize, p: usize| verdict_of(rates[r * np + p], config.marginal_tol);
+    let base = config.points.iter().position(|p| p.is_none()).expect("(0, 0) is always a point");
+    let base_div = (0..rows).filter(|&r| verdict(r, base) == Verdict::Diverges).count() as u64;
+    let base_conv = (0..rows).filter(|&r| verdict(r, base) == Verdict::Converges).count() as u64;
+    let points = config
+        .points
+        .iter()
+        .enumerate()
+        .map(|(p, point)| {
+            let count = |v: Verdict| (0..rows).filter(|&r| verdict(r, p) == v).count() as u64;
+            let diverging = count(Verdict::Diverges);
+            let stabilizes = (0..rows)
+                .filter(|&r| verdict(r, base) == Verdict::Diverges && verdict(r, p) == Verdict::Converges)
+                .count() as u64;
+            let destabilizes = (0..rows)
+                .filter(|&r| verdict(r, base) == Verdict::Converges && verdict(r, p) == Verdict::Diverges)
+                .count() as u64;
+            let mut col: Vec<f64> = (0..rows).map(|r| rates[r * np + p]).filter(|v| !v.is_nan()).collect();
+            col.sort_by(|a, b| a.partial_cmp(b).expect("NaN filtered"));
+            let frac = |x: u64, of: u64| if of == 0 { None } else { Some(x as f64 / of as f64) };
+            PointStats {
+                name: point.name.clone(),
+                alpha: point.alpha,
+                beta: point.beta,
+                converging: count(Verdict::Converges),
+                diverging,
+                marginal: count(Verdict::Marginal),
+                fraction_diverging: if rows == 0 { 0.0 } else { diverging as f64 / rows as f64 },
+                ci95: wilson95(diverging, rows as u64),
+                stabilizes,
+                destabilizes,
+                stabilized_fraction: frac(stabilizes, base_div),
+                destabilized_fraction: frac(destabilizes, base_conv),
+                rate_min: col.first().copied(),
+                rate_median: col.get(col.len() / 2).copied(),
+                rate_max: col.last().copied(),
+            }
+        })
+        .collect();
+    let counterexamples = (0..rows)
+        .filter(|&r| (0..np).any(|p| p != base && verdict(r, p) == Verdict::Diverges))
+        .count() as u64;
+    FamilyStats { family, index_range: [lo, lo + rows as u64], mdps: rows as u64, points, counterexamples }
+}
+
+/// Wall-clock facts of a run (the only part of a summary that differs between runs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    pub seconds: f64,
+    pub mdps_per_second: f64,
+    pub threads: usize,
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// "crossnorm-stress": what wrote this file.
+    pub kind: String,
+    pub config: SweepConfig,
+    /// `I/N` for a shard, null for a whole run or a merge.
+    pub shard: Option<String>,
+    /// Index range of MDPs this output is responsible for (per family).
+    pub index_range: [u64; 2],
+    /// MDPs evaluated so far, over all families (less than planned while running or
+    /// after an interruption).
+    pub mdps_covered: u64,
+    pub mdps_planned: u64,
+    /// True once every planned MDP is in.
+    pub complete: bool,
+    pub families: Vec<FamilyStats>,
+    /// Counterexample files written under counterexamples/.
+    pub counterexamples_saved: u64,
+    pub timing: Timing,
+    pub crossnorm_version: String,
+}
+
+pub const KIND: &str = "crossnorm-stress";
+
+/// The readable table: one line per family and point.
+pub fn table(summary: &Summary) -> String {
+    let c = &summary.config;
+    let mut s = format!(
+        "stress: n = {}, A = {}, k = {} ({:?} features, {}), γ = {}, η = {}, seed {}; {} of {} MDPs{}\n",
+        c.states,
+        c.actions,
+        c.features,
+        c.feature_kind,
+        c.feature_dist.name(),
+        c.gamma,
+        c.eta,
+        c.seed,
+        summary.mdps_covered,
+        summary.mdps_planned,
+        if summary.complete { "" } else { " (PARTIAL)" }
+    );
+    s.push_str(&format!(
+        "{:<15} {:<12} {:>8} {:>9} {:>9} {:>22} {:>16} {:>16}\n",
+        "family", "point", "mdps", "diverge", "marginal", "diverging [95% CI]", "stabilizes", "destabilizes"
+    ));
+    for f in &summary.families {
+        for p in &f.points {
+            let pct = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{:.2}%", 100.0 * v));
+            s.push_str(&format!(
+                "{:<15} {:<12} {:>8} {:>9} {:>9} {:>7.3}% [{:.3}, {:.3}]% {:>7} {:>8} {:>7} {:>8}\n",
+                f.family.name(),
+                p.name,
+                f.mdps,
+                p.diverging,
+                p.marginal,
+                100.0 * p.fraction_diverging,
+                100.0 * p.ci95[0],
+                100.0 * p.ci95[1],
+                p.stabilizes,
+                pct(p.stabilized_fraction),
+                p.destabilizes,
+                pct(p.destabilized_fraction),
+            ));
+        }
+        s.push_str(&format!("{:<15} {} MDPs diverge at a normalized point\n", f.family.name(), f.counterexamples));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_contains_estimate_and_shrinks() {
+        let a = wilson95(10, 100);
+        assert!(a[0] < 0.1 && 0.1 < a[1]);
+        let b = wilson95(1000, 10_000);
+        assert!(b[1] - b[0] < a[1] - a[0]);
+        // Known value: 0 of 10 gives [0, 0.2775].
+        let z = wilson95(0, 10);
+        assert!(z[0] == 0.0 && (z[1] - 0.2775).abs() < 1e-3, "{z:?}");
+    }
+}

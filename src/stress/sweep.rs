@@ -1,0 +1,163 @@
+//! The sweep itself: MDP `i` of family F is generated from `mdp_seed(seed, i)`, reduced
+//! to a [`Problem`] and its growth rate evaluated at every point (α, β) — the same rate
+//! and verdict as `phase-diagram` ([`crate::linear::growth_rate`], through its lean
+//! twin [`crate::linear::fast::growth_rate_fast`]).
+//!
+//! Work is split into index ranges: `--shard I/N` takes the I-th of N contiguous slices
+//! of 0..count, and a run processes its slice in chunks (rayon over MDPs inside a chunk,
+//! faer at `Par::Seq`), so no result depends on shards, chunks or threads.
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::families::{Family, FamilySpec, FeatureKind};
+use crate::linear::{fast, random::FeatureDist, Problem, SolveSettings};
+
+/// One recentering point m = α E[φ] + β E[φ'].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    pub name: String,
+    pub alpha: f64,
+    pub beta: f64,
+}
+
+impl Point {
+    pub fn new(alpha: f64, beta: f64) -> Point {
+        Point { name: point_name(alpha, beta), alpha, beta }
+    }
+
+    /// (0, 0): no normalization, the baseline every other point is compared with.
+    pub fn is_none(&self) -> bool {
+        self.alpha == 0.0 && self.beta == 0.0
+    }
+}
+
+/// The paper's names for its points, `a:b` otherwise.
+pub fn point_name(alpha: f64, beta: f64) -> String {
+    match (alpha, beta) {
+        (a, b) if a == 0.0 && b == 0.0 => "none".into(),
+        (a, b) if a == 0.5 && b == 0.5 => "crossnorm".into(),
+        (a, b) if a == 0.99 && b == 0.01 => "crossrenorm".into(),
+        (a, b) => format!("{a}:{b}"),
+    }
+}
+
+/// The default points: none, CrossNorm, CrossRenorm, (1, 0), (0, 1).
+pub const DEFAULT_POINTS: &str = "0:0,0.5:0.5,0.99:0.01,1:0,0:1";
+
+/// Parse `a:b,a:b,...`; add `line` points on α + β = 1 (α = i/(line−1)), drop exact
+/// duplicates, and put (0, 0) first (added when absent: it is the baseline).
+pub fn parse_points(list: &str, line: usize) -> Result<Vec<Point>, String> {
+    let bad = |item: &str, why: &str| format!("--points {list:?}: item {item:?} {why}, expected a:b,a:b,... with finite numbers");
+    let mut points: Vec<Point> = Vec::new();
+    for item in list.split(',') {
+        let item = item.trim();
+        let parts: Vec<&str> = item.split(':').collect();
+        if parts.len() != 2 {
+            return Err(bad(item, "is not of the form a:b"));
+        }
+        let a: f64 = parts[0].trim().parse().map_err(|_| bad(item, "has a non-numeric α"))?;
+        let b: f64 = parts[1].trim().parse().map_err(|_| bad(item, "has a non-numeric β"))?;
+        if !a.is_finite() || !b.is_finite() {
+            return Err(bad(item, "is not finite"));
+        }
+        points.push(Point::new(a, b));
+    }
+    if line == 1 {
+        return Err("--line: value 1 is invalid, expected 0 (no line) or K ≥ 2 points on α + β = 1".into());
+    }
+    for i in 0..line {
+        let alpha = i as f64 / (line - 1) as f64;
+        points.push(Point::new(alpha, 1.0 - alpha));
+    }
+    let mut out: Vec<Point> = vec![Point::new(0.0, 0.0)];
+    for p in points {
+        if !out.iter().any(|q| q.alpha == p.alpha && q.beta == p.beta) {
+            out.push(p);
+        }
+    }
+    Ok(out)
+}
+
+/// Everything that determines a sweep's results (two outputs merge only if equal).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepConfig {
+    pub families: Vec<Family>,
+    pub states: usize,
+    pub actions: usize,
+    pub features: usize,
+    pub feature_kind: FeatureKind,
+    pub feature_dist: FeatureDist,
+    pub gamma: f64,
+    pub reach: usize,
+    pub mix: f64,
+    pub concentration: f64,
+    /// MDPs per family.
+    pub count: u64,
+    pub seed: u64,
+    pub eta: f64,
+    pub marginal_tol: f64,
+    pub points: Vec<Point>,
+    /// Counterexample files written per family (the summary counts all of them).
+    pub max_counterexamples: usize,
+}
+
+impl SweepConfig {
+    pub fn spec(&self, family: Family) -> FamilySpec {
+        FamilySpec {
+            family,
+            states: self.states,
+            actions: self.actions,
+            features: self.features,
+            feature_kind: self.feature_kind,
+            feature_dist: self.feature_dist,
+            gamma: self.gamma,
+            reach: self.reach,
+            mix: self.mix,
+            concentration: self.concentration,
+        }
+    }
+
+    pub fn solve_settings(&self) -> SolveSettings {
+        SolveSettings { eta: self.eta, marginal_tol: self.marginal_tol, ..SolveSettings::default() }
+    }
+}
+
+/// `--shard I/N` (I counted from 0): the I-th of N contiguous slices of 0..count.
+pub fn parse_shard(s: &str) -> Result<(u64, u64), String> {
+    let bad = |why: &str| format!("--shard {s:?}: {why}, expected I/N with 0 ≤ I < N");
+    let (i, n) = s.split_once('/').ok_or_else(|| bad("is not of the form I/N"))?;
+    let i: u64 = i.trim().parse().map_err(|_| bad("I is not a non-negative integer"))?;
+    let n: u64 = n.trim().parse().map_err(|_| bad("N is not a positive integer"))?;
+    if n == 0 {
+        return Err(bad("N is 0"));
+    }
+    if i >= n {
+        return Err(bad(&format!("I = {i} is outside 0..={}", n - 1)));
+    }
+    Ok((i, n))
+}
+
+/// The index range of shard I of N over `count` MDPs.
+pub fn shard_range(count: u64, shard: (u64, u64)) -> (u64, u64) {
+    let at = |i: u64| ((count as u128 * i as u128) / shard.1 as u128) as u64;
+    (at(shard.0), at(shard.0 + 1))
+}
+
+/// Growth rates of one problem at every point.
+pub fn rates_of(problem: &Problem, points: &[Point], settings: &SolveSettings, ws: &mut fast::RateWorkspace) -> Vec<f64> {
+    points.iter().map(|p| fast::growth_rate_fast(problem, p.alpha, p.beta, settings, ws).0).collect()
+}
+
+/// Rates of MDPs lo..hi of one family, row-major (MDP, point), in parallel over MDPs.
+pub fn run_range(config: &SweepConfig, family: Family, lo: u64, hi: u64) -> Vec<f64> {
+    let spec = config.spec(family);
+    let settings = config.solve_settings();
+    let rows: Vec<Vec<f64>> = (lo..hi)
+        .into_par_iter()
+        .map_init(fast::RateWorkspace::default, |ws, i| {
+            let problem = spec.generate(config.seed, i).to_problem().expect("family MDPs are valid");
+            rates_of(&problem, &config.points, &settings, ws)
+        })
+        .collect();
+    rows.into_iter().flatten().collect()
+}
