@@ -111,10 +111,15 @@ where
         .draw()
         .map_err(draw_err)?;
 
-    // --- Histograms of rate/η (≈ the largest Re λ of the visible spectrum), per point. ---
+    // --- Histograms of rate/η (≈ the largest Re λ of the visible spectrum), per point,
+    // on a symmetric log axis x = asinh(rate / (η·10⁻⁴)): rates span many decades on
+    // both sides of 0. ---
     let eta = c.eta;
+    const LIN: f64 = 1e-4;
+    let fwd = |v: f64| (v / (eta * LIN)).asinh();
+    let back = |x: f64| x.sinh() * LIN;
     let mut all: Vec<f64> =
-        rates.iter().flat_map(|(_, r)| r.iter().copied()).filter(|v| v.is_finite()).map(|v| v / eta).collect();
+        rates.iter().flat_map(|(_, r)| r.iter().copied()).filter(|v| v.is_finite()).map(fwd).collect();
     all.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
     let (lo, hi) = if all.is_empty() {
         (-1.0, 1.0)
@@ -132,7 +137,7 @@ where
             let mut total = 0.0;
             for (_, r) in rates {
                 for row in r.chunks(np) {
-                    let v = row[p] / eta;
+                    let v = fwd(row[p]);
                     if v.is_finite() {
                         total += 1.0;
                         let b = ((v - lo) / bw).floor();
@@ -153,7 +158,11 @@ where
         .build_cartesian_2d(lo..hi, 0.0..hmax)
         .map_err(draw_err)?;
     hc.configure_mesh()
-        .x_desc("growth rate / η  (max Re λ of the visible spectrum; > 0 diverges)")
+        .x_label_formatter(&|x| {
+            let v = back(*x);
+            if v.abs() < 1e-12 { "0".into() } else { format!("{v:.0e}") }
+        })
+        .x_desc("growth rate / η  (max Re λ of the visible spectrum; > 0 diverges; symmetric log axis)")
         .y_desc("fraction of MDPs (all families)")
         .label_style(("sans-serif", 12))
         .axis_desc_style(("sans-serif", 14))

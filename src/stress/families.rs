@@ -286,3 +286,97 @@ pub fn stationary(p: &[Vec<f64>]) -> Vec<f64> {
     let s: f64 = d.iter().sum();
     d.into_iter().map(|v| v / s).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linear::{growth_rate, SolveSettings, Verdict};
+
+    fn spec(family: Family, kind: FeatureKind, n: usize, k: usize) -> FamilySpec {
+        FamilySpec {
+            family,
+            states: n,
+            actions: if family == Family::Star { 2 } else { 3 },
+            features: k,
+            feature_kind: kind,
+            feature_dist: FeatureDist::Relu,
+            gamma: 0.99,
+            reach: 2,
+            mix: 0.01,
+            concentration: 0.3,
+        }
+    }
+
+    const FAMILIES: [Family; 4] = [Family::Dense, Family::Sparse, Family::Star, Family::NearOnPolicy];
+
+    /// Every family gives valid MDP files: rows sum to 1, distributions positive, sizes right.
+    #[test]
+    fn every_family_produces_valid_mdps() {
+        for family in FAMILIES {
+            for kind in [FeatureKind::State, FeatureKind::StateAction] {
+                for (n, k) in [(5, 3), (7, 7), (7, 8), (12, 20)] {
+                    let s = spec(family, kind, n, k);
+                    s.validate().unwrap();
+                    for i in 0..20 {
+                        let m = s.generate(9, i);
+                        m.validate().unwrap_or_else(|e| panic!("{family:?} {kind:?} n={n} k={k} i={i}: {e}"));
+                        let d = m.state_distribution.as_ref().unwrap();
+                        assert!(d.iter().all(|v| *v > 0.0), "{family:?}: d has a zero entry");
+                        assert!((d.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                        for row in m.transitions.iter().flatten() {
+                            assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                            assert!(row.iter().all(|p| *p >= 0.0));
+                        }
+                        for pol in [&m.target_policy, m.behaviour_policy.as_ref().unwrap()] {
+                            assert!(pol.iter().all(|r| (r.iter().sum::<f64>() - 1.0).abs() < 1e-12));
+                        }
+                        if family == Family::Sparse {
+                            assert!(m.transitions.iter().flatten().all(|r| r.iter().filter(|p| **p > 0.0).count() <= 2));
+                        }
+                        assert_eq!(m.theta0.len(), k);
+                        m.to_problem().unwrap();
+                    }
+                }
+            }
+        }
+    }
+
+    /// Same (root, index) ⇒ the same MDP; different indices ⇒ different MDPs.
+    #[test]
+    fn seeds_depend_only_on_root_and_index() {
+        let s = spec(Family::Dense, FeatureKind::State, 7, 8);
+        assert_eq!(s.generate(3, 17), s.generate(3, 17));
+        assert_ne!(s.generate(3, 17).transitions, s.generate(3, 18).transitions);
+        assert_ne!(s.generate(3, 17).transitions, s.generate(4, 17).transitions);
+    }
+
+    /// The generators are not trivial: plain TD (0, 0) converges on nearly all
+    /// near-on-policy MDPs, and diverges on a positive fraction of dense ones.
+    #[test]
+    fn near_on_policy_is_stable_and_dense_is_not() {
+        let settings = SolveSettings::default();
+        let frac = |family: Family| {
+            let s = FamilySpec { feature_dist: FeatureDist::Gaussian, actions: 2, ..spec(family, FeatureKind::State, 7, 8) };
+            let diverging = (0..400)
+                .filter(|&i| growth_rate(&s.generate(5, i).to_problem().unwrap(), 0.0, 0.0, &settings).2 == Verdict::Diverges)
+                .count();
+            diverging as f64 / 400.0
+        };
+        let (near, dense) = (frac(Family::NearOnPolicy), frac(Family::Dense));
+        assert!(near <= 0.01, "near-on-policy diverges at (0, 0) for {near}");
+        assert!(dense >= 0.05, "dense diverges at (0, 0) for only {dense}");
+    }
+
+    /// At ε = 0 the near-on-policy family is on-policy: d is the target's stationary distribution.
+    #[test]
+    fn near_on_policy_at_zero_mix_is_stationary() {
+        let s = FamilySpec { mix: 0.0, ..spec(Family::NearOnPolicy, FeatureKind::State, 6, 3) };
+        let m = s.generate(1, 0);
+        let d = m.state_distribution.clone().unwrap();
+        let p = chain(&m.transitions, &m.target_policy);
+        for t in 0..6 {
+            let next: f64 = (0..6).map(|s| d[s] * p[s][t]).sum();
+            assert!((next - d[t]).abs() < 1e-12, "dᵀP_π ≠ dᵀ at {t}");
+        }
+    }
+}
