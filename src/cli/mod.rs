@@ -1,6 +1,7 @@
 //! Command-line interface: one file per subcommand, each with a clap `Args` struct.
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod export_mdp;
 pub mod phase_diagram;
 pub mod stress;
@@ -20,6 +21,8 @@ pub struct Cli {
 pub enum Command {
     /// ln V̄ heatmap of expected TD(0) over an (α, β) grid of recentering mixtures.
     PhaseDiagram(phase_diagram::Args),
+    /// Throughput benchmarks beside the peer scripts in ../shared/peers.
+    Bench(bench::Args),
     /// Write a built-in problem (baird, random-baird) as an MDP file.
     ExportMdp(export_mdp::Args),
     /// Random-MDP stress sweeps: divergence fractions per (α, β) point, counterexamples.
@@ -39,5 +42,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::PhaseDiagram(args) => phase_diagram::run(args),
         Command::Stress(args) => stress::run(args),
         Command::ExportMdp(args) => export_mdp::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }

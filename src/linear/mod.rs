@@ -7,10 +7,12 @@
 pub mod baird;
 pub mod fast;
 pub mod grid;
+pub mod kernel;
 pub mod load;
 pub mod mdp;
 pub mod problem;
 pub mod random;
+pub mod small_eig;
 pub mod solve;
 
 pub use grid::{Axis, Grid, GridResult};

@@ -36,7 +36,7 @@
 use faer::{Accum, Mat, MatRef, Par};
 use serde::{Deserialize, Serialize};
 
-use super::problem::Problem;
+use super::{kernel, problem::Problem, small_eig};
 
 /// Relative size of ‖Hv‖ under which an eigenvector counts as invisible to predictions.
 pub const VISIBLE_TOL: f64 = 1e-8;
@@ -96,77 +96,99 @@ pub struct PixelResult {
 }
 
 /// The linear system of one pixel: state x ∈ ℝʳ, x ← (I + ηK) x + u, V = H x + v₀.
+/// Matrices are flat row-major: pixels are small and many, so allocation and
+/// general-purpose matrix set-up would dominate.
 struct System {
+    r: usize,
     /// K (r × r): Â in the full form, D G Φ̂ᵀ in the rank-n form.
-    k: Mat<f64>,
+    k: Vec<f64>,
     /// u = η b̂ (full) or η D (r + G θ₀) (rank-n).
     u: Vec<f64>,
     /// x₀ = θ₀ (full) or 0 (rank-n).
     x0: Vec<f64>,
     /// H (n_eval × r): Φ̂ₑ (full) or Φ̂ₑ Φ̂ᵀ (rank-n).
-    h: Mat<f64>,
+    h: Vec<f64>,
     /// v₀ = 0 (full) or Φ̂ₑ θ₀ (rank-n): the part of V that θ₀ carries outside span{φ̂ᵢ}.
     v0: Vec<f64>,
-    /// Only in the rank-n form: Φ̂ᵀ (k × n), to recover θ = θ₀ + Φ̂ᵀ c.
-    lift: Option<Mat<f64>>,
+    /// Only in the rank-n form: Φ̂ (n × k), to recover θ = θ₀ + Φ̂ᵀ c.
+    lift: Option<Vec<f64>>,
+    /// max over evaluation rows of ‖φₑ − m‖ (for the floor).
+    max_phi: f64,
 }
 
-fn matmul(a: MatRef<f64>, b: MatRef<f64>) -> Mat<f64> {
-    let mut out = Mat::zeros(a.nrows(), b.ncols());
-    faer::linalg::matmul::matmul(out.as_mut(), Accum::Replace, a, b, 1.0, Par::Seq);
+fn matvec(a: &[f64], cols: usize, x: &[f64]) -> Vec<f64> {
+    a.chunks_exact(cols).map(|row| row.iter().zip(x).map(|(a, b)| a * b).sum()).collect()
+}
+
+/// Rows of `phi` minus m, flat row-major.
+fn centered(phi: MatRef<f64>, m: &[f64]) -> Vec<f64> {
+    let (n, k) = (phi.nrows(), phi.ncols());
+    let mut out = Vec::with_capacity(n * k);
+    for i in 0..n {
+        out.extend((0..k).map(|j| phi[(i, j)] - m[j]));
+    }
     out
-}
-
-fn matvec(a: MatRef<f64>, x: &[f64]) -> Vec<f64> {
-    (0..a.nrows()).map(|i| (0..a.ncols()).map(|j| a[(i, j)] * x[j]).sum()).collect()
-}
-
-fn centered(phi: MatRef<f64>, m: &[f64]) -> Mat<f64> {
-    Mat::from_fn(phi.nrows(), phi.ncols(), |i, j| phi[(i, j)] - m[j])
 }
 
 fn norm(x: &[f64]) -> f64 {
     x.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
+fn max_row_norm(a: &[f64], cols: usize) -> f64 {
+    a.chunks_exact(cols).map(norm).fold(0.0, f64::max)
+}
+
 impl System {
     fn new(problem: &Problem, alpha: f64, beta: f64, eta: f64) -> System {
         let m = problem.moments.mixture(alpha, beta);
-        let phi_e = centered(problem.eval_phi.as_ref(), &m);
+        let kf = problem.k();
         match &problem.rows {
-            Some(rows) if rows.phi.nrows() < problem.k() => {
+            // Rank-n form. For row problems the evaluation rows are the rows themselves.
+            Some(rows) if rows.phi.nrows() < kf => {
                 let n = rows.phi.nrows();
                 let phi_h = centered(rows.phi.as_ref(), &m);
-                let g = Mat::from_fn(n, problem.k(), |i, j| {
-                    problem.gamma * (rows.next_phi[(i, j)] - m[j]) - phi_h[(i, j)]
-                });
-                let lift = phi_h.transpose().to_owned();
-                let mut k = matmul(g.as_ref(), lift.as_ref());
-                let g_theta0 = matvec(g.as_ref(), &problem.theta0);
+                let mut g = vec![0.0; n * kf];
+                for i in 0..n {
+                    for j in 0..kf {
+                        g[i * kf + j] = problem.gamma * (rows.next_phi[(i, j)] - m[j]) - phi_h[i * kf + j];
+                    }
+                }
+                let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+                let mut k = vec![0.0; n * n];
+                let mut h = vec![0.0; n * n];
                 let mut u = vec![0.0; n];
                 for i in 0..n {
+                    let gi = &g[i * kf..(i + 1) * kf];
+                    let pi = &phi_h[i * kf..(i + 1) * kf];
                     let d = rows.weights[i];
                     for j in 0..n {
-                        k[(i, j)] *= d;
+                        let pj = &phi_h[j * kf..(j + 1) * kf];
+                        k[i * n + j] = d * dot(gi, pj);
+                        h[i * n + j] = dot(pi, pj);
                     }
-                    u[i] = eta * d * (rows.reward[i] + g_theta0[i]);
+                    u[i] = eta * d * (rows.reward[i] + dot(gi, &problem.theta0));
                 }
                 System {
+                    r: n,
                     k,
                     u,
                     x0: vec![0.0; n],
-                    h: matmul(phi_e.as_ref(), lift.as_ref()),
-                    v0: matvec(phi_e.as_ref(), &problem.theta0),
-                    lift: Some(lift),
+                    v0: matvec(&phi_h, kf, &problem.theta0),
+                    h,
+                    max_phi: max_row_norm(&phi_h, kf),
+                    lift: Some(phi_h),
                 }
             }
             _ => {
                 let (a, b) = problem.moments.recentered(problem.gamma, &m);
+                let phi_e = centered(problem.eval_phi.as_ref(), &m);
                 System {
-                    k: a,
+                    r: kf,
+                    k: (0..kf * kf).map(|i| a[(i / kf, i % kf)]).collect(),
                     u: b.iter().map(|v| eta * v).collect(),
                     x0: problem.theta0.clone(),
-                    v0: vec![0.0; phi_e.nrows()],
+                    v0: vec![0.0; problem.eval_phi.nrows()],
+                    max_phi: max_row_norm(&phi_e, kf),
                     h: phi_e,
                     lift: None,
                 }
@@ -175,24 +197,28 @@ impl System {
     }
 
     fn dim(&self) -> usize {
-        self.k.nrows()
+        self.r
     }
 
     /// ln V̄ and ln‖θ‖ for a state given as e^scale · (x, last), where `last` is the
     /// coefficient of the constant (1 in exact arithmetic, up to the common scale).
     fn evaluate(&self, problem: &Problem, x: &[f64], last: f64, scale: f64) -> (f64, f64) {
-        let hx = matvec(self.h.as_ref(), x);
+        let hx = matvec(&self.h, self.r, x);
         let vbar: f64 =
             problem.eval_weights.iter().zip(hx.iter().zip(&self.v0)).map(|(w, (a, b))| w * (a + last * b).abs()).sum();
-        let theta: Vec<f64> = match &self.lift {
+        let theta_norm = match &self.lift {
             Some(lift) => {
-                let lx = matvec(lift.as_ref(), x);
-                problem.theta0.iter().zip(lx).map(|(t, l)| last * t + l).collect()
+                let kf = problem.k();
+                let mut theta: Vec<f64> = problem.theta0.iter().map(|t| last * t).collect();
+                for (c, row) in x.iter().zip(lift.chunks_exact(kf)) {
+                    theta.iter_mut().zip(row).for_each(|(t, p)| *t += c * p);
+                }
+                norm(&theta)
             }
-            None => x.to_vec(),
+            None => norm(x),
         };
         let ln_vbar = if vbar > 0.0 { scale + vbar.ln() } else if vbar.is_nan() { f64::INFINITY } else { LN_ZERO };
-        (ln_vbar, scale + norm(&theta).ln())
+        (ln_vbar, scale + theta_norm.ln())
     }
 
     /// θ_T by repeated squaring of B = [[I + ηK, u], [0, 1]] applied to z = [x₀; 1].
@@ -201,44 +227,50 @@ impl System {
     /// Every product is divided by its largest entry, whose log is added to a scale.
     fn power(&self, problem: &Problem, eta: f64, iters: u64) -> (f64, f64) {
         let r = self.dim();
-        let mut b = Mat::from_fn(r + 1, r + 1, |i, j| {
-            if i == r {
-                if j == r { 1.0 } else { 0.0 }
-            } else if j == r {
-                self.u[i]
-            } else {
-                eta * self.k[(i, j)] + if i == j { 1.0 } else { 0.0 }
+        let n1 = r + 1;
+        // Row-major flat buffers: at these sizes a plain loop beats a general GEMM call.
+        let mut b = vec![0.0; n1 * n1];
+        for i in 0..r {
+            for j in 0..r {
+                b[i * n1 + j] = eta * self.k[i * r + j] + if i == j { 1.0 } else { 0.0 };
             }
-        });
+            b[i * n1 + r] = self.u[i];
+        }
+        b[r * n1 + r] = 1.0;
+        let z0: Vec<f64> = self.x0.iter().copied().chain(std::iter::once(1.0)).collect();
+        if n1 <= kernel::MAX_FIXED {
+            let mut z = vec![0.0; n1];
+            let z_scale = kernel::power_small(&b, n1, &z0, iters, &mut z);
+            return self.evaluate(problem, &z[..r], z[r], z_scale);
+        }
+        let mut sq = vec![0.0; n1 * n1];
         let mut b_scale = 0.0f64;
-        let mut z: Vec<f64> = self.x0.iter().copied().chain(std::iter::once(1.0)).collect();
+        let mut z = z0;
+        let mut nz = vec![0.0; n1];
         let mut z_scale = 0.0f64;
         let mut t = iters;
-        let mut sq = Mat::zeros(r + 1, r + 1);
         loop {
             if t & 1 == 1 {
-                let mut nz = matvec(b.as_ref(), &z);
+                for i in 0..n1 {
+                    nz[i] = b[i * n1..(i + 1) * n1].iter().zip(&z).map(|(a, b)| a * b).sum();
+                }
                 let mx = nz.iter().fold(0.0f64, |a, v| a.max(v.abs()));
                 if mx > 0.0 && mx.is_finite() {
                     nz.iter_mut().for_each(|v| *v /= mx);
                     z_scale += b_scale + mx.ln();
                 }
-                z = nz;
+                std::mem::swap(&mut z, &mut nz);
             }
             t >>= 1;
             if t == 0 {
                 break;
             }
-            faer::linalg::matmul::matmul(sq.as_mut(), Accum::Replace, b.as_ref(), b.as_ref(), 1.0, Par::Seq);
-            let mx = sq.norm_max();
+            square(&b, &mut sq, n1);
+            let mx = sq.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             b_scale *= 2.0;
             if mx > 0.0 && mx.is_finite() {
                 let inv = 1.0 / mx;
-                for j in 0..=r {
-                    for i in 0..=r {
-                        b[(i, j)] = sq[(i, j)] * inv;
-                    }
-                }
+                b.iter_mut().zip(&sq).for_each(|(d, s)| *d = s * inv);
                 b_scale += mx.ln();
             } else {
                 std::mem::swap(&mut b, &mut sq);
@@ -248,31 +280,53 @@ impl System {
     }
 
     /// (rate, raw_rate): max ln|1 + ηλ| over visible non-zero eigenvalues of K, and over all.
-    fn rates(&self, eta: f64, has_hidden_ones: bool) -> (f64, f64) {
+    ///
+    /// When predictions are evaluated on every row with positive weight (tabular
+    /// problems), every eigenvector with λ ≠ 0 is visible, so eigenvalues suffice:
+    /// in the full form Φ̂v = 0 gives Âv = γΦ̂ᵀDΦ̂'v ∈ rowspace(Φ̂) while v ⊥ rowspace(Φ̂),
+    /// so λv = 0; in the rank-n form Φ̂Φ̂ᵀw = 0 gives Φ̂ᵀw = 0 and so Kw = 0. Other
+    /// problems (an evaluation sample of a buffer) test ‖Hv‖ per eigenvector.
+    fn rates(&self, eta: f64, has_hidden_ones: bool, all_rows_visible: bool) -> (f64, f64) {
         // ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
         let ln_abs = |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
         let r = self.dim();
-        let Ok(evd) = self.k.eigen() else {
-            return (f64::NAN, f64::NAN);
-        };
-        let (u, s) = (evd.U(), evd.S());
-        let h_norm = self.h.norm_l2();
-        let zero = ZERO_TOL * self.k.norm_l2().max(1.0);
+        let zero = ZERO_TOL * norm(&self.k).max(1.0);
         let mut rate = f64::NEG_INFINITY;
         let mut raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
-        for c in 0..r {
-            let lam = s[c];
-            let lr = ln_abs(lam.re, lam.im);
-            raw = raw.max(lr);
-            if (lam.re * lam.re + lam.im * lam.im).sqrt() <= zero {
-                continue;
+        if all_rows_visible {
+            let mut flat = self.k.clone();
+            let mut ev = Vec::with_capacity(r);
+            if small_eig::eigenvalues(&mut flat, r, &mut ev).is_none() {
+                let Ok(e) = self.k_mat().eigenvalues() else { return (f64::NAN, f64::NAN) };
+                ev = e.iter().map(|z| (z.re, z.im)).collect();
             }
-            let v_re: Vec<f64> = (0..r).map(|i| u[(i, c)].re).collect();
-            let v_im: Vec<f64> = (0..r).map(|i| u[(i, c)].im).collect();
-            let hv = norm(&matvec(self.h.as_ref(), &v_re)).hypot(norm(&matvec(self.h.as_ref(), &v_im)));
-            let v = norm(&v_re).hypot(norm(&v_im));
-            if hv > VISIBLE_TOL * h_norm * v {
-                rate = rate.max(lr);
+            for (re, im) in ev {
+                let lr = ln_abs(re, im);
+                raw = raw.max(lr);
+                if re.hypot(im) > zero {
+                    rate = rate.max(lr);
+                }
+            }
+        } else {
+            let Ok(evd) = self.k_mat().eigen() else {
+                return (f64::NAN, f64::NAN);
+            };
+            let (u, s) = (evd.U(), evd.S());
+            let h_norm = norm(&self.h);
+            for c in 0..r {
+                let lam = s[c];
+                let lr = ln_abs(lam.re, lam.im);
+                raw = raw.max(lr);
+                if lam.re.hypot(lam.im) <= zero {
+                    continue;
+                }
+                let v_re: Vec<f64> = (0..r).map(|i| u[(i, c)].re).collect();
+                let v_im: Vec<f64> = (0..r).map(|i| u[(i, c)].im).collect();
+                let hv = norm(&matvec(&self.h, r, &v_re)).hypot(norm(&matvec(&self.h, r, &v_im)));
+                let v = norm(&v_re).hypot(norm(&v_im));
+                if hv > VISIBLE_TOL * h_norm * v {
+                    rate = rate.max(lr);
+                }
             }
         }
         // Nothing visible moves: predictions stay where θ₀ put them.
@@ -280,6 +334,39 @@ impl System {
             rate = 0.0;
         }
         (rate, raw)
+    }
+}
+
+impl System {
+    fn k_mat(&self) -> Mat<f64> {
+        Mat::from_fn(self.r, self.r, |i, j| self.k[i * self.r + j])
+    }
+}
+
+/// Whether predictions are evaluated on every row, all with positive weight.
+fn all_rows_visible(problem: &Problem) -> bool {
+    problem.rows.as_ref().is_some_and(|r| r.weights.iter().all(|w| *w > 0.0))
+}
+
+/// out = a · a for row-major n × n `a` (i-k-j order, contiguous inner loop).
+fn square(a: &[f64], out: &mut [f64], n: usize) {
+    if n > 48 {
+        let am = faer::MatRef::from_row_major_slice(a, n, n);
+        let om = faer::MatMut::from_row_major_slice_mut(out, n, n);
+        faer::linalg::matmul::matmul(om, Accum::Replace, am, am, 1.0, Par::Seq);
+        return;
+    }
+    out.iter_mut().for_each(|v| *v = 0.0);
+    for i in 0..n {
+        let row = &mut out[i * n..(i + 1) * n];
+        for k in 0..n {
+            let aik = a[i * n + k];
+            if aik != 0.0 {
+                for (o, b) in row.iter_mut().zip(&a[k * n..(k + 1) * n]) {
+                    *o += aik * b;
+                }
+            }
+        }
     }
 }
 
@@ -302,7 +389,7 @@ pub fn iterate_theta(problem: &Problem, alpha: f64, beta: f64, eta: f64, iters: 
         std::mem::swap(&mut theta, &mut next);
     }
     let phi_e = centered(problem.eval_phi.as_ref(), &m);
-    let v = matvec(phi_e.as_ref(), &theta);
+    let v = matvec(&phi_e, k, &theta);
     let vbar: f64 = problem.eval_weights.iter().zip(&v).map(|(w, x)| w * x.abs()).sum();
     (theta, vbar)
 }
@@ -319,12 +406,8 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
         }
     };
     let has_hidden_ones = sys.lift.is_some();
-    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones);
-    let m = problem.moments.mixture(alpha, beta);
-    let phi_e = centered(problem.eval_phi.as_ref(), &m);
-    let max_phi = (0..phi_e.nrows())
-        .map(|i| (0..phi_e.ncols()).map(|j| phi_e[(i, j)].powi(2)).sum::<f64>().sqrt())
-        .fold(0.0f64, f64::max);
+    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, all_rows_visible(problem));
+    let max_phi = sys.max_phi;
     let ln_theta = ln_theta.max(norm(&problem.theta0).ln());
     let floor = if ln_theta.is_finite() {
         f64::EPSILON.ln() + 0.5 * (settings.iters.max(1) as f64).ln() + ln_theta + max_phi.max(f64::MIN_POSITIVE).ln()
@@ -339,7 +422,7 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
 /// and its verdict. This is what stress sweeps call per MDP and point.
 pub fn growth_rate(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> (f64, f64, Verdict) {
     let sys = System::new(problem, alpha, beta, settings.eta);
-    let (rate, raw) = sys.rates(settings.eta, sys.lift.is_some());
+    let (rate, raw) = sys.rates(settings.eta, sys.lift.is_some(), all_rows_visible(problem));
     (rate, raw, verdict_of(rate, settings.marginal_tol))
 }
 

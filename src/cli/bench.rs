@@ -1,0 +1,103 @@
+//! `crossnorm bench`: throughput benchmarks, each beside its peer script in
+//! ../shared/peers, measured in the same invocation, with the ratio.
+//! Absolute times on shared machines are noisy; the ratio is what to compare.
+use std::path::{Path, PathBuf};
+use std::process::Command as Process;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args as ClapArgs, Subcommand};
+
+use crate::linear::{baird, random, Axis, Grid, SolveSettings};
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct Args {
+    #[command(subcommand)]
+    pub which: Which,
+}
+
+#[derive(Subcommand, Debug, Clone)]
+pub enum Which {
+    /// Baird 201×201 at T = 50 000 against ../shared/peers/phase_numpy_power.py, and a
+    /// 64-feature random-baird grid.
+    Phase(PhaseArgs),
+}
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct PhaseArgs {
+    /// Grid side N (N × N pixels over α, β ∈ [−1, 2]).
+    #[arg(long, default_value_t = 201)]
+    pub n: usize,
+    /// Updates T.
+    #[arg(long, default_value_t = 50_000)]
+    pub iters: u64,
+    /// Repetitions (the best of them is reported, for both crossnorm and the peer).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    /// Python with NumPy for the peer (e.g. a venv's python); `none` skips the peer.
+    #[arg(long, default_value = "python3")]
+    pub python: String,
+    /// The peer script.
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/peers/phase_numpy_power.py"))]
+    pub peer: PathBuf,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    match args.which {
+        Which::Phase(a) => phase(a),
+    }
+}
+
+/// Run a peer script and read `KEY value` from its stdout.
+pub fn run_peer(python: &str, script: &Path, args: &[String], key: &str) -> Result<f64> {
+    if !script.is_file() {
+        bail!("peer {}: not found (pass --peer PATH)", script.display());
+    }
+    let out = Process::new(python)
+        .arg(script)
+        .args(args)
+        .output()
+        .with_context(|| format!("--python {python}: cannot run"))?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        bail!("peer {} failed: {}", script.display(), err.lines().last().unwrap_or("(no output)"));
+    }
+    stdout
+        .lines()
+        .find_map(|l| l.strip_prefix(key).and_then(|v| v.trim().parse().ok()))
+        .with_context(|| format!("peer {}: no `{key}` line in its output", script.display()))
+}
+
+fn phase(a: PhaseArgs) -> Result<()> {
+    let axis = Axis { lo: -1.0, hi: 2.0, count: a.n };
+    let grid = Grid::new(&axis, &axis);
+    let settings = SolveSettings { iters: a.iters, ..SolveSettings::default() };
+    let time = |p: &crate::linear::Problem| {
+        (0..a.repeat.max(1))
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(grid.solve(p, &settings, &|_| {}));
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let px = grid.len() as f64;
+    let threads = rayon::current_num_threads();
+    let ours = time(&baird::problem());
+    println!("phase-diagram baird {}x{} T={} ({threads} threads): {ours:.4} s, {:.0} pixels/s", a.n, a.n, a.iters, px / ours);
+    if a.python != "none" {
+        let peer_args = vec![a.n.to_string(), a.iters.to_string()];
+        let peer = (0..a.repeat.max(1))
+            .map(|_| run_peer(&a.python, &a.peer, &peer_args, "compute_seconds"))
+            .collect::<Result<Vec<_>>>()?
+            .into_iter()
+            .fold(f64::INFINITY, f64::min);
+        println!("peer phase_numpy_power.py {}x{} T={}: {peer:.4} s, {:.0} pixels/s", a.n, a.n, a.iters, px / peer);
+        println!("ratio (peer / crossnorm): {:.1}x", peer / ours);
+    }
+    let rb = random::random_baird(64, random::FeatureDist::Gaussian, 1).to_problem()?;
+    let t64 = time(&rb);
+    println!("phase-diagram random-baird k=64 {}x{} T={}: {t64:.4} s, {:.0} pixels/s", a.n, a.n, a.iters, px / t64);
+    Ok(())
+}

@@ -1,0 +1,122 @@
+//! The power kernel: B^T z by repeated squaring with log-scaling, for small B.
+//!
+//! A pixel's augmented matrix is (r+1) × (r+1) with r ≈ 7–16 for tabular problems, so
+//! it is padded with zeros to a compile-time size N (a block diag(B, 0) squares to
+//! diag(B², 0)) and held in stack arrays the compiler unrolls and vectorizes. On
+//! x86-64 with AVX2 the same code is compiled a second time for AVX2 and chosen at run
+//! time. No fused multiply-add is used, so both builds round identically and a result
+//! never depends on the CPU's features.
+
+/// Largest |x| over a slice, with independent lanes so it vectorizes.
+#[inline(always)]
+fn max_abs(x: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let chunks = x.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..4 {
+            lanes[l] = lanes[l].max(c[l].abs());
+        }
+    }
+    rest.iter().fold(lanes[0].max(lanes[1]).max(lanes[2].max(lanes[3])), |a, v| a.max(v.abs()))
+}
+
+/// The power of two nearest below 1/mx, as (2^-e, e): scaling by it is exact, so the
+/// rescaling adds no rounding, and the log-scale is an integer count of factors 2.
+#[inline(always)]
+fn pow2_scale(mx: f64) -> Option<(f64, i64)> {
+    if !(mx > 0.0 && mx.is_finite()) {
+        return None;
+    }
+    let e = ((mx.to_bits() >> 52) & 0x7ff) as i64 - 1023; // mx = 1.f · 2^e (normal)
+    let e = e.clamp(-1000, 1000);
+    Some((f64::from_bits(((1023 - e) as u64) << 52), e))
+}
+
+/// z = 2^z_exp · ẑ, B = 2^b_exp · B̂: scales are kept as exact powers of two.
+#[inline(always)]
+fn power_impl<const N: usize>(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) -> ([f64; N], f64) {
+    // The exponents are integers: 2^i64 covers any T (ln 2 · 2^63 is far beyond need).
+    let mut b = [[0.0f64; N]; N];
+    for i in 0..n {
+        b[i][..n].copy_from_slice(&b_in[i * n..(i + 1) * n]);
+    }
+    let mut z = [0.0f64; N];
+    z[..n].copy_from_slice(z_in);
+    let (mut b_exp, mut z_exp) = (0i64, 0i64);
+    let mut t = iters;
+    loop {
+        if t & 1 == 1 {
+            let mut nz = [0.0f64; N];
+            for i in 0..N {
+                let mut acc = 0.0;
+                for j in 0..N {
+                    acc += b[i][j] * z[j];
+                }
+                nz[i] = acc;
+            }
+            z_exp += b_exp;
+            if let Some((inv, e)) = pow2_scale(max_abs(&nz)) {
+                nz.iter_mut().for_each(|v| *v *= inv);
+                z_exp += e;
+            }
+            z = nz;
+        }
+        t >>= 1;
+        if t == 0 {
+            break;
+        }
+        let mut sq = [[0.0f64; N]; N];
+        for i in 0..N {
+            for k in 0..N {
+                let bik = b[i][k];
+                for j in 0..N {
+                    sq[i][j] += bik * b[k][j];
+                }
+            }
+        }
+        b_exp *= 2;
+        if let Some((inv, e)) = pow2_scale(max_abs(sq.as_flattened())) {
+            sq.iter_mut().flatten().for_each(|v| *v *= inv);
+            b_exp += e;
+        }
+        b = sq;
+    }
+    (z, z_exp as f64 * std::f64::consts::LN_2)
+}
+
+fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64) -> ([f64; N], f64) {
+            power_impl::<N>(b, n, z, iters)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            let (zz, s) = unsafe { avx2::<N>(b, n, z, iters) };
+            out.copy_from_slice(&zz[..n]);
+            return s;
+        }
+    }
+    let (zz, s) = power_impl::<N>(b, n, z, iters);
+    out.copy_from_slice(&zz[..n]);
+    s
+}
+
+/// B^iters z for a row-major n × n `b` with n ≤ [`MAX_FIXED`]: writes the rescaled
+/// vector to `out` and returns its log-scale (B^iters z = e^scale · out).
+pub fn power_small(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
+    assert!(n <= MAX_FIXED && b.len() == n * n && z.len() == n && out.len() == n, "power_small: bad sizes");
+    match n {
+        0..=4 => power_n::<4>(b, n, z, iters, out),
+        5..=8 => power_n::<8>(b, n, z, iters, out),
+        9..=12 => power_n::<12>(b, n, z, iters, out),
+        13..=16 => power_n::<16>(b, n, z, iters, out),
+        17..=24 => power_n::<24>(b, n, z, iters, out),
+        _ => power_n::<32>(b, n, z, iters, out),
+    }
+}
+
+/// Largest matrix the fixed-size kernel takes.
+pub const MAX_FIXED: usize = 32;
