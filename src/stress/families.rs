@@ -243,7 +243,7 @@ pub fn mdp_seed(root: u64, index: u64) -> u64 {
 /// Every entry is strictly positive.
 pub fn dirichlet1(len: usize, rng: &mut impl Rng) -> Vec<f64> {
     // 1 − U ∈ (0, 1], so −ln is finite; a tiny floor keeps every entry > 0.
-    let mut v: Vec<f64> = (0..len).map(|_| -(1.0 - rng.random::<f64>()).ln().max(1e-300)).collect();
+    let mut v: Vec<f64> = (0..len).map(|_| (-(1.0 - rng.random::<f64>()).ln()).max(1e-300)).collect();
     let s: f64 = v.iter().sum();
     v.iter_mut().for_each(|x| *x /= s);
     v
@@ -339,6 +339,19 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Regression: a misplaced `.max` once made every flat Dirichlet draw exactly uniform.
+    /// Dir(1) on 2 entries has E[max] = 3/4 and Dir(c) draws are not uniform either.
+    #[test]
+    fn dirichlet_draws_are_random_with_the_right_mean() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mean_max: f64 = (0..4000).map(|_| dirichlet1(2, &mut rng).into_iter().fold(0.0, f64::max)).sum::<f64>() / 4000.0;
+        assert!((mean_max - 0.75).abs() < 0.02, "E[max] = {mean_max}");
+        let v = dirichlet(5, 0.3, &mut rng);
+        assert!(v.iter().any(|x| (x - 0.2).abs() > 1e-3), "{v:?}");
+        let m = spec(Family::Dense, FeatureKind::State, 5, 3).generate(2, 0);
+        assert!(m.target_policy.iter().any(|r| (r[0] - r[1]).abs() > 1e-3));
     }
 
     /// Same (root, index) ⇒ the same MDP; different indices ⇒ different MDPs.

@@ -206,7 +206,7 @@ pub fn run_search(config: &SweepConfig, point: &Point, steps: usize, out: &Path)
         let mut file = None;
         if diverges {
             let name = format!("search-{}-i{}.json", family.name(), index);
-            mdp.name = format!("search-{}-{}-root{}-i{}", point.name, mdp.name, config.seed, index);
+            mdp.name = format!("search-{}-{}", point.name, mdp.name);
             mdp.comment = Some(format!(
                 "crossnorm stress --search counterexample: hill climbing ({steps} steps, {accepted} accepted) from MDP {index} \
                  of family {} (n = {}, A = {}, k = {}, {:?} features, {}, seed {}) to maximize the growth rate at {} \
