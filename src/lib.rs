@@ -7,5 +7,6 @@
 pub mod cli;
 pub mod io;
 pub mod linear;
+pub mod nn;
 pub mod plot;
 pub mod stress;

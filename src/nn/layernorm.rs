@@ -1,0 +1,206 @@
+//! Layer normalization over the features of each sample (PyTorch's `LayerNorm(F)`).
+
+use super::{assert_features, col, reshape, Float, Layer, Mode};
+use faer::{Mat, MatRef};
+use serde::{Deserialize, Serialize};
+
+/// Settings of [`LayerNorm`]; `Default` is PyTorch's.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LayerNormConfig {
+    /// Added to the variance before the square root. PyTorch: 1e-5.
+    pub eps: f64,
+    /// Learnable per-feature scale γ and shift β. PyTorch: true.
+    pub elementwise_affine: bool,
+}
+
+impl Default for LayerNormConfig {
+    fn default() -> Self {
+        Self {
+            eps: 1e-5,
+            elementwise_affine: true,
+        }
+    }
+}
+
+/// Layer normalization of each row (sample) over its F features:
+///   μᵢ = (1/F) Σⱼ xᵢⱼ,  σᵢ² = (1/F) Σⱼ (xᵢⱼ − μᵢ)²,  x̂ᵢⱼ = (xᵢⱼ − μᵢ)/√(σᵢ² + ε),
+///   yᵢⱼ = γⱼ x̂ᵢⱼ + βⱼ.
+/// The same in train and eval mode (no running statistics).
+///
+/// Backward, with gᵢⱼ = γⱼ·dL/dyᵢⱼ and sᵢ = √(σᵢ² + ε), means taken over j:
+///   dL/dxᵢⱼ = (1/sᵢ)·(gᵢⱼ − meanⱼ(gᵢ) − x̂ᵢⱼ·meanⱼ(gᵢ ⊙ x̂ᵢ)),
+///   dL/dγⱼ += Σᵢ dL/dyᵢⱼ x̂ᵢⱼ,  dL/dβⱼ += Σᵢ dL/dyᵢⱼ.
+///
+/// Layout: params `[γ (F), β (F)]` (empty without affine).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(bound = "T: Float")]
+pub struct LayerNorm<T> {
+    features: usize,
+    config: LayerNormConfig,
+    params: Vec<T>,
+    grads: Vec<T>,
+    #[serde(skip)]
+    cache: Cache<T>,
+}
+
+#[derive(Clone, Debug)]
+struct Cache<T> {
+    normalized: Mat<T>,
+    /// 1/sᵢ per sample.
+    inv_std: Vec<T>,
+}
+
+impl<T> Default for Cache<T> {
+    fn default() -> Self {
+        Self {
+            normalized: Mat::new(),
+            inv_std: Vec::new(),
+        }
+    }
+}
+
+impl<T: Float> LayerNorm<T> {
+    #[track_caller]
+    pub fn new(features: usize, config: LayerNormConfig) -> Self {
+        assert!(features > 0, "LayerNorm needs at least one feature");
+        assert!(
+            config.eps >= 0.0,
+            "LayerNorm: eps must be ≥ 0, got {}",
+            config.eps
+        );
+        let params = if config.elementwise_affine {
+            [vec![T::ONE; features], vec![T::ZERO; features]].concat()
+        } else {
+            Vec::new()
+        };
+        Self {
+            features,
+            config,
+            grads: vec![T::ZERO; params.len()],
+            params,
+            cache: Cache::default(),
+        }
+    }
+
+    pub fn config(&self) -> &LayerNormConfig {
+        &self.config
+    }
+
+    fn scale_shift(&self, j: usize) -> (T, T) {
+        if self.config.elementwise_affine {
+            (self.params[j], self.params[self.features + j])
+        } else {
+            (T::ONE, T::ZERO)
+        }
+    }
+
+    /// Writes x̂ into `normalized` and 1/sᵢ into `inv_std`; returns y.
+    fn normalize(&self, x: MatRef<'_, T>, normalized: &mut Mat<T>, inv_std: &mut Vec<T>) -> Mat<T> {
+        assert_features("LayerNorm", self.features, x.ncols());
+        let (n, f) = x.shape();
+        let inv_f = T::from_f64(1.0 / f as f64);
+        // Row statistics accumulated column by column (columns are contiguous).
+        let mut mean = vec![T::ZERO; n];
+        for j in 0..f {
+            mean.iter_mut().zip(col(x, j)).for_each(|(m, &v)| *m += v);
+        }
+        mean.iter_mut().for_each(|m| *m *= inv_f);
+        inv_std.clear();
+        inv_std.resize(n, T::ZERO);
+        for j in 0..f {
+            for ((s, &m), &v) in inv_std.iter_mut().zip(&mean).zip(col(x, j)) {
+                *s += (v - m) * (v - m);
+            }
+        }
+        let eps = T::from_f64(self.config.eps);
+        inv_std
+            .iter_mut()
+            .for_each(|s| *s = T::ONE / (*s * inv_f + eps).sqrt());
+        reshape(normalized, n, f);
+        let mut y = Mat::zeros(n, f);
+        for j in 0..f {
+            let (gamma, beta) = self.scale_shift(j);
+            let zj = normalized.col_as_slice_mut(j);
+            let yj = y.col_as_slice_mut(j);
+            let xj = col(x, j);
+            for i in 0..n {
+                zj[i] = (xj[i] - mean[i]) * inv_std[i];
+                yj[i] = gamma * zj[i] + beta;
+            }
+        }
+        y
+    }
+}
+
+impl<T: Float> Layer<T> for LayerNorm<T> {
+    fn forward(&mut self, x: MatRef<'_, T>, _mode: Mode) -> Mat<T> {
+        let mut cache = std::mem::take(&mut self.cache);
+        let y = self.normalize(x, &mut cache.normalized, &mut cache.inv_std);
+        self.cache = cache;
+        y
+    }
+
+    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
+        self.normalize(x, &mut Mat::new(), &mut Vec::new())
+    }
+
+    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
+        let (n, f) = self.cache.normalized.shape();
+        assert!(
+            grad_out.shape() == (n, f),
+            "LayerNorm::backward: grad_out is {:?}, the last forward was {:?}",
+            grad_out.shape(),
+            (n, f)
+        );
+        let inv_f = T::from_f64(1.0 / f as f64);
+        let z = &self.cache.normalized;
+        // Per-sample means over features of g and g ⊙ x̂.
+        let mut mean_g = vec![T::ZERO; n];
+        let mut mean_gz = vec![T::ZERO; n];
+        for j in 0..f {
+            let (gamma, _) = self.scale_shift(j);
+            let dy = col(grad_out, j);
+            let zj = z.col_as_slice(j);
+            for i in 0..n {
+                let g = gamma * dy[i];
+                mean_g[i] += g;
+                mean_gz[i] += g * zj[i];
+            }
+            if self.config.elementwise_affine {
+                self.grads[j] += super::dot(dy, zj);
+                self.grads[f + j] += super::sum(dy);
+            }
+        }
+        mean_g
+            .iter_mut()
+            .chain(mean_gz.iter_mut())
+            .for_each(|m| *m *= inv_f);
+        let mut grad_in = Mat::zeros(n, f);
+        for j in 0..f {
+            let (gamma, _) = self.scale_shift(j);
+            let dy = col(grad_out, j);
+            let zj = z.col_as_slice(j);
+            let dx = grad_in.col_as_slice_mut(j);
+            for i in 0..n {
+                dx[i] = self.cache.inv_std[i] * (gamma * dy[i] - mean_g[i] - zj[i] * mean_gz[i]);
+            }
+        }
+        grad_in
+    }
+
+    fn params(&self) -> &[T] {
+        &self.params
+    }
+    fn params_mut(&mut self) -> &mut [T] {
+        &mut self.params
+    }
+    fn grads(&self) -> &[T] {
+        &self.grads
+    }
+    fn params_and_grads_mut(&mut self) -> (&mut [T], &[T]) {
+        (&mut self.params, &self.grads)
+    }
+    fn zero_grad(&mut self) {
+        self.grads.fill(T::ZERO);
+    }
+}

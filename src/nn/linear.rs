@@ -1,0 +1,187 @@
+//! Fully connected layer y = x·W + 1·bᵀ.
+
+use super::{assert_features, store, Float, Layer, Mode};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatMut, MatRef, Par};
+use serde::{Deserialize, Serialize};
+
+/// `Linear(in, out)`: y = x·W + 1·bᵀ for a batch x of shape N × in.
+///
+/// Parameter layout ([`Layer::params`]): `[W, b]` where W is the in × out matrix stored
+/// column-major — the same bytes as PyTorch's `weight` (out × in, row-major), so the flat
+/// slice equals `torch.cat([weight.flatten(), bias])` — followed by the `out` biases.
+///
+/// Backward, with G = dL/dy:  dL/dx = G·Wᵀ,  dL/dW += xᵀ·G,  dL/db += Gᵀ·1.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(bound = "T: Float")]
+pub struct Linear<T> {
+    in_features: usize,
+    out_features: usize,
+    params: Vec<T>,
+    grads: Vec<T>,
+    #[serde(skip)]
+    input: Cache<T>,
+}
+
+#[derive(Clone, Debug)]
+struct Cache<T>(Mat<T>);
+impl<T> Default for Cache<T> {
+    fn default() -> Self {
+        Self(Mat::new())
+    }
+}
+
+impl<T: Float> Linear<T> {
+    /// PyTorch's default initialization (`kaiming_uniform_(a = √5)` for the weight, which
+    /// is U(−1/√in, 1/√in), and U(−1/√in, 1/√in) for the bias), drawn from `rng` in the
+    /// order W (row-major out × in, i.e. our flat order), then b.
+    pub fn new(in_features: usize, out_features: usize, rng: &mut impl rand::Rng) -> Self {
+        assert!(
+            in_features > 0 && out_features > 0,
+            "Linear needs in, out > 0"
+        );
+        let bound = 1.0 / (in_features as f64).sqrt();
+        let len = in_features * out_features + out_features;
+        let params = (0..len)
+            .map(|_| T::from_f64(rng.random_range(-bound..bound)))
+            .collect();
+        Self::from_params(in_features, out_features, params)
+    }
+
+    /// A layer with the given flat parameters `[W, b]` (layout as on [`Linear`]).
+    #[track_caller]
+    pub fn from_params(in_features: usize, out_features: usize, params: Vec<T>) -> Self {
+        assert!(
+            params.len() == in_features * out_features + out_features,
+            "Linear({in_features}, {out_features}) needs {} parameters, got {}",
+            in_features * out_features + out_features,
+            params.len()
+        );
+        Self {
+            in_features,
+            out_features,
+            grads: vec![T::ZERO; params.len()],
+            params,
+            input: Cache::default(),
+        }
+    }
+
+    pub fn in_features(&self) -> usize {
+        self.in_features
+    }
+    pub fn out_features(&self) -> usize {
+        self.out_features
+    }
+
+    /// W as an in × out matrix.
+    pub fn weight(&self) -> MatRef<'_, T> {
+        MatRef::from_column_major_slice(
+            &self.params[..self.in_features * self.out_features],
+            self.in_features,
+            self.out_features,
+        )
+    }
+
+    pub fn bias(&self) -> &[T] {
+        &self.params[self.in_features * self.out_features..]
+    }
+
+    fn affine(&self, x: MatRef<'_, T>) -> Mat<T> {
+        assert_features("Linear", self.in_features, x.ncols());
+        let bias = self.bias();
+        let mut y = Mat::from_fn(x.nrows(), self.out_features, |_, j| bias[j]);
+        matmul(y.as_mut(), Accum::Add, x, self.weight(), T::ONE, Par::Seq);
+        y
+    }
+}
+
+impl<T: Float> Layer<T> for Linear<T> {
+    fn forward(&mut self, x: MatRef<'_, T>, _mode: Mode) -> Mat<T> {
+        let y = self.affine(x);
+        store(&mut self.input.0, x);
+        y
+    }
+
+    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
+        self.affine(x)
+    }
+
+    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
+        let x = self.input.0.as_ref();
+        assert!(
+            grad_out.shape() == (x.nrows(), self.out_features),
+            "Linear::backward: grad_out is {:?}, expected {:?} (call forward first)",
+            grad_out.shape(),
+            (x.nrows(), self.out_features)
+        );
+        let (n_in, n_out) = (self.in_features, self.out_features);
+        let (grad_w, grad_b) = self.grads.split_at_mut(n_in * n_out);
+        let grad_w = MatMut::from_column_major_slice_mut(grad_w, n_in, n_out);
+        matmul(
+            grad_w,
+            Accum::Add,
+            x.transpose(),
+            grad_out,
+            T::ONE,
+            Par::Seq,
+        );
+        for (j, gb) in grad_b.iter_mut().enumerate() {
+            *gb += super::sum(super::col(grad_out, j));
+        }
+        let mut grad_in = Mat::zeros(x.nrows(), n_in);
+        matmul(
+            grad_in.as_mut(),
+            Accum::Replace,
+            grad_out,
+            self.weight().transpose(),
+            T::ONE,
+            Par::Seq,
+        );
+        grad_in
+    }
+
+    fn params(&self) -> &[T] {
+        &self.params
+    }
+    fn params_mut(&mut self) -> &mut [T] {
+        &mut self.params
+    }
+    fn grads(&self) -> &[T] {
+        &self.grads
+    }
+    fn params_and_grads_mut(&mut self) -> (&mut [T], &[T]) {
+        (&mut self.params, &self.grads)
+    }
+    fn zero_grad(&mut self) {
+        self.grads.fill(T::ZERO);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn forward_is_x_w_plus_b_in_pytorch_layout() {
+        // PyTorch weight [[1, 2, 3], [4, 5, 6]] (out = 2, in = 3), bias [10, 20].
+        let layer = Linear::<f64>::from_params(3, 2, vec![1., 2., 3., 4., 5., 6., 10., 20.]);
+        let x = faer::mat![[1.0, 0.0, -1.0], [0.5, 1.0, 2.0]];
+        let y = layer.forward_eval(x.as_ref());
+        // Row 0: [1 − 3 + 10, 4 − 6 + 20]; row 1: [0.5 + 2 + 6 + 10, 2 + 5 + 12 + 20].
+        assert_eq!(y, faer::mat![[8.0, 18.0], [18.5, 39.0]]);
+    }
+
+    #[test]
+    fn init_is_within_pytorch_bound() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let layer = Linear::<f32>::new(16, 8, &mut rng);
+        let bound = 0.25;
+        assert!(layer.params().iter().all(|w| w.abs() <= bound));
+        let spread = layer.params().iter().fold(0.0f32, |m, w| m.max(w.abs()));
+        assert!(
+            spread > 0.2,
+            "weights should fill U(−1/4, 1/4), max |w| = {spread}"
+        );
+    }
+}

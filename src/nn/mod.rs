@@ -1,0 +1,225 @@
+//! Hand-written neural-network layers on faer, with explicit forward and backward passes.
+//!
+//! * Batches are [`faer::Mat`]s with **rows = samples** and **columns = features**. faer
+//!   stores matrices column-major, so every feature is one contiguous column; the
+//!   normalization layers reduce over these columns.
+//! * Every layer is generic over the scalar [`Float`] (`f32` in production, `f64` for the
+//!   finite-difference checks in `tests/nn_gradcheck.rs`).
+//! * Parameters, their gradients and non-trainable buffers (running statistics) live in
+//!   flat `Vec<T>`s, exposed as slices for optimizers ([`optim`]), Polyak-averaged target
+//!   networks ([`Mlp::polyak`]) and checkpoints (every layer, [`Mlp`] and the optimizers
+//!   are `serde`-serializable; the caches kept for backward are not serialized).
+//! * [`Layer::backward`] returns dL/dx and **accumulates** into the parameter gradients;
+//!   call [`Layer::zero_grad`] between updates.
+//!
+//! Input views passed to the layers must have unit row stride (any [`Mat`], or a row or
+//! column range of one); a transposed view is rejected by an assertion.
+
+pub mod activation;
+pub mod batchnorm;
+pub mod crossnorm;
+pub mod layernorm;
+pub mod linear;
+pub mod mlp;
+pub mod optim;
+
+pub use activation::{Relu, Tanh};
+pub use batchnorm::{BatchNorm1d, BatchNormConfig};
+pub use crossnorm::{CrossNorm, CrossNormConfig, RenormConfig};
+pub use layernorm::{LayerNorm, LayerNormConfig};
+pub use linear::Linear;
+pub use mlp::{Activation, Mlp, MlpConfig, Module, Norm};
+pub use optim::{Adam, AdamConfig, Optimizer, RmsProp, RmsPropConfig};
+
+use faer::{Mat, MatRef};
+use serde::{de::DeserializeOwned, Serialize};
+
+/// The scalar type of the layers: `f32` or `f64`.
+///
+/// A thin extension of faer's [`faer::traits::RealField`] (needed by its matmul) with the
+/// handful of elementary functions the layers use.
+pub trait Float:
+    faer::traits::RealField
+    + Copy
+    + Default
+    + core::fmt::Debug
+    + core::ops::Neg<Output = Self>
+    + Send
+    + Sync
+    + Serialize
+    + DeserializeOwned
+    + 'static
+{
+    const ZERO: Self;
+    const ONE: Self;
+    /// Rounds an `f64` to this type.
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+    fn sqrt(self) -> Self;
+    fn tanh(self) -> Self;
+}
+
+macro_rules! impl_float {
+    ($t:ty) => {
+        impl Float for $t {
+            const ZERO: Self = 0.0;
+            const ONE: Self = 1.0;
+            #[inline(always)]
+            fn from_f64(x: f64) -> Self {
+                x as $t
+            }
+            #[inline(always)]
+            fn to_f64(self) -> f64 {
+                self as f64
+            }
+            #[inline(always)]
+            fn sqrt(self) -> Self {
+                <$t>::sqrt(self)
+            }
+            #[inline(always)]
+            fn tanh(self) -> Self {
+                <$t>::tanh(self)
+            }
+        }
+    };
+}
+impl_float!(f32);
+impl_float!(f64);
+
+/// Whether a normalization layer uses batch statistics (`Train`) or its running averages
+/// (`Eval`). Layers without statistics behave the same in both.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+pub enum Mode {
+    #[default]
+    Train,
+    Eval,
+}
+
+/// A differentiable layer acting on batches (rows = samples).
+pub trait Layer<T: Float> {
+    /// Forward pass that keeps what [`Layer::backward`] needs.
+    ///
+    /// In [`Mode::Train`] normalization layers use (and update the running averages from)
+    /// batch statistics; in [`Mode::Eval`] they use their running averages, and backward
+    /// then treats those as constants (e.g. the actor loss through a critic in eval mode).
+    fn forward(&mut self, x: MatRef<'_, T>, mode: Mode) -> Mat<T>;
+
+    /// Inference-only forward pass in eval mode: no cache, no state change.
+    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T>;
+
+    /// Given dL/dy for the output of the last [`Layer::forward`], returns dL/dx and adds
+    /// dL/dθ to the parameter gradients.
+    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T>;
+
+    /// `forward(x, Mode::Train)`.
+    fn forward_train(&mut self, x: MatRef<'_, T>) -> Mat<T> {
+        self.forward(x, Mode::Train)
+    }
+
+    /// All trainable parameters as one flat slice (layout documented on each layer).
+    fn params(&self) -> &[T] {
+        &[]
+    }
+    fn params_mut(&mut self) -> &mut [T] {
+        &mut []
+    }
+    /// Accumulated gradients, same layout as [`Layer::params`].
+    fn grads(&self) -> &[T] {
+        &[]
+    }
+    /// Parameters (mutable) and gradients together, for an optimizer step.
+    fn params_and_grads_mut(&mut self) -> (&mut [T], &[T]) {
+        (&mut [], &[])
+    }
+    /// Sets the accumulated gradients to zero.
+    fn zero_grad(&mut self) {}
+
+    /// Non-trainable state that checkpoints and target networks copy (running means and
+    /// variances), as one flat slice.
+    fn buffers(&self) -> &[T] {
+        &[]
+    }
+    fn buffers_mut(&mut self) -> &mut [T] {
+        &mut []
+    }
+}
+
+/// Column `j` of `m` as a contiguous slice.
+#[track_caller]
+pub(crate) fn col<T>(m: MatRef<'_, T>, j: usize) -> &[T] {
+    m.col(j)
+        .try_as_col_major()
+        .expect("nn layers need inputs with unit row stride (a Mat or a sub-view of one)")
+        .as_slice()
+}
+
+/// An owned copy of `x`. (faer's `Mat::clone` / `to_owned` copy element by element, ~30×
+/// slower than `copy_from` on a 512 × 256 batch.)
+pub(crate) fn copy_of<T: Float>(x: MatRef<'_, T>) -> Mat<T> {
+    let mut out = Mat::zeros(x.nrows(), x.ncols());
+    out.copy_from(x);
+    out
+}
+
+/// Copies `src` into `dst`, reallocating only when the shape changes.
+pub(crate) fn store<T: Float>(dst: &mut Mat<T>, src: MatRef<'_, T>) {
+    if dst.shape() != src.shape() {
+        *dst = Mat::zeros(src.nrows(), src.ncols());
+    }
+    dst.copy_from(src);
+}
+
+/// Makes `dst` an `nrows × ncols` matrix (contents unspecified), reallocating only when
+/// the shape changes.
+pub(crate) fn reshape<T: Float>(dst: &mut Mat<T>, nrows: usize, ncols: usize) {
+    if dst.shape() != (nrows, ncols) {
+        *dst = Mat::zeros(nrows, ncols);
+    }
+}
+
+/// Independent partial sums in the reductions below: a single running sum is one long
+/// dependency chain that the compiler may not reorder (floating-point addition is not
+/// associative); eight of them vectorize.
+const LANES: usize = 8;
+
+/// Σᵢ f(xᵢ, yᵢ) over equally long slices, with [`LANES`] partial sums.
+#[inline(always)]
+fn reduce2<T: Float>(x: &[T], y: &[T], f: impl Fn(T, T) -> T) -> T {
+    assert_eq!(x.len(), y.len());
+    let mut acc = [T::ZERO; LANES];
+    let (xc, yc) = (x.chunks_exact(LANES), y.chunks_exact(LANES));
+    let tail = xc
+        .remainder()
+        .iter()
+        .zip(yc.remainder())
+        .fold(T::ZERO, |a, (&u, &v)| a + f(u, v));
+    for (xs, ys) in xc.zip(yc) {
+        for k in 0..LANES {
+            acc[k] += f(xs[k], ys[k]);
+        }
+    }
+    acc.iter().fold(tail, |a, &v| a + v)
+}
+
+/// Σᵢ xᵢ.
+pub(crate) fn sum<T: Float>(x: &[T]) -> T {
+    reduce2(x, x, |u, _| u)
+}
+
+/// Σᵢ xᵢ yᵢ.
+pub(crate) fn dot<T: Float>(x: &[T], y: &[T]) -> T {
+    reduce2(x, y, |u, v| u * v)
+}
+
+/// Σᵢ (xᵢ − c)².
+pub(crate) fn sum_sq_dev<T: Float>(x: &[T], c: T) -> T {
+    reduce2(x, x, |u, _| (u - c) * (u - c))
+}
+
+#[track_caller]
+pub(crate) fn assert_features(layer: &str, expected: usize, got: usize) {
+    assert!(
+        expected == got,
+        "{layer}: input has {got} feature columns, the layer was built for {expected}"
+    );
+}
