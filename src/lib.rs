@@ -5,8 +5,10 @@
 //! cargo feature (see `env`).
 
 pub mod cli;
+pub mod env;
 pub mod io;
 pub mod linear;
 pub mod nn;
 pub mod plot;
+pub mod rl;
 pub mod stress;
