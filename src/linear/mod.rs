@@ -5,7 +5,6 @@
 //! only builds a [`Problem`]; [`solve`] and [`grid`] never know where it came from.
 
 pub mod baird;
-pub mod fast;
 pub mod grid;
 pub mod kernel;
 pub mod load;

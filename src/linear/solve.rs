@@ -42,6 +42,10 @@ use super::{kernel, problem::Problem, small_eig};
 pub const VISIBLE_TOL: f64 = 1e-8;
 /// |λ| ≤ ZERO_TOL·max(1, ‖K‖_F) counts as an eigenvalue-1 direction of I + ηK.
 pub const ZERO_TOL: f64 = 1e-11;
+/// Eigenvalues with ZERO_TOL·s < |λ| ≤ AMBIGUOUS·s (s = max(1, ‖K‖_F)) may be a zero
+/// that rounding moved (a defective zero eigenvalue is computed as ≈ √ε s): for them the
+/// eigenvalue-only shortcut is not trusted and eigenvectors decide visibility.
+pub const AMBIGUOUS: f64 = 3e-8;
 /// ln V̄ of an exactly-zero prediction: ln of the smallest positive normal double.
 pub const LN_ZERO: f64 = -708.3964185322641;
 
@@ -139,7 +143,9 @@ fn max_row_norm(a: &[f64], cols: usize) -> f64 {
 }
 
 impl System {
-    fn new(problem: &Problem, alpha: f64, beta: f64, eta: f64) -> System {
+    /// `with_output`: also build H, v₀ and the floor's ‖φ̂‖ (not needed for rates of
+    /// tabular problems, whose eigenvalues alone decide unless one is ambiguous).
+    fn new(problem: &Problem, alpha: f64, beta: f64, eta: f64, with_output: bool) -> System {
         let m = problem.moments.mixture(alpha, beta);
         let kf = problem.k();
         match &problem.rows {
@@ -155,7 +161,7 @@ impl System {
                 }
                 let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
                 let mut k = vec![0.0; n * n];
-                let mut h = vec![0.0; n * n];
+                let mut h = vec![0.0; if with_output { n * n } else { 0 }];
                 let mut u = vec![0.0; n];
                 for i in 0..n {
                     let gi = &g[i * kf..(i + 1) * kf];
@@ -164,7 +170,9 @@ impl System {
                     for j in 0..n {
                         let pj = &phi_h[j * kf..(j + 1) * kf];
                         k[i * n + j] = d * dot(gi, pj);
-                        h[i * n + j] = dot(pi, pj);
+                        if with_output {
+                            h[i * n + j] = dot(pi, pj);
+                        }
                     }
                     u[i] = eta * d * (rows.reward[i] + dot(gi, &problem.theta0));
                 }
@@ -173,9 +181,9 @@ impl System {
                     k,
                     u,
                     x0: vec![0.0; n],
-                    v0: matvec(&phi_h, kf, &problem.theta0),
+                    v0: if with_output { matvec(&phi_h, kf, &problem.theta0) } else { Vec::new() },
                     h,
-                    max_phi: max_row_norm(&phi_h, kf),
+                    max_phi: if with_output { max_row_norm(&phi_h, kf) } else { f64::NAN },
                     lift: Some(phi_h),
                 }
             }
@@ -286,30 +294,43 @@ impl System {
     /// in the full form Φ̂v = 0 gives Âv = γΦ̂ᵀDΦ̂'v ∈ rowspace(Φ̂) while v ⊥ rowspace(Φ̂),
     /// so λv = 0; in the rank-n form Φ̂Φ̂ᵀw = 0 gives Φ̂ᵀw = 0 and so Kw = 0. Other
     /// problems (an evaluation sample of a buffer) test ‖Hv‖ per eigenvector.
-    fn rates(&self, eta: f64, has_hidden_ones: bool, all_rows_visible: bool) -> (f64, f64) {
+    /// None: eigenvectors are needed but the system was built without its output map.
+    fn rates(&self, eta: f64, has_hidden_ones: bool, all_rows_visible: bool) -> Option<(f64, f64)> {
         // ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
         let ln_abs = |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
         let r = self.dim();
         let zero = ZERO_TOL * norm(&self.k).max(1.0);
         let mut rate = f64::NEG_INFINITY;
         let mut raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
+        let mut vectors_needed = !all_rows_visible;
         if all_rows_visible {
             let mut flat = self.k.clone();
             let mut ev = Vec::with_capacity(r);
             if small_eig::eigenvalues(&mut flat, r, &mut ev).is_none() {
-                let Ok(e) = self.k_mat().eigenvalues() else { return (f64::NAN, f64::NAN) };
+                let Ok(e) = self.k_mat().eigenvalues() else { return Some((f64::NAN, f64::NAN)) };
                 ev = e.iter().map(|z| (z.re, z.im)).collect();
             }
-            for (re, im) in ev {
+            let ambiguous = AMBIGUOUS * norm(&self.k).max(1.0);
+            for &(re, im) in &ev {
                 let lr = ln_abs(re, im);
                 raw = raw.max(lr);
-                if re.hypot(im) > zero {
+                let size = re.hypot(im);
+                if size > zero && size <= ambiguous {
+                    vectors_needed = true;
+                }
+                if size > zero {
                     rate = rate.max(lr);
                 }
             }
-        } else {
+        }
+        if vectors_needed && self.h.is_empty() {
+            return None;
+        }
+        if vectors_needed {
+            rate = f64::NEG_INFINITY;
+            raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
             let Ok(evd) = self.k_mat().eigen() else {
-                return (f64::NAN, f64::NAN);
+                return Some((f64::NAN, f64::NAN));
             };
             let (u, s) = (evd.U(), evd.S());
             let h_norm = norm(&self.h);
@@ -333,7 +354,7 @@ impl System {
         if rate == f64::NEG_INFINITY {
             rate = 0.0;
         }
-        (rate, raw)
+        Some((rate, raw))
     }
 }
 
@@ -396,7 +417,7 @@ pub fn iterate_theta(problem: &Problem, alpha: f64, beta: f64, eta: f64, iters: 
 
 /// Solve one (α, β) pixel.
 pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> PixelResult {
-    let sys = System::new(problem, alpha, beta, settings.eta);
+    let sys = System::new(problem, alpha, beta, settings.eta, true);
     let (ln_vbar, ln_theta) = match settings.method {
         Method::Power => sys.power(problem, settings.eta, settings.iters),
         Method::Iterate => {
@@ -406,7 +427,7 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
         }
     };
     let has_hidden_ones = sys.lift.is_some();
-    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, all_rows_visible(problem));
+    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, all_rows_visible(problem)).expect("built with output");
     let max_phi = sys.max_phi;
     let ln_theta = ln_theta.max(norm(&problem.theta0).ln());
     let floor = if ln_theta.is_finite() {
@@ -421,8 +442,14 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
 /// The growth rate alone (no T-step solve): (rate, raw_rate) as in [`PixelResult`],
 /// and its verdict. This is what stress sweeps call per MDP and point.
 pub fn growth_rate(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> (f64, f64, Verdict) {
-    let sys = System::new(problem, alpha, beta, settings.eta);
-    let (rate, raw) = sys.rates(settings.eta, sys.lift.is_some(), all_rows_visible(problem));
+    let visible = all_rows_visible(problem);
+    let sys = System::new(problem, alpha, beta, settings.eta, false);
+    let (rate, raw) = match sys.rates(settings.eta, sys.lift.is_some(), visible) {
+        Some(r) => r,
+        None => System::new(problem, alpha, beta, settings.eta, true)
+            .rates(settings.eta, sys.lift.is_some(), visible)
+            .expect("built with output"),
+    };
     (rate, raw, verdict_of(rate, settings.marginal_tol))
 }
 

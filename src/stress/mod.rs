@@ -8,8 +8,7 @@
 //! * [`run`] — the output directory (chunked, atomic, resumable to read) and `merge`;
 //! * [`search`] — hill climbing towards counterexamples.
 //!
-//! The verdict is the phase diagram's: [`crate::linear::growth_rate`] (computed by its
-//! lean twin [`crate::linear::fast::growth_rate_fast`]), no second solver.
+//! The verdict is the phase diagram's: [`crate::linear::growth_rate`], no second solver.
 pub mod families;
 pub mod run;
 pub mod search;

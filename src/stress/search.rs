@@ -27,7 +27,6 @@ use super::{
     sweep::{Point, SweepConfig},
 };
 use crate::linear::{
-    fast::{growth_rate_fast, RateWorkspace},
     growth_rate,
     load::load_file,
     mdp::MdpFile,
@@ -171,21 +170,21 @@ pub fn run_search(config: &SweepConfig, point: &Point, steps: usize, out: &Path)
     );
     let climbed: Vec<(Family, u64, MdpFile, f64, f64, usize)> = starts
         .par_iter()
-        .map_init(RateWorkspace::default, |ws, &(family, index)| {
+        .map(|&(family, index)| {
             let spec = config.spec(family);
             let mut rng = ChaCha8Rng::seed_from_u64(mdp_seed(config.seed ^ 0x5EA2_C4ED, index));
             let mut best = spec.generate(config.seed, index);
-            let rate_of = |m: &MdpFile, ws: &mut RateWorkspace| match m.to_problem() {
-                Ok(p) => growth_rate_fast(&p, point.alpha, point.beta, &settings, ws).0,
+            let rate_of = |m: &MdpFile| match m.to_problem() {
+                Ok(p) => growth_rate(&p, point.alpha, point.beta, &settings).0,
                 Err(_) => f64::NEG_INFINITY,
             };
-            let start_rate = rate_of(&best, ws);
+            let start_rate = rate_of(&best);
             let mut best_rate = start_rate;
             let mut accepted = 0;
             for _ in 0..steps {
                 let mut cand = best.clone();
                 perturb(&mut cand, config.feature_dist, &mut rng);
-                let r = rate_of(&cand, ws);
+                let r = rate_of(&cand);
                 if r > best_rate {
                     best = cand;
                     best_rate = r;

@@ -1,7 +1,6 @@
 //! The sweep itself: MDP `i` of family F is generated from `mdp_seed(seed, i)`, reduced
 //! to a [`Problem`] and its growth rate evaluated at every point (α, β) — the same rate
-//! and verdict as `phase-diagram` ([`crate::linear::growth_rate`], through its lean
-//! twin [`crate::linear::fast::growth_rate_fast`]).
+//! and verdict as `phase-diagram` ([`crate::linear::growth_rate`]).
 //!
 //! Work is split into index ranges: `--shard I/N` takes the I-th of N contiguous slices
 //! of 0..count, and a run processes its slice in chunks (rayon over MDPs inside a chunk,
@@ -10,7 +9,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::families::{Family, FamilySpec, FeatureKind};
-use crate::linear::{fast, random::FeatureDist, Problem, SolveSettings};
+use crate::linear::{growth_rate, random::FeatureDist, Problem, SolveSettings};
 
 /// One recentering point m = α E[φ] + β E[φ'].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -144,8 +143,8 @@ pub fn shard_range(count: u64, shard: (u64, u64)) -> (u64, u64) {
 }
 
 /// Growth rates of one problem at every point.
-pub fn rates_of(problem: &Problem, points: &[Point], settings: &SolveSettings, ws: &mut fast::RateWorkspace) -> Vec<f64> {
-    points.iter().map(|p| fast::growth_rate_fast(problem, p.alpha, p.beta, settings, ws).0).collect()
+pub fn rates_of(problem: &Problem, points: &[Point], settings: &SolveSettings) -> Vec<f64> {
+    points.iter().map(|p| growth_rate(problem, p.alpha, p.beta, settings).0).collect()
 }
 
 /// Rates of MDPs lo..hi of one family, row-major (MDP, point), in parallel over MDPs.
@@ -154,9 +153,9 @@ pub fn run_range(config: &SweepConfig, family: Family, lo: u64, hi: u64) -> Vec<
     let settings = config.solve_settings();
     let rows: Vec<Vec<f64>> = (lo..hi)
         .into_par_iter()
-        .map_init(fast::RateWorkspace::default, |ws, i| {
+        .map(|i| {
             let problem = spec.generate(config.seed, i).to_problem().expect("family MDPs are valid");
-            rates_of(&problem, &config.points, &settings, ws)
+            rates_of(&problem, &config.points, &settings)
         })
         .collect();
     rows.into_iter().flatten().collect()
