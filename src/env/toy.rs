@@ -8,8 +8,10 @@
 //! State `(x, y, vx, vy)`, observed as is. With `dt = 0.1`, damping `c = 0.5` and the
 //! force `f = clamp(a, low, high)` (actuator saturation):
 //!
-//!     v ← (1 − c·dt) v + f·dt        p ← p + v·dt
-//!     r = exp(−|p|²) − 0.01 Σᵢ (fᵢ / highᵢ)²
+//! ```text
+//! v ← (1 − c·dt) v + f·dt        p ← p + v·dt
+//! r = exp(−|p|²) − 0.01 Σᵢ (fᵢ / highᵢ)²
+//! ```
 //!
 //! The reward is positive near the origin, so leaving the arena (`|x| > 2` or
 //! `|y| > 2`, terminal) forfeits future reward rather than escaping a penalty.

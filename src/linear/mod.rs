@@ -15,5 +15,5 @@ pub mod small_eig;
 pub mod solve;
 
 pub use grid::{Axis, Grid, GridResult};
-pub use problem::{Moments, Problem, ProblemError, Rows};
+pub use problem::{Moments, MomentsAccumulator, Problem, ProblemError, Rows};
 pub use solve::{growth_rate, solve_pixel, Method, PixelResult, SolveSettings, Verdict};

@@ -119,6 +119,74 @@ pub struct Problem {
     pub eval_phi: Mat<f64>,
     /// All rows, when the problem is tabular (None for buffer-sized problems).
     pub rows: Option<Rows>,
+    /// For buffer-sized problems: (μₑ, Cₑ) = (Σ wₑ φₑ, Σ wₑ φₑφₑᵀ) of the evaluation
+    /// rows, so a pixel can test in O(k³/3) whether every direction reaches V.
+    pub eval_moments: Option<(Vec<f64>, Mat<f64>)>,
+}
+
+/// Streams rows (φ, φ', r) in chunks into [`Moments`] with uniform weights 1/n, so a
+/// million-row buffer never needs its feature matrices in memory at once.
+/// C and X are accumulated with one GEMM per chunk.
+#[derive(Clone, Debug)]
+pub struct MomentsAccumulator {
+    n: u64,
+    sum_phi: Vec<f64>,
+    sum_next: Vec<f64>,
+    c: Mat<f64>,
+    x: Mat<f64>,
+    b: Vec<f64>,
+    r: f64,
+}
+
+impl MomentsAccumulator {
+    pub fn new(k: usize) -> Self {
+        MomentsAccumulator {
+            n: 0,
+            sum_phi: vec![0.0; k],
+            sum_next: vec![0.0; k],
+            c: Mat::zeros(k, k),
+            x: Mat::zeros(k, k),
+            b: vec![0.0; k],
+            r: 0.0,
+        }
+    }
+
+    /// Add a chunk: rows of `phi`, `next_phi` (chunk × k) and their rewards.
+    #[track_caller]
+    pub fn add(&mut self, phi: MatRef<f64>, next_phi: MatRef<f64>, reward: &[f64], par: Par) {
+        let k = self.sum_phi.len();
+        assert!(phi.ncols() == k && next_phi.ncols() == k, "MomentsAccumulator::add: width is not k");
+        assert!(phi.nrows() == next_phi.nrows() && phi.nrows() == reward.len(), "MomentsAccumulator::add: rows differ");
+        faer::linalg::matmul::matmul(self.c.as_mut(), Accum::Add, phi.transpose(), phi, 1.0, par);
+        faer::linalg::matmul::matmul(self.x.as_mut(), Accum::Add, phi.transpose(), next_phi, 1.0, par);
+        for i in 0..phi.nrows() {
+            for j in 0..k {
+                self.sum_phi[j] += phi[(i, j)];
+                self.sum_next[j] += next_phi[(i, j)];
+                self.b[j] += reward[i] * phi[(i, j)];
+            }
+            self.r += reward[i];
+        }
+        self.n += phi.nrows() as u64;
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.n
+    }
+
+    /// The moments of all rows added, each weighted 1/n.
+    pub fn finish(self) -> Moments {
+        let inv = 1.0 / self.n.max(1) as f64;
+        let scale = |v: Vec<f64>| v.into_iter().map(|x| x * inv).collect();
+        Moments {
+            mu: scale(self.sum_phi),
+            mu_next: scale(self.sum_next),
+            c: Mat::from_fn(self.c.nrows(), self.c.ncols(), |i, j| self.c[(i, j)] * inv),
+            x: Mat::from_fn(self.x.nrows(), self.x.ncols(), |i, j| self.x[(i, j)] * inv),
+            b: scale(self.b),
+            rbar: self.r * inv,
+        }
+    }
 }
 
 fn check_finite(field: &str, values: impl Iterator<Item = f64>) -> Result<(), ProblemError> {
@@ -185,6 +253,7 @@ impl Problem {
             eval_weights: rows.weights.clone(),
             eval_phi: rows.phi.clone(),
             rows: Some(rows),
+            eval_moments: None,
         })
     }
 
@@ -229,14 +298,20 @@ impl Problem {
         let ne = eval_phi.nrows();
         check_finite("eval_phi", (0..ne * k).map(|i| eval_phi[(i / k, i % k)]))?;
         check_finite("theta0", theta0.iter().copied())?;
+        let eval_weights = vec![1.0 / ne as f64; ne];
+        let mut c_e = Mat::zeros(k, k);
+        let w_phi = Mat::from_fn(ne, k, |i, j| eval_weights[i] * eval_phi[(i, j)]);
+        faer::linalg::matmul::matmul(c_e.as_mut(), Accum::Replace, w_phi.transpose(), eval_phi.as_ref(), 1.0, Par::Seq);
+        let mu_e = (0..k).map(|j| (0..ne).map(|i| w_phi[(i, j)]).sum()).collect();
         Ok(Problem {
             name: name.into(),
             gamma,
             theta0,
             moments,
-            eval_weights: vec![1.0 / ne as f64; ne],
+            eval_weights,
             eval_phi,
             rows: None,
+            eval_moments: Some((mu_e, c_e)),
         })
     }
 
@@ -406,6 +481,37 @@ mod tests {
                 assert!((b[i] - db).abs() < 1e-13 * n as f64);
             }
         }
+    }
+
+    /// Streaming in uneven chunks equals the moments of the whole matrix.
+    #[test]
+    fn streamed_moments_equal_full_moments() {
+        let rows = random_rows(103, 6, 9);
+        let n = 103;
+        let uniform = Rows { weights: vec![1.0 / n as f64; n], ..rows.clone() };
+        let full = Moments::from_rows(&uniform, Par::Seq);
+        let mut acc = MomentsAccumulator::new(6);
+        let mut lo = 0;
+        for chunk in [1usize, 40, 7, 55] {
+            let hi = lo + chunk;
+            acc.add(
+                rows.phi.as_ref().subrows(lo, chunk),
+                rows.next_phi.as_ref().subrows(lo, chunk),
+                &rows.reward[lo..hi],
+                Par::Seq,
+            );
+            lo = hi;
+        }
+        assert_eq!(acc.rows(), 103);
+        let got = acc.finish();
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * (1.0 + b.abs()) * n as f64;
+        for i in 0..6 {
+            assert!(close(got.mu[i], full.mu[i]) && close(got.mu_next[i], full.mu_next[i]) && close(got.b[i], full.b[i]));
+            for j in 0..6 {
+                assert!(close(got.c[(i, j)], full.c[(i, j)]) && close(got.x[(i, j)], full.x[(i, j)]));
+            }
+        }
+        assert!(close(got.rbar, full.rbar));
     }
 
     #[test]

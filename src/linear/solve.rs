@@ -295,18 +295,19 @@ impl System {
     /// so λv = 0; in the rank-n form Φ̂Φ̂ᵀw = 0 gives Φ̂ᵀw = 0 and so Kw = 0. Other
     /// problems (an evaluation sample of a buffer) test ‖Hv‖ per eigenvector.
     /// None: eigenvectors are needed but the system was built without its output map.
-    fn rates(&self, eta: f64, has_hidden_ones: bool, all_rows_visible: bool) -> Option<(f64, f64)> {
+    fn rates(&self, eta: f64, has_hidden_ones: bool, eigenvalues_suffice: bool) -> Option<(f64, f64)> {
         // ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
         let ln_abs = |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
         let r = self.dim();
         let zero = ZERO_TOL * norm(&self.k).max(1.0);
         let mut rate = f64::NEG_INFINITY;
         let mut raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
-        let mut vectors_needed = !all_rows_visible;
-        if all_rows_visible {
+        let mut vectors_needed = !eigenvalues_suffice;
+        if eigenvalues_suffice {
             let mut flat = self.k.clone();
             let mut ev = Vec::with_capacity(r);
-            if small_eig::eigenvalues(&mut flat, r, &mut ev).is_none() {
+            // Beyond ~64, faer's blocked solver wins over the unblocked one.
+            if r > 64 || small_eig::eigenvalues(&mut flat, r, &mut ev).is_none() {
                 let Ok(e) = self.k_mat().eigenvalues() else { return Some((f64::NAN, f64::NAN)) };
                 ev = e.iter().map(|z| (z.re, z.im)).collect();
             }
@@ -364,9 +365,23 @@ impl System {
     }
 }
 
-/// Whether predictions are evaluated on every row, all with positive weight.
-fn all_rows_visible(problem: &Problem) -> bool {
-    problem.rows.as_ref().is_some_and(|r| r.weights.iter().all(|w| *w > 0.0))
+/// Whether every eigenvector with λ ≠ 0 reaches V, so eigenvalues alone decide the rate:
+/// tabular problems evaluated on all their rows (all weights positive; see `rates`),
+/// and buffer problems whose evaluation rows span every direction at this m, i.e. whose
+/// Gram matrix Gₑ = Cₑ − μₑmᵀ − mμₑᵀ + mmᵀ = Σ wₑ φ̂ₑφ̂ₑᵀ is numerically positive definite
+/// (Cholesky pivots above 10⁻¹⁰ of the largest diagonal entry).
+fn eigenvalues_suffice(problem: &Problem, m: &[f64]) -> bool {
+    if let Some(rows) = &problem.rows {
+        return rows.weights.iter().all(|w| *w > 0.0);
+    }
+    let Some((mu_e, c_e)) = &problem.eval_moments else { return false };
+    let k = m.len();
+    let g = Mat::from_fn(k, k, |i, j| c_e[(i, j)] - mu_e[i] * m[j] - m[i] * mu_e[j] + m[i] * m[j]);
+    let max_diag = (0..k).map(|i| g[(i, i)]).fold(0.0f64, f64::max);
+    match g.llt(faer::Side::Lower) {
+        Ok(llt) => (0..k).all(|i| llt.L()[(i, i)].powi(2) > 1e-10 * max_diag),
+        Err(_) => false,
+    }
 }
 
 /// out = a · a for row-major n × n `a` (i-k-j order, contiguous inner loop).
@@ -427,7 +442,8 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
         }
     };
     let has_hidden_ones = sys.lift.is_some();
-    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, all_rows_visible(problem)).expect("built with output");
+    let visible = eigenvalues_suffice(problem, &problem.moments.mixture(alpha, beta));
+    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, visible).expect("built with output");
     let max_phi = sys.max_phi;
     let ln_theta = ln_theta.max(norm(&problem.theta0).ln());
     let floor = if ln_theta.is_finite() {
@@ -442,7 +458,7 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
 /// The growth rate alone (no T-step solve): (rate, raw_rate) as in [`PixelResult`],
 /// and its verdict. This is what stress sweeps call per MDP and point.
 pub fn growth_rate(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> (f64, f64, Verdict) {
-    let visible = all_rows_visible(problem);
+    let visible = eigenvalues_suffice(problem, &problem.moments.mixture(alpha, beta));
     let sys = System::new(problem, alpha, beta, settings.eta, false);
     let (rate, raw) = match sys.rates(settings.eta, sys.lift.is_some(), visible) {
         Some(r) => r,
