@@ -21,6 +21,9 @@ pub enum Which {
     /// Baird 201×201 at T = 50 000 against ../shared/peers/phase_numpy_power.py, and a
     /// 64-feature random-baird grid.
     Phase(PhaseArgs),
+    /// TD3 gradient updates/s (256-256, batch 256, synthetic Walker2d-sized data)
+    /// against ../shared/peers/td3_torch.py, plus the CrossNorm / CrossRenorm presets.
+    Update(super::bench_update::UpdateArgs),
 }
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -45,6 +48,7 @@ pub struct PhaseArgs {
 pub fn run(args: Args) -> Result<()> {
     match args.which {
         Which::Phase(a) => phase(a),
+        Which::Update(a) => super::bench_update::run(a),
     }
 }
 

@@ -2,9 +2,13 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod bench_update;
 pub mod export_mdp;
 pub mod phase_diagram;
+pub mod plot;
+pub mod presets;
 pub mod stress;
+pub mod train;
 
 /// crossnorm: where off-policy TD diverges, and why feature normalization fixes it.
 #[derive(Parser, Debug)]
@@ -27,6 +31,12 @@ pub enum Command {
     ExportMdp(export_mdp::Args),
     /// Random-MDP stress sweeps: divergence fractions per (α, β) point, counterexamples.
     Stress(stress::Args),
+    /// Train DDPG / TD3 / SAC with a normalized critic (a preset of the paper's Table 1).
+    Train(train::Args),
+    /// List the training presets with every value.
+    Presets(presets::Args),
+    /// Figures of training runs (learning curves).
+    Plot(plot::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -43,5 +53,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Stress(args) => stress::run(args),
         Command::ExportMdp(args) => export_mdp::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Presets(args) => presets::run(args),
+        Command::Plot(args) => plot::run(args),
     }
 }

@@ -3,6 +3,7 @@
 //! Text is drawn with the bundled DejaVu Sans (assets/fonts), so figures look the
 //! same on every machine and no system font library is needed.
 
+pub mod curves;
 pub mod heatmap;
 pub mod stress;
 

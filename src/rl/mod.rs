@@ -1,3 +1,12 @@
-//! Deep RL: the replay buffer (agents, evaluation and runs join later).
+//! Deep RL: the replay buffer, the agents (DDPG, TD3, SAC with BatchNorm / LayerNorm /
+//! CrossNorm / CrossRenorm critics), presets, evaluation, training runs and checkpoints.
 
+pub mod agent;
 pub mod buffer;
+pub mod checkpoint;
+pub mod ddpg;
+pub mod eval;
+pub mod presets;
+pub mod sac;
+pub mod td3;
+pub mod train;

@@ -1,0 +1,203 @@
+//! Learning curves as in the paper's Figures 1–4: runs grouped by (preset, env); per
+//! group the mean evaluation return across seeds with a band of ± half a standard
+//! deviation, both smoothed by a uniform moving average; one figure per env.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::{draw_err, init_font};
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// One run directory's evaluations.
+#[derive(Clone, Debug)]
+pub struct Run {
+    pub dir: PathBuf,
+    pub preset: String,
+    pub env: String,
+    pub seed: u64,
+    /// (step, mean return).
+    pub evals: Vec<(usize, f64)>,
+}
+
+/// Reads `config.json` and `evaluations.csv` of a run directory.
+pub fn read_run(dir: &Path) -> Result<Run> {
+    let cfg_path = dir.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path).with_context(|| format!("{}: cannot read (is it a run directory?)", cfg_path.display()))?;
+    let cfg: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", cfg_path.display()))?;
+    let field = |v: &serde_json::Value, name: &str| v.as_str().map(str::to_owned).with_context(|| format!("{}: missing `{name}`", cfg_path.display()));
+    let preset = field(&cfg["config"]["preset"], "config.preset")?;
+    let env = field(&cfg["env"], "env")?;
+    let seed = cfg["seed"].as_u64().with_context(|| format!("{}: missing `seed`", cfg_path.display()))?;
+    let ev_path = dir.join("evaluations.csv");
+    let text = std::fs::read_to_string(&ev_path).with_context(|| format!("{}: cannot read", ev_path.display()))?;
+    let mut evals = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let mut f = line.split(',');
+        let (Some(s), Some(m)) = (f.next(), f.next()) else { bail!("{}: line {}: expected step,mean_return,std_return", ev_path.display(), i + 1) };
+        let step = s.parse().with_context(|| format!("{}: line {}: step `{s}`", ev_path.display(), i + 1))?;
+        let mean = m.parse().with_context(|| format!("{}: line {}: mean_return `{m}`", ev_path.display(), i + 1))?;
+        evals.push((step, mean));
+    }
+    if evals.is_empty() {
+        bail!("{}: no evaluations", ev_path.display());
+    }
+    Ok(Run { dir: dir.to_path_buf(), preset, env, seed, evals })
+}
+
+/// A (preset, env) group: steps, mean and std across seeds at each step.
+#[derive(Clone, Debug)]
+pub struct Curve {
+    pub preset: String,
+    pub seeds: usize,
+    pub steps: Vec<f64>,
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+}
+
+/// Uniform moving average over a centred window of `window` points (shrunk at the ends).
+pub fn smooth(v: &[f64], window: usize) -> Vec<f64> {
+    let h = window / 2;
+    (0..v.len())
+        .map(|i| {
+            let (lo, hi) = (i.saturating_sub(h), (i + h + 1).min(v.len()));
+            v[lo..hi].iter().sum::<f64>() / (hi - lo) as f64
+        })
+        .collect()
+}
+
+/// Groups runs by env, then preset; curves are cut to the steps every seed reached.
+pub fn curves(runs: &[Run], window: usize) -> BTreeMap<String, Vec<Curve>> {
+    let mut groups: BTreeMap<(String, String), Vec<&Run>> = BTreeMap::new();
+    for r in runs {
+        groups.entry((r.env.clone(), r.preset.clone())).or_default().push(r);
+    }
+    let mut out: BTreeMap<String, Vec<Curve>> = BTreeMap::new();
+    for ((env, preset), rs) in groups {
+        let len = rs.iter().map(|r| r.evals.len()).min().unwrap_or(0);
+        let steps: Vec<f64> = rs[0].evals[..len].iter().map(|e| e.0 as f64).collect();
+        let (mut mean, mut std) = (Vec::with_capacity(len), Vec::with_capacity(len));
+        for i in 0..len {
+            let v: Vec<f64> = rs.iter().map(|r| r.evals[i].1).collect();
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            mean.push(m);
+            std.push((v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt());
+        }
+        out.entry(env).or_default().push(Curve { preset, seeds: rs.len(), steps, mean: smooth(&mean, window), std: smooth(&std, window) });
+    }
+    out
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, env: &str, curves: &[Curve]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(draw_err)?;
+    let x_max = curves.iter().flat_map(|c| c.steps.last()).fold(1.0f64, |a, &b| a.max(b));
+    let lo = curves.iter().flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m - 0.5 * s)).fold(f64::INFINITY, f64::min);
+    let hi = curves.iter().flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m + 0.5 * s)).fold(f64::NEG_INFINITY, f64::max);
+    let pad = ((hi - lo) * 0.05).max(1.0);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(env, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .y_desc("average return")
+        .x_label_formatter(&|x| if x_max >= 1e5 { format!("{:.1}M", x / 1e6) } else { format!("{x:.0}") })
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(draw_err)?;
+    for (k, c) in curves.iter().enumerate() {
+        let colour = PALETTE[k % PALETTE.len()];
+        let band: Vec<(f64, f64)> = c
+            .steps
+            .iter()
+            .zip(c.mean.iter().zip(&c.std))
+            .map(|(&x, (m, s))| (x, m + 0.5 * s))
+            .chain(c.steps.iter().zip(c.mean.iter().zip(&c.std)).rev().map(|(&x, (m, s))| (x, m - 0.5 * s)))
+            .collect();
+        chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.2).filled()))).map_err(draw_err)?;
+        chart
+            .draw_series(LineSeries::new(c.steps.iter().copied().zip(c.mean.iter().copied()), colour.stroke_width(2)))
+            .map_err(draw_err)?
+            .label(format!("{} ({} seed{})", c.preset, c.seeds, if c.seeds == 1 { "" } else { "s" }))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(draw_err)?;
+    root.present().map_err(draw_err)?;
+    Ok(())
+}
+
+/// Writes `curves-{env}.png` and `.svg` into `out` for every env; returns the paths.
+pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathBuf>> {
+    init_font();
+    let (w, h) = (800u32, 560u32);
+    let mut written = Vec::new();
+    for (env, cs) in curves(runs, window) {
+        let stem = format!("curves-{}", env.replace(|c: char| !c.is_ascii_alphanumeric() && c != '-', "_"));
+        let mut rgb = vec![0u8; (w * h * 3) as usize];
+        draw(BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area(), &env, &cs)?;
+        let png = out.join(format!("{stem}.png"));
+        crate::io::write_atomic(&png, &crate::plot::encode_png(&rgb, w, h)?)?;
+        let mut svg = String::new();
+        draw(SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(), &env, &cs)?;
+        let svg_path = out.join(format!("{stem}.svg"));
+        crate::io::write_atomic(&svg_path, svg.as_bytes())?;
+        written.extend([png, svg_path]);
+    }
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smoothing_is_a_centred_uniform_average() {
+        assert_eq!(smooth(&[0.0, 3.0, 6.0, 9.0], 3), [1.5, 3.0, 6.0, 7.5]);
+        assert_eq!(smooth(&[1.0, 2.0], 1), [1.0, 2.0]);
+    }
+
+    #[test]
+    fn groups_by_preset_and_env_with_mean_and_std_across_seeds() {
+        let run = |preset: &str, seed, v: &[f64]| Run {
+            dir: PathBuf::new(),
+            preset: preset.into(),
+            env: "E".into(),
+            seed,
+            evals: v.iter().enumerate().map(|(i, &x)| (i * 10, x)).collect(),
+        };
+        let runs = [run("a", 0, &[0.0, 2.0, 4.0]), run("a", 1, &[2.0, 4.0]), run("b", 0, &[1.0])];
+        let c = curves(&runs, 1);
+        let e = &c["E"];
+        assert_eq!(e.len(), 2);
+        assert_eq!(e[0].preset, "a");
+        assert_eq!(e[0].steps, [0.0, 10.0]);
+        assert_eq!(e[0].mean, [1.0, 3.0]);
+        assert_eq!(e[0].std, [1.0, 1.0]);
+    }
+}

@@ -1,0 +1,390 @@
+//! A training run: Fujimoto's `main.py` loop with evaluations, a training log,
+//! resumable checkpoints and an optional replay-buffer export.
+//!
+//! # Protocol
+//!
+//! * One root seed. Per purpose, a ChaCha8 stream of it: network init (stream 0),
+//!   exploration noise and random start actions (1), minibatch sampling and the agents'
+//!   own noise (2). Training episode k resets the env with seed
+//!   [`episode_seed`]`(seed, k)` (so a resumed run meets the same start states without
+//!   saving the simulator); evaluations run on a separate env whose first reset of
+//!   every evaluation is seeded `seed + 100`.
+//! * Step t (0-based): a uniform random action while t < start_steps, else the
+//!   policy's with N(0, exploration_noise) (DDPG/TD3) or a policy sample (SAC); the
+//!   transition is stored with `not_done = 0` only on true termination (time-limit
+//!   truncation bootstraps); then, once t ≥ start_steps, one gradient update per env
+//!   step (current TD3.py; the 2018 code trained at episode ends instead).
+//! * Evaluation at step 0 and after every `eval_every` env steps: `eval_episodes`
+//!   noise-free episodes, mean and std of the return → `evaluations.csv`.
+//! * Checkpoints at the first episode end after every `checkpoint_every` steps (an
+//!   episode boundary: no simulator state to save), atomically. Resuming restores
+//!   everything and continues to the result of an uninterrupted run.
+//!
+//! # Run directory
+//!
+//! `config.json` (every resolved setting), `evaluations.csv` (`step,mean_return,std_return`),
+//! `log.csv` (every `log_every` steps: `step,episodes,critic_loss,mean_q,actor_loss,alpha,updates_per_s,last_return`,
+//! averages since the previous row), `checkpoint.bin`, and with `save_buffer` the
+//! buffer as `buffer/{obs,action,reward,next_obs,not_done}.npy` + `buffer.json`.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::agent::{to_env_action, Agent};
+use super::buffer::{Batch, ReplayBuffer};
+use super::eval::evaluate;
+use super::presets::Config;
+use super::checkpoint;
+use crate::env::{make_env, Env};
+
+/// Everything that defines a run (written to `config.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    pub env: String,
+    pub seed: u64,
+    /// Total env steps.
+    pub steps: usize,
+    /// Resolved from `config.start_steps` and the env.
+    pub start_steps: usize,
+    pub checkpoint_every: usize,
+    pub log_every: usize,
+    pub save_buffer: bool,
+    pub config: Config,
+}
+
+/// Everything that changes during a run, except the buffer (the checkpoint header).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainState {
+    pub run: RunConfig,
+    pub agent: Agent,
+    /// Env steps done.
+    pub step: usize,
+    /// Training episodes finished.
+    pub episode: u64,
+    pub last_return: Option<f64>,
+    /// ChaCha8 word positions of the exploration and sampling streams (as strings:
+    /// u128).
+    explore_pos: String,
+    sample_pos: String,
+    pub evaluations: Vec<(usize, f64, f64)>,
+}
+
+const STREAM_INIT: u64 = 0;
+const STREAM_EXPLORE: u64 = 1;
+const STREAM_SAMPLE: u64 = 2;
+
+/// The ChaCha8 stream `stream` of `seed`.
+pub fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+/// The reset seed of training episode `episode` (SplitMix64 of seed and index).
+pub fn episode_seed(seed: u64, episode: u64) -> u64 {
+    let mut z = seed ^ episode.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    (z ^ (z >> 31)) & 0x7FFF_FFFF // gymnasium seeds are non-negative; keep them small
+}
+
+/// Seed of the evaluation env (Fujimoto: seed + 100).
+pub fn eval_seed(seed: u64) -> u64 {
+    seed + 100
+}
+
+/// What a caller sees of a finished (or stopped) run.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    pub evaluations: Vec<(usize, f64, f64)>,
+    pub steps: usize,
+}
+
+/// Options of [`train`] beyond the run's definition.
+#[derive(Default)]
+pub struct TrainOptions {
+    /// Show a progress bar on stderr (hidden when stderr is not a terminal).
+    pub progress: bool,
+}
+
+fn write_evaluations(dir: &Path, evals: &[(usize, f64, f64)]) -> Result<()> {
+    let mut s = String::from("step,mean_return,std_return\n");
+    for (step, mean, std) in evals {
+        writeln!(s, "{step},{mean},{std}").unwrap();
+    }
+    crate::io::write_atomic(&dir.join("evaluations.csv"), s.as_bytes())
+}
+
+const LOG_HEADER: &str = "step,episodes,critic_loss,mean_q,actor_loss,alpha,updates_per_s,last_return\n";
+
+/// Keeps the header and the rows of `log.csv` with step ≤ `step` (on resume).
+fn truncate_log(path: &Path, step: usize) -> Result<()> {
+    let text = fs::read_to_string(path).unwrap_or_default();
+    let mut out = String::from(LOG_HEADER);
+    for line in text.lines().skip(1) {
+        if line.split(',').next().and_then(|s| s.parse::<usize>().ok()).is_some_and(|s| s <= step) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    crate::io::write_atomic(path, out.as_bytes())
+}
+
+/// Running averages for one log row.
+#[derive(Default)]
+struct LogAcc {
+    updates: u64,
+    critic_loss: f64,
+    mean_q: f64,
+    actor_updates: u64,
+    actor_loss: f64,
+    alpha: Option<f64>,
+    since: Option<Instant>,
+}
+
+/// Starts a new run in `out` (created; must not hold a checkpoint already).
+pub fn start(run: RunConfig, out: &Path, options: &TrainOptions) -> Result<Outcome> {
+    run.config.validate()?;
+    crate::io::check_out_dir(out)?;
+    if out.join(checkpoint::FILE).exists() {
+        bail!("--out {}: already holds a run (checkpoint.bin); use --resume {} or another --out", out.display(), out.display());
+    }
+    let env = make_env(&run.env, run.seed)?;
+    let eval_env = make_env(&run.env, eval_seed(run.seed))?;
+    crate::io::create_out_dir(out)?;
+    crate::io::write_json(&out.join("config.json"), &run)?;
+    let mut init = stream(run.seed, STREAM_INIT);
+    let agent = Agent::new(&run.config, env.obs_dim(), env.action_dim(), &mut init);
+    // Full capacity even for short runs, so that a resumed, extended run stores what an
+    // uninterrupted one would (the reservation is not resident until filled).
+    let buffer = ReplayBuffer::new(env.obs_dim(), env.action_dim(), run.config.buffer_capacity);
+    let state = TrainState {
+        run,
+        agent,
+        step: 0,
+        episode: 0,
+        last_return: None,
+        explore_pos: "0".into(),
+        sample_pos: "0".into(),
+        evaluations: Vec::new(),
+    };
+    fs::write(out.join("log.csv"), LOG_HEADER).with_context(|| format!("{}: cannot write", out.join("log.csv").display()))?;
+    run_loop(state, buffer, env, eval_env, out, options)
+}
+
+/// Resumes the run in `dir` from its checkpoint; `steps`, if given, replaces the total.
+/// `expect`, if given, must equal the checkpoint's settings (a checkpoint of another
+/// preset or other settings is an error).
+pub fn resume(dir: &Path, steps: Option<usize>, expect: Option<&Config>, options: &TrainOptions) -> Result<Outcome> {
+    let (mut state, buffer): (TrainState, ReplayBuffer) = checkpoint::load(dir)?;
+    if let Some(expect) = expect {
+        if expect.preset != state.run.config.preset {
+            bail!(
+                "--resume {}: the checkpoint is from preset `{}`, not `{}`; resume without --preset or use another --out",
+                dir.display(),
+                state.run.config.preset,
+                expect.preset
+            );
+        }
+        if expect != &state.run.config {
+            let a = serde_json::to_value(expect)?;
+            let b = serde_json::to_value(&state.run.config)?;
+            let field = a.as_object().and_then(|a| a.iter().find(|(k, v)| b.get(k.as_str()) != Some(*v)).map(|(k, _)| k.clone())).unwrap_or_default();
+            bail!("--resume {}: setting `{field}` differs from the checkpoint's ({} vs {}); resume without overrides", dir.display(), a[&field], b[&field]);
+        }
+    }
+    if let Some(steps) = steps {
+        if steps < state.step {
+            bail!("--steps {steps}: the checkpoint is already at step {}; expected at least that", state.step);
+        }
+        state.run.steps = steps;
+    }
+    let env = make_env(&state.run.env, state.run.seed)?;
+    let eval_env = make_env(&state.run.env, eval_seed(state.run.seed))?;
+    if (env.obs_dim(), env.action_dim()) != (buffer.obs_dim(), buffer.action_dim()) {
+        bail!("--resume {}: checkpoint is for obs/action sizes {}/{}, env {} has {}/{}", dir.display(), buffer.obs_dim(), buffer.action_dim(), state.run.env, env.obs_dim(), env.action_dim());
+    }
+    crate::io::write_json(&dir.join("config.json"), &state.run)?;
+    write_evaluations(dir, &state.evaluations)?;
+    truncate_log(&dir.join("log.csv"), state.step)?;
+    run_loop(state, buffer, env, eval_env, dir, options)
+}
+
+fn restore(seed: u64, which: u64, pos: &str) -> Result<ChaCha8Rng> {
+    let mut rng = stream(seed, which);
+    rng.set_word_pos(pos.parse::<u128>().with_context(|| format!("checkpoint: bad RNG position `{pos}`"))?);
+    Ok(rng)
+}
+
+fn run_loop(
+    mut state: TrainState,
+    mut buffer: ReplayBuffer,
+    mut env: Box<dyn Env>,
+    mut eval_env: Box<dyn Env>,
+    out: &Path,
+    options: &TrainOptions,
+) -> Result<Outcome> {
+    let run = state.run.clone();
+    let cfg = &run.config;
+    let mut explore_rng = restore(run.seed, STREAM_EXPLORE, &state.explore_pos)?;
+    let mut sample_rng = restore(run.seed, STREAM_SAMPLE, &state.sample_pos)?;
+    let (obs_dim, action_dim) = (env.obs_dim(), env.action_dim());
+    let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
+    let mut batch = Batch::new(cfg.batch_size, obs_dim, action_dim);
+    let mut big = cfg.stats_batch.map(|m| Batch::new(m, obs_dim, action_dim));
+    let log_path = out.join("log.csv");
+    let mut log = LogAcc::default();
+    let mut last_checkpoint = state.step;
+
+    if state.step == 0 && state.evaluations.is_empty() {
+        let (m, s) = evaluate(&state.agent, eval_env.as_mut(), eval_seed(run.seed), cfg.eval_episodes)?;
+        state.evaluations.push((0, m, s));
+        write_evaluations(out, &state.evaluations)?;
+    }
+
+    let bar = options.progress.then(|| {
+        let bar = indicatif::ProgressBar::new(run.steps as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {per_sec}  ETA {eta}  {msg}")
+                .expect("valid template"),
+        );
+        bar.set_position(state.step as u64);
+        bar
+    });
+
+    let mut obs = env.reset(Some(episode_seed(run.seed, state.episode)))?;
+    let mut episode_return = 0.0;
+    let mut episode_steps = 0usize;
+    while state.step < run.steps {
+        let t = state.step;
+        let action = if t < run.start_steps {
+            (0..action_dim).map(|_| explore_rng.random_range(-1.0f32..=1.0)).collect()
+        } else {
+            state.agent.explore(&obs, cfg.exploration_noise, &mut explore_rng)
+        };
+        let step = env.step(&to_env_action(&action, &low, &high))?;
+        buffer.push_step(&obs, &action, &step);
+        episode_return += step.reward;
+        episode_steps += 1;
+        state.step += 1;
+
+        if t >= run.start_steps {
+            let stats = match &mut big {
+                Some(big) => {
+                    buffer.sample(&mut sample_rng, big);
+                    head_into(big, &mut batch);
+                    Some(&*big)
+                }
+                None => {
+                    buffer.sample(&mut sample_rng, &mut batch);
+                    None
+                }
+            };
+            log.since.get_or_insert_with(Instant::now);
+            let u = state.agent.update(&batch, stats, &mut sample_rng);
+            log.updates += 1;
+            log.critic_loss += u.critic_loss;
+            log.mean_q += u.mean_q;
+            if let Some(a) = u.actor_loss {
+                log.actor_updates += 1;
+                log.actor_loss += a;
+            }
+            log.alpha = u.alpha;
+            if !(u.critic_loss.is_finite() && u.mean_q.is_finite()) {
+                bail!(
+                    "step {}: the critic diverged (loss {}, mean Q {}); the last good checkpoint in {} is intact",
+                    state.step,
+                    u.critic_loss,
+                    u.mean_q,
+                    out.display()
+                );
+            }
+        }
+
+        if state.step % cfg.eval_every == 0 {
+            let (m, s) = evaluate(&state.agent, eval_env.as_mut(), eval_seed(run.seed), cfg.eval_episodes)?;
+            state.evaluations.push((state.step, m, s));
+            write_evaluations(out, &state.evaluations)?;
+        }
+        if state.step % run.log_every == 0 {
+            write_log_row(&log_path, &state, &mut log)?;
+        }
+
+        if step.done() {
+            state.last_return = Some(episode_return);
+            if let Some(bar) = &bar {
+                bar.set_message(format!("last return {episode_return:.1} ({episode_steps} steps)"));
+            }
+            state.episode += 1;
+            episode_return = 0.0;
+            episode_steps = 0;
+            if state.step - last_checkpoint >= run.checkpoint_every && state.step < run.steps {
+                state.explore_pos = explore_rng.get_word_pos().to_string();
+                state.sample_pos = sample_rng.get_word_pos().to_string();
+                checkpoint::save(out, &state, &buffer)?;
+                last_checkpoint = state.step;
+            }
+            obs = env.reset(Some(episode_seed(run.seed, state.episode)))?;
+        } else {
+            obs = step.obs;
+        }
+        if let Some(bar) = &bar {
+            bar.set_position(state.step as u64);
+        }
+    }
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    if run.save_buffer {
+        buffer.save(&out.join("buffer"))?;
+    }
+    Ok(Outcome { evaluations: state.evaluations, steps: state.step })
+}
+
+/// Copies the first `dst.size` rows of `src` into `dst`.
+fn head_into(src: &Batch, dst: &mut Batch) {
+    let n = dst.size;
+    let (o, a) = (dst.obs.len() / n, dst.action.len() / n);
+    dst.obs.copy_from_slice(&src.obs[..n * o]);
+    dst.action.copy_from_slice(&src.action[..n * a]);
+    dst.reward.copy_from_slice(&src.reward[..n]);
+    dst.next_obs.copy_from_slice(&src.next_obs[..n * o]);
+    dst.not_done.copy_from_slice(&src.not_done[..n]);
+}
+
+fn write_log_row(path: &PathBuf, state: &TrainState, log: &mut LogAcc) -> Result<()> {
+    let n = log.updates.max(1) as f64;
+    let ups = log.since.map(|t| log.updates as f64 / t.elapsed().as_secs_f64().max(1e-9)).unwrap_or(0.0);
+    let fmt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    let row = format!(
+        "{},{},{},{},{},{},{:.1},{}\n",
+        state.step,
+        state.episode,
+        if log.updates > 0 { (log.critic_loss / n).to_string() } else { String::new() },
+        if log.updates > 0 { (log.mean_q / n).to_string() } else { String::new() },
+        fmt((log.actor_updates > 0).then(|| log.actor_loss / log.actor_updates as f64)),
+        fmt(log.alpha),
+        ups,
+        fmt(state.last_return),
+    );
+    let mut f = fs::OpenOptions::new().append(true).create(true).open(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    f.write_all(row.as_bytes()).with_context(|| format!("{}: cannot write", path.display()))?;
+    *log = LogAcc::default();
+    Ok(())
+}
+
+/// Checks that `id` names a usable env (continuous actions, finite first observation)
+/// without starting a run.
+pub fn check_env(id: &str, seed: u64) -> Result<()> {
+    let mut env = make_env(id, seed)?;
+    env.reset(Some(seed))?;
+    Ok(())
+}

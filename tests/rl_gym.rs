@@ -1,0 +1,91 @@
+//! `crossnorm train` on gymnasium envs (needs `--features python` and the .venv with
+//! gymnasium[mujoco]): an end-to-end MuJoCo run, TD3 learning Pendulum-v1, and the
+//! discrete-action-space error.
+#![cfg(feature = "python")]
+use std::path::Path;
+use std::time::Instant;
+
+use assert_cmd::Command;
+
+fn crossnorm() -> Command {
+    Command::cargo_bin("crossnorm").unwrap()
+}
+
+fn evaluations(dir: &Path) -> Vec<(usize, f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("evaluations.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap())
+        })
+        .collect()
+}
+
+/// A few thousand steps of Hopper-v5 with the paper's TD3 CrossNorm preset at full size:
+/// every evaluation, log value and stored transition is finite, and the buffer export
+/// has Hopper's shapes.
+#[test]
+fn hopper_end_to_end_is_finite() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("hopper");
+    crossnorm()
+        .args(["train", "--quiet", "--preset", "td3-crossnorm", "--env", "Hopper-v5", "--steps", "2000", "--eval-every", "1000",
+               "--eval-episodes", "2", "--log-every", "500", "--save-buffer", "--seed", "1", "--out", out.to_str().unwrap()])
+        .assert()
+        .success();
+    let evals = evaluations(&out);
+    assert_eq!(evals.iter().map(|e| e.0).collect::<Vec<_>>(), [0, 1000, 2000]);
+    assert!(evals.iter().all(|e| e.1.is_finite() && e.2.is_finite()), "{evals:?}");
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    for line in log.lines().skip(3) {
+        // Rows after the 1000 random start steps carry losses.
+        for v in line.split(',').take(5) {
+            assert!(v.parse::<f64>().unwrap().is_finite(), "log row {line}");
+        }
+    }
+    let obs: ndarray::Array2<f32> = ndarray_npy::read_npy(out.join("buffer/obs.npy")).unwrap();
+    let action: ndarray::Array2<f32> = ndarray_npy::read_npy(out.join("buffer/action.npy")).unwrap();
+    assert_eq!(obs.dim(), (2000, 11));
+    assert_eq!(action.dim(), (2000, 3));
+    assert!(obs.iter().all(|v| v.is_finite()));
+}
+
+/// TD3 learns Pendulum-v1.
+///
+/// Returns per 200-step episode lie in about [−1900, 0]: an untrained policy scores
+/// ≈ −1400 ± 300, a policy that swings the pendulum up and holds it ≈ −150 ± 100
+/// (start states vary). With 64-64 networks and batch 100 (paper-era TD3 otherwise) the
+/// swing-up appears between 4000 and 8000 steps; at 10 000 steps seeds 0–4 scored
+/// −121 … −271 here (seed 0: −186 already at 8000). The threshold −500 sits far from
+/// both clusters: a policy that does not swing up scores below ≈ −900, and it leaves
+/// more than 200 of margin below the worst learned seed.
+/// Time here (2 shared, loaded cores): ≈ 6 s for the run.
+#[test]
+fn td3_learns_pendulum() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pendulum");
+    let t = Instant::now();
+    crossnorm()
+        .args(["train", "--quiet", "--preset", "td3", "--env", "Pendulum-v1", "--steps", "10000", "--start-steps", "1000",
+               "--actor-hidden", "64,64", "--critic-hidden", "64,64", "--eval-every", "2000", "--eval-episodes", "10",
+               "--seed", "0", "--out", out.to_str().unwrap()])
+        .assert()
+        .success();
+    eprintln!("td3_learns_pendulum: {:.1} s", t.elapsed().as_secs_f64());
+    let evals = evaluations(&out);
+    assert!(evals[0].1 < -900.0, "untrained policy scores {} (expected < −900)", evals[0].1);
+    let last = evals.last().unwrap().1;
+    assert!(last > -500.0, "TD3 after 10000 steps scores {last}, expected > −500: {evals:?}");
+}
+
+#[test]
+fn discrete_action_space_is_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = crossnorm()
+        .args(["train", "--quiet", "--preset", "td3", "--env", "CartPole-v1", "--steps", "10", "--out", dir.path().join("r").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("Discrete action space"));
+}
