@@ -5,37 +5,24 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use clap::Args as ClapArgs;
 
-use crate::linear::{baird, random, random::FeatureDist};
+use super::phase_diagram::ProblemArgs;
+use crate::linear::{baird, load::ProblemSpec, random};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
-    /// `baird` or `random-baird`.
-    #[arg(long, default_value = "baird")]
-    pub problem: String,
-    /// Seed of the random features (random-baird).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Number of random features k (random-baird).
-    #[arg(long, default_value_t = 8)]
-    pub features: usize,
-    /// Distribution of the random features (random-baird).
-    #[arg(long, value_enum, default_value_t = FeatureDist::Gaussian)]
-    pub feature_dist: FeatureDist,
+    /// `--problem` is `baird` or `random-baird` here.
+    #[command(flatten)]
+    pub source: ProblemArgs,
     /// The MDP file to write.
     #[arg(long)]
     pub out: PathBuf,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let mdp = match args.problem.as_str() {
-        "baird" => baird::mdp(),
-        "random-baird" => {
-            if args.features == 0 {
-                bail!("--features: value 0 is invalid, expected a positive number of features");
-            }
-            random::random_baird(args.features, args.feature_dist, args.seed)
-        }
-        other => bail!("--problem: unknown built-in {other:?}, expected baird or random-baird"),
+    let mdp = match args.source.spec()? {
+        ProblemSpec::Baird => baird::mdp(),
+        ProblemSpec::RandomBaird { features, dist, seed } => random::random_baird(features, dist, seed),
+        ProblemSpec::File(p) => bail!("--problem {}: expected a built-in, baird or random-baird", p.display()),
     };
     if args.out.is_dir() {
         bail!("--out {}: is a directory, expected a file path", args.out.display());

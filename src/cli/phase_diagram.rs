@@ -10,8 +10,9 @@ use crate::linear::{
     load::ProblemSpec, random::FeatureDist, solve::solve_pixel, Axis, Grid, Method, Problem, SolveSettings, Verdict,
 };
 
+/// Which problem: a built-in or a file (shared by every command that takes `--problem`).
 #[derive(ClapArgs, Debug, Clone)]
-pub struct Args {
+pub struct ProblemArgs {
     /// `baird`, `random-baird`, or a JSON file (an MDP file or a problem.json).
     #[arg(long, default_value = "baird")]
     pub problem: String,
@@ -24,6 +25,27 @@ pub struct Args {
     /// Distribution of the random features (random-baird).
     #[arg(long, value_enum, default_value_t = FeatureDist::Gaussian)]
     pub feature_dist: FeatureDist,
+}
+
+impl ProblemArgs {
+    pub fn spec(&self) -> Result<ProblemSpec> {
+        Ok(match self.problem.as_str() {
+            "baird" => ProblemSpec::Baird,
+            "random-baird" => {
+                if self.features == 0 {
+                    bail!("--features: value 0 is invalid, expected a positive number of features");
+                }
+                ProblemSpec::RandomBaird { features: self.features, dist: self.feature_dist, seed: self.seed }
+            }
+            path => ProblemSpec::File(PathBuf::from(path)),
+        })
+    }
+}
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct Args {
+    #[command(flatten)]
+    pub source: ProblemArgs,
     /// α range LO:HI:COUNT (inclusive, like linspace).
     #[arg(long, default_value = "-1:2:201", allow_hyphen_values = true)]
     pub alpha: String,
@@ -51,19 +73,6 @@ pub struct Args {
 }
 
 impl Args {
-    pub fn spec(&self) -> Result<ProblemSpec> {
-        Ok(match self.problem.as_str() {
-            "baird" => ProblemSpec::Baird,
-            "random-baird" => {
-                if self.features == 0 {
-                    bail!("--features: value 0 is invalid, expected a positive number of features");
-                }
-                ProblemSpec::RandomBaird { features: self.features, dist: self.feature_dist, seed: self.seed }
-            }
-            path => ProblemSpec::File(PathBuf::from(path)),
-        })
-    }
-
     pub fn settings(&self) -> Result<SolveSettings> {
         if self.iters == 0 {
             bail!("--iters: value 0 is invalid, expected a positive number of updates");
@@ -77,7 +86,7 @@ impl Args {
 
 /// Load the problem named by the flags and apply a `--gamma` override.
 pub fn load_problem(args: &Args) -> Result<Problem> {
-    let mut problem = args.spec()?.build()?;
+    let mut problem = args.source.spec()?.build()?;
     if let Some(g) = args.gamma {
         if !(0.0..=1.0).contains(&g) {
             bail!("--gamma: value {g} is outside [0, 1]");
