@@ -79,6 +79,25 @@ fn td3_learns_pendulum() {
     assert!(last > -500.0, "TD3 after 10000 steps scores {last}, expected > −500: {evals:?}");
 }
 
+/// SAC (automatic entropy tuning; its actor gradient is derived by hand through the
+/// tanh-Gaussian reparameterization) learns Pendulum-v1 too: same setting as the TD3
+/// test; seeds 0–2 scored −190, −193, −217 at 10 000 steps here (−1200 … −1400 before
+/// the swing-up, which appears between 6000 and 8000 steps). Threshold −500 as for TD3.
+/// ≈ 12 s here.
+#[test]
+fn sac_learns_pendulum() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pendulum-sac");
+    crossnorm()
+        .args(["train", "--quiet", "--preset", "sac", "--env", "Pendulum-v1", "--steps", "10000", "--start-steps", "1000",
+               "--actor-hidden", "64,64", "--critic-hidden", "64,64", "--eval-every", "2000", "--eval-episodes", "10",
+               "--seed", "0", "--out", out.to_str().unwrap()])
+        .assert()
+        .success();
+    let last = evaluations(&out).last().unwrap().1;
+    assert!(last > -500.0, "SAC after 10000 steps scores {last}, expected > −500");
+}
+
 #[test]
 fn discrete_action_space_is_exit_2() {
     let dir = tempfile::tempdir().unwrap();

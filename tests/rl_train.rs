@@ -197,3 +197,11 @@ fn plot_curves_writes_png_and_svg_per_env() {
     assert!(read(&figs.join("curves-PointMass-v0.svg")).contains("td3 (2 seeds)"));
     assert_exit_2(crossnorm().args(["plot", "curves", dir.path().to_str().unwrap()]).assert(), "config.json");
 }
+
+/// A 1M-transition Walker2d buffer (obs 17, action 6) fits the 200 MB budget: 168 MB.
+#[test]
+fn walker_buffer_of_one_million_fits_in_200_mb() {
+    let buffer = crossnorm::rl::buffer::ReplayBuffer::new(17, 6, 1_000_000);
+    assert_eq!(buffer.reserved_bytes(), 168_000_000);
+    assert!(buffer.reserved_bytes() < 200_000_000);
+}
