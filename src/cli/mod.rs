@@ -4,6 +4,8 @@ use clap::{Parser, Subcommand};
 pub mod bench;
 pub mod bench_update;
 pub mod export_mdp;
+pub mod features;
+pub mod fixed_buffer;
 pub mod phase_diagram;
 pub mod plot;
 pub mod presets;
@@ -37,6 +39,10 @@ pub enum Command {
     Presets(presets::Args),
     /// Figures of training runs (learning curves).
     Plot(plot::Args),
+    /// A trained critic's last-layer features over a replay buffer, as a problem.json.
+    Features(features::Args),
+    /// DDPG without target networks on a fixed buffer: ln mean |Q| per critic norm (Fig. 5).
+    FixedBuffer(fixed_buffer::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -56,5 +62,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Presets(args) => presets::run(args),
         Command::Plot(args) => plot::run(args),
+        Command::Features(args) => features::run(args),
+        Command::FixedBuffer(args) => fixed_buffer::run(args),
     }
 }

@@ -4,6 +4,7 @@
 //! same on every machine and no system font library is needed.
 
 pub mod curves;
+pub mod fixed_buffer;
 pub mod heatmap;
 pub mod stress;
 

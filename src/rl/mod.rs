@@ -6,6 +6,8 @@ pub mod buffer;
 pub mod checkpoint;
 pub mod ddpg;
 pub mod eval;
+pub mod features;
+pub mod fixed_buffer;
 pub mod presets;
 pub mod sac;
 pub mod td3;

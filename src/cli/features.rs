@@ -1,0 +1,155 @@
+//! `crossnorm features --run RUN_DIR --out DIR`: a trained critic's last-layer features
+//! over a replay buffer, reduced to a `problem.json` for `phase-diagram --problem`.
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::Args as ClapArgs;
+
+use crate::nn::{Mlp, Module};
+use crate::rl::agent::{critic_config, Agent};
+use crate::rl::buffer::ReplayBuffer;
+use crate::rl::features::{critic_problem, CriticFeatures, FeatureOptions, RewardMode};
+use crate::rl::train::{stream, TrainState};
+use crate::rl::checkpoint;
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct Args {
+    /// Training run directory (holds checkpoint.bin; the critic and actor come from it).
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Buffer directory (.npy arrays). Default: RUN/buffer if present, else the
+    /// checkpoint's own buffer.
+    #[arg(long)]
+    pub buffer: Option<PathBuf>,
+    /// Which critic: q1 (every agent) or q2 (TD3's twin).
+    #[arg(long, default_value = "q1", value_parser = ["q1", "q2"])]
+    pub critic: String,
+    /// Use a freshly initialized critic of the same shape (seeded by --seed) instead of
+    /// the trained one, as a comparison; the actor stays the trained one.
+    #[arg(long)]
+    pub untrained: bool,
+    /// zero: r = 0 and unmasked φ′ (the paper); real: the buffer's rewards and
+    /// not_done-masked φ′.
+    #[arg(long, value_enum, default_value_t = RewardMode::Zero)]
+    pub rewards: RewardMode,
+    /// Discount γ of the problem (default: the run's).
+    #[arg(long)]
+    pub gamma: Option<f64>,
+    /// Seed of the evaluation sample (and of the --untrained critic).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Rows of the fixed evaluation sample.
+    #[arg(long, default_value_t = 1024)]
+    pub eval_rows: usize,
+    /// Buffer rows per chunk through the networks.
+    #[arg(long, default_value_t = 8192)]
+    pub chunk: usize,
+    /// Output directory: problem.json and features.json.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn obs_dim_of(actor: &Mlp<f32>) -> usize {
+    match actor.layers().iter().find(|l| matches!(l, Module::Linear(_))) {
+        Some(Module::Linear(l)) => l.in_features(),
+        _ => 0,
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    crate::io::check_out_dir(&args.out)?;
+    if args.eval_rows == 0 || args.chunk == 0 {
+        bail!("--eval-rows and --chunk: expected positive integers");
+    }
+    let ckpt = args.run.join(checkpoint::FILE);
+    if !ckpt.is_file() {
+        bail!("{}: no checkpoint (is --run a training run directory?)", ckpt.display());
+    }
+    let (state, ckpt_buffer): (TrainState, ReplayBuffer) = checkpoint::load(&args.run)?;
+    let config = state.run.config.clone();
+    let (actor, critics) = match &state.agent {
+        Agent::Ddpg(a) => (&a.actor, &a.critics),
+        Agent::Td3(a) => (&a.actor, &a.critics),
+        Agent::Sac(_) => bail!("{}: a SAC run; features need a deterministic actor (DDPG or TD3)", ckpt.display()),
+    };
+    let index = if args.critic == "q2" { 1 } else { 0 };
+    let Some(trained) = critics.nets.get(index) else {
+        bail!("--critic q2: {} holds {} critic(s), expected 2 (a TD3 run)", ckpt.display(), critics.nets.len())
+    };
+    let (obs_dim, action_dim) = (obs_dim_of(actor), ckpt_buffer.action_dim());
+    let default_dir = args.run.join("buffer");
+    let buffer_dir: Option<&Path> = args.buffer.as_deref().or(default_dir.is_dir().then_some(default_dir.as_path()));
+    let (buffer, source) = match buffer_dir {
+        Some(dir) => {
+            drop(ckpt_buffer);
+            let b = ReplayBuffer::load(dir, None, None)?;
+            if (b.obs_dim(), b.action_dim()) != (obs_dim, action_dim) {
+                bail!(
+                    "{}: observation/action widths {}/{}, but the networks of {} take {}/{}",
+                    dir.join("obs.npy").display(),
+                    b.obs_dim(),
+                    b.action_dim(),
+                    ckpt.display(),
+                    obs_dim,
+                    action_dim
+                );
+            }
+            (b, dir.to_path_buf())
+        }
+        None => (ckpt_buffer, ckpt.clone()),
+    };
+    let fresh;
+    let critic = if args.untrained {
+        fresh = Mlp::new(&critic_config(&config, obs_dim + action_dim), &mut stream(args.seed, 0));
+        &fresh
+    } else {
+        trained
+    };
+    let features = CriticFeatures::new(critic, actor).with_context(|| ckpt.display().to_string())?;
+    let options = FeatureOptions {
+        chunk: args.chunk,
+        eval_rows: args.eval_rows,
+        seed: args.seed,
+        rewards: args.rewards,
+        gamma: args.gamma.unwrap_or(config.gamma),
+    };
+    let name = format!(
+        "{}-{}{}-k{}",
+        state.run.env,
+        args.critic,
+        if args.untrained { "-untrained" } else { "" },
+        features.k()
+    );
+    let (problem, stats) = critic_problem(&name, &buffer, &features, &options, &source)?;
+    crate::io::create_out_dir(&args.out)?;
+    crate::io::write_json(&args.out.join("problem.json"), &problem.to_json())?;
+    let meta = serde_json::json!({
+        "run": args.run,
+        "buffer": source,
+        "env": state.run.env,
+        "preset": config.preset,
+        "checkpoint_step": state.step,
+        "critic": args.critic,
+        "untrained": args.untrained,
+        "rewards": args.rewards,
+        "gamma": options.gamma,
+        "seed": args.seed,
+        "bias_feature": "last column, constant 1",
+        "theta0": "the critic's output layer [w; b] (V = the critic's own Q at alpha = beta = 0)",
+        "rows": stats.rows,
+        "k": stats.k,
+        "eval_rows": stats.eval_rows,
+        "mean_abs_q_eval": stats.mean_abs_q,
+        "seconds": stats.seconds,
+    });
+    crate::io::write_json(&args.out.join("features.json"), &meta)?;
+    println!(
+        "{}: {} rows → k = {} features in {:.2} s (mean |Q| on the evaluation sample {:.4})",
+        args.out.join("problem.json").display(),
+        stats.rows,
+        stats.k,
+        stats.seconds,
+        stats.mean_abs_q
+    );
+    Ok(())
+}
