@@ -261,7 +261,7 @@ impl Config {
         if self.buffer_capacity == 0 {
             return bad("buffer_capacity", "0".into(), "a positive integer");
         }
-        if self.critic_norm == CriticNorm::BatchRenorm && self.batch_size % 2 != 0 {
+        if self.critic_norm == CriticNorm::BatchRenorm && !self.batch_size.is_multiple_of(2) {
             return bad("batch_size", self.batch_size.to_string(), "an even number with critic_norm batchrenorm");
         }
         if matches!(self.critic_norm, CriticNorm::CrossRenorm | CriticNorm::BatchRenorm) && (self.renorm_r_max < 1.0 || self.renorm_d_max < 0.0) {

@@ -91,7 +91,7 @@ impl Td3 {
 
         // Delayed actor: L = −mean Q₁(s, π(s)) (critic in eval mode), then Polyak targets.
         let mut actor_loss = None;
-        if self.updates % self.policy_delay as u64 == 0 {
+        if self.updates.is_multiple_of(self.policy_delay as u64) {
             actor_loss = Some(deterministic_actor_step(&mut self.actor, &mut self.actor_opt, &mut self.critics, &m.obs));
             self.critics.polyak(self.tau as f32);
             if let Some(t) = &mut self.actor_target {

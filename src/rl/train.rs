@@ -309,12 +309,12 @@ fn run_loop(
             }
         }
 
-        if state.step % cfg.eval_every == 0 {
+        if state.step.is_multiple_of(cfg.eval_every) {
             let (m, s) = evaluate(&state.agent, eval_env.as_mut(), eval_seed(run.seed), cfg.eval_episodes)?;
             state.evaluations.push((state.step, m, s));
             write_evaluations(out, &state.evaluations)?;
         }
-        if state.step % run.log_every == 0 {
+        if state.step.is_multiple_of(run.log_every) {
             write_log_row(&log_path, &state, &mut log)?;
         }
 
