@@ -271,6 +271,13 @@ fn run_loop(
             state.agent.explore(&obs, cfg.exploration_noise, &mut explore_rng)
         };
         let step = env.step(&to_env_action(&action, &low, &high))?;
+        // The gymnasium bridge already rejects these; any other Env must not poison the buffer.
+        if let Some(i) = step.obs.iter().position(|v| !v.is_finite()) {
+            bail!("env {}: step {}: observation value {} at index {i} is not finite", run.env, state.step, step.obs[i]);
+        }
+        if !step.reward.is_finite() {
+            bail!("env {}: step {}: reward {} is not finite", run.env, state.step, step.reward);
+        }
         buffer.push_step(&obs, &action, &step);
         episode_return += step.reward;
         episode_steps += 1;
