@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# CrossNorm paper, Figure 5: DDPG without target networks trained on a fixed Walker2d
+# buffer only (no env steps), ln mean |Q| over a fixed batch of 1024 (s, a), for no
+# critic normalization, CrossNorm (α = ½) and mean-only CrossNorm; mean and min–max
+# over seeds. Usage: experiments/fig5.sh [RUN_DIR] [UPDATES] [SEEDS] [OUT_DIR]
+#   RUN_DIR from experiments/walker-buffer.sh (default out/walker-buffer-20k, made
+#   with `experiments/walker-buffer.sh out/walker-buffer-20k 20000` if absent).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+run=${1:-out/walker-buffer-20k}; updates=${2:-10000}; seeds=${3:-2}; out=${4:-out/fig5}
+[ -d "$run/buffer" ] || experiments/walker-buffer.sh "$run" 20000
+cargo build --release --quiet --features python
+target/release/crossnorm fixed-buffer --buffer "$run/buffer" --updates "$updates" --seeds "$seeds" \
+  --log-every 250 --critic-hidden 256,256 --out "$out"
+cp "$out/fixed-buffer.png" figures/fig5-walker-fixed-buffer.png
+echo "figures/fig5-walker-fixed-buffer.png updated from $out"
