@@ -10,16 +10,6 @@ use plotters::prelude::*;
 
 use super::{draw_err, init_font};
 
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
 
 /// One run directory's evaluations.
 #[derive(Clone, Debug)]
@@ -125,7 +115,7 @@ where
         .draw()
         .map_err(draw_err)?;
     for (k, c) in curves.iter().enumerate() {
-        let colour = PALETTE[k % PALETTE.len()];
+        let colour = super::PALETTE[k % super::PALETTE.len()];
         let band: Vec<(f64, f64)> = c
             .steps
             .iter()

@@ -27,6 +27,18 @@ pub fn init_font() {
     });
 }
 
+/// Categorical colours for lines and bars (matplotlib's tab10, first eight).
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
 /// Viridis, sampled at 9 points and interpolated linearly; `t` in [0, 1].
 pub fn viridis(t: f64) -> RGBColor {
     const V: [(u8, u8, u8); 9] = [

@@ -9,16 +9,6 @@ use plotters::prelude::*;
 use super::{draw_err, init_font};
 use crate::stress::{families::Family, summary::Summary};
 
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
 
 fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, summary: &Summary, rates: &[(Family, Vec<f64>)]) -> Result<()>
 where
@@ -86,7 +76,7 @@ where
         .map_err(draw_err)?;
     let width = 0.8 / nf as f64;
     for (fi, fam) in summary.families.iter().enumerate() {
-        let colour = PALETTE[fi % PALETTE.len()];
+        let colour = super::PALETTE[fi % super::PALETTE.len()];
         let x0 = |p: usize| p as f64 - 0.4 + width * fi as f64;
         chart
             .draw_series(fam.points.iter().enumerate().map(|(p, s)| {
@@ -173,7 +163,7 @@ where
             .map_err(draw_err)?;
     }
     for (p, h) in hists.iter().enumerate() {
-        let colour = PALETTE[p % PALETTE.len()];
+        let colour = super::PALETTE[p % super::PALETTE.len()];
         let pts: Vec<(f64, f64)> =
             (0..bins).flat_map(|b| [(lo + bw * b as f64, h[b]), (lo + bw * (b + 1) as f64, h[b])]).collect();
         hc.draw_series(LineSeries::new(pts, colour.stroke_width(2)))
