@@ -16,7 +16,7 @@ fn settings(method: Method, eta: f64, iters: u64) -> SolveSettings {
 #[test]
 fn baird_unnormalized_eigenvalues_match_published() {
     let p = baird::problem();
-    let (a, _) = p.moments.recentered(p.gamma, &vec![0.0; 8]);
+    let (a, _) = p.moments.recentered(p.gamma, &[0.0; 8]);
     let mut ev: Vec<f64> = a
         .eigenvalues()
         .unwrap()

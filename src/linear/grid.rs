@@ -120,7 +120,7 @@ impl Grid {
             .map(|idx| {
                 let r = solve_pixel(problem, self.alpha[idx % na], self.beta[idx / na], settings);
                 let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                if d % 64 == 0 || d == self.len() {
+                if d.is_multiple_of(64) || d == self.len() {
                     progress(d);
                 }
                 r

@@ -67,11 +67,10 @@ fn power_impl<const N: usize>(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) 
             break;
         }
         let mut sq = [[0.0f64; N]; N];
-        for i in 0..N {
-            for k in 0..N {
-                let bik = b[i][k];
-                for j in 0..N {
-                    sq[i][j] += bik * b[k][j];
+        for (sq_row, b_row) in sq.iter_mut().zip(&b) {
+            for (bik, b_k) in b_row.iter().zip(&b) {
+                for (s, bkj) in sq_row.iter_mut().zip(b_k) {
+                    *s += bik * bkj;
                 }
             }
         }

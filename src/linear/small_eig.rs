@@ -32,8 +32,8 @@ fn hessenberg(a: &mut [f64], n: usize) {
         }
         let x0 = at(a, n, k + 1, k);
         let alpha = if x0 >= 0.0 { -norm } else { norm };
-        for i in 0..n {
-            v[i] = if i <= k { 0.0 } else { at(a, n, i, k) };
+        for (i, vi) in v.iter_mut().enumerate() {
+            *vi = if i <= k { 0.0 } else { at(a, n, i, k) };
         }
         v[k + 1] -= alpha;
         let vtv: f64 = v[k + 1..].iter().map(|x| x * x).sum();
