@@ -233,25 +233,6 @@ impl<T: Float> Layer<T> for BatchNorm1d<T> {
         grad_in
     }
 
-    fn params(&self) -> &[T] {
-        &self.params
-    }
-    fn params_mut(&mut self) -> &mut [T] {
-        &mut self.params
-    }
-    fn grads(&self) -> &[T] {
-        &self.grads
-    }
-    fn params_and_grads_mut(&mut self) -> (&mut [T], &[T]) {
-        (&mut self.params, &self.grads)
-    }
-    fn zero_grad(&mut self) {
-        self.grads.fill(T::ZERO);
-    }
-    fn buffers(&self) -> &[T] {
-        &self.buffers
-    }
-    fn buffers_mut(&mut self) -> &mut [T] {
-        &mut self.buffers
-    }
+    param_accessors!();
+    buffer_accessors!();
 }

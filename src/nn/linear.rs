@@ -140,21 +140,7 @@ impl<T: Float> Layer<T> for Linear<T> {
         grad_in
     }
 
-    fn params(&self) -> &[T] {
-        &self.params
-    }
-    fn params_mut(&mut self) -> &mut [T] {
-        &mut self.params
-    }
-    fn grads(&self) -> &[T] {
-        &self.grads
-    }
-    fn params_and_grads_mut(&mut self) -> (&mut [T], &[T]) {
-        (&mut self.params, &self.grads)
-    }
-    fn zero_grad(&mut self) {
-        self.grads.fill(T::ZERO);
-    }
+    param_accessors!();
 }
 
 #[cfg(test)]

@@ -15,6 +15,40 @@
 //! Input views passed to the layers must have unit row stride (any [`Mat`], or a row or
 //! column range of one); a transposed view is rejected by an assertion.
 
+/// The [`Layer`] accessors of a layer that keeps its parameters, their gradients
+/// (and, for [`buffer_accessors`], its running statistics) in fields named `params`,
+/// `grads` (and `buffers`): one definition instead of one copy per layer.
+macro_rules! param_accessors {
+    () => {
+        fn params(&self) -> &[T] {
+            &self.params
+        }
+        fn params_mut(&mut self) -> &mut [T] {
+            &mut self.params
+        }
+        fn grads(&self) -> &[T] {
+            &self.grads
+        }
+        fn params_and_grads_mut(&mut self) -> (&mut [T], &[T]) {
+            (&mut self.params, &self.grads)
+        }
+        fn zero_grad(&mut self) {
+            self.grads.fill(T::ZERO);
+        }
+    };
+}
+
+macro_rules! buffer_accessors {
+    () => {
+        fn buffers(&self) -> &[T] {
+            &self.buffers
+        }
+        fn buffers_mut(&mut self) -> &mut [T] {
+            &mut self.buffers
+        }
+    };
+}
+
 pub mod activation;
 pub mod batchnorm;
 pub mod crossnorm;
