@@ -295,15 +295,15 @@ impl System {
     /// so λv = 0; in the rank-n form Φ̂Φ̂ᵀw = 0 gives Φ̂ᵀw = 0 and so Kw = 0. Other
     /// problems (an evaluation sample of a buffer) test ‖Hv‖ per eigenvector.
     /// None: eigenvectors are needed but the system was built without its output map.
-    fn rates(&self, eta: f64, has_hidden_ones: bool, eigenvalues_suffice: bool) -> Option<(f64, f64)> {
+    fn rates(&self, eta: f64, has_hidden_ones: bool, vis: &Visibility) -> Option<(f64, f64)> {
         // ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
         let ln_abs = |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
         let r = self.dim();
         let zero = ZERO_TOL * norm(&self.k).max(1.0);
         let mut rate = f64::NEG_INFINITY;
         let mut raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
-        let mut vectors_needed = !eigenvalues_suffice;
-        if eigenvalues_suffice {
+        let mut vectors_needed = !vis.eigenvalues_suffice;
+        if vis.eigenvalues_suffice {
             let mut flat = self.k.clone();
             let mut ev = Vec::with_capacity(r);
             // Beyond ~64, faer's blocked solver wins over the unblocked one.
@@ -334,19 +334,12 @@ impl System {
                 return Some((f64::NAN, f64::NAN));
             };
             let (u, s) = (evd.U(), evd.S());
-            let h_norm = norm(&self.h);
+            let visible = self.visible_eigenvectors(u, vis.gram.as_ref());
             for c in 0..r {
                 let lam = s[c];
                 let lr = ln_abs(lam.re, lam.im);
                 raw = raw.max(lr);
-                if lam.re.hypot(lam.im) <= zero {
-                    continue;
-                }
-                let v_re: Vec<f64> = (0..r).map(|i| u[(i, c)].re).collect();
-                let v_im: Vec<f64> = (0..r).map(|i| u[(i, c)].im).collect();
-                let hv = norm(&matvec(&self.h, r, &v_re)).hypot(norm(&matvec(&self.h, r, &v_im)));
-                let v = norm(&v_re).hypot(norm(&v_im));
-                if hv > VISIBLE_TOL * h_norm * v {
+                if lam.re.hypot(lam.im) > zero && visible[c] {
                     rate = rate.max(lr);
                 }
             }
@@ -360,28 +353,75 @@ impl System {
 }
 
 impl System {
+    /// Which eigenvectors (columns of `u`) predictions see: ‖Hv‖ > VISIBLE_TOL·‖H‖_F·‖v‖,
+    /// through the Gram matrix when there is one (uniform evaluation weights:
+    /// ‖Hv‖²/‖H‖_F² = v*Gv / tr G, and v*Gv = reᵀG re + imᵀG im for real symmetric G).
+    fn visible_eigenvectors(&self, u: MatRef<faer::c64>, gram: Option<&Mat<f64>>) -> Vec<bool> {
+        let r = self.r;
+        let u_re = Mat::from_fn(r, r, |i, c| u[(i, c)].re);
+        let u_im = Mat::from_fn(r, r, |i, c| u[(i, c)].im);
+        let col_sq = |m: &Mat<f64>, c: usize| (0..r).map(|i| m[(i, c)] * m[(i, c)]).sum::<f64>();
+        match gram {
+            Some(g) => {
+                let mut y_re = Mat::zeros(r, r);
+                let mut y_im = Mat::zeros(r, r);
+                faer::linalg::matmul::matmul(y_re.as_mut(), Accum::Replace, g.as_ref(), u_re.as_ref(), 1.0, Par::Seq);
+                faer::linalg::matmul::matmul(y_im.as_mut(), Accum::Replace, g.as_ref(), u_im.as_ref(), 1.0, Par::Seq);
+                let trace: f64 = (0..r).map(|i| g[(i, i)]).sum();
+                (0..r)
+                    .map(|c| {
+                        let q: f64 = (0..r).map(|i| u_re[(i, c)] * y_re[(i, c)] + u_im[(i, c)] * y_im[(i, c)]).sum();
+                        q > VISIBLE_TOL * VISIBLE_TOL * trace * (col_sq(&u_re, c) + col_sq(&u_im, c))
+                    })
+                    .collect()
+            }
+            None => {
+                let h_norm = norm(&self.h);
+                (0..r)
+                    .map(|c| {
+                        let v_re: Vec<f64> = (0..r).map(|i| u_re[(i, c)]).collect();
+                        let v_im: Vec<f64> = (0..r).map(|i| u_im[(i, c)]).collect();
+                        let hv = norm(&matvec(&self.h, r, &v_re)).hypot(norm(&matvec(&self.h, r, &v_im)));
+                        hv > VISIBLE_TOL * h_norm * (col_sq(&u_re, c) + col_sq(&u_im, c)).sqrt()
+                    })
+                    .collect()
+            }
+        }
+    }
+
     fn k_mat(&self) -> Mat<f64> {
         Mat::from_fn(self.r, self.r, |i, j| self.k[i * self.r + j])
     }
 }
 
-/// Whether every eigenvector with λ ≠ 0 reaches V, so eigenvalues alone decide the rate:
-/// tabular problems evaluated on all their rows (all weights positive; see `rates`),
-/// and buffer problems whose evaluation rows span every direction at this m, i.e. whose
-/// Gram matrix Gₑ = Cₑ − μₑmᵀ − mμₑᵀ + mmᵀ = Σ wₑ φ̂ₑφ̂ₑᵀ is numerically positive definite
-/// (Cholesky pivots above 10⁻¹⁰ of the largest diagonal entry).
-fn eigenvalues_suffice(problem: &Problem, m: &[f64]) -> bool {
+/// How predictions see a pixel's directions, decided once per pixel.
+struct Visibility {
+    /// Every eigenvector with λ ≠ 0 reaches V, so eigenvalues alone decide the rate.
+    eigenvalues_suffice: bool,
+    /// Buffer problems: the evaluation Gram matrix Gₑ = Σ wₑ φ̂ₑφ̂ₑᵀ at this m, so that
+    /// ‖Hv‖² = nₑ v*Gₑv tests an eigenvector in O(k²) instead of O(nₑ k).
+    gram: Option<Mat<f64>>,
+}
+
+/// Tabular problems evaluated on all their rows (all weights positive; see `rates`)
+/// need no eigenvectors; buffer problems need none when their evaluation rows span
+/// every direction at this m, i.e. when Gₑ = Cₑ − μₑmᵀ − mμₑᵀ + mmᵀ is numerically
+/// positive definite (Cholesky pivots above 10⁻¹⁰ of the largest diagonal entry).
+fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     if let Some(rows) = &problem.rows {
-        return rows.weights.iter().all(|w| *w > 0.0);
+        return Visibility { eigenvalues_suffice: rows.weights.iter().all(|w| *w > 0.0), gram: None };
     }
-    let Some((mu_e, c_e)) = &problem.eval_moments else { return false };
+    let Some((mu_e, c_e)) = &problem.eval_moments else {
+        return Visibility { eigenvalues_suffice: false, gram: None };
+    };
     let k = m.len();
     let g = Mat::from_fn(k, k, |i, j| c_e[(i, j)] - mu_e[i] * m[j] - m[i] * mu_e[j] + m[i] * m[j]);
     let max_diag = (0..k).map(|i| g[(i, i)]).fold(0.0f64, f64::max);
-    match g.llt(faer::Side::Lower) {
+    let full_rank = match g.llt(faer::Side::Lower) {
         Ok(llt) => (0..k).all(|i| llt.L()[(i, i)].powi(2) > 1e-10 * max_diag),
         Err(_) => false,
-    }
+    };
+    Visibility { eigenvalues_suffice: full_rank, gram: Some(g) }
 }
 
 /// out = a · a for row-major n × n `a` (i-k-j order, contiguous inner loop).
@@ -442,8 +482,8 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
         }
     };
     let has_hidden_ones = sys.lift.is_some();
-    let visible = eigenvalues_suffice(problem, &problem.moments.mixture(alpha, beta));
-    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, visible).expect("built with output");
+    let vis = visibility(problem, &problem.moments.mixture(alpha, beta));
+    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, &vis).expect("built with output");
     let max_phi = sys.max_phi;
     let ln_theta = ln_theta.max(norm(&problem.theta0).ln());
     let floor = if ln_theta.is_finite() {
@@ -458,12 +498,12 @@ pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSet
 /// The growth rate alone (no T-step solve): (rate, raw_rate) as in [`PixelResult`],
 /// and its verdict. This is what stress sweeps call per MDP and point.
 pub fn growth_rate(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> (f64, f64, Verdict) {
-    let visible = eigenvalues_suffice(problem, &problem.moments.mixture(alpha, beta));
+    let vis = visibility(problem, &problem.moments.mixture(alpha, beta));
     let sys = System::new(problem, alpha, beta, settings.eta, false);
-    let (rate, raw) = match sys.rates(settings.eta, sys.lift.is_some(), visible) {
+    let (rate, raw) = match sys.rates(settings.eta, sys.lift.is_some(), &vis) {
         Some(r) => r,
         None => System::new(problem, alpha, beta, settings.eta, true)
-            .rates(settings.eta, sys.lift.is_some(), visible)
+            .rates(settings.eta, sys.lift.is_some(), &vis)
             .expect("built with output"),
     };
     (rate, raw, verdict_of(rate, settings.marginal_tol))
