@@ -11,9 +11,18 @@ use anyhow::{bail, Context, Result};
 
 /// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().with_context(|| format!("{}: not a file path", path.display()))?;
-    let tmp = dir.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .with_context(|| format!("{}: not a file path", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
     let result = (|| -> std::io::Result<()> {
         let mut f = fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -36,7 +45,11 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 
 /// Encode a 2-D float64 array (row-major, `rows × cols`) as `.npy` bytes.
 pub fn npy_f64_2d(rows: usize, cols: usize, data: &[f64]) -> Vec<u8> {
-    assert_eq!(rows * cols, data.len(), "npy_f64_2d: shape does not match data");
+    assert_eq!(
+        rows * cols,
+        data.len(),
+        "npy_f64_2d: shape does not match data"
+    );
     let arr = ndarray::Array2::from_shape_vec((rows, cols), data.to_vec()).expect("shape checked");
     let mut out = Vec::new();
     ndarray_npy::WriteNpyExt::write_npy(&arr, &mut out).expect("writing to a Vec cannot fail");
@@ -45,7 +58,11 @@ pub fn npy_f64_2d(rows: usize, cols: usize, data: &[f64]) -> Vec<u8> {
 
 /// Encode a 2-D float32 array (row-major) as `.npy` bytes.
 pub fn npy_f32_2d(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
-    assert_eq!(rows * cols, data.len(), "npy_f32_2d: shape does not match data");
+    assert_eq!(
+        rows * cols,
+        data.len(),
+        "npy_f32_2d: shape does not match data"
+    );
     let arr = ndarray::Array2::from_shape_vec((rows, cols), data.to_vec()).expect("shape checked");
     let mut out = Vec::new();
     ndarray_npy::WriteNpyExt::write_npy(&arr, &mut out).expect("writing to a Vec cannot fail");
@@ -56,7 +73,10 @@ pub fn npy_f32_2d(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
 /// without creating anything. Call before any work so bad input leaves nothing behind.
 pub fn check_out_dir(dir: &Path) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
-        bail!("--out {}: exists and is not a directory, expected a directory path", dir.display());
+        bail!(
+            "--out {}: exists and is not a directory, expected a directory path",
+            dir.display()
+        );
     }
     Ok(())
 }
@@ -64,7 +84,8 @@ pub fn check_out_dir(dir: &Path) -> Result<()> {
 /// Create the output directory (after all input has been validated).
 pub fn create_out_dir(dir: &Path) -> Result<PathBuf> {
     check_out_dir(dir)?;
-    fs::create_dir_all(dir).with_context(|| format!("--out {}: cannot create directory", dir.display()))?;
+    fs::create_dir_all(dir)
+        .with_context(|| format!("--out {}: cannot create directory", dir.display()))?;
     Ok(dir.to_path_buf())
 }
 

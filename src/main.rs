@@ -7,10 +7,10 @@ fn main() {
         Ok(()) => {}
         Err(err) => {
             // A closed stdout (e.g. `| head`) is not an error worth reporting.
-            if err
-                .chain()
-                .any(|c| c.downcast_ref::<std::io::Error>().map(|e| e.kind()) == Some(std::io::ErrorKind::BrokenPipe))
-            {
+            if err.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>().map(|e| e.kind())
+                    == Some(std::io::ErrorKind::BrokenPipe)
+            }) {
                 std::process::exit(0);
             }
             // One line: the whole cause chain.

@@ -8,7 +8,10 @@ use crossnorm::env::{make_env, EnvError};
 #[test]
 fn hopper_steps_with_finite_outputs_and_time_limit() {
     let mut env = make_env("Hopper-v5", 0).unwrap();
-    assert_eq!((env.obs_dim(), env.action_dim(), env.max_episode_steps()), (11, 3, 1000));
+    assert_eq!(
+        (env.obs_dim(), env.action_dim(), env.max_episode_steps()),
+        (11, 3, 1000)
+    );
     assert_eq!(env.action_low(), &[-1.0; 3]);
     assert_eq!(env.action_high(), &[1.0; 3]);
     let first = env.reset(None).unwrap();
@@ -27,16 +30,28 @@ fn hopper_steps_with_finite_outputs_and_time_limit() {
             env.reset(None).unwrap();
         }
     }
-    assert!(episodes >= 1, "an open-loop Hopper falls (terminates) within 400 steps");
+    assert!(
+        episodes >= 1,
+        "an open-loop Hopper falls (terminates) within 400 steps"
+    );
     // Seeded resets reproduce the same start.
-    assert_eq!(make_env("Hopper-v5", 0).unwrap().reset(None).unwrap(), first);
+    assert_eq!(
+        make_env("Hopper-v5", 0).unwrap().reset(None).unwrap(),
+        first
+    );
 }
 
 #[test]
 fn pendulum_reset_step_and_truncation() {
     let mut env = make_env("Pendulum-v1", 1).unwrap();
-    assert_eq!((env.obs_dim(), env.action_dim(), env.max_episode_steps()), (3, 1, 200));
-    assert_eq!((env.action_low(), env.action_high()), (&[-2.0f32][..], &[2.0f32][..]));
+    assert_eq!(
+        (env.obs_dim(), env.action_dim(), env.max_episode_steps()),
+        (3, 1, 200)
+    );
+    assert_eq!(
+        (env.action_low(), env.action_high()),
+        (&[-2.0f32][..], &[2.0f32][..])
+    );
     let obs = env.reset(Some(5)).unwrap();
     assert_eq!(obs, env.reset(Some(5)).unwrap());
     for t in 1..=200 {
@@ -45,7 +60,10 @@ fn pendulum_reset_step_and_truncation() {
         assert!(!step.terminated);
         assert_eq!(step.truncated, t == 200);
     }
-    assert!(matches!(env.step(&[0.0]), Err(EnvError::StepAfterDone { .. })));
+    assert!(matches!(
+        env.step(&[0.0]),
+        Err(EnvError::StepAfterDone { .. })
+    ));
 }
 
 #[test]
@@ -60,17 +78,27 @@ fn unknown_id_is_one_line_naming_the_id() {
         let e = make_env(id, 0).err().unwrap();
         let message = e.to_string();
         assert!(matches!(e, EnvError::UnknownId { .. }), "{id}: {message}");
-        assert!(message.contains(id) && !message.contains('\n') && !message.contains("Traceback"), "{message}");
+        assert!(
+            message.contains(id) && !message.contains('\n') && !message.contains("Traceback"),
+            "{message}"
+        );
     }
 }
 
 #[test]
 fn the_mujoco_set_builds() {
-    for (id, obs_dim, action_dim) in
-        [("Walker2d-v5", 17, 6), ("HalfCheetah-v5", 17, 6), ("Ant-v5", 105, 8), ("Humanoid-v5", 348, 17)]
-    {
+    for (id, obs_dim, action_dim) in [
+        ("Walker2d-v5", 17, 6),
+        ("HalfCheetah-v5", 17, 6),
+        ("Ant-v5", 105, 8),
+        ("Humanoid-v5", 348, 17),
+    ] {
         let mut env = make_env(id, 0).unwrap();
-        assert_eq!((env.obs_dim(), env.action_dim()), (obs_dim, action_dim), "{id}");
+        assert_eq!(
+            (env.obs_dim(), env.action_dim()),
+            (obs_dim, action_dim),
+            "{id}"
+        );
         env.reset(None).unwrap();
         let step = env.step(&vec![0.0; action_dim]).unwrap();
         assert!(step.obs.iter().all(|v| v.is_finite()), "{id}");
@@ -92,5 +120,8 @@ fn walker2d_steps_per_second() {
         }
     }
     let elapsed = start.elapsed().as_secs_f64();
-    println!("Walker2d-v5 through crossnorm::env: {:.0} steps/s ({steps} steps, resets included)", steps as f64 / elapsed);
+    println!(
+        "Walker2d-v5 through crossnorm::env: {:.0} steps/s ({steps} steps, resets included)",
+        steps as f64 / elapsed
+    );
 }

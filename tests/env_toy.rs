@@ -45,7 +45,10 @@ fn reset_with_seed_restarts_the_stream() {
 #[test]
 fn dimensions_and_bounds_are_per_dimension() {
     let env = make_env(ID, 0).unwrap();
-    assert_eq!((env.obs_dim(), env.action_dim(), env.max_episode_steps()), (4, 2, 200));
+    assert_eq!(
+        (env.obs_dim(), env.action_dim(), env.max_episode_steps()),
+        (4, 2, 200)
+    );
     assert_eq!(env.action_low(), &[-1.0, -2.0]);
     assert_eq!(env.action_high(), &[1.0, 2.0]);
 }
@@ -62,10 +65,16 @@ fn second_dimension_is_not_clamped_to_the_first_bound() {
     };
     let (_, full) = dv([0.0, 2.0]);
     let (_, half) = dv([0.0, 1.0]);
-    assert!((full - 2.0 * half).abs() < 1e-6 && (full - 0.2).abs() < 1e-6, "{full} {half}");
+    assert!(
+        (full - 2.0 * half).abs() < 1e-6 && (full - 0.2).abs() < 1e-6,
+        "{full} {half}"
+    );
     // Beyond the bound the actuator saturates.
     let (over_x, over_y) = dv([5.0, 5.0]);
-    assert!((over_x - 0.1).abs() < 1e-6 && (over_y - 0.2).abs() < 1e-6, "{over_x} {over_y}");
+    assert!(
+        (over_x - 0.1).abs() < 1e-6 && (over_y - 0.2).abs() < 1e-6,
+        "{over_x} {over_y}"
+    );
     // Observations are the state and finite.
     let mut env = make_env(ID, 5).unwrap();
     assert!(env.reset(None).unwrap().iter().all(|v| v.is_finite()));
@@ -77,11 +86,17 @@ fn doing_nothing_is_truncated_at_the_time_limit() {
     env.reset(None).unwrap();
     for t in 1..=200 {
         let step = env.step(&[0.0, 0.0]).unwrap();
-        assert!(!step.terminated, "damped drift from |p| ≤ 1 stays in the arena");
+        assert!(
+            !step.terminated,
+            "damped drift from |p| ≤ 1 stays in the arena"
+        );
         assert_eq!(step.truncated, t == 200, "step {t}");
         assert!(step.reward > 0.0 && step.reward <= 1.0);
     }
-    assert!(matches!(env.step(&[0.0, 0.0]), Err(EnvError::StepAfterDone { .. })));
+    assert!(matches!(
+        env.step(&[0.0, 0.0]),
+        Err(EnvError::StepAfterDone { .. })
+    ));
 }
 
 #[test]
@@ -105,15 +120,25 @@ fn leaving_the_arena_terminates_before_the_limit() {
 #[test]
 fn misuse_gives_errors() {
     let mut env = make_env(ID, 0).unwrap();
-    assert!(matches!(env.step(&[0.0, 0.0]), Err(EnvError::StepBeforeReset { .. })));
+    assert!(matches!(
+        env.step(&[0.0, 0.0]),
+        Err(EnvError::StepBeforeReset { .. })
+    ));
     env.reset(None).unwrap();
     let e = env.step(&[0.0, f32::NAN]).unwrap_err();
-    assert!(e.to_string().contains("non-finite action value NaN at index 1"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("non-finite action value NaN at index 1"),
+        "{e}"
+    );
 }
 
 #[cfg(not(feature = "python"))]
 #[test]
 fn gymnasium_ids_need_the_python_feature() {
     let e = make_env("Walker2d-v5", 0).err().unwrap().to_string();
-    assert!(e.contains("Walker2d-v5") && e.contains("--features python") && !e.contains('\n'), "{e}");
+    assert!(
+        e.contains("Walker2d-v5") && e.contains("--features python") && !e.contains('\n'),
+        "{e}"
+    );
 }

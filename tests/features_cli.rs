@@ -9,7 +9,9 @@ use crossnorm::linear::{Moments, Rows};
 use crossnorm::nn::Mlp;
 use crossnorm::rl::agent::{actor_config, critic_config};
 use crossnorm::rl::buffer::ReplayBuffer;
-use crossnorm::rl::features::{critic_problem, eval_indices, CriticFeatures, FeatureOptions, RewardMode};
+use crossnorm::rl::features::{
+    critic_problem, eval_indices, CriticFeatures, FeatureOptions, RewardMode,
+};
 use crossnorm::rl::presets;
 use faer::{Mat, Par};
 use rand::{Rng, SeedableRng};
@@ -59,15 +61,28 @@ fn full_moments(buffer: &ReplayBuffer, f: &CriticFeatures<'_>, mode: RewardMode)
             buffer.rewards().iter().map(|&r| r as f64).collect()
         }
     };
-    Moments::from_rows(&Rows { weights: vec![1.0 / n as f64; n], phi, next_phi: next, reward }, Par::Seq)
+    Moments::from_rows(
+        &Rows {
+            weights: vec![1.0 / n as f64; n],
+            phi,
+            next_phi: next,
+            reward,
+        },
+        Par::Seq,
+    )
 }
 
 fn max_diff(a: impl IntoIterator<Item = f64>, b: impl IntoIterator<Item = f64>) -> f64 {
-    a.into_iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.into_iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 fn flat(m: &Mat<f64>) -> Vec<f64> {
-    (0..m.nrows()).flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)])).collect()
+    (0..m.nrows())
+        .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+        .collect()
 }
 
 #[test]
@@ -79,18 +94,39 @@ fn streaming_moments_equal_full_matrix_moments() {
         assert_eq!(f.k(), 13, "12 hidden features + the bias feature");
         for mode in [RewardMode::Zero, RewardMode::Real] {
             // A chunk size that does not divide n, so the last chunk is partial.
-            let options = FeatureOptions { chunk: 77, eval_rows: 100, rewards: mode, ..FeatureOptions::default() };
-            let (problem, stats) = critic_problem("t", &buffer, &f, &options, Path::new("mem")).unwrap();
+            let options = FeatureOptions {
+                chunk: 77,
+                eval_rows: 100,
+                rewards: mode,
+                ..FeatureOptions::default()
+            };
+            let (problem, stats) =
+                critic_problem("t", &buffer, &f, &options, Path::new("mem")).unwrap();
             assert_eq!((stats.rows, stats.k, stats.eval_rows), (1000, 13, 100));
             let full = full_moments(&buffer, &f, mode);
             let m = &problem.moments;
             // Sums of 1000 products of O(1) values: a few ulps of the sum per entry.
             let tol = 1e3 * f64::EPSILON * 10.0;
-            assert!(max_diff(m.mu.clone(), full.mu.clone()) < tol, "{preset} {mode:?} mu");
-            assert!(max_diff(m.mu_next.clone(), full.mu_next.clone()) < tol, "{preset} {mode:?} mu'");
-            assert!(max_diff(flat(&m.c), flat(&full.c)) < tol, "{preset} {mode:?} C");
-            assert!(max_diff(flat(&m.x), flat(&full.x)) < tol, "{preset} {mode:?} X");
-            assert!(max_diff(m.b.clone(), full.b.clone()) < tol, "{preset} {mode:?} b");
+            assert!(
+                max_diff(m.mu.clone(), full.mu.clone()) < tol,
+                "{preset} {mode:?} mu"
+            );
+            assert!(
+                max_diff(m.mu_next.clone(), full.mu_next.clone()) < tol,
+                "{preset} {mode:?} mu'"
+            );
+            assert!(
+                max_diff(flat(&m.c), flat(&full.c)) < tol,
+                "{preset} {mode:?} C"
+            );
+            assert!(
+                max_diff(flat(&m.x), flat(&full.x)) < tol,
+                "{preset} {mode:?} X"
+            );
+            assert!(
+                max_diff(m.b.clone(), full.b.clone()) < tol,
+                "{preset} {mode:?} b"
+            );
             assert!((m.rbar - full.rbar).abs() < tol);
             // The bias feature: μ's last entry is exactly 1, and C's corner too.
             assert!((m.mu[12] - 1.0).abs() < tol && (m.c[(12, 12)] - 1.0).abs() < tol);
@@ -108,11 +144,21 @@ fn theta0_makes_v_the_critics_q() {
     let f = CriticFeatures::new(&critic, &actor).unwrap();
     let (phi, _) = f.phi_pair(&buffer, &[0, 1, 2]);
     let theta = f.theta0();
-    let sa = Mat::from_fn(3, 5, |i, j| if j < 3 { buffer.obs()[i * 3 + j] } else { buffer.actions()[i * 2 + j - 3] });
+    let sa = Mat::from_fn(3, 5, |i, j| {
+        if j < 3 {
+            buffer.obs()[i * 3 + j]
+        } else {
+            buffer.actions()[i * 2 + j - 3]
+        }
+    });
     let q = critic.forward_eval(sa.as_ref());
     for i in 0..3 {
         let v: f64 = (0..f.k()).map(|j| phi[(i, j)] * theta[j]).sum();
-        assert!((v - q[(i, 0)] as f64).abs() < 1e-5, "row {i}: θ₀ᵀφ = {v}, Q = {}", q[(i, 0)]);
+        assert!(
+            (v - q[(i, 0)] as f64).abs() < 1e-5,
+            "row {i}: θ₀ᵀφ = {v}, Q = {}",
+            q[(i, 0)]
+        );
     }
 }
 
@@ -121,14 +167,24 @@ fn evaluation_sample_is_reproducible_by_seed() {
     assert_eq!(eval_indices(10_000, 1024, 3), eval_indices(10_000, 1024, 3));
     assert_ne!(eval_indices(10_000, 1024, 3), eval_indices(10_000, 1024, 4));
     let idx = eval_indices(10_000, 1024, 3);
-    assert!(idx.windows(2).all(|w| w[0] < w[1]) && idx.len() == 1024 && *idx.last().unwrap() < 10_000);
+    assert!(
+        idx.windows(2).all(|w| w[0] < w[1]) && idx.len() == 1024 && *idx.last().unwrap() < 10_000
+    );
     assert_eq!(eval_indices(10, 1024, 3), (0..10).collect::<Vec<_>>());
     let buffer = random_buffer(3000, 3);
     let (actor, critic) = nets("ddpg-no-tn");
     let f = CriticFeatures::new(&critic, &actor).unwrap();
     let run = |seed| {
-        let options = FeatureOptions { seed, ..FeatureOptions::default() };
-        flat(&critic_problem("t", &buffer, &f, &options, Path::new("mem")).unwrap().0.eval_phi)
+        let options = FeatureOptions {
+            seed,
+            ..FeatureOptions::default()
+        };
+        flat(
+            &critic_problem("t", &buffer, &f, &options, Path::new("mem"))
+                .unwrap()
+                .0
+                .eval_phi,
+        )
     };
     assert_eq!(run(5), run(5));
     assert_ne!(run(5), run(6));
@@ -144,15 +200,46 @@ fn non_finite_features_are_an_error_naming_the_source() {
     let len = params.len();
     params[len - 12..].fill(f32::INFINITY);
     let f = CriticFeatures::new(&critic, &actor).unwrap();
-    let err = critic_problem("t", &buffer, &f, &FeatureOptions::default(), Path::new("run/checkpoint.bin")).unwrap_err().to_string();
-    assert!(err.contains("run/checkpoint.bin") && err.contains("inf"), "{err}");
+    let err = critic_problem(
+        "t",
+        &buffer,
+        &f,
+        &FeatureOptions::default(),
+        Path::new("run/checkpoint.bin"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("run/checkpoint.bin") && err.contains("inf"),
+        "{err}"
+    );
 }
 
 /// A short TD3 PointMass run with its buffer exported.
 fn train_run(dir: &Path) {
     crossnorm()
-        .args(["train", "--quiet", "--preset", "td3", "--env", "PointMass-v0", "--steps", "1500", "--actor-hidden", "16,16"])
-        .args(["--critic-hidden", "24,24", "--start-steps", "200", "--eval-every", "1500", "--eval-episodes", "1"])
+        .args([
+            "train",
+            "--quiet",
+            "--preset",
+            "td3",
+            "--env",
+            "PointMass-v0",
+            "--steps",
+            "1500",
+            "--actor-hidden",
+            "16,16",
+        ])
+        .args([
+            "--critic-hidden",
+            "24,24",
+            "--start-steps",
+            "200",
+            "--eval-every",
+            "1500",
+            "--eval-episodes",
+            "1",
+        ])
         .args(["--checkpoint-every", "500", "--save-buffer", "--out"])
         .arg(dir)
         .assert()
@@ -165,21 +252,31 @@ fn problem_file_round_trips_through_phase_diagram() {
     let run = tmp.path().join("run");
     train_run(&run);
     let out = tmp.path().join("feat");
-    crossnorm().args(["features", "--run"]).arg(&run).arg("--out").arg(&out).assert().success();
+    crossnorm()
+        .args(["features", "--run"])
+        .arg(&run)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
     let problem = crossnorm::linear::load::load_file(&out.join("problem.json")).unwrap();
     assert_eq!(problem.k(), 25);
     assert_eq!(problem.eval_phi.nrows(), 1024);
-    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("features.json")).unwrap()).unwrap();
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("features.json")).unwrap()).unwrap();
     assert_eq!(meta["rows"], 1500);
     // The written moments are the ones loaded back.
     let again = problem.to_json();
-    let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("problem.json")).unwrap()).unwrap();
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("problem.json")).unwrap()).unwrap();
     assert_eq!(serde_json::to_value(&again).unwrap(), written);
     let pd = tmp.path().join("pd");
     crossnorm()
         .args(["phase-diagram", "--problem"])
         .arg(out.join("problem.json"))
-        .args(["--alpha", "0:1:3", "--beta", "0:1:3", "--iters", "2000", "--out"])
+        .args([
+            "--alpha", "0:1:3", "--beta", "0:1:3", "--iters", "2000", "--out",
+        ])
         .arg(&pd)
         .assert()
         .success();
@@ -187,7 +284,17 @@ fn problem_file_round_trips_through_phase_diagram() {
     // q2, real rewards and an untrained critic also produce valid problems.
     let out2 = tmp.path().join("feat2");
     crossnorm()
-        .args(["features", "--critic", "q2", "--rewards", "real", "--untrained", "--seed", "3", "--run"])
+        .args([
+            "features",
+            "--critic",
+            "q2",
+            "--rewards",
+            "real",
+            "--untrained",
+            "--seed",
+            "3",
+            "--run",
+        ])
         .arg(&run)
         .arg("--out")
         .arg(&out2)
@@ -198,9 +305,18 @@ fn problem_file_round_trips_through_phase_diagram() {
 }
 
 fn fails(args: &[&std::ffi::OsStr], out: &Path, needle: &str) {
-    let a = crossnorm().arg("features").args(args).arg("--out").arg(out).assert().code(2);
+    let a = crossnorm()
+        .arg("features")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .code(2);
     let err = String::from_utf8_lossy(&a.get_output().stderr).to_string();
-    assert!(err.contains(needle), "stderr `{err}` does not name `{needle}`");
+    assert!(
+        err.contains(needle),
+        "stderr `{err}` does not name `{needle}`"
+    );
     assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
     assert!(!out.exists(), "nothing written on bad input");
 }
@@ -220,24 +336,56 @@ fn bad_input_names_the_file_exits_2_and_writes_nothing() {
     let short = tmp.path().join("short");
     std::fs::create_dir(&short).unwrap();
     for f in ["obs", "action", "reward", "next_obs", "not_done"] {
-        std::fs::copy(run.join("buffer").join(format!("{f}.npy")), short.join(format!("{f}.npy"))).unwrap();
+        std::fs::copy(
+            run.join("buffer").join(format!("{f}.npy")),
+            short.join(format!("{f}.npy")),
+        )
+        .unwrap();
     }
     let a: ndarray::Array2<f32> = ndarray_npy::read_npy(short.join("action.npy")).unwrap();
-    ndarray_npy::write_npy(short.join("action.npy"), &a.slice(ndarray::s![..10, ..]).to_owned()).unwrap();
-    fails(&["--run".as_ref(), &os(&run), "--buffer".as_ref(), &os(&short)], &out, "action.npy");
+    ndarray_npy::write_npy(
+        short.join("action.npy"),
+        &a.slice(ndarray::s![..10, ..]).to_owned(),
+    )
+    .unwrap();
+    fails(
+        &[
+            "--run".as_ref(),
+            &os(&run),
+            "--buffer".as_ref(),
+            &os(&short),
+        ],
+        &out,
+        "action.npy",
+    );
     // A buffer of another env (wider observations) than the run's networks.
     let wide = tmp.path().join("wide");
     std::fs::create_dir(&wide).unwrap();
     for f in ["action", "reward", "not_done"] {
-        std::fs::copy(run.join("buffer").join(format!("{f}.npy")), wide.join(format!("{f}.npy"))).unwrap();
+        std::fs::copy(
+            run.join("buffer").join(format!("{f}.npy")),
+            wide.join(format!("{f}.npy")),
+        )
+        .unwrap();
     }
     for f in ["obs", "next_obs"] {
-        let o: ndarray::Array2<f32> = ndarray_npy::read_npy(run.join("buffer").join(format!("{f}.npy"))).unwrap();
+        let o: ndarray::Array2<f32> =
+            ndarray_npy::read_npy(run.join("buffer").join(format!("{f}.npy"))).unwrap();
         let w = ndarray::concatenate(ndarray::Axis(1), &[o.view(), o.view()]).unwrap();
         ndarray_npy::write_npy(wide.join(format!("{f}.npy")), &w).unwrap();
     }
-    fails(&["--run".as_ref(), &os(&run), "--buffer".as_ref(), &os(&wide)], &out, "obs.npy");
+    fails(
+        &["--run".as_ref(), &os(&run), "--buffer".as_ref(), &os(&wide)],
+        &out,
+        "obs.npy",
+    );
     // q2 of a one-critic run is impossible here (TD3 has two), so ask for a bad name.
-    let a = crossnorm().args(["features", "--critic", "q3", "--run"]).arg(&run).arg("--out").arg(&out).assert().code(2);
+    let a = crossnorm()
+        .args(["features", "--critic", "q3", "--run"])
+        .arg(&run)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .code(2);
     assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("q3"));
 }

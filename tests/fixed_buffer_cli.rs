@@ -11,8 +11,30 @@ fn crossnorm() -> Command {
 
 fn record_buffer(dir: &Path) {
     crossnorm()
-        .args(["train", "--quiet", "--preset", "ddpg", "--env", "PointMass-v0", "--steps", "600", "--actor-hidden", "16,16"])
-        .args(["--critic-hidden", "16,16", "--start-steps", "600", "--eval-every", "600", "--eval-episodes", "1", "--save-buffer", "--out"])
+        .args([
+            "train",
+            "--quiet",
+            "--preset",
+            "ddpg",
+            "--env",
+            "PointMass-v0",
+            "--steps",
+            "600",
+            "--actor-hidden",
+            "16,16",
+        ])
+        .args([
+            "--critic-hidden",
+            "16,16",
+            "--start-steps",
+            "600",
+            "--eval-every",
+            "600",
+            "--eval-episodes",
+            "1",
+            "--save-buffer",
+            "--out",
+        ])
         .arg(dir)
         .assert()
         .success();
@@ -20,7 +42,20 @@ fn record_buffer(dir: &Path) {
 
 fn study(buffer: &Path, out: &Path) -> assert_cmd::assert::Assert {
     crossnorm()
-        .args(["fixed-buffer", "--updates", "60", "--seeds", "2", "--log-every", "20", "--critic-hidden", "32,32", "--eval-rows", "64", "--buffer"])
+        .args([
+            "fixed-buffer",
+            "--updates",
+            "60",
+            "--seeds",
+            "2",
+            "--log-every",
+            "20",
+            "--critic-hidden",
+            "32,32",
+            "--eval-rows",
+            "64",
+            "--buffer",
+        ])
         .arg(buffer)
         .arg("--out")
         .arg(out)
@@ -36,21 +71,37 @@ fn study_runs_end_to_end_and_is_deterministic() {
     study(&run.join("buffer"), &a).success();
     study(&run.join("buffer"), &b).success();
     let log = std::fs::read_to_string(a.join("log.csv")).unwrap();
-    assert_eq!(log, std::fs::read_to_string(b.join("log.csv")).unwrap(), "same seeds, same log");
+    assert_eq!(
+        log,
+        std::fs::read_to_string(b.join("log.csv")).unwrap(),
+        "same seeds, same log"
+    );
     let mut lines = log.lines();
-    assert_eq!(lines.next(), Some("variant,seed,update,ln_mean_abs_q,critic_loss"));
-    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
+    assert_eq!(
+        lines.next(),
+        Some("variant,seed,update,ln_mean_abs_q,critic_loss")
+    );
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect();
     // 3 variants × 2 seeds × updates {0, 20, 40, 60}.
     assert_eq!(rows.len(), 3 * 2 * 4);
     for v in ["none", "crossnorm", "crossnorm-mean-only"] {
-        let ups: Vec<&str> = rows.iter().filter(|r| r[0] == v && r[1] == "0").map(|r| r[2].as_str()).collect();
+        let ups: Vec<&str> = rows
+            .iter()
+            .filter(|r| r[0] == v && r[1] == "0")
+            .map(|r| r[2].as_str())
+            .collect();
         assert_eq!(ups, ["0", "20", "40", "60"], "{v}");
     }
-    assert!(rows.iter().all(|r| r[3].parse::<f64>().unwrap().is_finite()));
+    assert!(rows
+        .iter()
+        .all(|r| r[3].parse::<f64>().unwrap().is_finite()));
     for f in ["summary.json", "fixed-buffer.png", "fixed-buffer.svg"] {
         assert!(a.join(f).is_file(), "{f}");
     }
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["transitions"], 600);
     assert_eq!(summary["variants"].as_array().unwrap().len(), 3);
 }

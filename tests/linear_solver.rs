@@ -1,14 +1,20 @@
 //! The linear solver against published numbers, against itself (power vs iterate),
 //! and the CrossNorm paper's Figure 6 claims on Baird.
 use crossnorm::linear::{
-    baird, random::FeatureDist, solve::iterate_theta, Axis, Grid, Method, Problem, Rows, SolveSettings, Verdict,
+    baird, random::FeatureDist, solve::iterate_theta, Axis, Grid, Method, Problem, Rows,
+    SolveSettings, Verdict,
 };
 use crossnorm::linear::{growth_rate, solve_pixel};
 use faer::Mat;
 use rand::{Rng, SeedableRng};
 
 fn settings(method: Method, eta: f64, iters: u64) -> SolveSettings {
-    SolveSettings { eta, iters, method, ..SolveSettings::default() }
+    SolveSettings {
+        eta,
+        iters,
+        method,
+        ..SolveSettings::default()
+    }
 }
 
 /// Sutton & Barto §11.2: A = Φᵀ D (γ P_π − I) Φ has eigenvalues −0.5714 (×5), 0,
@@ -27,7 +33,9 @@ fn baird_unnormalized_eigenvalues_match_published() {
         })
         .collect();
     ev.sort_by(f64::total_cmp);
-    let want = [-0.5714, -0.5714, -0.5714, -0.5714, -0.5714, 0.0, 0.02218, 0.23925];
+    let want = [
+        -0.5714, -0.5714, -0.5714, -0.5714, -0.5714, 0.0, 0.02218, 0.23925,
+    ];
     for (got, want) in ev.iter().zip(want) {
         assert!((got - want).abs() < 5e-5, "eigenvalues {ev:?}");
     }
@@ -52,7 +60,12 @@ fn baird_weights_after_1000_sweeps_match_published() {
     // The power method reproduces the same θ: compare ln V̄.
     let pw = solve_pixel(&p, 0.0, 0.0, &settings(Method::Power, 0.01, 1000));
     let it = solve_pixel(&p, 0.0, 0.0, &settings(Method::Iterate, 0.01, 1000));
-    assert!((pw.ln_vbar - it.ln_vbar).abs() < 1e-11, "{} vs {}", pw.ln_vbar, it.ln_vbar);
+    assert!(
+        (pw.ln_vbar - it.ln_vbar).abs() < 1e-11,
+        "{} vs {}",
+        pw.ln_vbar,
+        it.ln_vbar
+    );
 }
 
 /// A random tabular problem with n rows and k features (both n < k and n ≥ k
@@ -65,7 +78,15 @@ fn random_problem(n: usize, k: usize, seed: u64, reward: bool) -> Problem {
         weights: w.iter().map(|x| x / s).collect(),
         phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0)),
         next_phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0)),
-        reward: (0..n).map(|_| if reward { rng.random_range(-1.0..1.0) } else { 0.0 }).collect(),
+        reward: (0..n)
+            .map(|_| {
+                if reward {
+                    rng.random_range(-1.0..1.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
     };
     let theta0 = (0..k).map(|_| rng.random_range(-2.0..2.0)).collect();
     Problem::from_rows(format!("random-{n}x{k}-{seed}"), 0.9, rows, theta0).unwrap()
@@ -73,7 +94,10 @@ fn random_problem(n: usize, k: usize, seed: u64, reward: bool) -> Problem {
 
 #[test]
 fn power_equals_iterate_for_moderate_t() {
-    for (case, (n, k)) in [(4, 4), (6, 3), (3, 9), (10, 10), (5, 12)].into_iter().enumerate() {
+    for (case, (n, k)) in [(4, 4), (6, 3), (3, 9), (10, 10), (5, 12)]
+        .into_iter()
+        .enumerate()
+    {
         for seed in 0..4u64 {
             let p = random_problem(n, k, 100 * case as u64 + seed, seed % 2 == 0);
             for (a, b) in [(0.0, 0.0), (0.5, 0.5), (1.3, -0.4), (-0.7, 1.9)] {
@@ -104,16 +128,25 @@ fn power_equals_iterate_for_moderate_t() {
 #[test]
 fn power_equals_iterate_above_floor_on_baird_at_paper_t() {
     let p = baird::problem();
-    let grid = Grid::new(&Axis::parse("a", "-1:2:21").unwrap(), &Axis::parse("b", "-1:2:21").unwrap());
+    let grid = Grid::new(
+        &Axis::parse("a", "-1:2:21").unwrap(),
+        &Axis::parse("b", "-1:2:21").unwrap(),
+    );
     let pw = grid.solve(&p, &settings(Method::Power, 1e-3, 50_000), &|_| {});
     let it = grid.solve(&p, &settings(Method::Iterate, 1e-3, 50_000), &|_| {});
     let floor = pw.floor();
-    assert!((-32.0..-20.0).contains(&floor), "Baird's floor {floor} should be near −28");
+    assert!(
+        (-32.0..-20.0).contains(&floor),
+        "Baird's floor {floor} should be near −28"
+    );
     let mut checked = 0;
     for (a, b) in pw.pixels.iter().zip(&it.pixels) {
         let noise = (floor - a.ln_vbar).exp();
         if a.ln_vbar > floor {
-            assert!((a.ln_vbar - b.ln_vbar).abs() <= noise + 1e-9 * a.ln_vbar.abs().max(1.0), "{a:?} vs {b:?}");
+            assert!(
+                (a.ln_vbar - b.ln_vbar).abs() <= noise + 1e-9 * a.ln_vbar.abs().max(1.0),
+                "{a:?} vs {b:?}"
+            );
             checked += 1;
         }
         if a.ln_vbar > floor + 14.0 {
@@ -128,17 +161,48 @@ fn power_stays_finite_where_iterate_overflows() {
     let p = baird::problem();
     let s_it = settings(Method::Iterate, 0.05, 200_000);
     let it = solve_pixel(&p, 0.0, -1.0, &s_it);
-    assert!(!it.ln_vbar.is_finite(), "iterate should overflow, got {}", it.ln_vbar);
-    let pw = solve_pixel(&p, 0.0, -1.0, &SolveSettings { method: Method::Power, ..s_it });
-    assert!(pw.ln_vbar.is_finite() && pw.ln_vbar > 709.0, "power gives {}", pw.ln_vbar);
+    assert!(
+        !it.ln_vbar.is_finite(),
+        "iterate should overflow, got {}",
+        it.ln_vbar
+    );
+    let pw = solve_pixel(
+        &p,
+        0.0,
+        -1.0,
+        &SolveSettings {
+            method: Method::Power,
+            ..s_it
+        },
+    );
+    assert!(
+        pw.ln_vbar.is_finite() && pw.ln_vbar > 709.0,
+        "power gives {}",
+        pw.ln_vbar
+    );
     // …and it grows at the predicted rate: ln V̄(2T) − ln V̄(T) ≈ rate · T.
-    let pw2 = solve_pixel(&p, 0.0, -1.0, &SolveSettings { iters: 400_000, ..pw_settings(&s_it) });
+    let pw2 = solve_pixel(
+        &p,
+        0.0,
+        -1.0,
+        &SolveSettings {
+            iters: 400_000,
+            ..pw_settings(&s_it)
+        },
+    );
     let slope = (pw2.ln_vbar - pw.ln_vbar) / 200_000.0;
-    assert!((slope - pw.rate).abs() < 1e-3 * pw.rate.abs(), "slope {slope} vs rate {}", pw.rate);
+    assert!(
+        (slope - pw.rate).abs() < 1e-3 * pw.rate.abs(),
+        "slope {slope} vs rate {}",
+        pw.rate
+    );
 }
 
 fn pw_settings(s: &SolveSettings) -> SolveSettings {
-    SolveSettings { method: Method::Power, ..*s }
+    SolveSettings {
+        method: Method::Power,
+        ..*s
+    }
 }
 
 /// The sign of the growth rate predicts the long-run trend of the literal loop.
@@ -156,11 +220,20 @@ fn growth_rate_sign_matches_iterate_trend() {
             }
             let r2 = solve_pixel(&p, a, b, &SolveSettings { iters: 8000, ..s });
             let trend = r2.ln_vbar - r1.ln_vbar;
-            assert_eq!(trend > 0.0, r1.rate > 0.0, "{} ({a},{b}): rate {} but trend {trend}", p.name, r1.rate);
+            assert_eq!(
+                trend > 0.0,
+                r1.rate > 0.0,
+                "{} ({a},{b}): rate {} but trend {trend}",
+                p.name,
+                r1.rate
+            );
             seen[(r1.rate > 0.0) as usize] += 1;
         }
     }
-    assert!(seen[0] > 5 && seen[1] > 5, "both signs must occur: {seen:?}");
+    assert!(
+        seen[0] > 5 && seen[1] > 5,
+        "both signs must occur: {seen:?}"
+    );
 }
 
 /// The raw spectral radius of I + ηÂ is exactly 1 at (½, ½) on Baird (eigenvalue-1
@@ -174,8 +247,14 @@ fn baird_crossnorm_pixel_converges_although_raw_radius_is_one() {
     assert_eq!(r.verdict, Verdict::Converges);
     assert!(r.ln_vbar < -20.0, "ln V̄ = {}", r.ln_vbar);
     // The full k-dimensional form agrees (rank-n form off): build the same problem from moments.
-    let full = Problem::from_moments("baird-moments", p.gamma, p.moments.clone(), p.eval_phi.clone(), p.theta0.clone())
-        .unwrap();
+    let full = Problem::from_moments(
+        "baird-moments",
+        p.gamma,
+        p.moments.clone(),
+        p.eval_phi.clone(),
+        p.theta0.clone(),
+    )
+    .unwrap();
     let f = solve_pixel(&full, 0.5, 0.5, &SolveSettings::default());
     assert!((f.rate - r.rate).abs() < 1e-12, "{} vs {}", f.rate, r.rate);
     assert!((f.raw_rate).abs() < 1e-15);
@@ -185,17 +264,38 @@ fn baird_crossnorm_pixel_converges_although_raw_radius_is_one() {
 /// The rank-n and full forms give the same ln V̄ and rate (random-Baird, k > n).
 #[test]
 fn rank_n_form_equals_full_form() {
-    for (k, dist) in [(12, FeatureDist::Gaussian), (20, FeatureDist::Uniform), (9, FeatureDist::Relu)] {
-        let p = crossnorm::linear::random::random_baird(k, dist, 3).to_problem().unwrap();
-        let full =
-            Problem::from_moments("full", p.gamma, p.moments.clone(), p.eval_phi.clone(), p.theta0.clone()).unwrap();
+    for (k, dist) in [
+        (12, FeatureDist::Gaussian),
+        (20, FeatureDist::Uniform),
+        (9, FeatureDist::Relu),
+    ] {
+        let p = crossnorm::linear::random::random_baird(k, dist, 3)
+            .to_problem()
+            .unwrap();
+        let full = Problem::from_moments(
+            "full",
+            p.gamma,
+            p.moments.clone(),
+            p.eval_phi.clone(),
+            p.theta0.clone(),
+        )
+        .unwrap();
         for (a, b) in [(0.0, 0.0), (0.5, 0.5), (0.99, 0.01), (1.5, -0.3)] {
-            let s = SolveSettings { iters: 5000, ..SolveSettings::default() };
+            let s = SolveSettings {
+                iters: 5000,
+                ..SolveSettings::default()
+            };
             let x = solve_pixel(&p, a, b, &s);
             let y = solve_pixel(&full, a, b, &s);
-            assert!((x.ln_vbar - y.ln_vbar).abs() < 1e-8 * x.ln_vbar.abs().max(1.0), "k={k} ({a},{b}): {x:?} {y:?}");
+            assert!(
+                (x.ln_vbar - y.ln_vbar).abs() < 1e-8 * x.ln_vbar.abs().max(1.0),
+                "k={k} ({a},{b}): {x:?} {y:?}"
+            );
             if y.rate.abs() > 1e-10 {
-                assert!((x.rate - y.rate).abs() < 1e-9 * y.rate.abs().max(1e-6), "k={k} ({a},{b}): {x:?} {y:?}");
+                assert!(
+                    (x.rate - y.rate).abs() < 1e-9 * y.rate.abs().max(1e-6),
+                    "k={k} ({a},{b}): {x:?} {y:?}"
+                );
             }
         }
     }
@@ -215,7 +315,9 @@ fn baird_figure6_claims_hold() {
     }
     // (1, 0) converges, but a small step towards β < 0 diverges.
     assert_eq!(growth_rate(&p, 1.0, 0.0, &s).2, Verdict::Converges);
-    let nearest = (1..=50).map(|i| i as f64 * 0.01).find(|d| growth_rate(&p, 1.0, -d, &s).2 == Verdict::Diverges);
+    let nearest = (1..=50)
+        .map(|i| i as f64 * 0.01)
+        .find(|d| growth_rate(&p, 1.0, -d, &s).2 == Verdict::Diverges);
     let d = nearest.expect("a divergent pixel below (1, 0)");
     assert!(d <= 0.2, "divergent region starts {d} below (1, 0)");
 }
@@ -223,11 +325,20 @@ fn baird_figure6_claims_hold() {
 /// Same problem, same grid: bit-identical results for 1 and 2 threads.
 #[test]
 fn grid_is_thread_count_independent() {
-    let p = crossnorm::linear::random::random_baird(16, FeatureDist::Gaussian, 5).to_problem().unwrap();
-    let grid = Grid::new(&Axis::parse("a", "-1:2:23").unwrap(), &Axis::parse("b", "-1:2:17").unwrap());
+    let p = crossnorm::linear::random::random_baird(16, FeatureDist::Gaussian, 5)
+        .to_problem()
+        .unwrap();
+    let grid = Grid::new(
+        &Axis::parse("a", "-1:2:23").unwrap(),
+        &Axis::parse("b", "-1:2:17").unwrap(),
+    );
     let s = SolveSettings::default();
     let run = |threads| {
-        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| grid.solve(&p, &s, &|_| {}))
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| grid.solve(&p, &s, &|_| {}))
     };
     let (one, two) = (run(1), run(2));
     for (a, b) in one.pixels.iter().zip(&two.pixels) {

@@ -25,19 +25,39 @@ fn setup(norm: CriticNorm) -> (Critics, Mat<f32>, Mat<f32>) {
 
 fn loss(critics: &mut Critics, sa: &Mat<f32>, sa_next: &Mat<f32>, y: &[f32]) -> f64 {
     let (q, _) = critics.q_train(sa.as_ref(), sa_next.as_ref(), None);
-    q[0].iter().zip(y).map(|(&q, &y)| ((q - y) as f64).powi(2)).sum::<f64>() / y.len() as f64
+    q[0].iter()
+        .zip(y)
+        .map(|(&q, &y)| ((q - y) as f64).powi(2))
+        .sum::<f64>()
+        / y.len() as f64
 }
 
 #[test]
 fn concatenated_pass_gradient_is_stop_gradient_through_shared_statistics() {
-    for norm in [CriticNorm::CrossNorm, CriticNorm::None, CriticNorm::LayerNorm] {
+    for norm in [
+        CriticNorm::CrossNorm,
+        CriticNorm::None,
+        CriticNorm::LayerNorm,
+    ] {
         let (mut critics, sa, sa_next) = setup(norm);
         let (q, q_next) = critics.q_train(sa.as_ref(), sa_next.as_ref(), None);
         let y: Vec<f32> = q_next[0].iter().map(|v| 1.0 + 0.99 * v).collect();
-        let dq = vec![q[0].iter().zip(&y).map(|(&q, &y)| 2.0 * (q - y) / 4.0).collect::<Vec<f32>>()];
+        let dq = vec![q[0]
+            .iter()
+            .zip(&y)
+            .map(|(&q, &y)| 2.0 * (q - y) / 4.0)
+            .collect::<Vec<f32>>()];
         critics.backward(&dq);
-        let analytic: Vec<Vec<f32>> = critics.nets[0].layers().iter().map(|l| l.grads().to_vec()).collect();
-        let h = if norm == CriticNorm::LayerNorm { 2e-3f32 } else { 1e-2 };
+        let analytic: Vec<Vec<f32>> = critics.nets[0]
+            .layers()
+            .iter()
+            .map(|l| l.grads().to_vec())
+            .collect();
+        let h = if norm == CriticNorm::LayerNorm {
+            2e-3f32
+        } else {
+            1e-2
+        };
         let mut checked = 0;
         for (l, grads) in analytic.iter().enumerate() {
             for (i, &g) in grads.iter().enumerate().step_by(3) {

@@ -17,7 +17,11 @@ fn evaluations(dir: &Path) -> Vec<(usize, f64, f64)> {
         .skip(1)
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap())
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+            )
         })
         .collect()
 }
@@ -30,13 +34,38 @@ fn hopper_end_to_end_is_finite() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("hopper");
     crossnorm()
-        .args(["train", "--quiet", "--preset", "td3-crossnorm", "--env", "Hopper-v5", "--steps", "2000", "--eval-every", "1000",
-               "--eval-episodes", "2", "--log-every", "500", "--save-buffer", "--seed", "1", "--out", out.to_str().unwrap()])
+        .args([
+            "train",
+            "--quiet",
+            "--preset",
+            "td3-crossnorm",
+            "--env",
+            "Hopper-v5",
+            "--steps",
+            "2000",
+            "--eval-every",
+            "1000",
+            "--eval-episodes",
+            "2",
+            "--log-every",
+            "500",
+            "--save-buffer",
+            "--seed",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .assert()
         .success();
     let evals = evaluations(&out);
-    assert_eq!(evals.iter().map(|e| e.0).collect::<Vec<_>>(), [0, 1000, 2000]);
-    assert!(evals.iter().all(|e| e.1.is_finite() && e.2.is_finite()), "{evals:?}");
+    assert_eq!(
+        evals.iter().map(|e| e.0).collect::<Vec<_>>(),
+        [0, 1000, 2000]
+    );
+    assert!(
+        evals.iter().all(|e| e.1.is_finite() && e.2.is_finite()),
+        "{evals:?}"
+    );
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
     for line in log.lines().skip(3) {
         // Rows after the 1000 random start steps carry losses.
@@ -45,7 +74,8 @@ fn hopper_end_to_end_is_finite() {
         }
     }
     let obs: ndarray::Array2<f32> = ndarray_npy::read_npy(out.join("buffer/obs.npy")).unwrap();
-    let action: ndarray::Array2<f32> = ndarray_npy::read_npy(out.join("buffer/action.npy")).unwrap();
+    let action: ndarray::Array2<f32> =
+        ndarray_npy::read_npy(out.join("buffer/action.npy")).unwrap();
     assert_eq!(obs.dim(), (2000, 11));
     assert_eq!(action.dim(), (2000, 3));
     assert!(obs.iter().all(|v| v.is_finite()));
@@ -67,16 +97,44 @@ fn td3_learns_pendulum() {
     let out = dir.path().join("pendulum");
     let t = Instant::now();
     crossnorm()
-        .args(["train", "--quiet", "--preset", "td3", "--env", "Pendulum-v1", "--steps", "10000", "--start-steps", "1000",
-               "--actor-hidden", "64,64", "--critic-hidden", "64,64", "--eval-every", "2000", "--eval-episodes", "10",
-               "--seed", "0", "--out", out.to_str().unwrap()])
+        .args([
+            "train",
+            "--quiet",
+            "--preset",
+            "td3",
+            "--env",
+            "Pendulum-v1",
+            "--steps",
+            "10000",
+            "--start-steps",
+            "1000",
+            "--actor-hidden",
+            "64,64",
+            "--critic-hidden",
+            "64,64",
+            "--eval-every",
+            "2000",
+            "--eval-episodes",
+            "10",
+            "--seed",
+            "0",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .assert()
         .success();
     eprintln!("td3_learns_pendulum: {:.1} s", t.elapsed().as_secs_f64());
     let evals = evaluations(&out);
-    assert!(evals[0].1 < -900.0, "untrained policy scores {} (expected < −900)", evals[0].1);
+    assert!(
+        evals[0].1 < -900.0,
+        "untrained policy scores {} (expected < −900)",
+        evals[0].1
+    );
     let last = evals.last().unwrap().1;
-    assert!(last > -500.0, "TD3 after 10000 steps scores {last}, expected > −500: {evals:?}");
+    assert!(
+        last > -500.0,
+        "TD3 after 10000 steps scores {last}, expected > −500: {evals:?}"
+    );
 }
 
 /// SAC (automatic entropy tuning; its actor gradient is derived by hand through the
@@ -89,20 +147,55 @@ fn sac_learns_pendulum() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("pendulum-sac");
     crossnorm()
-        .args(["train", "--quiet", "--preset", "sac", "--env", "Pendulum-v1", "--steps", "10000", "--start-steps", "1000",
-               "--actor-hidden", "64,64", "--critic-hidden", "64,64", "--eval-every", "2000", "--eval-episodes", "10",
-               "--seed", "0", "--out", out.to_str().unwrap()])
+        .args([
+            "train",
+            "--quiet",
+            "--preset",
+            "sac",
+            "--env",
+            "Pendulum-v1",
+            "--steps",
+            "10000",
+            "--start-steps",
+            "1000",
+            "--actor-hidden",
+            "64,64",
+            "--critic-hidden",
+            "64,64",
+            "--eval-every",
+            "2000",
+            "--eval-episodes",
+            "10",
+            "--seed",
+            "0",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .assert()
         .success();
     let last = evaluations(&out).last().unwrap().1;
-    assert!(last > -500.0, "SAC after 10000 steps scores {last}, expected > −500");
+    assert!(
+        last > -500.0,
+        "SAC after 10000 steps scores {last}, expected > −500"
+    );
 }
 
 #[test]
 fn discrete_action_space_is_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let out = crossnorm()
-        .args(["train", "--quiet", "--preset", "td3", "--env", "CartPole-v1", "--steps", "10", "--out", dir.path().join("r").to_str().unwrap()])
+        .args([
+            "train",
+            "--quiet",
+            "--preset",
+            "td3",
+            "--env",
+            "CartPole-v1",
+            "--steps",
+            "10",
+            "--out",
+            dir.path().join("r").to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));

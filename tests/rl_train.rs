@@ -14,10 +14,28 @@ fn crossnorm() -> Command {
 fn train(out: &Path, preset: &str, steps: usize, extra: &[&str]) -> assert_cmd::assert::Assert {
     let steps = steps.to_string();
     let mut args = vec![
-        "train", "--quiet", "--preset", preset, "--env", "PointMass-v0", "--steps", &steps,
-        "--actor-hidden", "32,32", "--critic-hidden", "32,32", "--start-steps", "200",
-        "--eval-every", "250", "--eval-episodes", "2", "--log-every", "250",
-        "--out", out.to_str().unwrap(),
+        "train",
+        "--quiet",
+        "--preset",
+        preset,
+        "--env",
+        "PointMass-v0",
+        "--steps",
+        &steps,
+        "--actor-hidden",
+        "32,32",
+        "--critic-hidden",
+        "32,32",
+        "--start-steps",
+        "200",
+        "--eval-every",
+        "250",
+        "--eval-episodes",
+        "2",
+        "--log-every",
+        "250",
+        "--out",
+        out.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
     crossnorm().args(&args).assert()
@@ -35,7 +53,11 @@ fn evaluations(dir: &Path) -> Vec<(usize, f64, f64)> {
     lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap())
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+            )
         })
         .collect()
 }
@@ -43,13 +65,23 @@ fn evaluations(dir: &Path) -> Vec<(usize, f64, f64)> {
 #[test]
 fn same_seed_gives_the_same_evaluations_file() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
     train(&a, "td3", 1000, &["--seed", "7"]).success();
     train(&b, "td3", 1000, &["--seed", "7"]).success();
     train(&c, "td3", 1000, &["--seed", "8"]).success();
-    assert_eq!(read(&a.join("evaluations.csv")), read(&b.join("evaluations.csv")));
+    assert_eq!(
+        read(&a.join("evaluations.csv")),
+        read(&b.join("evaluations.csv"))
+    );
     assert_eq!(read(&a.join("config.json")), read(&b.join("config.json")));
-    assert_ne!(read(&a.join("evaluations.csv")), read(&c.join("evaluations.csv")));
+    assert_ne!(
+        read(&a.join("evaluations.csv")),
+        read(&c.join("evaluations.csv"))
+    );
     // One evaluation at step 0 and one every 250 steps.
     let steps: Vec<usize> = evaluations(&a).iter().map(|e| e.0).collect();
     assert_eq!(steps, [0, 250, 500, 750, 1000]);
@@ -60,24 +92,51 @@ fn same_seed_gives_the_same_evaluations_file() {
 /// (CrossRenorm, renorm switched on mid-run so the restored step counters count).
 #[test]
 fn resume_equals_uninterrupted() {
-    for (preset, extra) in [("td3", vec![]), ("td3-crossrenorm", vec!["--renorm-start", "300"])] {
+    for (preset, extra) in [
+        ("td3", vec![]),
+        ("td3-crossrenorm", vec!["--renorm-start", "300"]),
+    ] {
         let dir = tempfile::tempdir().unwrap();
         let (full, part) = (dir.path().join("full"), dir.path().join("part"));
         let mut flags = extra.clone();
         flags.extend(["--checkpoint-every", "100", "--seed", "3"]);
         train(&full, preset, 1500, &flags).success();
         train(&part, preset, 700, &flags).success();
-        assert!(part.join("checkpoint.bin").is_file(), "{preset}: no checkpoint written");
-        crossnorm().args(["train", "--quiet", "--resume", part.to_str().unwrap(), "--steps", "1500"]).assert().success();
+        assert!(
+            part.join("checkpoint.bin").is_file(),
+            "{preset}: no checkpoint written"
+        );
+        crossnorm()
+            .args([
+                "train",
+                "--quiet",
+                "--resume",
+                part.to_str().unwrap(),
+                "--steps",
+                "1500",
+            ])
+            .assert()
+            .success();
         assert_eq!(
             read(&full.join("evaluations.csv")),
             read(&part.join("evaluations.csv")),
             "{preset}: resumed run differs from the uninterrupted one"
         );
-        assert_eq!(read(&full.join("config.json")), read(&part.join("config.json")));
+        assert_eq!(
+            read(&full.join("config.json")),
+            read(&part.join("config.json"))
+        );
         let log = read(&part.join("log.csv"));
-        let steps: Vec<&str> = log.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
-        assert_eq!(steps, ["250", "500", "750", "1000", "1250", "1500"], "{preset}: log rows after resume");
+        let steps: Vec<&str> = log
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap())
+            .collect();
+        assert_eq!(
+            steps,
+            ["250", "500", "750", "1000", "1250", "1500"],
+            "{preset}: log rows after resume"
+        );
     }
 }
 
@@ -89,11 +148,29 @@ fn resume_equals_uninterrupted() {
 fn td3_learns_point_mass() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    train(&out, "td3", 3000, &["--actor-hidden", "64,64", "--critic-hidden", "64,64", "--eval-every", "1000", "--eval-episodes", "5"]).success();
+    train(
+        &out,
+        "td3",
+        3000,
+        &[
+            "--actor-hidden",
+            "64,64",
+            "--critic-hidden",
+            "64,64",
+            "--eval-every",
+            "1000",
+            "--eval-episodes",
+            "5",
+        ],
+    )
+    .success();
     let evals = evaluations(&out);
     let (first, last) = (evals[0].1, evals.last().unwrap().1);
     assert!(first < 100.0, "untrained policy scores {first}");
-    assert!(last > 150.0, "TD3 after 3000 steps scores {last}, expected > 150 (evaluations {evals:?})");
+    assert!(
+        last > 150.0,
+        "TD3 after 3000 steps scores {last}, expected > 150 (evaluations {evals:?})"
+    );
 }
 
 /// Every preset trains a few hundred steps with finite evaluations and losses.
@@ -103,28 +180,58 @@ fn every_preset_runs_with_finite_outputs() {
     assert!(out.status.success());
     let presets: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let names: Vec<String> = presets.as_object().unwrap().keys().cloned().collect();
-    for want in ["ddpg", "ddpg-layernorm", "ddpg-batchnorm", "ddpg-no-tn", "ddpg-no-tn-layernorm", "ddpg-crossnorm", "td3",
-                 "td3-no-tn-layernorm", "td3-crossnorm", "td3-crossnorm-2048", "td3-crossrenorm", "sac", "td3-fig4",
-                 "ddpg-batchrenorm-no-tn", "td3-crossrenorm-alpha1"] {
-        assert!(names.iter().any(|n| n == want), "preset {want} missing from `crossnorm presets`");
+    for want in [
+        "ddpg",
+        "ddpg-layernorm",
+        "ddpg-batchnorm",
+        "ddpg-no-tn",
+        "ddpg-no-tn-layernorm",
+        "ddpg-crossnorm",
+        "td3",
+        "td3-no-tn-layernorm",
+        "td3-crossnorm",
+        "td3-crossnorm-2048",
+        "td3-crossrenorm",
+        "sac",
+        "td3-fig4",
+        "ddpg-batchrenorm-no-tn",
+        "td3-crossrenorm-alpha1",
+    ] {
+        assert!(
+            names.iter().any(|n| n == want),
+            "preset {want} missing from `crossnorm presets`"
+        );
     }
     let dir = tempfile::tempdir().unwrap();
     for name in &names {
         let out = dir.path().join(name);
         // Batch 64 so that the 2048 preset's statistics pass stays small here too.
-        let stats = if name == "td3-crossnorm-2048" { vec!["--batch-size", "64", "--stats-batch", "256"] } else { vec![] };
+        let stats = if name == "td3-crossnorm-2048" {
+            vec!["--batch-size", "64", "--stats-batch", "256"]
+        } else {
+            vec![]
+        };
         train(&out, name, 400, &stats).success();
         for (step, mean, std) in evaluations(&out) {
-            assert!(mean.is_finite() && std.is_finite(), "{name}: evaluation at {step} not finite");
+            assert!(
+                mean.is_finite() && std.is_finite(),
+                "{name}: evaluation at {step} not finite"
+            );
         }
         let log = read(&out.join("log.csv"));
-        let row = log.lines().nth(1).unwrap_or_else(|| panic!("{name}: empty log"));
+        let row = log
+            .lines()
+            .nth(1)
+            .unwrap_or_else(|| panic!("{name}: empty log"));
         let fields: Vec<&str> = row.split(',').collect();
         for (i, field) in fields.iter().enumerate().take(5).skip(2) {
-            let v: f64 = field.parse().unwrap_or_else(|_| panic!("{name}: log column {i} = `{field}`"));
+            let v: f64 = field
+                .parse()
+                .unwrap_or_else(|_| panic!("{name}: log column {i} = `{field}`"));
             assert!(v.is_finite(), "{name}: log column {i} not finite");
         }
-        let config: serde_json::Value = serde_json::from_str(&read(&out.join("config.json"))).unwrap();
+        let config: serde_json::Value =
+            serde_json::from_str(&read(&out.join("config.json"))).unwrap();
         assert_eq!(config["config"]["preset"], name.as_str());
     }
 }
@@ -151,21 +258,50 @@ fn assert_exit_2(assert: assert_cmd::assert::Assert, needle: &str) {
     let out = assert.get_output().clone();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
-    assert!(stderr.contains(needle), "stderr `{stderr}` lacks `{needle}`");
-    assert_eq!(stderr.trim().lines().count(), 1, "error must be one line: {stderr}");
+    assert!(
+        stderr.contains(needle),
+        "stderr `{stderr}` lacks `{needle}`"
+    );
+    assert_eq!(
+        stderr.trim().lines().count(),
+        1,
+        "error must be one line: {stderr}"
+    );
 }
 
 #[test]
 fn bad_input_is_a_one_line_error_with_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    assert_exit_2(train(&out, "td4", 100, &[]), "unknown preset `td4`; known presets: ddpg");
-    assert_exit_2(crossnorm().args(["presets", "nope"]).assert(), "unknown preset `nope`");
     assert_exit_2(
-        crossnorm().args(["train", "--quiet", "--preset", "td3", "--env", "NoSuchEnv-v0", "--steps", "10", "--out", out.to_str().unwrap()]).assert(),
+        train(&out, "td4", 100, &[]),
+        "unknown preset `td4`; known presets: ddpg",
+    );
+    assert_exit_2(
+        crossnorm().args(["presets", "nope"]).assert(),
+        "unknown preset `nope`",
+    );
+    assert_exit_2(
+        crossnorm()
+            .args([
+                "train",
+                "--quiet",
+                "--preset",
+                "td3",
+                "--env",
+                "NoSuchEnv-v0",
+                "--steps",
+                "10",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .assert(),
         "NoSuchEnv-v0",
     );
-    assert!(!out.exists(), "a rejected run must not create its directory");
+    assert!(
+        !out.exists(),
+        "a rejected run must not create its directory"
+    );
     assert_exit_2(train(&out, "td3", 100, &["--tau", "0"]), "`tau` = 0");
 
     // A checkpoint from another preset is refused and left intact.
@@ -173,7 +309,16 @@ fn bad_input_is_a_one_line_error_with_exit_2() {
     let ckpt = out.join("checkpoint.bin");
     let before = std::fs::read(&ckpt).unwrap();
     assert_exit_2(
-        crossnorm().args(["train", "--quiet", "--resume", out.to_str().unwrap(), "--preset", "ddpg"]).assert(),
+        crossnorm()
+            .args([
+                "train",
+                "--quiet",
+                "--resume",
+                out.to_str().unwrap(),
+                "--preset",
+                "ddpg",
+            ])
+            .assert(),
         "checkpoint is from preset `td3`",
     );
     assert_eq!(std::fs::read(&ckpt).unwrap(), before);
@@ -181,7 +326,12 @@ fn bad_input_is_a_one_line_error_with_exit_2() {
     assert_exit_2(train(&out, "td3", 600, &[]), "already holds a run");
     // A corrupt checkpoint is a clear error.
     std::fs::write(&ckpt, b"garbage").unwrap();
-    assert_exit_2(crossnorm().args(["train", "--quiet", "--resume", out.to_str().unwrap()]).assert(), "checkpoint");
+    assert_exit_2(
+        crossnorm()
+            .args(["train", "--quiet", "--resume", out.to_str().unwrap()])
+            .assert(),
+        "checkpoint",
+    );
 }
 
 #[test]
@@ -191,11 +341,26 @@ fn plot_curves_writes_png_and_svg_per_env() {
     train(&a, "td3", 500, &["--seed", "0"]).success();
     train(&b, "td3", 500, &["--seed", "1"]).success();
     let figs = dir.path().join("figs");
-    crossnorm().args(["plot", "curves", a.to_str().unwrap(), b.to_str().unwrap(), "--out", figs.to_str().unwrap()]).assert().success();
+    crossnorm()
+        .args([
+            "plot",
+            "curves",
+            a.to_str().unwrap(),
+            b.to_str().unwrap(),
+            "--out",
+            figs.to_str().unwrap(),
+        ])
+        .assert()
+        .success();
     let png = std::fs::read(figs.join("curves-PointMass-v0.png")).unwrap();
     assert_eq!(&png[..4], b"\x89PNG");
     assert!(read(&figs.join("curves-PointMass-v0.svg")).contains("td3 (2 seeds)"));
-    assert_exit_2(crossnorm().args(["plot", "curves", dir.path().to_str().unwrap()]).assert(), "config.json");
+    assert_exit_2(
+        crossnorm()
+            .args(["plot", "curves", dir.path().to_str().unwrap()])
+            .assert(),
+        "config.json",
+    );
 }
 
 /// A 1M-transition Walker2d buffer (obs 17, action 6) fits the 200 MB budget: 168 MB.

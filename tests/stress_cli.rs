@@ -18,7 +18,18 @@ fn comparable(mut s: Value) -> Value {
     s
 }
 
-const SWEEP: [&str; 10] = ["stress", "--family", "dense,sparse", "--states", "6", "--features", "6", "--count", "300", "--seed"];
+const SWEEP: [&str; 10] = [
+    "stress",
+    "--family",
+    "dense,sparse",
+    "--states",
+    "6",
+    "--features",
+    "6",
+    "--count",
+    "300",
+    "--seed",
+];
 
 fn sweep(out: &Path, extra: &[&str]) {
     crossnorm()
@@ -38,7 +49,10 @@ fn same_seed_same_summary_for_any_thread_count() {
     sweep(&a, &["--threads", "1"]);
     sweep(&b, &["--threads", "2"]);
     assert_eq!(comparable(summary(&a)), comparable(summary(&b)));
-    assert_eq!(std::fs::read(a.join("rates-dense.npy")).unwrap(), std::fs::read(b.join("rates-dense.npy")).unwrap());
+    assert_eq!(
+        std::fs::read(a.join("rates-dense.npy")).unwrap(),
+        std::fs::read(b.join("rates-dense.npy")).unwrap()
+    );
     let s = summary(&a);
     assert_eq!(s["complete"], true);
     assert_eq!(s["mdps_covered"], 600);
@@ -57,11 +71,23 @@ fn shards_merge_into_the_one_run_summary() {
     }
     let merged = t.path().join("merged");
     // Given out of order on purpose.
-    crossnorm().args(["stress", "merge"]).arg(&shards[2]).arg(&shards[0]).arg(&shards[1]).arg("--out").arg(&merged).assert().success();
+    crossnorm()
+        .args(["stress", "merge"])
+        .arg(&shards[2])
+        .arg(&shards[0])
+        .arg(&shards[1])
+        .arg("--out")
+        .arg(&merged)
+        .assert()
+        .success();
     assert_eq!(comparable(summary(&whole)), comparable(summary(&merged)));
-    assert_eq!(std::fs::read(whole.join("rates-sparse.npy")).unwrap(), std::fs::read(merged.join("rates-sparse.npy")).unwrap());
+    assert_eq!(
+        std::fs::read(whole.join("rates-sparse.npy")).unwrap(),
+        std::fs::read(merged.join("rates-sparse.npy")).unwrap()
+    );
     let names = |d: &Path| {
-        let mut v: Vec<_> = std::fs::read_dir(d.join("counterexamples")).map_or(vec![], |r| r.map(|e| e.unwrap().file_name()).collect());
+        let mut v: Vec<_> = std::fs::read_dir(d.join("counterexamples"))
+            .map_or(vec![], |r| r.map(|e| e.unwrap().file_name()).collect());
         v.sort();
         v
     };
@@ -74,20 +100,41 @@ fn counterexamples_reload_and_diverge_in_phase_diagram() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("s");
     sweep(&out, &["--max-counterexamples", "4"]);
-    let index: Vec<Value> =
-        serde_json::from_str(&std::fs::read_to_string(out.join("counterexamples/index.json")).unwrap()).unwrap();
-    assert!(!index.is_empty(), "the sweep found no counterexample to check");
-    let points: Vec<Value> = summary(&out)["config"]["points"].as_array().unwrap().clone();
+    let index: Vec<Value> = serde_json::from_str(
+        &std::fs::read_to_string(out.join("counterexamples/index.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(
+        !index.is_empty(),
+        "the sweep found no counterexample to check"
+    );
+    let points: Vec<Value> = summary(&out)["config"]["points"]
+        .as_array()
+        .unwrap()
+        .clone();
     for (n, c) in index.iter().enumerate() {
-        let file = out.join("counterexamples").join(c["file"].as_str().unwrap());
+        let file = out
+            .join("counterexamples")
+            .join(c["file"].as_str().unwrap());
         for name in c["points"].as_array().unwrap() {
             let p = points.iter().find(|p| &p["name"] == name).unwrap();
             let (a, b) = (p["alpha"].as_f64().unwrap(), p["beta"].as_f64().unwrap());
-            let pd = t.path().join(format!("pd{n}-{}", name.as_str().unwrap().replace(':', "_")));
+            let pd = t.path().join(format!(
+                "pd{n}-{}",
+                name.as_str().unwrap().replace(':', "_")
+            ));
             crossnorm()
                 .args(["phase-diagram", "--problem"])
                 .arg(&file)
-                .args(["--alpha", &format!("{a}:{a}:1"), "--beta", &format!("{b}:{b}:1"), "--iters", "1000", "--out"])
+                .args([
+                    "--alpha",
+                    &format!("{a}:{a}:1"),
+                    "--beta",
+                    &format!("{b}:{b}:1"),
+                    "--iters",
+                    "1000",
+                    "--out",
+                ])
                 .arg(&pd)
                 .assert()
                 .success();
@@ -100,30 +147,68 @@ fn counterexamples_reload_and_diverge_in_phase_diagram() {
 fn bad_input_is_one_line_and_exit_2() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("o");
-    let base = ["stress", "--states", "5", "--features", "3", "--count", "10"];
+    let base = [
+        "stress",
+        "--states",
+        "5",
+        "--features",
+        "3",
+        "--count",
+        "10",
+    ];
     let cases: [(&[&str], &str); 7] = [
         (&["--family", "circle"], "--family"),
-        (&["--family", "dense", "--points", "0.5:0.5,oops"], "--points"),
+        (
+            &["--family", "dense", "--points", "0.5:0.5,oops"],
+            "--points",
+        ),
         (&["--family", "dense", "--points", "0.5"], "--points"),
         (&["--family", "dense", "--shard", "3/3"], "--shard"),
         (&["--family", "dense", "--shard", "1/0"], "--shard"),
         (&["--family", "star", "--actions", "3"], "--actions"),
-        (&["--family", "dense", "--concentration", "0"], "--concentration"),
+        (
+            &["--family", "dense", "--concentration", "0"],
+            "--concentration",
+        ),
     ];
     for (extra, flag) in cases {
-        let a = crossnorm().args(base).args(extra).arg("--out").arg(&out).assert().code(2);
+        let a = crossnorm()
+            .args(base)
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .code(2);
         let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
         assert_eq!(err.trim().lines().count(), 1, "{err}");
         assert!(err.contains(flag), "{flag}: {err}");
         assert!(!out.exists(), "bad input must leave nothing behind");
     }
     for (flag, value) in [("--states", "0"), ("--features", "0")] {
-        let mut args: Vec<&str> = vec!["stress", "--family", "dense", "--states", "5", "--features", "3", "--count", "10"];
+        let mut args: Vec<&str> = vec![
+            "stress",
+            "--family",
+            "dense",
+            "--states",
+            "5",
+            "--features",
+            "3",
+            "--count",
+            "10",
+        ];
         let at = args.iter().position(|a| *a == flag).unwrap();
         args[at + 1] = value;
-        let a = crossnorm().args(&args).arg("--out").arg(&out).assert().code(2);
+        let a = crossnorm()
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .code(2);
         let err = String::from_utf8(a.get_output().stderr.clone()).unwrap();
-        assert!(err.contains(flag) && err.trim().lines().count() == 1, "{err}");
+        assert!(
+            err.contains(flag) && err.trim().lines().count() == 1,
+            "{err}"
+        );
     }
 }
 
@@ -131,14 +216,71 @@ fn bad_input_is_one_line_and_exit_2() {
 fn merging_different_settings_is_refused() {
     let t = tempfile::tempdir().unwrap();
     let (a, b) = (t.path().join("a"), t.path().join("b"));
-    crossnorm().args(["stress", "--family", "dense", "--states", "5", "--features", "3", "--count", "20", "--seed", "1", "--shard", "0/2", "--out"]).arg(&a).assert().success();
-    crossnorm().args(["stress", "--family", "dense", "--states", "5", "--features", "3", "--count", "20", "--seed", "2", "--shard", "1/2", "--out"]).arg(&b).assert().success();
-    let r = crossnorm().args(["stress", "merge"]).arg(&a).arg(&b).arg("--out").arg(t.path().join("m")).assert().code(2);
+    crossnorm()
+        .args([
+            "stress",
+            "--family",
+            "dense",
+            "--states",
+            "5",
+            "--features",
+            "3",
+            "--count",
+            "20",
+            "--seed",
+            "1",
+            "--shard",
+            "0/2",
+            "--out",
+        ])
+        .arg(&a)
+        .assert()
+        .success();
+    crossnorm()
+        .args([
+            "stress",
+            "--family",
+            "dense",
+            "--states",
+            "5",
+            "--features",
+            "3",
+            "--count",
+            "20",
+            "--seed",
+            "2",
+            "--shard",
+            "1/2",
+            "--out",
+        ])
+        .arg(&b)
+        .assert()
+        .success();
+    let r = crossnorm()
+        .args(["stress", "merge"])
+        .arg(&a)
+        .arg(&b)
+        .arg("--out")
+        .arg(t.path().join("m"))
+        .assert()
+        .code(2);
     let err = String::from_utf8(r.get_output().stderr.clone()).unwrap();
-    assert!(err.contains("config.seed") && err.trim().lines().count() == 1, "{err}");
+    assert!(
+        err.contains("config.seed") && err.trim().lines().count() == 1,
+        "{err}"
+    );
     // Overlapping (the same shard twice) is refused too.
-    let r = crossnorm().args(["stress", "merge"]).arg(&a).arg(&a).arg("--out").arg(t.path().join("m2")).assert().code(2);
-    assert!(String::from_utf8(r.get_output().stderr.clone()).unwrap().contains("index range"));
+    let r = crossnorm()
+        .args(["stress", "merge"])
+        .arg(&a)
+        .arg(&a)
+        .arg("--out")
+        .arg(t.path().join("m2"))
+        .assert()
+        .code(2);
+    assert!(String::from_utf8(r.get_output().stderr.clone())
+        .unwrap()
+        .contains("index range"));
 }
 
 /// An interrupted sweep leaves a readable partial summary.json that says how many MDPs it covers.
@@ -147,7 +289,18 @@ fn interrupted_sweep_leaves_a_readable_partial_result() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("big");
     let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin("crossnorm"))
-        .args(["stress", "--family", "dense", "--states", "30", "--features", "10", "--count", "100000000", "--out"])
+        .args([
+            "stress",
+            "--family",
+            "dense",
+            "--states",
+            "30",
+            "--features",
+            "10",
+            "--count",
+            "100000000",
+            "--out",
+        ])
         .arg(&out)
         .stderr(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
@@ -172,18 +325,48 @@ fn search_finds_crossnorm_counterexamples_that_reload() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("s");
     crossnorm()
-        .args(["stress", "--family", "sparse", "--states", "5", "--features", "4", "--count", "6", "--seed", "3", "--search", "--steps", "400", "--out"])
+        .args([
+            "stress",
+            "--family",
+            "sparse",
+            "--states",
+            "5",
+            "--features",
+            "4",
+            "--count",
+            "6",
+            "--seed",
+            "3",
+            "--search",
+            "--steps",
+            "400",
+            "--out",
+        ])
         .arg(&out)
         .assert()
         .success()
         .stdout(predicates::str::contains("search at crossnorm"));
-    let report: Value = serde_json::from_str(&std::fs::read_to_string(out.join("search.json")).unwrap()).unwrap();
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("search.json")).unwrap()).unwrap();
     for r in report["results"].as_array().unwrap() {
         assert!(r["final_rate"].as_f64().unwrap() >= r["start_rate"].as_f64().unwrap());
         if let Some(f) = r["file"].as_str() {
             let pd = t.path().join(format!("pd-{f}"));
-            crossnorm().args(["phase-diagram", "--problem"]).arg(out.join("counterexamples").join(f))
-                .args(["--alpha", "0.5:0.5:1", "--beta", "0.5:0.5:1", "--iters", "1000", "--out"]).arg(&pd).assert().success();
+            crossnorm()
+                .args(["phase-diagram", "--problem"])
+                .arg(out.join("counterexamples").join(f))
+                .args([
+                    "--alpha",
+                    "0.5:0.5:1",
+                    "--beta",
+                    "0.5:0.5:1",
+                    "--iters",
+                    "1000",
+                    "--out",
+                ])
+                .arg(&pd)
+                .assert()
+                .success();
             assert_eq!(summary(&pd)["diverging"], 1);
         }
     }

@@ -65,7 +65,11 @@ pub fn run_peer(python: &str, script: &Path, args: &[String], key: &str) -> Resu
     let stdout = String::from_utf8_lossy(&out.stdout);
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
-        bail!("peer {} failed: {}", script.display(), err.lines().last().unwrap_or("(no output)"));
+        bail!(
+            "peer {} failed: {}",
+            script.display(),
+            err.lines().last().unwrap_or("(no output)")
+        );
     }
     stdout
         .lines()
@@ -74,9 +78,16 @@ pub fn run_peer(python: &str, script: &Path, args: &[String], key: &str) -> Resu
 }
 
 fn phase(a: PhaseArgs) -> Result<()> {
-    let axis = Axis { lo: -1.0, hi: 2.0, count: a.n };
+    let axis = Axis {
+        lo: -1.0,
+        hi: 2.0,
+        count: a.n,
+    };
     let grid = Grid::new(&axis, &axis);
-    let settings = SolveSettings { iters: a.iters, ..SolveSettings::default() };
+    let settings = SolveSettings {
+        iters: a.iters,
+        ..SolveSettings::default()
+    };
     let time = |p: &crate::linear::Problem| {
         (0..a.repeat.max(1))
             .map(|_| {
@@ -89,7 +100,13 @@ fn phase(a: PhaseArgs) -> Result<()> {
     let px = grid.len() as f64;
     let threads = rayon::current_num_threads();
     let ours = time(&baird::problem());
-    println!("phase-diagram baird {}x{} T={} ({threads} threads): {ours:.4} s, {:.0} pixels/s", a.n, a.n, a.iters, px / ours);
+    println!(
+        "phase-diagram baird {}x{} T={} ({threads} threads): {ours:.4} s, {:.0} pixels/s",
+        a.n,
+        a.n,
+        a.iters,
+        px / ours
+    );
     if a.python != "none" {
         let peer_args = vec![a.n.to_string(), a.iters.to_string()];
         let peer = (0..a.repeat.max(1))
@@ -97,11 +114,23 @@ fn phase(a: PhaseArgs) -> Result<()> {
             .collect::<Result<Vec<_>>>()?
             .into_iter()
             .fold(f64::INFINITY, f64::min);
-        println!("peer phase_numpy_power.py {}x{} T={}: {peer:.4} s, {:.0} pixels/s", a.n, a.n, a.iters, px / peer);
+        println!(
+            "peer phase_numpy_power.py {}x{} T={}: {peer:.4} s, {:.0} pixels/s",
+            a.n,
+            a.n,
+            a.iters,
+            px / peer
+        );
         println!("ratio (peer / crossnorm): {:.1}x", peer / ours);
     }
     let rb = random::random_baird(64, random::FeatureDist::Gaussian, 1).to_problem()?;
     let t64 = time(&rb);
-    println!("phase-diagram random-baird k=64 {}x{} T={}: {t64:.4} s, {:.0} pixels/s", a.n, a.n, a.iters, px / t64);
+    println!(
+        "phase-diagram random-baird k=64 {}x{} T={}: {t64:.4} s, {:.0} pixels/s",
+        a.n,
+        a.n,
+        a.iters,
+        px / t64
+    );
     Ok(())
 }

@@ -17,7 +17,11 @@ use crate::rl::presets;
 pub struct UpdateArgs {
     /// Presets to time, comma-separated (network sizes, batch and learning rates are set
     /// to the peer's; normalization, targets and the rest come from the preset).
-    #[arg(long, value_delimiter = ',', default_value = "td3,td3-crossnorm,td3-crossrenorm")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "td3,td3-crossnorm,td3-crossrenorm"
+    )]
     pub preset: Vec<String>,
     /// Timed updates per preset (after 200 warm-up updates, as the peer).
     #[arg(long, default_value_t = 2000)]
@@ -52,9 +56,17 @@ pub fn time_preset(name: &str, updates: usize) -> Result<f64> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let n = 100_000;
     let mut buffer = ReplayBuffer::new(OBS, ACT, n);
-    let normal = |rng: &mut rand_chacha::ChaCha8Rng, k: usize| (0..k).map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal)).collect::<Vec<_>>();
+    let normal = |rng: &mut rand_chacha::ChaCha8Rng, k: usize| {
+        (0..k)
+            .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
+            .collect::<Vec<_>>()
+    };
     for _ in 0..n {
-        let (o, o2, r) = (normal(&mut rng, OBS), normal(&mut rng, OBS), normal(&mut rng, 1)[0]);
+        let (o, o2, r) = (
+            normal(&mut rng, OBS),
+            normal(&mut rng, OBS),
+            normal(&mut rng, 1)[0],
+        );
         let a: Vec<f32> = (0..ACT).map(|_| rng.random_range(-1.0..1.0)).collect();
         buffer.push(&o, &a, r, &o2, false);
     }
@@ -105,7 +117,11 @@ pub fn run(a: UpdateArgs) -> Result<()> {
     let flops = td3_gemm_flops();
     let mut td3_ups = None;
     for name in &a.preset {
-        let ups = (0..a.repeat.max(1)).map(|_| time_preset(name, a.updates)).collect::<Result<Vec<_>>>()?.into_iter().fold(0.0, f64::max);
+        let ups = (0..a.repeat.max(1))
+            .map(|_| time_preset(name, a.updates))
+            .collect::<Result<Vec<_>>>()?
+            .into_iter()
+            .fold(0.0, f64::max);
         if name == "td3" {
             td3_ups = Some(ups);
             println!(
@@ -119,7 +135,14 @@ pub fn run(a: UpdateArgs) -> Result<()> {
     }
     if a.python != "none" {
         let peer = (0..a.repeat.max(1))
-            .map(|_| super::bench::run_peer(&a.python, &a.peer, &[a.updates.to_string()], "updates_per_second"))
+            .map(|_| {
+                super::bench::run_peer(
+                    &a.python,
+                    &a.peer,
+                    &[a.updates.to_string()],
+                    "updates_per_second",
+                )
+            })
             .collect::<Result<Vec<_>>>()?
             .into_iter()
             .fold(0.0, f64::max);

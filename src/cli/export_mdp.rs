@@ -21,11 +21,21 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let mdp = match args.source.spec()? {
         ProblemSpec::Baird => baird::mdp(),
-        ProblemSpec::RandomBaird { features, dist, seed } => random::random_baird(features, dist, seed),
-        ProblemSpec::File(p) => bail!("--problem {}: expected a built-in, baird or random-baird", p.display()),
+        ProblemSpec::RandomBaird {
+            features,
+            dist,
+            seed,
+        } => random::random_baird(features, dist, seed),
+        ProblemSpec::File(p) => bail!(
+            "--problem {}: expected a built-in, baird or random-baird",
+            p.display()
+        ),
     };
     if args.out.is_dir() {
-        bail!("--out {}: is a directory, expected a file path", args.out.display());
+        bail!(
+            "--out {}: is a directory, expected a file path",
+            args.out.display()
+        );
     }
     crate::io::write_json(&args.out, &mdp)
 }

@@ -8,9 +8,9 @@ use clap::Args as ClapArgs;
 use crate::nn::{Mlp, Module};
 use crate::rl::agent::{critic_config, Agent};
 use crate::rl::buffer::ReplayBuffer;
+use crate::rl::checkpoint;
 use crate::rl::features::{critic_problem, CriticFeatures, FeatureOptions, RewardMode};
 use crate::rl::train::{stream, TrainState};
-use crate::rl::checkpoint;
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
@@ -50,7 +50,11 @@ pub struct Args {
 }
 
 fn obs_dim_of(actor: &Mlp<f32>) -> usize {
-    match actor.layers().iter().find(|l| matches!(l, Module::Linear(_))) {
+    match actor
+        .layers()
+        .iter()
+        .find(|l| matches!(l, Module::Linear(_)))
+    {
         Some(Module::Linear(l)) => l.in_features(),
         _ => 0,
     }
@@ -63,22 +67,35 @@ pub fn run(args: Args) -> Result<()> {
     }
     let ckpt = args.run.join(checkpoint::FILE);
     if !ckpt.is_file() {
-        bail!("{}: no checkpoint (is --run a training run directory?)", ckpt.display());
+        bail!(
+            "{}: no checkpoint (is --run a training run directory?)",
+            ckpt.display()
+        );
     }
     let (state, ckpt_buffer): (TrainState, ReplayBuffer) = checkpoint::load(&args.run)?;
     let config = state.run.config.clone();
     let (actor, critics) = match &state.agent {
         Agent::Ddpg(a) => (&a.actor, &a.critics),
         Agent::Td3(a) => (&a.actor, &a.critics),
-        Agent::Sac(_) => bail!("{}: a SAC run; features need a deterministic actor (DDPG or TD3)", ckpt.display()),
+        Agent::Sac(_) => bail!(
+            "{}: a SAC run; features need a deterministic actor (DDPG or TD3)",
+            ckpt.display()
+        ),
     };
     let index = if args.critic == "q2" { 1 } else { 0 };
     let Some(trained) = critics.nets.get(index) else {
-        bail!("--critic q2: {} holds {} critic(s), expected 2 (a TD3 run)", ckpt.display(), critics.nets.len())
+        bail!(
+            "--critic q2: {} holds {} critic(s), expected 2 (a TD3 run)",
+            ckpt.display(),
+            critics.nets.len()
+        )
     };
     let (obs_dim, action_dim) = (obs_dim_of(actor), ckpt_buffer.action_dim());
     let default_dir = args.run.join("buffer");
-    let buffer_dir: Option<&Path> = args.buffer.as_deref().or(default_dir.is_dir().then_some(default_dir.as_path()));
+    let buffer_dir: Option<&Path> = args
+        .buffer
+        .as_deref()
+        .or(default_dir.is_dir().then_some(default_dir.as_path()));
     let (buffer, source) = match buffer_dir {
         Some(dir) => {
             drop(ckpt_buffer);
@@ -100,12 +117,16 @@ pub fn run(args: Args) -> Result<()> {
     };
     let fresh;
     let critic = if args.untrained {
-        fresh = Mlp::new(&critic_config(&config, obs_dim + action_dim), &mut stream(args.seed, 0));
+        fresh = Mlp::new(
+            &critic_config(&config, obs_dim + action_dim),
+            &mut stream(args.seed, 0),
+        );
         &fresh
     } else {
         trained
     };
-    let features = CriticFeatures::new(critic, actor).with_context(|| ckpt.display().to_string())?;
+    let features =
+        CriticFeatures::new(critic, actor).with_context(|| ckpt.display().to_string())?;
     let options = FeatureOptions {
         chunk: args.chunk,
         eval_rows: args.eval_rows,

@@ -15,7 +15,12 @@ pub struct Args {
     #[arg(long)]
     pub buffer: PathBuf,
     /// Critic normalizations, comma-separated.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "none,crossnorm,crossnorm-mean-only")]
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "none,crossnorm,crossnorm-mean-only"
+    )]
     pub variants: Vec<Variant>,
     /// Gradient updates per run.
     #[arg(long, default_value_t = 20_000)]
@@ -61,7 +66,16 @@ pub fn run(args: Args) -> Result<()> {
     let mut csv = String::from("variant,seed,update,ln_mean_abs_q,critic_loss\n");
     for r in &runs {
         for p in &r.points {
-            writeln!(csv, "{},{},{},{},{}", r.variant.name(), r.seed, p.update, p.ln_mean_abs_q, p.critic_loss).unwrap();
+            writeln!(
+                csv,
+                "{},{},{},{},{}",
+                r.variant.name(),
+                r.seed,
+                p.update,
+                p.ln_mean_abs_q,
+                p.critic_loss
+            )
+            .unwrap();
         }
     }
     crate::io::write_atomic(&args.out.join("log.csv"), csv.as_bytes())?;
@@ -91,12 +105,24 @@ pub fn run(args: Args) -> Result<()> {
         "variants": per_variant,
     });
     crate::io::write_json(&args.out.join("summary.json"), &summary)?;
-    let title = format!("DDPG without target networks on a fixed buffer ({} transitions)", buffer.len());
-    let written = crate::plot::fixed_buffer::write_figure(&args.out, "fixed-buffer", &title, &series, args.seeds)?;
+    let title = format!(
+        "DDPG without target networks on a fixed buffer ({} transitions)",
+        buffer.len()
+    );
+    let written = crate::plot::fixed_buffer::write_figure(
+        &args.out,
+        "fixed-buffer",
+        &title,
+        &series,
+        args.seeds,
+    )?;
     for (v, rows) in &series {
         let last = rows.last().map_or(f64::NAN, |p| p.1);
         let max = rows.iter().map(|p| p.3).fold(f64::NEG_INFINITY, f64::max);
-        println!("{:>20}: final ln mean|Q| {last:.2} (mean over seeds), max {max:.2}", v.name());
+        println!(
+            "{:>20}: final ln mean|Q| {last:.2} (mean over seeds), max {max:.2}",
+            v.name()
+        );
     }
     for p in written {
         println!("{}", p.display());

@@ -54,7 +54,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         if t == 0 {
             anyhow::bail!("--threads: value 0 is invalid, expected a positive integer");
         }
-        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().ok();
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .ok();
     }
     match cli.command {
         Command::PhaseDiagram(args) => phase_diagram::run(args),

@@ -7,7 +7,8 @@ use clap::Args as ClapArgs;
 use serde_json::json;
 
 use crate::linear::{
-    load::ProblemSpec, random::FeatureDist, solve::solve_pixel, Axis, Grid, Method, Problem, SolveSettings, Verdict,
+    load::ProblemSpec, random::FeatureDist, solve::solve_pixel, Axis, Grid, Method, Problem,
+    SolveSettings, Verdict,
 };
 
 /// Which problem: a built-in or a file (shared by every command that takes `--problem`).
@@ -35,7 +36,11 @@ impl ProblemArgs {
                 if self.features == 0 {
                     bail!("--features: value 0 is invalid, expected a positive number of features");
                 }
-                ProblemSpec::RandomBaird { features: self.features, dist: self.feature_dist, seed: self.seed }
+                ProblemSpec::RandomBaird {
+                    features: self.features,
+                    dist: self.feature_dist,
+                    seed: self.seed,
+                }
             }
             path => ProblemSpec::File(PathBuf::from(path)),
         })
@@ -78,9 +83,17 @@ impl Args {
             bail!("--iters: value 0 is invalid, expected a positive number of updates");
         }
         if !(self.eta.is_finite() && self.eta > 0.0) {
-            bail!("--eta: value {} is invalid, expected a finite step size > 0", self.eta);
+            bail!(
+                "--eta: value {} is invalid, expected a finite step size > 0",
+                self.eta
+            );
         }
-        Ok(SolveSettings { eta: self.eta, iters: self.iters, method: self.method, ..SolveSettings::default() })
+        Ok(SolveSettings {
+            eta: self.eta,
+            iters: self.iters,
+            method: self.method,
+            ..SolveSettings::default()
+        })
     }
 }
 
@@ -100,7 +113,9 @@ pub fn load_problem(args: &Args) -> Result<Problem> {
 fn start_ln_vbar(problem: &Problem) -> f64 {
     let v: f64 = (0..problem.eval_phi.nrows())
         .map(|e| {
-            let dot: f64 = (0..problem.k()).map(|j| problem.eval_phi[(e, j)] * problem.theta0[j]).sum();
+            let dot: f64 = (0..problem.k())
+                .map(|j| problem.eval_phi[(e, j)] * problem.theta0[j])
+                .sum();
             problem.eval_weights[e] * dot.abs()
         })
         .sum();
@@ -117,9 +132,11 @@ pub fn run(args: Args) -> Result<()> {
     let grid = Grid::new(&alpha, &beta);
 
     let bar = indicatif::ProgressBar::new(grid.len() as u64).with_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} pixels, {per_sec}, eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} pixels, {per_sec}, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     bar.set_message(format!("phase-diagram {}", problem.name));
     let t0 = Instant::now();
@@ -129,19 +146,30 @@ pub fn run(args: Args) -> Result<()> {
 
     let out = crate::io::create_out_dir(&args.out)?;
     let (nb, na) = (result.beta.len(), result.alpha.len());
-    crate::io::write_atomic(&out.join("grid.npy"), &crate::io::npy_f64_2d(nb, na, &result.ln_vbar()))?;
-    crate::io::write_atomic(&out.join("rate.npy"), &crate::io::npy_f64_2d(nb, na, &result.rate()))?;
+    crate::io::write_atomic(
+        &out.join("grid.npy"),
+        &crate::io::npy_f64_2d(nb, na, &result.ln_vbar()),
+    )?;
+    crate::io::write_atomic(
+        &out.join("rate.npy"),
+        &crate::io::npy_f64_2d(nb, na, &result.rate()),
+    )?;
     crate::io::write_json(&out.join("problem.json"), &problem.to_json())?;
 
     // The paper's named points, solved directly (whether or not they lie on the grid).
-    let points: Vec<_> = [("none", 0.0, 0.0), ("crossnorm", 0.5, 0.5), ("crossrenorm", 0.99, 0.01), ("alpha1", 1.0, 0.0)]
-        .iter()
-        .map(|&(name, a, b)| {
-            let p = solve_pixel(&problem, a, b, &settings);
-            json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
+    let points: Vec<_> = [
+        ("none", 0.0, 0.0),
+        ("crossnorm", 0.5, 0.5),
+        ("crossrenorm", 0.99, 0.01),
+        ("alpha1", 1.0, 0.0),
+    ]
+    .iter()
+    .map(|&(name, a, b)| {
+        let p = solve_pixel(&problem, a, b, &settings);
+        json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
                    "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
-        })
-        .collect();
+    })
+    .collect();
     let summary = json!({
         "problem": problem.name,
         "features": problem.k(),
@@ -167,7 +195,10 @@ pub fn run(args: Args) -> Result<()> {
         &out,
         &result,
         &crate::plot::heatmap::HeatmapLabels {
-            title: &format!("{} — ln V̄ after T = {} updates, η = {}", problem.name, settings.iters, settings.eta),
+            title: &format!(
+                "{} — ln V̄ after T = {} updates, η = {}",
+                problem.name, settings.iters, settings.eta
+            ),
             subtitle: &format!(
                 "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
                 problem.gamma,

@@ -38,7 +38,11 @@ pub fn run(args: Args) -> Result<()> {
             if a.smooth == 0 {
                 bail!("--smooth 0: expected a window of at least 1 point");
             }
-            let runs = a.runs.iter().map(|d| curves::read_run(d)).collect::<Result<Vec<_>>>()?;
+            let runs = a
+                .runs
+                .iter()
+                .map(|d| curves::read_run(d))
+                .collect::<Result<Vec<_>>>()?;
             crate::io::create_out_dir(&a.out)?;
             for p in curves::write_curves(&a.out, &runs, a.smooth)? {
                 println!("{}", p.display());

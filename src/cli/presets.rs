@@ -17,7 +17,9 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(name) = &args.name {
         presets::preset(name)?;
     }
-    let chosen = PRESETS.iter().filter(|p| args.name.as_deref().is_none_or(|n| n == p.name));
+    let chosen = PRESETS
+        .iter()
+        .filter(|p| args.name.as_deref().is_none_or(|n| n == p.name));
     let mut json = serde_json::Map::new();
     for p in chosen {
         let c = (p.build)();

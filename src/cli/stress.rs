@@ -131,7 +131,10 @@ impl SweepArgs {
             bail!("--count: value 0 is invalid, expected at least 1 MDP");
         }
         if !(self.eta.is_finite() && self.eta > 0.0) {
-            bail!("--eta: value {} is invalid, expected a finite step size > 0", self.eta);
+            bail!(
+                "--eta: value {} is invalid, expected a finite step size > 0",
+                self.eta
+            );
         }
         let points = parse_points(&self.points, self.line).map_err(anyhow::Error::msg)?;
         let config = SweepConfig {
@@ -164,7 +167,12 @@ pub fn run(args: Args) -> Result<()> {
         Some(StressCommand::Merge(m)) => {
             let summary = run::merge(&m.dirs, &m.out)?;
             print!("{}", crate::stress::summary::table(&summary));
-            eprintln!("merged {} outputs ({} MDPs) into {}", m.dirs.len(), summary.mdps_covered, m.out.display());
+            eprintln!(
+                "merged {} outputs ({} MDPs) into {}",
+                m.dirs.len(),
+                summary.mdps_covered,
+                m.out.display()
+            );
             Ok(())
         }
         None => sweep(args.sweep),
@@ -175,7 +183,12 @@ fn sweep(args: SweepArgs) -> Result<()> {
     let config = args.config()?;
     let out = args.out.clone().expect("required");
     crate::io::check_out_dir(&out)?;
-    let shard = args.shard.as_deref().map(parse_shard).transpose().map_err(anyhow::Error::msg)?;
+    let shard = args
+        .shard
+        .as_deref()
+        .map(parse_shard)
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
     if args.search {
         if shard.is_some() {
             bail!("--shard: not available with --search (each search start is independent; run several seeds)");

@@ -84,10 +84,35 @@ impl Overrides {
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = &self.$f { c.$f = v.clone(); } )* };
         }
-        set!(algo, actor_hidden, critic_hidden, actor_lr, critic_lr, optimizer, batch_size, gamma, tau, target_networks,
-             critic_norm, cross_alpha, norm_eps, norm_momentum, renorm_start, renorm_r_max, renorm_d_max,
-             exploration_noise, policy_noise, noise_clip, policy_delay, sac_init_alpha, sac_alpha_lr, sac_autotune,
-             eval_every, eval_episodes, buffer_capacity);
+        set!(
+            algo,
+            actor_hidden,
+            critic_hidden,
+            actor_lr,
+            critic_lr,
+            optimizer,
+            batch_size,
+            gamma,
+            tau,
+            target_networks,
+            critic_norm,
+            cross_alpha,
+            norm_eps,
+            norm_momentum,
+            renorm_start,
+            renorm_r_max,
+            renorm_d_max,
+            exploration_noise,
+            policy_noise,
+            noise_clip,
+            policy_delay,
+            sac_init_alpha,
+            sac_alpha_lr,
+            sac_autotune,
+            eval_every,
+            eval_episodes,
+            buffer_capacity
+        );
         if let Some(m) = self.stats_batch {
             c.stats_batch = (m > 0).then_some(m);
         }
@@ -136,7 +161,9 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let options = TrainOptions { progress: !args.quiet };
+    let options = TrainOptions {
+        progress: !args.quiet,
+    };
     if let Some(dir) = &args.resume {
         let expect = match &args.preset {
             Some(p) => Some(args.overrides.apply(presets::preset(p)?)),
@@ -146,10 +173,18 @@ pub fn run(args: Args) -> Result<()> {
         report(&outcome, dir);
         return Ok(());
     }
-    let Some(preset) = &args.preset else { bail!("--preset is required (see `crossnorm presets`)") };
-    let Some(env) = &args.env else { bail!("--env is required (e.g. Walker2d-v5, Hopper-v5, PointMass-v0)") };
-    let Some(steps) = args.steps else { bail!("--steps is required") };
-    let Some(out) = &args.out else { bail!("--out DIR is required") };
+    let Some(preset) = &args.preset else {
+        bail!("--preset is required (see `crossnorm presets`)")
+    };
+    let Some(env) = &args.env else {
+        bail!("--env is required (e.g. Walker2d-v5, Hopper-v5, PointMass-v0)")
+    };
+    let Some(steps) = args.steps else {
+        bail!("--steps is required")
+    };
+    let Some(out) = &args.out else {
+        bail!("--out DIR is required")
+    };
     if args.checkpoint_every == 0 || args.log_every == 0 {
         bail!("--checkpoint-every and --log-every: expected positive integers");
     }
@@ -172,6 +207,10 @@ pub fn run(args: Args) -> Result<()> {
 
 fn report(outcome: &train::Outcome, dir: &std::path::Path) {
     if let Some((step, mean, std)) = outcome.evaluations.last() {
-        println!("{} steps; last evaluation at step {step}: {mean:.1} ± {std:.1}; results in {}", outcome.steps, dir.display());
+        println!(
+            "{} steps; last evaluation at step {step}: {mean:.1} ± {std:.1}; results in {}",
+            outcome.steps,
+            dir.display()
+        );
     }
 }

@@ -57,10 +57,21 @@ impl GymEnv {
             let gym = python_modules(py)?;
             let err = |during: &'static str| move |e: PyErr| python_error(py, id, during, e);
 
-            let env = gym.gymnasium.bind(py).call_method1("make", (id,)).map_err(|e| make_error(py, gym, id, e))?;
+            let env = gym
+                .gymnasium
+                .bind(py)
+                .call_method1("make", (id,))
+                .map_err(|e| make_error(py, gym, id, e))?;
             let spec_steps = env
                 .getattr("spec")
-                .and_then(|spec| if spec.is_none() { Ok(None) } else { spec.getattr("max_episode_steps")?.extract::<Option<usize>>() })
+                .and_then(|spec| {
+                    if spec.is_none() {
+                        Ok(None)
+                    } else {
+                        spec.getattr("max_episode_steps")?
+                            .extract::<Option<usize>>()
+                    }
+                })
                 .map_err(err("reading env.spec"))?;
             let (env, max_episode_steps) = match spec_steps {
                 Some(steps) => (env, steps),
@@ -75,19 +86,44 @@ impl GymEnv {
                 }
             };
 
-            let (low, high) = action_bounds(py, gym, id, &env.getattr("action_space").map_err(err("reading action_space"))?)?;
-            let obs_dim = observation_dim(py, gym, id, &env.getattr("observation_space").map_err(err("reading observation_space"))?)?;
+            let (low, high) = action_bounds(
+                py,
+                gym,
+                id,
+                &env.getattr("action_space")
+                    .map_err(err("reading action_space"))?,
+            )?;
+            let obs_dim = observation_dim(
+                py,
+                gym,
+                id,
+                &env.getattr("observation_space")
+                    .map_err(err("reading observation_space"))?,
+            )?;
 
             let numpy = gym.numpy.bind(py);
             let action_array = numpy
-                .call_method1("zeros", (low.len(), numpy.getattr("float32").map_err(err("numpy.float32"))?))
+                .call_method1(
+                    "zeros",
+                    (
+                        low.len(),
+                        numpy.getattr("float32").map_err(err("numpy.float32"))?,
+                    ),
+                )
                 .map_err(err("allocating the action array"))?;
-            let action_buffer = PyBuffer::<f32>::get(&action_array).map_err(err("buffer of the action array"))?;
+            let action_buffer =
+                PyBuffer::<f32>::get(&action_array).map_err(err("buffer of the action array"))?;
 
             Ok(Self {
                 id: id.to_string(),
-                step_fn: env.getattr("step").map_err(err("reading env.step"))?.unbind(),
-                reset_fn: env.getattr("reset").map_err(err("reading env.reset"))?.unbind(),
+                step_fn: env
+                    .getattr("step")
+                    .map_err(err("reading env.step"))?
+                    .unbind(),
+                reset_fn: env
+                    .getattr("reset")
+                    .map_err(err("reading env.reset"))?
+                    .unbind(),
                 env: env.unbind(),
                 action_array: action_array.unbind(),
                 action_buffer,
@@ -104,25 +140,39 @@ impl GymEnv {
 
     /// Copy the observation array `obs` out through the buffer protocol (float64 or
     /// float32 arrays; anything else goes through `numpy.asarray(obs, float64)` first).
-    fn read_observation(&mut self, py: Python<'_>, obs: &Bound<'_, PyAny>) -> Result<Vec<f32>, EnvError> {
+    fn read_observation(
+        &mut self,
+        py: Python<'_>,
+        obs: &Bound<'_, PyAny>,
+    ) -> Result<Vec<f32>, EnvError> {
         let err = |e: PyErr| python_error(py, &self.id, "reading the observation", e);
         let buffer = match PyUntypedBuffer::get(obs) {
             Ok(buffer) => buffer,
             Err(_) => {
                 // Not an array (a list, a scalar): let numpy convert it once.
                 let numpy = python_modules(py)?.numpy.bind(py);
-                let array = numpy.call_method1("asarray", (obs, numpy.getattr("float64").map_err(err)?)).map_err(err)?;
+                let array = numpy
+                    .call_method1("asarray", (obs, numpy.getattr("float64").map_err(err)?))
+                    .map_err(err)?;
                 PyUntypedBuffer::get(&array).map_err(err)?
             }
         };
         if buffer.item_count() != self.obs_dim {
-            return Err(EnvError::ObservationShape { id: self.id.clone(), found: buffer.shape().to_vec(), expected: self.obs_dim });
+            return Err(EnvError::ObservationShape {
+                id: self.id.clone(),
+                found: buffer.shape().to_vec(),
+                expected: self.obs_dim,
+            });
         }
         let mut out = vec![0.0f32; self.obs_dim];
         if let Ok(typed) = buffer.as_typed::<f32>() {
             typed.copy_to_slice(py, &mut out).map_err(err)?;
             if let Some((index, value)) = first_non_finite(out.iter().map(|&v| v as f64)) {
-                return Err(EnvError::NonFiniteObservation { id: self.id.clone(), index, value });
+                return Err(EnvError::NonFiniteObservation {
+                    id: self.id.clone(),
+                    index,
+                    value,
+                });
             }
         } else if let Ok(typed) = buffer.as_typed::<f64>() {
             typed.copy_to_slice(py, &mut self.obs_f64).map_err(err)?;
@@ -130,12 +180,18 @@ impl GymEnv {
                 *narrowed = value as f32;
                 // Checked after narrowing: a finite f64 beyond f32's range becomes infinite.
                 if !narrowed.is_finite() {
-                    return Err(EnvError::NonFiniteObservation { id: self.id.clone(), index, value });
+                    return Err(EnvError::NonFiniteObservation {
+                        id: self.id.clone(),
+                        index,
+                        value,
+                    });
                 }
             }
         } else {
             let numpy = python_modules(py)?.numpy.bind(py);
-            let array = numpy.call_method1("asarray", (obs, numpy.getattr("float32").map_err(err)?)).map_err(err)?;
+            let array = numpy
+                .call_method1("asarray", (obs, numpy.getattr("float32").map_err(err)?))
+                .map_err(err)?;
             return self.read_observation(py, &array);
         }
         Ok(out)
@@ -176,7 +232,11 @@ impl Env for GymEnv {
             if let Some(seed) = seed {
                 kwargs.set_item("seed", seed).map_err(err)?;
             }
-            let out = self.reset_fn.bind(py).call((), Some(&kwargs)).map_err(err)?;
+            let out = self
+                .reset_fn
+                .bind(py)
+                .call((), Some(&kwargs))
+                .map_err(err)?;
             let obs = out.get_item(0).map_err(err)?;
             let obs = self.read_observation(py, &obs)?;
             self.done = Some(false);
@@ -190,29 +250,62 @@ impl Env for GymEnv {
     /// and saves allocating a numpy array per step.
     #[track_caller]
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        assert_eq!(action.len(), self.low.len(), "{}: action has {} entries, expected {}", self.id, action.len(), self.low.len());
+        assert_eq!(
+            action.len(),
+            self.low.len(),
+            "{}: action has {} entries, expected {}",
+            self.id,
+            action.len(),
+            self.low.len()
+        );
         match self.done {
-            None => return Err(EnvError::StepBeforeReset { id: self.id.clone() }),
-            Some(true) => return Err(EnvError::StepAfterDone { id: self.id.clone() }),
+            None => {
+                return Err(EnvError::StepBeforeReset {
+                    id: self.id.clone(),
+                })
+            }
+            Some(true) => {
+                return Err(EnvError::StepAfterDone {
+                    id: self.id.clone(),
+                })
+            }
             Some(false) => {}
         }
         if let Some((index, value)) = first_non_finite(action.iter().map(|&a| a as f64)) {
-            return Err(EnvError::NonFiniteAction { id: self.id.clone(), index, value: value as f32 });
+            return Err(EnvError::NonFiniteAction {
+                id: self.id.clone(),
+                index,
+                value: value as f32,
+            });
         }
         Python::attach(|py| {
             let err = |e: PyErr| python_error(py, &self.id, "step", e);
-            self.action_buffer.copy_from_slice(py, action).map_err(err)?;
-            let out = self.step_fn.bind(py).call1((self.action_array.bind(py),)).map_err(err)?;
+            self.action_buffer
+                .copy_from_slice(py, action)
+                .map_err(err)?;
+            let out = self
+                .step_fn
+                .bind(py)
+                .call1((self.action_array.bind(py),))
+                .map_err(err)?;
             let out = out.cast::<PyTuple>().map_err(|e| err(e.into()))?;
             let reward: f64 = out.get_item(1).and_then(|r| r.extract()).map_err(err)?;
             let terminated = out.get_item(2).and_then(|t| t.is_truthy()).map_err(err)?;
             let truncated = out.get_item(3).and_then(|t| t.is_truthy()).map_err(err)?;
             let obs = self.read_observation(py, &out.get_item(0).map_err(err)?)?;
             if !reward.is_finite() {
-                return Err(EnvError::NonFiniteReward { id: self.id.clone(), value: reward });
+                return Err(EnvError::NonFiniteReward {
+                    id: self.id.clone(),
+                    value: reward,
+                });
             }
             self.done = Some(terminated || truncated);
-            Ok(Step { obs, reward, terminated, truncated })
+            Ok(Step {
+                obs,
+                reward,
+                terminated,
+                truncated,
+            })
         })
     }
 }
@@ -241,7 +334,10 @@ struct Modules {
 /// thread blocking on a plain lock while attached would never let the first finish.
 fn python_modules(py: Python<'_>) -> Result<&'static Modules, EnvError> {
     static MODULES: PyOnceLock<Result<Modules, EnvError>> = PyOnceLock::new();
-    MODULES.get_or_init(py, || import_modules(py)).as_ref().map_err(Clone::clone)
+    MODULES
+        .get_or_init(py, || import_modules(py))
+        .as_ref()
+        .map_err(Clone::clone)
 }
 
 fn import_modules(py: Python<'_>) -> Result<Modules, EnvError> {
@@ -267,7 +363,10 @@ fn import_modules(py: Python<'_>) -> Result<Modules, EnvError> {
                 .and_then(|n| n.extract::<String>().ok())
                 .unwrap_or_else(|| name.to_string());
             let missing = missing.split('.').next().unwrap_or(name).to_string();
-            EnvError::MissingPackage { package: missing, detail: format!("{}; {searched}", exception_line(py, &e)) }
+            EnvError::MissingPackage {
+                package: missing,
+                detail: format!("{}; {searched}", exception_line(py, &e)),
+            }
         })
     };
     Ok(Modules {
@@ -285,21 +384,32 @@ fn find_venv() -> Option<PathBuf> {
         return Some(PathBuf::from(venv));
     }
     let cwd = std::env::current_dir().ok();
-    let from_cwd = cwd.iter().flat_map(|dir| dir.ancestors()).map(|dir| dir.join(".venv")).find(|p| p.is_dir());
-    from_cwd.or_else(|| Some(Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv")).filter(|p| p.is_dir()))
+    let from_cwd = cwd
+        .iter()
+        .flat_map(|dir| dir.ancestors())
+        .map(|dir| dir.join(".venv"))
+        .find(|p| p.is_dir());
+    from_cwd.or_else(|| {
+        Some(Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv")).filter(|p| p.is_dir())
+    })
 }
 
 /// Add the venv's `site-packages` for the embedded interpreter's version ahead of the
 /// existing `sys.path`. A venv made with another Python version cannot be used: its
 /// compiled packages (numpy, mujoco) would not load.
 fn add_site_packages(py: Python<'_>, venv: &Path) -> Result<(), EnvError> {
-    let python_error = |e: PyErr| EnvError::PythonSetup { detail: exception_line(py, &e) };
+    let python_error = |e: PyErr| EnvError::PythonSetup {
+        detail: exception_line(py, &e),
+    };
     let version: (u32, u32) = py
         .import("sys")
         .and_then(|sys| sys.getattr("version_info"))
         .and_then(|v| Ok((v.get_item(0)?.extract()?, v.get_item(1)?.extract()?)))
         .map_err(python_error)?;
-    let unix = venv.join("lib").join(format!("python{}.{}", version.0, version.1)).join("site-packages");
+    let unix = venv
+        .join("lib")
+        .join(format!("python{}.{}", version.0, version.1))
+        .join("site-packages");
     let windows = venv.join("Lib").join("site-packages");
     let Some(site_packages) = [unix, windows].into_iter().find(|p| p.is_dir()) else {
         return Err(EnvError::PythonSetup {
@@ -313,7 +423,9 @@ fn add_site_packages(py: Python<'_>, venv: &Path) -> Result<(), EnvError> {
         });
     };
     let locals = PyDict::new(py);
-    locals.set_item("site_packages", site_packages.to_string_lossy()).map_err(python_error)?;
+    locals
+        .set_item("site_packages", site_packages.to_string_lossy())
+        .map_err(python_error)?;
     py.run(
         c"import site, sys
 before = len(sys.path)
@@ -331,37 +443,84 @@ sys.path[0:0] = added",
 fn make_error(py: Python<'_>, modules: &Modules, id: &str, e: PyErr) -> EnvError {
     let line = exception_line(py, &e);
     let error = modules.error.bind(py);
-    let is = |name: &str| error.getattr(name).map(|class| e.is_instance(py, &class)).unwrap_or(false);
-    if is("UnregisteredEnv") || is("DeprecatedEnv") || (is("Error") && line.contains("Malformed environment ID")) {
-        EnvError::UnknownId { id: id.to_string(), detail: format!("gymnasium says: {}", message_only(py, &e)) }
+    let is = |name: &str| {
+        error
+            .getattr(name)
+            .map(|class| e.is_instance(py, &class))
+            .unwrap_or(false)
+    };
+    if is("UnregisteredEnv")
+        || is("DeprecatedEnv")
+        || (is("Error") && line.contains("Malformed environment ID"))
+    {
+        EnvError::UnknownId {
+            id: id.to_string(),
+            detail: format!("gymnasium says: {}", message_only(py, &e)),
+        }
     } else if is("DependencyNotInstalled") {
         let message = message_only(py, &e);
         // gymnasium names the extra to install, e.g. `pip install "gymnasium[mujoco]"`.
         let package = message
             .find("gymnasium[")
-            .and_then(|start| message[start..].find(']').map(|end| message[start..start + end + 1].to_string()))
+            .and_then(|start| {
+                message[start..]
+                    .find(']')
+                    .map(|end| message[start..start + end + 1].to_string())
+            })
             .unwrap_or_else(|| "a dependency of gymnasium".to_string());
-        EnvError::MissingPackage { package, detail: format!("needed by {id}: {message}") }
+        EnvError::MissingPackage {
+            package,
+            detail: format!("needed by {id}: {message}"),
+        }
     } else if e.is_instance_of::<pyo3::exceptions::PyImportError>(py) {
-        let package = e.value(py).getattr("name").ok().and_then(|n| n.extract::<String>().ok()).unwrap_or_else(|| "?".into());
-        EnvError::MissingPackage { package, detail: format!("needed by {id}: {line}") }
+        let package = e
+            .value(py)
+            .getattr("name")
+            .ok()
+            .and_then(|n| n.extract::<String>().ok())
+            .unwrap_or_else(|| "?".into());
+        EnvError::MissingPackage {
+            package,
+            detail: format!("needed by {id}: {line}"),
+        }
     } else {
-        EnvError::Python { id: id.to_string(), during: "gymnasium.make", message: line }
+        EnvError::Python {
+            id: id.to_string(),
+            during: "gymnasium.make",
+            message: line,
+        }
     }
 }
 
 /// Per-dimension bounds of a Box action space; other spaces are refused.
-fn action_bounds(py: Python<'_>, modules: &Modules, id: &str, space: &Bound<'_, PyAny>) -> Result<(Vec<f32>, Vec<f32>), EnvError> {
+fn action_bounds(
+    py: Python<'_>,
+    modules: &Modules,
+    id: &str,
+    space: &Bound<'_, PyAny>,
+) -> Result<(Vec<f32>, Vec<f32>), EnvError> {
     let err = |e: PyErr| python_error(py, id, "reading the action space", e);
     let spaces = modules.spaces.bind(py);
-    if space.is_instance(&spaces.getattr("Discrete").map_err(err)?).map_err(err)? {
+    if space
+        .is_instance(&spaces.getattr("Discrete").map_err(err)?)
+        .map_err(err)?
+    {
         return Err(EnvError::DiscreteActionSpace { id: id.to_string() });
     }
-    let unsupported = || EnvError::UnsupportedActionSpace { id: id.to_string(), space: repr(space) };
-    if !space.is_instance(&spaces.getattr("Box").map_err(err)?).map_err(err)? {
+    let unsupported = || EnvError::UnsupportedActionSpace {
+        id: id.to_string(),
+        space: repr(space),
+    };
+    if !space
+        .is_instance(&spaces.getattr("Box").map_err(err)?)
+        .map_err(err)?
+    {
         return Err(unsupported());
     }
-    let shape: Vec<usize> = space.getattr("shape").and_then(|s| s.extract()).map_err(err)?;
+    let shape: Vec<usize> = space
+        .getattr("shape")
+        .and_then(|s| s.extract())
+        .map_err(err)?;
     if shape.len() != 1 {
         return Err(unsupported());
     }
@@ -371,20 +530,46 @@ fn action_bounds(py: Python<'_>, modules: &Modules, id: &str, space: &Bound<'_, 
     if let Some((index, value)) = first_non_finite(low.iter().chain(&high).copied()) {
         return Err(EnvError::UnsupportedActionSpace {
             id: id.to_string(),
-            space: format!("{} (dimension {} has bound {value})", repr(space), index % low.len()),
+            space: format!(
+                "{} (dimension {} has bound {value})",
+                repr(space),
+                index % low.len()
+            ),
         });
     }
-    Ok((low.iter().map(|&v| v as f32).collect(), high.iter().map(|&v| v as f32).collect()))
+    Ok((
+        low.iter().map(|&v| v as f32).collect(),
+        high.iter().map(|&v| v as f32).collect(),
+    ))
 }
 
 /// Length of a flat Box observation space.
-fn observation_dim(py: Python<'_>, modules: &Modules, id: &str, space: &Bound<'_, PyAny>) -> Result<usize, EnvError> {
+fn observation_dim(
+    py: Python<'_>,
+    modules: &Modules,
+    id: &str,
+    space: &Bound<'_, PyAny>,
+) -> Result<usize, EnvError> {
     let err = |e: PyErr| python_error(py, id, "reading the observation space", e);
-    let is_box = space.is_instance(&modules.spaces.bind(py).getattr("Box").map_err(err)?).map_err(err)?;
-    let shape: Option<Vec<usize>> = if is_box { Some(space.getattr("shape").and_then(|s| s.extract()).map_err(err)?) } else { None };
+    let is_box = space
+        .is_instance(&modules.spaces.bind(py).getattr("Box").map_err(err)?)
+        .map_err(err)?;
+    let shape: Option<Vec<usize>> = if is_box {
+        Some(
+            space
+                .getattr("shape")
+                .and_then(|s| s.extract())
+                .map_err(err)?,
+        )
+    } else {
+        None
+    };
     match shape.as_deref() {
         Some([n]) => Ok(*n),
-        _ => Err(EnvError::UnsupportedObservationSpace { id: id.to_string(), space: repr(space) }),
+        _ => Err(EnvError::UnsupportedObservationSpace {
+            id: id.to_string(),
+            space: repr(space),
+        }),
     }
 }
 
@@ -396,12 +581,20 @@ fn float_vector(py: Python<'_>, modules: &Modules, x: &Bound<'_, PyAny>) -> PyRe
 }
 
 fn python_error(py: Python<'_>, id: &str, during: &'static str, e: PyErr) -> EnvError {
-    EnvError::Python { id: id.to_string(), during, message: exception_line(py, &e) }
+    EnvError::Python {
+        id: id.to_string(),
+        during,
+        message: exception_line(py, &e),
+    }
 }
 
 /// `Type: message` on one line (exception messages may span several).
 fn exception_line(py: Python<'_>, e: &PyErr) -> String {
-    let name = e.get_type(py).name().map(|n| n.to_string()).unwrap_or_else(|_| "Exception".into());
+    let name = e
+        .get_type(py)
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "Exception".into());
     format!("{name}: {}", message_only(py, e))
 }
 
@@ -411,5 +604,7 @@ fn message_only(py: Python<'_>, e: &PyErr) -> String {
 }
 
 fn repr(x: &Bound<'_, PyAny>) -> String {
-    x.repr().map(|r| r.to_string()).unwrap_or_else(|_| "<unprintable>".into())
+    x.repr()
+        .map(|r| r.to_string())
+        .unwrap_or_else(|_| "<unprintable>".into())
 }

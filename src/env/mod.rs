@@ -85,18 +85,32 @@ pub enum EnvError {
     DiscreteActionSpace { id: String },
     #[error("env {id} has action space {space}; crossnorm needs a continuous Box action space")]
     UnsupportedActionSpace { id: String, space: String },
-    #[error("env {id} has observation space {space}; crossnorm needs a flat Box observation space")]
+    #[error(
+        "env {id} has observation space {space}; crossnorm needs a flat Box observation space"
+    )]
     UnsupportedObservationSpace { id: String, space: String },
     #[error("Python package `{package}` is missing ({detail}); install it with: {INSTALL_HINT}")]
     MissingPackage { package: String, detail: String },
     #[error("Python setup failed: {detail}")]
     PythonSetup { detail: String },
     #[error("env {id}: observation has shape {found:?}, expected {expected} values")]
-    ObservationShape { id: String, found: Vec<usize>, expected: usize },
+    ObservationShape {
+        id: String,
+        found: Vec<usize>,
+        expected: usize,
+    },
     #[error("env {id}: observation value {value} at index {index} is not a finite f32")]
-    NonFiniteObservation { id: String, index: usize, value: f64 },
+    NonFiniteObservation {
+        id: String,
+        index: usize,
+        value: f64,
+    },
     #[error("env {id}: non-finite action value {value} at index {index}")]
-    NonFiniteAction { id: String, index: usize, value: f32 },
+    NonFiniteAction {
+        id: String,
+        index: usize,
+        value: f32,
+    },
     #[error("env {id}: non-finite reward {value}")]
     NonFiniteReward { id: String, value: f64 },
     #[error("env {id}: step called after the episode ended; call reset first")]
@@ -105,7 +119,11 @@ pub enum EnvError {
     StepBeforeReset { id: String },
     /// Any other Python exception, reduced to `Type: message` (no traceback).
     #[error("env {id}: {during} failed: {message}")]
-    Python { id: String, during: &'static str, message: String },
+    Python {
+        id: String,
+        during: &'static str,
+        message: String,
+    },
 }
 
 /// The ids that [`make_env`] builds in Rust, without Python.
@@ -126,7 +144,10 @@ pub fn make_env(id: &str, seed: u64) -> Result<Box<dyn Env>, EnvError> {
     }
     #[cfg(not(feature = "python"))]
     {
-        Err(EnvError::PythonFeatureDisabled { id: id.to_string(), builtin: BUILTIN_IDS })
+        Err(EnvError::PythonFeatureDisabled {
+            id: id.to_string(),
+            builtin: BUILTIN_IDS,
+        })
     }
 }
 

@@ -46,11 +46,22 @@ pub struct PointMass {
 
 impl PointMass {
     pub fn new(seed: u64) -> Self {
-        Self { rng: ChaCha8Rng::seed_from_u64(seed), position: [0.0; 2], velocity: [0.0; 2], steps: 0, done: None }
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            position: [0.0; 2],
+            velocity: [0.0; 2],
+            steps: 0,
+            done: None,
+        }
     }
 
     fn observation(&self) -> Vec<f32> {
-        vec![self.position[0] as f32, self.position[1] as f32, self.velocity[0] as f32, self.velocity[1] as f32]
+        vec![
+            self.position[0] as f32,
+            self.position[1] as f32,
+            self.velocity[0] as f32,
+            self.velocity[1] as f32,
+        ]
     }
 }
 
@@ -94,14 +105,31 @@ impl Env for PointMass {
 
     #[track_caller]
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        assert_eq!(action.len(), 2, "{POINT_MASS_ID}: action has {} entries, expected 2", action.len());
+        assert_eq!(
+            action.len(),
+            2,
+            "{POINT_MASS_ID}: action has {} entries, expected 2",
+            action.len()
+        );
         match self.done {
-            None => return Err(EnvError::StepBeforeReset { id: POINT_MASS_ID.into() }),
-            Some(true) => return Err(EnvError::StepAfterDone { id: POINT_MASS_ID.into() }),
+            None => {
+                return Err(EnvError::StepBeforeReset {
+                    id: POINT_MASS_ID.into(),
+                })
+            }
+            Some(true) => {
+                return Err(EnvError::StepAfterDone {
+                    id: POINT_MASS_ID.into(),
+                })
+            }
             Some(false) => {}
         }
         if let Some((index, value)) = first_non_finite(action.iter().map(|&a| a as f64)) {
-            return Err(EnvError::NonFiniteAction { id: POINT_MASS_ID.into(), index, value: value as f32 });
+            return Err(EnvError::NonFiniteAction {
+                id: POINT_MASS_ID.into(),
+                index,
+                value: value as f32,
+            });
         }
         let mut cost = 0.0;
         for i in 0..2 {
@@ -118,6 +146,11 @@ impl Env for PointMass {
         // (gymnasium may set both flags; consumers let `terminated` win either way.)
         let truncated = !terminated && self.steps >= MAX_EPISODE_STEPS;
         self.done = Some(terminated || truncated);
-        Ok(Step { obs: self.observation(), reward, terminated, truncated })
+        Ok(Step {
+            obs: self.observation(),
+            reward,
+            terminated,
+            truncated,
+        })
     }
 }

@@ -41,8 +41,12 @@ pub fn theta0(k: usize) -> Vec<f64> {
 /// Actions: 0 = dashed (uniform over states 1–6), 1 = solid (to state 7).
 pub fn mdp_with_features(name: &str, features: Vec<Vec<f64>>) -> MdpFile {
     let k = features[0].len();
-    let dashed: Vec<f64> = (0..STATES).map(|t| if t < 6 { 1.0 / 6.0 } else { 0.0 }).collect();
-    let solid: Vec<f64> = (0..STATES).map(|t| if t == 6 { 1.0 } else { 0.0 }).collect();
+    let dashed: Vec<f64> = (0..STATES)
+        .map(|t| if t < 6 { 1.0 / 6.0 } else { 0.0 })
+        .collect();
+    let solid: Vec<f64> = (0..STATES)
+        .map(|t| if t == 6 { 1.0 } else { 0.0 })
+        .collect();
     MdpFile {
         name: name.to_string(),
         gamma: GAMMA,
@@ -63,7 +67,9 @@ pub fn mdp_with_features(name: &str, features: Vec<Vec<f64>>) -> MdpFile {
 /// Baird's counterexample as an MDP file (the contents of mdps/baird.json).
 pub fn mdp() -> MdpFile {
     let mut m = mdp_with_features("baird", features());
-    m.comment = Some("Baird's counterexample, Sutton & Barto (2nd ed.) §11.2; actions: 0 dashed, 1 solid".into());
+    m.comment = Some(
+        "Baird's counterexample, Sutton & Barto (2nd ed.) §11.2; actions: 0 dashed, 1 solid".into(),
+    );
     m
 }
 

@@ -24,13 +24,26 @@ impl Axis {
     /// Parse `LO:HI:COUNT`; `name` (e.g. "--alpha") goes into the error.
     pub fn parse(name: &str, s: &str) -> Result<Axis, String> {
         let parts: Vec<&str> = s.split(':').collect();
-        let bad = |why: &str| format!("{name} {s:?}: {why}, expected LO:HI:COUNT with LO < HI and COUNT ≥ 2 (or LO:LO:1)");
+        let bad = |why: &str| {
+            format!(
+                "{name} {s:?}: {why}, expected LO:HI:COUNT with LO < HI and COUNT ≥ 2 (or LO:LO:1)"
+            )
+        };
         if parts.len() != 3 {
             return Err(bad("not three fields"));
         }
-        let lo: f64 = parts[0].trim().parse().map_err(|_| bad("LO is not a number"))?;
-        let hi: f64 = parts[1].trim().parse().map_err(|_| bad("HI is not a number"))?;
-        let count: usize = parts[2].trim().parse().map_err(|_| bad("COUNT is not a positive integer"))?;
+        let lo: f64 = parts[0]
+            .trim()
+            .parse()
+            .map_err(|_| bad("LO is not a number"))?;
+        let hi: f64 = parts[1]
+            .trim()
+            .parse()
+            .map_err(|_| bad("HI is not a number"))?;
+        let count: usize = parts[2]
+            .trim()
+            .parse()
+            .map_err(|_| bad("COUNT is not a positive integer"))?;
         if !lo.is_finite() || !hi.is_finite() {
             return Err(bad("bounds are not finite"));
         }
@@ -51,7 +64,15 @@ impl Axis {
             return vec![self.lo];
         }
         let step = (self.hi - self.lo) / (self.count - 1) as f64;
-        (0..self.count).map(|i| if i + 1 == self.count { self.hi } else { self.lo + step * i as f64 }).collect()
+        (0..self.count)
+            .map(|i| {
+                if i + 1 == self.count {
+                    self.hi
+                } else {
+                    self.lo + step * i as f64
+                }
+            })
+            .collect()
     }
 }
 
@@ -86,9 +107,15 @@ impl GridResult {
     /// pixel's ln V̄ is trusted. Falls back to the smallest floor if every pixel diverges.
     pub fn floor(&self) -> f64 {
         let finite = || self.pixels.iter().filter(|p| p.floor.is_finite());
-        let settled = finite().filter(|p| p.verdict != Verdict::Diverges).map(|p| p.floor);
+        let settled = finite()
+            .filter(|p| p.verdict != Verdict::Diverges)
+            .map(|p| p.floor);
         let f = settled.fold(f64::NEG_INFINITY, f64::max);
-        if f.is_finite() { f } else { finite().map(|p| p.floor).fold(f64::INFINITY, f64::min) }
+        if f.is_finite() {
+            f
+        } else {
+            finite().map(|p| p.floor).fold(f64::INFINITY, f64::min)
+        }
     }
     pub fn below_floor(&self) -> usize {
         self.pixels.iter().filter(|p| p.ln_vbar < p.floor).count()
@@ -100,7 +127,10 @@ impl GridResult {
 
 impl Grid {
     pub fn new(alpha: &Axis, beta: &Axis) -> Grid {
-        Grid { alpha: alpha.values(), beta: beta.values() }
+        Grid {
+            alpha: alpha.values(),
+            beta: beta.values(),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -112,7 +142,12 @@ impl Grid {
     }
 
     /// Solve every pixel; `progress(done)` is called as pixels finish (from any thread).
-    pub fn solve(&self, problem: &Problem, settings: &SolveSettings, progress: &(dyn Fn(usize) + Sync)) -> GridResult {
+    pub fn solve(
+        &self,
+        problem: &Problem,
+        settings: &SolveSettings,
+        progress: &(dyn Fn(usize) + Sync),
+    ) -> GridResult {
         let na = self.alpha.len();
         let done = AtomicUsize::new(0);
         let pixels = (0..self.len())
@@ -126,7 +161,11 @@ impl Grid {
                 r
             })
             .collect();
-        GridResult { alpha: self.alpha.clone(), beta: self.beta.clone(), pixels }
+        GridResult {
+            alpha: self.alpha.clone(),
+            beta: self.beta.clone(),
+            pixels,
+        }
     }
 }
 
@@ -138,8 +177,13 @@ mod tests {
     fn axis_parse_and_values() {
         let a = Axis::parse("--alpha", "-1:2:4").unwrap();
         assert_eq!(a.values(), vec![-1.0, 0.0, 1.0, 2.0]);
-        assert_eq!(Axis::parse("--alpha", "0.5:0.5:1").unwrap().values(), vec![0.5]);
-        for bad in ["1:0:5", "0:1:0", "0:1", "a:1:3", "0:1:-2", "0:0:3", "0:inf:3"] {
+        assert_eq!(
+            Axis::parse("--alpha", "0.5:0.5:1").unwrap().values(),
+            vec![0.5]
+        );
+        for bad in [
+            "1:0:5", "0:1:0", "0:1", "a:1:3", "0:1:-2", "0:0:3", "0:inf:3",
+        ] {
             let e = Axis::parse("--alpha", bad).unwrap_err();
             assert!(e.contains("--alpha") && e.contains(bad), "{e}");
         }

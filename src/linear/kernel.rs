@@ -18,7 +18,10 @@ fn max_abs(x: &[f64]) -> f64 {
             lanes[l] = lanes[l].max(c[l].abs());
         }
     }
-    rest.iter().fold(lanes[0].max(lanes[1]).max(lanes[2].max(lanes[3])), |a, v| a.max(v.abs()))
+    rest.iter().fold(
+        lanes[0].max(lanes[1]).max(lanes[2].max(lanes[3])),
+        |a, v| a.max(v.abs()),
+    )
 }
 
 /// The power of two nearest below 1/mx, as (2^-e, e): scaling by it is exact, so the
@@ -88,7 +91,12 @@ fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2")]
-        unsafe fn avx2<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64) -> ([f64; N], f64) {
+        unsafe fn avx2<const N: usize>(
+            b: &[f64],
+            n: usize,
+            z: &[f64],
+            iters: u64,
+        ) -> ([f64; N], f64) {
             power_impl::<N>(b, n, z, iters)
         }
         if std::is_x86_feature_detected!("avx2") {
@@ -106,7 +114,10 @@ fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut
 /// B^iters z for a row-major n × n `b` with n ≤ [`MAX_FIXED`]: writes the rescaled
 /// vector to `out` and returns its log-scale (B^iters z = e^scale · out).
 pub fn power_small(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
-    assert!(n <= MAX_FIXED && b.len() == n * n && z.len() == n && out.len() == n, "power_small: bad sizes");
+    assert!(
+        n <= MAX_FIXED && b.len() == n * n && z.len() == n && out.len() == n,
+        "power_small: bad sizes"
+    );
     match n {
         0..=4 => power_n::<4>(b, n, z, iters, out),
         5..=8 => power_n::<8>(b, n, z, iters, out),

@@ -11,9 +11,15 @@ pub enum LoadError {
     // The causes are part of the one-line message, not chained sources, so the CLI
     // prints each once.
     #[error("{path}: cannot read: {cause}")]
-    Read { path: PathBuf, cause: std::io::Error },
+    Read {
+        path: PathBuf,
+        cause: std::io::Error,
+    },
     #[error("{path}: malformed JSON: {cause}")]
-    Json { path: PathBuf, cause: serde_json::Error },
+    Json {
+        path: PathBuf,
+        cause: serde_json::Error,
+    },
     #[error("{path}: {cause}")]
     Invalid { path: PathBuf, cause: ProblemError },
 }
@@ -22,7 +28,11 @@ pub enum LoadError {
 #[derive(Clone, Debug)]
 pub enum ProblemSpec {
     Baird,
-    RandomBaird { features: usize, dist: random::FeatureDist, seed: u64 },
+    RandomBaird {
+        features: usize,
+        dist: random::FeatureDist,
+        seed: u64,
+    },
     File(PathBuf),
 }
 
@@ -30,9 +40,16 @@ impl ProblemSpec {
     pub fn build(&self) -> Result<Problem, LoadError> {
         match self {
             ProblemSpec::Baird => Ok(baird::problem()),
-            ProblemSpec::RandomBaird { features, dist, seed } => {
+            ProblemSpec::RandomBaird {
+                features,
+                dist,
+                seed,
+            } => {
                 let m = random::random_baird(*features, *dist, *seed);
-                m.to_problem().map_err(|cause| LoadError::Invalid { path: "random-baird".into(), cause })
+                m.to_problem().map_err(|cause| LoadError::Invalid {
+                    path: "random-baird".into(),
+                    cause,
+                })
             }
             ProblemSpec::File(p) => load_file(p),
         }
@@ -41,10 +58,19 @@ impl ProblemSpec {
 
 /// An MDP file (has `transitions`) or a reduced problem file (has `phi` or `moments`).
 pub fn load_file(path: &Path) -> Result<Problem, LoadError> {
-    let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Read { path: path.into(), cause })?;
-    let json = |cause| LoadError::Json { path: path.into(), cause };
+    let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Read {
+        path: path.into(),
+        cause,
+    })?;
+    let json = |cause| LoadError::Json {
+        path: path.into(),
+        cause,
+    };
     let value: serde_json::Value = serde_json::from_str(&text).map_err(json)?;
-    let invalid = |cause| LoadError::Invalid { path: path.into(), cause };
+    let invalid = |cause| LoadError::Invalid {
+        path: path.into(),
+        cause,
+    };
     if value.get("transitions").is_some() {
         let mdp: MdpFile = serde_json::from_value(value).map_err(json)?;
         mdp.to_problem().map_err(invalid)
@@ -56,8 +82,17 @@ pub fn load_file(path: &Path) -> Result<Problem, LoadError> {
 
 /// Read an MDP file (for tools that need the MDP itself, not its reduction).
 pub fn load_mdp(path: &Path) -> Result<MdpFile, LoadError> {
-    let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Read { path: path.into(), cause })?;
-    let mdp: MdpFile = serde_json::from_str(&text).map_err(|cause| LoadError::Json { path: path.into(), cause })?;
-    mdp.validate().map_err(|cause| LoadError::Invalid { path: path.into(), cause })?;
+    let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Read {
+        path: path.into(),
+        cause,
+    })?;
+    let mdp: MdpFile = serde_json::from_str(&text).map_err(|cause| LoadError::Json {
+        path: path.into(),
+        cause,
+    })?;
+    mdp.validate().map_err(|cause| LoadError::Invalid {
+        path: path.into(),
+        cause,
+    })?;
     Ok(mdp)
 }

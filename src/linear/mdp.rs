@@ -62,7 +62,10 @@ pub struct MdpFile {
 
 fn check_len<T>(field: &str, v: &[T], want: usize, what: &str) -> Result<(), ProblemError> {
     if v.len() != want {
-        return Err(invalid(field, format!("has length {}, expected {want} ({what})", v.len())));
+        return Err(invalid(
+            field,
+            format!("has length {}, expected {want} ({what})", v.len()),
+        ));
     }
     Ok(())
 }
@@ -77,12 +80,20 @@ fn check_policy(field: &str, p: &[Vec<f64>], n: usize, na: usize) -> Result<(), 
     Ok(())
 }
 
-fn check_finite_rows(field: &str, rows: &[Vec<f64>], k: usize, what: &str) -> Result<(), ProblemError> {
+fn check_finite_rows(
+    field: &str,
+    rows: &[Vec<f64>],
+    k: usize,
+    what: &str,
+) -> Result<(), ProblemError> {
     for (i, r) in rows.iter().enumerate() {
         let f = format!("{field}[{i}]");
         check_len(&f, r, k, what)?;
         if let Some((j, v)) = r.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(invalid(format!("{f}[{j}]"), format!("value {v} is not finite")));
+            return Err(invalid(
+                format!("{f}[{j}]"),
+                format!("value {v} is not finite"),
+            ));
         }
     }
     Ok(())
@@ -118,11 +129,17 @@ impl MdpFile {
             check_len("state_distribution", d, n, "states")?;
             check_distribution("state_distribution", d)?;
         } else if self.behaviour_policy.is_none() {
-            return Err(invalid("state_distribution", "is missing, and so is behaviour_policy; give either"));
+            return Err(invalid(
+                "state_distribution",
+                "is missing, and so is behaviour_policy; give either",
+            ));
         }
         let k = self.theta0.len();
         if k == 0 {
-            return Err(invalid("theta0", "is empty, expected one entry per feature"));
+            return Err(invalid(
+                "theta0",
+                "is empty, expected one entry per feature",
+            ));
         }
         check_finite_rows("theta0", std::slice::from_ref(&self.theta0), k, "features")?;
         match (&self.state_features, &self.state_action_features) {
@@ -138,13 +155,24 @@ impl MdpFile {
                     check_finite_rows(&field, per_a, k, "features, the length of theta0")?;
                 }
                 if self.behaviour_policy.is_none() {
-                    return Err(invalid("behaviour_policy", "is missing; state-action features need μ(a|s)"));
+                    return Err(invalid(
+                        "behaviour_policy",
+                        "is missing; state-action features need μ(a|s)",
+                    ));
                 }
             }
             (Some(_), Some(_)) => {
-                return Err(invalid("state_action_features", "given together with state_features; give exactly one"))
+                return Err(invalid(
+                    "state_action_features",
+                    "given together with state_features; give exactly one",
+                ))
             }
-            (None, None) => return Err(invalid("state_features", "is missing (and so is state_action_features)")),
+            (None, None) => {
+                return Err(invalid(
+                    "state_features",
+                    "is missing (and so is state_action_features)",
+                ))
+            }
         }
         Ok(())
     }
@@ -157,14 +185,25 @@ impl MdpFile {
         }
         let mu = self.behaviour_policy.as_ref().expect("validated");
         let n = self.states;
-        let p_mu = |s: usize, t: usize| (0..self.actions).map(|a| mu[s][a] * self.transitions[s][a][t]).sum::<f64>();
+        let p_mu = |s: usize, t: usize| {
+            (0..self.actions)
+                .map(|a| mu[s][a] * self.transitions[s][a][t])
+                .sum::<f64>()
+        };
         // Rows 0..n-1 of (P_μᵀ − I) d = 0, the last replaced by Σd = 1.
-        let a = Mat::from_fn(n, n, |i, j| if i == n - 1 { 1.0 } else { p_mu(j, i) - if i == j { 1.0 } else { 0.0 } });
+        let a = Mat::from_fn(n, n, |i, j| {
+            if i == n - 1 {
+                1.0
+            } else {
+                p_mu(j, i) - if i == j { 1.0 } else { 0.0 }
+            }
+        });
         let mut rhs = Mat::zeros(n, 1);
         rhs[(n - 1, 0)] = 1.0;
         let sol = faer::linalg::solvers::Solve::solve(&a.full_piv_lu(), rhs.as_ref());
         let d: Vec<f64> = (0..n).map(|i| sol[(i, 0)]).collect();
-        let ok = d.iter().all(|v| v.is_finite() && *v > -1e-9) && (d.iter().sum::<f64>() - 1.0).abs() < 1e-6;
+        let ok = d.iter().all(|v| v.is_finite() && *v > -1e-9)
+            && (d.iter().sum::<f64>() - 1.0).abs() < 1e-6;
         if !ok {
             return Err(invalid(
                 "behaviour_policy",
@@ -184,29 +223,42 @@ impl MdpFile {
         let rows = match (&self.state_features, &self.state_action_features) {
             (Some(f), _) => {
                 let next = Mat::from_fn(n, k, |s, j| {
-                    (0..na).map(|a| pi[s][a] * (0..n).map(|t| p[s][a][t] * f[t][j]).sum::<f64>()).sum()
+                    (0..na)
+                        .map(|a| pi[s][a] * (0..n).map(|t| p[s][a][t] * f[t][j]).sum::<f64>())
+                        .sum()
                 });
                 Rows {
                     weights: d,
                     phi: Mat::from_fn(n, k, |s, j| f[s][j]),
                     next_phi: next,
-                    reward: (0..n).map(|s| (0..na).map(|a| pi[s][a] * self.rewards[s][a]).sum()).collect(),
+                    reward: (0..n)
+                        .map(|s| (0..na).map(|a| pi[s][a] * self.rewards[s][a]).sum())
+                        .collect(),
                 }
             }
             (None, Some(f)) => {
                 let mu = self.behaviour_policy.as_ref().expect("validated");
                 // E_{a'~π}[φ(s', a')] per next state.
-                let f_pi: Vec<Vec<f64>> =
-                    (0..n).map(|t| (0..k).map(|j| (0..na).map(|a| pi[t][a] * f[t][a][j]).sum()).collect()).collect();
+                let f_pi: Vec<Vec<f64>> = (0..n)
+                    .map(|t| {
+                        (0..k)
+                            .map(|j| (0..na).map(|a| pi[t][a] * f[t][a][j]).sum())
+                            .collect()
+                    })
+                    .collect();
                 let idx = |i: usize| (i / na, i % na);
                 Rows {
-                    weights: (0..n * na).map(|i| d[idx(i).0] * mu[idx(i).0][idx(i).1]).collect(),
+                    weights: (0..n * na)
+                        .map(|i| d[idx(i).0] * mu[idx(i).0][idx(i).1])
+                        .collect(),
                     phi: Mat::from_fn(n * na, k, |i, j| f[idx(i).0][idx(i).1][j]),
                     next_phi: Mat::from_fn(n * na, k, |i, j| {
                         let (s, a) = idx(i);
                         (0..n).map(|t| p[s][a][t] * f_pi[t][j]).sum()
                     }),
-                    reward: (0..n * na).map(|i| self.rewards[idx(i).0][idx(i).1]).collect(),
+                    reward: (0..n * na)
+                        .map(|i| self.rewards[idx(i).0][idx(i).1])
+                        .collect(),
                 }
             }
             _ => unreachable!("validated"),
@@ -222,7 +274,9 @@ mod tests {
     /// Baird's behaviour chain (dashed 6/7, solid 1/7) has the uniform stationary distribution.
     #[test]
     fn baird_stationary_distribution_is_uniform() {
-        let d = crate::linear::baird::mdp().behaviour_distribution().unwrap();
+        let d = crate::linear::baird::mdp()
+            .behaviour_distribution()
+            .unwrap();
         for v in d {
             assert!((v - 1.0 / 7.0).abs() < 1e-12);
         }
@@ -232,20 +286,30 @@ mod tests {
     /// weight d(s)μ(a|s); φ'(s,a) = Σ_{s'} P(s'|s,a) Σ_{a'} π(a'|s') φ(s',a').
     #[test]
     fn state_action_reduction_by_hand() {
-        let one_hot = |i: usize| (0..4).map(|j| if i == j { 1.0 } else { 0.0 }).collect::<Vec<f64>>();
+        let one_hot = |i: usize| {
+            (0..4)
+                .map(|j| if i == j { 1.0 } else { 0.0 })
+                .collect::<Vec<f64>>()
+        };
         let m = MdpFile {
             name: "two".into(),
             gamma: 0.5,
             states: 2,
             actions: 2,
             // action 0 stays, action 1 switches
-            transitions: vec![vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![vec![0.0, 1.0], vec![1.0, 0.0]]],
+            transitions: vec![
+                vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+                vec![vec![0.0, 1.0], vec![1.0, 0.0]],
+            ],
             rewards: vec![vec![1.0, 2.0], vec![3.0, 4.0]],
             target_policy: vec![vec![1.0, 0.0], vec![0.25, 0.75]],
             behaviour_policy: Some(vec![vec![0.5, 0.5], vec![0.5, 0.5]]),
             state_distribution: Some(vec![0.4, 0.6]),
             state_features: None,
-            state_action_features: Some(vec![vec![one_hot(0), one_hot(1)], vec![one_hot(2), one_hot(3)]]),
+            state_action_features: Some(vec![
+                vec![one_hot(0), one_hot(1)],
+                vec![one_hot(2), one_hot(3)],
+            ]),
             theta0: vec![0.0; 4],
             comment: None,
         };
@@ -254,9 +318,15 @@ mod tests {
         assert_eq!(r.weights, vec![0.2, 0.2, 0.3, 0.3]);
         assert_eq!(r.reward, vec![1.0, 2.0, 3.0, 4.0]);
         // (s=0, a=1) switches to s'=1, where π = (0.25, 0.75): φ' = 0.25 e₂ + 0.75 e₃.
-        assert_eq!((0..4).map(|j| r.next_phi[(1, j)]).collect::<Vec<_>>(), vec![0.0, 0.0, 0.25, 0.75]);
+        assert_eq!(
+            (0..4).map(|j| r.next_phi[(1, j)]).collect::<Vec<_>>(),
+            vec![0.0, 0.0, 0.25, 0.75]
+        );
         // (s=1, a=1) switches to s'=0, where π = (1, 0): φ' = e₀.
-        assert_eq!((0..4).map(|j| r.next_phi[(3, j)]).collect::<Vec<_>>(), vec![1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            (0..4).map(|j| r.next_phi[(3, j)]).collect::<Vec<_>>(),
+            vec![1.0, 0.0, 0.0, 0.0]
+        );
     }
 
     #[test]

@@ -21,7 +21,10 @@ pub enum ProblemError {
 }
 
 pub(crate) fn invalid(field: impl Into<String>, detail: impl Into<String>) -> ProblemError {
-    ProblemError::Invalid { field: field.into(), detail: detail.into() }
+    ProblemError::Invalid {
+        field: field.into(),
+        detail: detail.into(),
+    }
 }
 
 /// All rows of a tabular problem (kept so `problem.json` can store them and the
@@ -66,21 +69,48 @@ impl Moments {
         let dphi = Mat::from_fn(n, k, |i, j| rows.weights[i] * rows.phi[(i, j)]);
         let mut c = Mat::zeros(k, k);
         let mut x = Mat::zeros(k, k);
-        faer::linalg::matmul::matmul(c.as_mut(), Accum::Replace, dphi.transpose(), rows.phi.as_ref(), 1.0, par);
-        faer::linalg::matmul::matmul(x.as_mut(), Accum::Replace, dphi.transpose(), rows.next_phi.as_ref(), 1.0, par);
+        faer::linalg::matmul::matmul(
+            c.as_mut(),
+            Accum::Replace,
+            dphi.transpose(),
+            rows.phi.as_ref(),
+            1.0,
+            par,
+        );
+        faer::linalg::matmul::matmul(
+            x.as_mut(),
+            Accum::Replace,
+            dphi.transpose(),
+            rows.next_phi.as_ref(),
+            1.0,
+            par,
+        );
         let col_sum = |m: MatRef<f64>, scale: &dyn Fn(usize) -> f64| -> Vec<f64> {
-            (0..k).map(|j| (0..n).map(|i| scale(i) * m[(i, j)]).sum()).collect()
+            (0..k)
+                .map(|j| (0..n).map(|i| scale(i) * m[(i, j)]).sum())
+                .collect()
         };
         let mu = col_sum(rows.phi.as_ref(), &|i| rows.weights[i]);
         let mu_next = col_sum(rows.next_phi.as_ref(), &|i| rows.weights[i]);
         let b = col_sum(rows.phi.as_ref(), &|i| rows.weights[i] * rows.reward[i]);
         let rbar = (0..n).map(|i| rows.weights[i] * rows.reward[i]).sum();
-        Moments { mu, mu_next, c, x, b, rbar }
+        Moments {
+            mu,
+            mu_next,
+            c,
+            x,
+            b,
+            rbar,
+        }
     }
 
     /// The recentering mixture m = α μ + β μ' (paper eq. 2).
     pub fn mixture(&self, alpha: f64, beta: f64) -> Vec<f64> {
-        self.mu.iter().zip(&self.mu_next).map(|(a, b)| alpha * a + beta * b).collect()
+        self.mu
+            .iter()
+            .zip(&self.mu_next)
+            .map(|(a, b)| alpha * a + beta * b)
+            .collect()
     }
 
     /// Â and b̂ for the recentering m:
@@ -100,7 +130,12 @@ impl Moments {
             let c = self.c[(i, j)] - mu[i] * m[j] - m[i] * mu[j] + mm;
             gamma * x - c
         });
-        let b = self.b.iter().zip(m).map(|(b, m)| b - self.rbar * m).collect();
+        let b = self
+            .b
+            .iter()
+            .zip(m)
+            .map(|(b, m)| b - self.rbar * m)
+            .collect();
         (a, b)
     }
 }
@@ -155,10 +190,23 @@ impl MomentsAccumulator {
     #[track_caller]
     pub fn add(&mut self, phi: MatRef<f64>, next_phi: MatRef<f64>, reward: &[f64], par: Par) {
         let k = self.sum_phi.len();
-        assert!(phi.ncols() == k && next_phi.ncols() == k, "MomentsAccumulator::add: width is not k");
-        assert!(phi.nrows() == next_phi.nrows() && phi.nrows() == reward.len(), "MomentsAccumulator::add: rows differ");
+        assert!(
+            phi.ncols() == k && next_phi.ncols() == k,
+            "MomentsAccumulator::add: width is not k"
+        );
+        assert!(
+            phi.nrows() == next_phi.nrows() && phi.nrows() == reward.len(),
+            "MomentsAccumulator::add: rows differ"
+        );
         faer::linalg::matmul::matmul(self.c.as_mut(), Accum::Add, phi.transpose(), phi, 1.0, par);
-        faer::linalg::matmul::matmul(self.x.as_mut(), Accum::Add, phi.transpose(), next_phi, 1.0, par);
+        faer::linalg::matmul::matmul(
+            self.x.as_mut(),
+            Accum::Add,
+            phi.transpose(),
+            next_phi,
+            1.0,
+            par,
+        );
         for i in 0..phi.nrows() {
             for j in 0..k {
                 self.sum_phi[j] += phi[(i, j)];
@@ -192,7 +240,10 @@ impl MomentsAccumulator {
 fn check_finite(field: &str, values: impl Iterator<Item = f64>) -> Result<(), ProblemError> {
     for (i, v) in values.enumerate() {
         if !v.is_finite() {
-            return Err(invalid(format!("{field}[{i}]"), format!("value {v} is not finite, expected a finite number")));
+            return Err(invalid(
+                format!("{field}[{i}]"),
+                format!("value {v} is not finite, expected a finite number"),
+            ));
         }
     }
     Ok(())
@@ -204,18 +255,29 @@ pub const PROB_TOL: f64 = 1e-6;
 pub(crate) fn check_distribution(field: &str, p: &[f64]) -> Result<(), ProblemError> {
     check_finite(field, p.iter().copied())?;
     if let Some((i, v)) = p.iter().enumerate().find(|(_, v)| **v < 0.0) {
-        return Err(invalid(format!("{field}[{i}]"), format!("value {v} is negative, expected a probability ≥ 0")));
+        return Err(invalid(
+            format!("{field}[{i}]"),
+            format!("value {v} is negative, expected a probability ≥ 0"),
+        ));
     }
     let s: f64 = p.iter().sum();
     if (s - 1.0).abs() > PROB_TOL {
-        return Err(invalid(field, format!("sums to {s}, expected 1 (tolerance {PROB_TOL:e})")));
+        return Err(invalid(
+            field,
+            format!("sums to {s}, expected 1 (tolerance {PROB_TOL:e})"),
+        ));
     }
     Ok(())
 }
 
 impl Problem {
     /// A tabular problem from explicit rows. Validates shapes, finiteness, Σd = 1, γ ∈ [0, 1].
-    pub fn from_rows(name: impl Into<String>, gamma: f64, rows: Rows, theta0: Vec<f64>) -> Result<Problem, ProblemError> {
+    pub fn from_rows(
+        name: impl Into<String>,
+        gamma: f64,
+        rows: Rows,
+        theta0: Vec<f64>,
+    ) -> Result<Problem, ProblemError> {
         let (n, k) = (rows.phi.nrows(), rows.phi.ncols());
         if n == 0 {
             return Err(invalid("phi", "has 0 rows, expected at least one"));
@@ -226,22 +288,44 @@ impl Problem {
         if rows.next_phi.nrows() != n || rows.next_phi.ncols() != k {
             return Err(invalid(
                 "next_phi",
-                format!("is {}×{}, expected {n}×{k} like phi", rows.next_phi.nrows(), rows.next_phi.ncols()),
+                format!(
+                    "is {}×{}, expected {n}×{k} like phi",
+                    rows.next_phi.nrows(),
+                    rows.next_phi.ncols()
+                ),
             ));
         }
         if rows.weights.len() != n {
-            return Err(invalid("weights", format!("has length {}, expected {n} (rows of phi)", rows.weights.len())));
+            return Err(invalid(
+                "weights",
+                format!(
+                    "has length {}, expected {n} (rows of phi)",
+                    rows.weights.len()
+                ),
+            ));
         }
         if rows.reward.len() != n {
-            return Err(invalid("reward", format!("has length {}, expected {n} (rows of phi)", rows.reward.len())));
+            return Err(invalid(
+                "reward",
+                format!(
+                    "has length {}, expected {n} (rows of phi)",
+                    rows.reward.len()
+                ),
+            ));
         }
         if theta0.len() != k {
-            return Err(invalid("theta0", format!("has length {}, expected {k} (features)", theta0.len())));
+            return Err(invalid(
+                "theta0",
+                format!("has length {}, expected {k} (features)", theta0.len()),
+            ));
         }
         check_gamma(gamma)?;
         check_distribution("weights", &rows.weights)?;
         check_finite("phi", (0..n * k).map(|i| rows.phi[(i / k, i % k)]))?;
-        check_finite("next_phi", (0..n * k).map(|i| rows.next_phi[(i / k, i % k)]))?;
+        check_finite(
+            "next_phi",
+            (0..n * k).map(|i| rows.next_phi[(i / k, i % k)]),
+        )?;
         check_finite("reward", rows.reward.iter().copied())?;
         check_finite("theta0", theta0.iter().copied())?;
         let moments = Moments::from_rows(&rows, Par::Seq);
@@ -269,25 +353,44 @@ impl Problem {
         let k = moments.k();
         check_gamma(gamma)?;
         if k == 0 {
-            return Err(invalid("moments.mu", "has 0 features, expected at least one"));
+            return Err(invalid(
+                "moments.mu",
+                "has 0 features, expected at least one",
+            ));
         }
         if eval_phi.ncols() != k || eval_phi.nrows() == 0 {
             return Err(invalid(
                 "eval_phi",
-                format!("is {}×{}, expected n×{k} with n ≥ 1", eval_phi.nrows(), eval_phi.ncols()),
+                format!(
+                    "is {}×{}, expected n×{k} with n ≥ 1",
+                    eval_phi.nrows(),
+                    eval_phi.ncols()
+                ),
             ));
         }
         if theta0.len() != k {
-            return Err(invalid("theta0", format!("has length {}, expected {k} (features)", theta0.len())));
+            return Err(invalid(
+                "theta0",
+                format!("has length {}, expected {k} (features)", theta0.len()),
+            ));
         }
-        for (field, v) in [("moments.mu_next", &moments.mu_next), ("moments.b", &moments.b)] {
+        for (field, v) in [
+            ("moments.mu_next", &moments.mu_next),
+            ("moments.b", &moments.b),
+        ] {
             if v.len() != k {
-                return Err(invalid(field, format!("has length {}, expected {k}", v.len())));
+                return Err(invalid(
+                    field,
+                    format!("has length {}, expected {k}", v.len()),
+                ));
             }
         }
         for (field, m) in [("moments.c", &moments.c), ("moments.x", &moments.x)] {
             if m.nrows() != k || m.ncols() != k {
-                return Err(invalid(field, format!("is {}×{}, expected {k}×{k}", m.nrows(), m.ncols())));
+                return Err(invalid(
+                    field,
+                    format!("is {}×{}, expected {k}×{k}", m.nrows(), m.ncols()),
+                ));
             }
             check_finite(field, (0..k * k).map(|i| m[(i / k, i % k)]))?;
         }
@@ -301,8 +404,17 @@ impl Problem {
         let eval_weights = vec![1.0 / ne as f64; ne];
         let mut c_e = Mat::zeros(k, k);
         let w_phi = Mat::from_fn(ne, k, |i, j| eval_weights[i] * eval_phi[(i, j)]);
-        faer::linalg::matmul::matmul(c_e.as_mut(), Accum::Replace, w_phi.transpose(), eval_phi.as_ref(), 1.0, Par::Seq);
-        let mu_e = (0..k).map(|j| (0..ne).map(|i| w_phi[(i, j)]).sum()).collect();
+        faer::linalg::matmul::matmul(
+            c_e.as_mut(),
+            Accum::Replace,
+            w_phi.transpose(),
+            eval_phi.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        let mu_e = (0..k)
+            .map(|j| (0..ne).map(|i| w_phi[(i, j)]).sum())
+            .collect();
         Ok(Problem {
             name: name.into(),
             gamma,
@@ -322,7 +434,9 @@ impl Problem {
     /// The reduced problem as `problem.json` (design.md "Formats").
     pub fn to_json(&self) -> ProblemFile {
         let mat = |m: &Mat<f64>| -> Vec<Vec<f64>> {
-            (0..m.nrows()).map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect()).collect()
+            (0..m.nrows())
+                .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+                .collect()
         };
         match &self.rows {
             Some(r) => ProblemFile {
@@ -400,11 +514,18 @@ pub struct MomentsFile {
 }
 
 /// Rows of nested lists into an n × k matrix; every row must have length k.
-pub(crate) fn matrix(field: &str, rows: &[Vec<f64>], k: Option<usize>) -> Result<Mat<f64>, ProblemError> {
+pub(crate) fn matrix(
+    field: &str,
+    rows: &[Vec<f64>],
+    k: Option<usize>,
+) -> Result<Mat<f64>, ProblemError> {
     let k = k.unwrap_or_else(|| rows.first().map_or(0, |r| r.len()));
     for (i, r) in rows.iter().enumerate() {
         if r.len() != k {
-            return Err(invalid(format!("{field}[{i}]"), format!("has length {}, expected {k}", r.len())));
+            return Err(invalid(
+                format!("{field}[{i}]"),
+                format!("has length {}, expected {k}", r.len()),
+            ));
         }
     }
     Ok(Mat::from_fn(rows.len(), k, |i, j| rows[i][j]))
@@ -415,10 +536,28 @@ impl ProblemFile {
         match (self.phi, self.moments) {
             (Some(phi), None) => {
                 let phi = matrix("phi", &phi, None)?;
-                let next_phi = matrix("next_phi", &self.next_phi.ok_or_else(|| invalid("next_phi", "is missing"))?, Some(phi.ncols()))?;
-                let weights = self.weights.ok_or_else(|| invalid("weights", "is missing"))?;
+                let next_phi = matrix(
+                    "next_phi",
+                    &self
+                        .next_phi
+                        .ok_or_else(|| invalid("next_phi", "is missing"))?,
+                    Some(phi.ncols()),
+                )?;
+                let weights = self
+                    .weights
+                    .ok_or_else(|| invalid("weights", "is missing"))?;
                 let reward = self.reward.ok_or_else(|| invalid("reward", "is missing"))?;
-                Problem::from_rows(self.name, self.gamma, Rows { weights, phi, next_phi, reward }, self.theta0)
+                Problem::from_rows(
+                    self.name,
+                    self.gamma,
+                    Rows {
+                        weights,
+                        phi,
+                        next_phi,
+                        reward,
+                    },
+                    self.theta0,
+                )
             }
             (None, Some(m)) => {
                 let k = m.mu.len();
@@ -431,13 +570,28 @@ impl ProblemFile {
                     rbar: m.rbar,
                 };
                 if moments.c.nrows() != k || moments.x.nrows() != k {
-                    return Err(invalid("moments.c", format!("has {} rows, expected {k}", moments.c.nrows())));
+                    return Err(invalid(
+                        "moments.c",
+                        format!("has {} rows, expected {k}", moments.c.nrows()),
+                    ));
                 }
-                let eval_phi = matrix("eval_phi", &self.eval_phi.ok_or_else(|| invalid("eval_phi", "is missing"))?, Some(k))?;
+                let eval_phi = matrix(
+                    "eval_phi",
+                    &self
+                        .eval_phi
+                        .ok_or_else(|| invalid("eval_phi", "is missing"))?,
+                    Some(k),
+                )?;
                 Problem::from_moments(self.name, self.gamma, moments, eval_phi, self.theta0)
             }
-            (Some(_), Some(_)) => Err(invalid("moments", "given together with phi; a problem file has either rows or moments")),
-            (None, None) => Err(invalid("phi", "is missing (and so is moments); expected rows or moments")),
+            (Some(_), Some(_)) => Err(invalid(
+                "moments",
+                "given together with phi; a problem file has either rows or moments",
+            )),
+            (None, None) => Err(invalid(
+                "phi",
+                "is missing (and so is moments); expected rows or moments",
+            )),
         }
     }
 }
@@ -472,12 +626,19 @@ mod tests {
                     let direct: f64 = (0..n)
                         .map(|r| {
                             let ph = rows.phi[(r, i)] - m[i];
-                            rows.weights[r] * ph * (0.9 * (rows.next_phi[(r, j)] - m[j]) - (rows.phi[(r, j)] - m[j]))
+                            rows.weights[r]
+                                * ph
+                                * (0.9 * (rows.next_phi[(r, j)] - m[j]) - (rows.phi[(r, j)] - m[j]))
                         })
                         .sum();
-                    assert!((a[(i, j)] - direct).abs() < 1e-13 * (n as f64), "A[{i},{j}]");
+                    assert!(
+                        (a[(i, j)] - direct).abs() < 1e-13 * (n as f64),
+                        "A[{i},{j}]"
+                    );
                 }
-                let db: f64 = (0..n).map(|r| rows.weights[r] * rows.reward[r] * (rows.phi[(r, i)] - m[i])).sum();
+                let db: f64 = (0..n)
+                    .map(|r| rows.weights[r] * rows.reward[r] * (rows.phi[(r, i)] - m[i]))
+                    .sum();
                 assert!((b[i] - db).abs() < 1e-13 * n as f64);
             }
         }
@@ -488,7 +649,10 @@ mod tests {
     fn streamed_moments_equal_full_moments() {
         let rows = random_rows(103, 6, 9);
         let n = 103;
-        let uniform = Rows { weights: vec![1.0 / n as f64; n], ..rows.clone() };
+        let uniform = Rows {
+            weights: vec![1.0 / n as f64; n],
+            ..rows.clone()
+        };
         let full = Moments::from_rows(&uniform, Par::Seq);
         let mut acc = MomentsAccumulator::new(6);
         let mut lo = 0;
@@ -506,9 +670,15 @@ mod tests {
         let got = acc.finish();
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * (1.0 + b.abs()) * n as f64;
         for i in 0..6 {
-            assert!(close(got.mu[i], full.mu[i]) && close(got.mu_next[i], full.mu_next[i]) && close(got.b[i], full.b[i]));
+            assert!(
+                close(got.mu[i], full.mu[i])
+                    && close(got.mu_next[i], full.mu_next[i])
+                    && close(got.b[i], full.b[i])
+            );
             for j in 0..6 {
-                assert!(close(got.c[(i, j)], full.c[(i, j)]) && close(got.x[(i, j)], full.x[(i, j)]));
+                assert!(
+                    close(got.c[(i, j)], full.c[(i, j)]) && close(got.x[(i, j)], full.x[(i, j)])
+                );
             }
         }
         assert!(close(got.rbar, full.rbar));
@@ -522,7 +692,10 @@ mod tests {
         assert!(e.to_string().contains("\"weights\""), "{e}");
         let rows = random_rows(4, 2, 1);
         let e = Problem::from_rows("x", 1.5, rows, vec![0.0; 2]).unwrap_err();
-        assert!(e.to_string().contains("gamma") && e.to_string().contains("1.5"), "{e}");
+        assert!(
+            e.to_string().contains("gamma") && e.to_string().contains("1.5"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -534,9 +707,19 @@ mod tests {
         let q = q.into_problem().unwrap();
         assert_eq!(q.moments.c, p.moments.c);
         // A moments-only problem round-trips too.
-        let b = Problem::from_moments("m", 0.9, p.moments.clone(), p.eval_phi.clone(), p.theta0.clone()).unwrap();
+        let b = Problem::from_moments(
+            "m",
+            0.9,
+            p.moments.clone(),
+            p.eval_phi.clone(),
+            p.theta0.clone(),
+        )
+        .unwrap();
         let json = serde_json::to_string(&b.to_json()).unwrap();
-        let c = serde_json::from_str::<ProblemFile>(&json).unwrap().into_problem().unwrap();
+        let c = serde_json::from_str::<ProblemFile>(&json)
+            .unwrap()
+            .into_problem()
+            .unwrap();
         assert_eq!(c.moments.x, p.moments.x);
         assert!(c.rows.is_none());
     }

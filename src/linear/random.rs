@@ -53,7 +53,10 @@ impl FeatureDist {
 pub fn random_baird(k: usize, dist: FeatureDist, seed: u64) -> MdpFile {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let features = dist.sample(baird::STATES, k, &mut rng);
-    let mut m = baird::mdp_with_features(&format!("random-baird-k{k}-{}-s{seed}", dist.name()), features);
+    let mut m = baird::mdp_with_features(
+        &format!("random-baird-k{k}-{}-s{seed}", dist.name()),
+        features,
+    );
     m.comment = Some(format!(
         "Baird's MDP with {k} random {} features per state, seed {seed} (crossnorm random-baird)",
         dist.name()

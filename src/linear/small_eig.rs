@@ -26,7 +26,10 @@ fn at(a: &[f64], n: usize, i: usize, j: usize) -> f64 {
 fn hessenberg(a: &mut [f64], n: usize) {
     let mut v = vec![0.0; n];
     for k in 0..n.saturating_sub(2) {
-        let norm: f64 = (k + 1..n).map(|i| at(a, n, i, k).powi(2)).sum::<f64>().sqrt();
+        let norm: f64 = (k + 1..n)
+            .map(|i| at(a, n, i, k).powi(2))
+            .sum::<f64>()
+            .sqrt();
         if norm == 0.0 {
             continue;
         }
@@ -67,7 +70,10 @@ fn hessenberg(a: &mut [f64], n: usize) {
 /// Francis double-shift QR on an upper Hessenberg matrix (eigenvalues only).
 fn hessenberg_qr(h: &mut [f64], n: usize, out: &mut Vec<(f64, f64)>) -> Option<()> {
     let idx = |i: usize, j: usize| i * n + j;
-    let anorm: f64 = (0..n).flat_map(|i| (i.saturating_sub(1)..n).map(move |j| (i, j))).map(|(i, j)| h[idx(i, j)].abs()).sum();
+    let anorm: f64 = (0..n)
+        .flat_map(|i| (i.saturating_sub(1)..n).map(move |j| (i, j)))
+        .map(|(i, j)| h[idx(i, j)].abs())
+        .sum();
     let eps = f64::EPSILON;
     let mut nn = n as isize - 1;
     let mut t = 0.0; // accumulated exceptional shifts
@@ -149,7 +155,8 @@ fn hessenberg_qr(h: &mut [f64], n: usize, out: &mut Vec<(f64, f64)>) -> Option<(
                     break;
                 }
                 let u = h[idx(m, m - 1)].abs() * (q.abs() + r.abs());
-                let v = p.abs() * (h[idx(m - 1, m - 1)].abs() + z.abs() + h[idx(m + 1, m + 1)].abs());
+                let v =
+                    p.abs() * (h[idx(m - 1, m - 1)].abs() + z.abs() + h[idx(m + 1, m + 1)].abs());
                 if u <= eps * v {
                     break;
                 }
@@ -167,7 +174,11 @@ fn hessenberg_qr(h: &mut [f64], n: usize, out: &mut Vec<(f64, f64)>) -> Option<(
                 if k != m {
                     p = h[idx(k, k - 1)];
                     q = h[idx(k + 1, k - 1)];
-                    r = if k != nu - 1 { h[idx(k + 2, k - 1)] } else { 0.0 };
+                    r = if k != nu - 1 {
+                        h[idx(k + 2, k - 1)]
+                    } else {
+                        0.0
+                    };
                     x = p.abs() + q.abs() + r.abs();
                     if x != 0.0 {
                         p /= x;
@@ -236,24 +247,43 @@ mod tests {
                 let a: Vec<f64> = (0..n * n)
                     .map(|i| {
                         // trial 2: a matrix with repeated structure (block of equal rows).
-                        if trial == 2 && (i / n) % 3 == 0 { ((i % n) as f64).cos() } else { rng.random_range(-1.0..1.0) }
+                        if trial == 2 && (i / n) % 3 == 0 {
+                            ((i % n) as f64).cos()
+                        } else {
+                            rng.random_range(-1.0..1.0)
+                        }
                     })
                     .collect();
                 let m = faer::Mat::from_fn(n, n, |i, j| a[i * n + j]);
-                let want = sorted(m.eigenvalues().unwrap().iter().map(|z| (z.re, z.im)).collect());
+                let want = sorted(
+                    m.eigenvalues()
+                        .unwrap()
+                        .iter()
+                        .map(|z| (z.re, z.im))
+                        .collect(),
+                );
                 let mut got = Vec::new();
                 eigenvalues(&mut a.clone(), n, &mut got).expect("converges");
                 let got = sorted(got);
                 let scale = m.norm_l2().max(1.0);
                 // Match each faer eigenvalue to the nearest of ours.
                 for w in &want {
-                    let d = got.iter().map(|g| (g.0 - w.0).hypot(g.1 - w.1)).fold(f64::INFINITY, f64::min);
+                    let d = got
+                        .iter()
+                        .map(|g| (g.0 - w.0).hypot(g.1 - w.1))
+                        .fold(f64::INFINITY, f64::min);
                     // Repeated eigenvalues are only accurate to about √ε.
-                    assert!(d < 1e-6 * scale, "n = {n}, trial {trial}: {w:?} not found in {got:?}");
+                    assert!(
+                        d < 1e-6 * scale,
+                        "n = {n}, trial {trial}: {w:?} not found in {got:?}"
+                    );
                 }
                 let tr: f64 = (0..n).map(|i| a[i * n + i]).sum();
                 let sum: f64 = got.iter().map(|g| g.0).sum();
-                assert!((tr - sum).abs() < 1e-10 * scale * n as f64, "trace {tr} vs Σλ {sum}");
+                assert!(
+                    (tr - sum).abs() < 1e-10 * scale * n as f64,
+                    "trace {tr} vs Σλ {sum}"
+                );
             }
         }
     }
@@ -267,7 +297,10 @@ mod tests {
         eigenvalues(&mut flat, 8, &mut ev).unwrap();
         let mut re: Vec<f64> = ev.iter().map(|e| e.0).collect();
         re.sort_by(f64::total_cmp);
-        assert!((re[7] - 0.23925).abs() < 5e-5 && (re[6] - 0.02218).abs() < 5e-5, "{re:?}");
+        assert!(
+            (re[7] - 0.23925).abs() < 5e-5 && (re[6] - 0.02218).abs() < 5e-5,
+            "{re:?}"
+        );
         assert!(re[..5].iter().all(|v| (v + 0.5714).abs() < 5e-5), "{re:?}");
     }
 }

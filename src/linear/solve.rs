@@ -81,7 +81,12 @@ pub struct SolveSettings {
 
 impl Default for SolveSettings {
     fn default() -> Self {
-        SolveSettings { eta: 1e-3, iters: 50_000, method: Method::Power, marginal_tol: 1e-12 }
+        SolveSettings {
+            eta: 1e-3,
+            iters: 50_000,
+            method: Method::Power,
+            marginal_tol: 1e-12,
+        }
     }
 }
 
@@ -121,7 +126,9 @@ struct System {
 }
 
 fn matvec(a: &[f64], cols: usize, x: &[f64]) -> Vec<f64> {
-    a.chunks_exact(cols).map(|row| row.iter().zip(x).map(|(a, b)| a * b).sum()).collect()
+    a.chunks_exact(cols)
+        .map(|row| row.iter().zip(x).map(|(a, b)| a * b).sum())
+        .collect()
 }
 
 /// Rows of `phi` minus m, flat row-major.
@@ -156,7 +163,8 @@ impl System {
                 let mut g = vec![0.0; n * kf];
                 for i in 0..n {
                     for j in 0..kf {
-                        g[i * kf + j] = problem.gamma * (rows.next_phi[(i, j)] - m[j]) - phi_h[i * kf + j];
+                        g[i * kf + j] =
+                            problem.gamma * (rows.next_phi[(i, j)] - m[j]) - phi_h[i * kf + j];
                     }
                 }
                 let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
@@ -181,9 +189,17 @@ impl System {
                     k,
                     u,
                     x0: vec![0.0; n],
-                    v0: if with_output { matvec(&phi_h, kf, &problem.theta0) } else { Vec::new() },
+                    v0: if with_output {
+                        matvec(&phi_h, kf, &problem.theta0)
+                    } else {
+                        Vec::new()
+                    },
                     h,
-                    max_phi: if with_output { max_row_norm(&phi_h, kf) } else { f64::NAN },
+                    max_phi: if with_output {
+                        max_row_norm(&phi_h, kf)
+                    } else {
+                        f64::NAN
+                    },
                     lift: Some(phi_h),
                 }
             }
@@ -212,8 +228,12 @@ impl System {
     /// coefficient of the constant (1 in exact arithmetic, up to the common scale).
     fn evaluate(&self, problem: &Problem, x: &[f64], last: f64, scale: f64) -> (f64, f64) {
         let hx = matvec(&self.h, self.r, x);
-        let vbar: f64 =
-            problem.eval_weights.iter().zip(hx.iter().zip(&self.v0)).map(|(w, (a, b))| w * (a + last * b).abs()).sum();
+        let vbar: f64 = problem
+            .eval_weights
+            .iter()
+            .zip(hx.iter().zip(&self.v0))
+            .map(|(w, (a, b))| w * (a + last * b).abs())
+            .sum();
         let theta_norm = match &self.lift {
             Some(lift) => {
                 let kf = problem.k();
@@ -225,7 +245,13 @@ impl System {
             }
             None => norm(x),
         };
-        let ln_vbar = if vbar > 0.0 { scale + vbar.ln() } else if vbar.is_nan() { f64::INFINITY } else { LN_ZERO };
+        let ln_vbar = if vbar > 0.0 {
+            scale + vbar.ln()
+        } else if vbar.is_nan() {
+            f64::INFINITY
+        } else {
+            LN_ZERO
+        };
         (ln_vbar, scale + theta_norm.ln())
     }
 
@@ -245,7 +271,12 @@ impl System {
             b[i * n1 + r] = self.u[i];
         }
         b[r * n1 + r] = 1.0;
-        let z0: Vec<f64> = self.x0.iter().copied().chain(std::iter::once(1.0)).collect();
+        let z0: Vec<f64> = self
+            .x0
+            .iter()
+            .copied()
+            .chain(std::iter::once(1.0))
+            .collect();
         if n1 <= kernel::MAX_FIXED {
             let mut z = vec![0.0; n1];
             let z_scale = kernel::power_small(&b, n1, &z0, iters, &mut z);
@@ -260,7 +291,11 @@ impl System {
         loop {
             if t & 1 == 1 {
                 for i in 0..n1 {
-                    nz[i] = b[i * n1..(i + 1) * n1].iter().zip(&z).map(|(a, b)| a * b).sum();
+                    nz[i] = b[i * n1..(i + 1) * n1]
+                        .iter()
+                        .zip(&z)
+                        .map(|(a, b)| a * b)
+                        .sum();
                 }
                 let mx = nz.iter().fold(0.0f64, |a, v| a.max(v.abs()));
                 if mx > 0.0 && mx.is_finite() {
@@ -297,18 +332,25 @@ impl System {
     /// None: eigenvectors are needed but the system was built without its output map.
     fn rates(&self, eta: f64, has_hidden_ones: bool, vis: &Visibility) -> Option<(f64, f64)> {
         // ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
-        let ln_abs = |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
+        let ln_abs =
+            |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
         let r = self.dim();
         let zero = ZERO_TOL * norm(&self.k).max(1.0);
         let mut rate = f64::NEG_INFINITY;
-        let mut raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
+        let mut raw = if has_hidden_ones {
+            0.0
+        } else {
+            f64::NEG_INFINITY
+        };
         let mut vectors_needed = !vis.eigenvalues_suffice;
         if vis.eigenvalues_suffice {
             let mut flat = self.k.clone();
             let mut ev = Vec::with_capacity(r);
             // Beyond ~64, faer's blocked solver wins over the unblocked one.
             if r > 64 || small_eig::eigenvalues(&mut flat, r, &mut ev).is_none() {
-                let Ok(e) = self.k_mat().eigenvalues() else { return Some((f64::NAN, f64::NAN)) };
+                let Ok(e) = self.k_mat().eigenvalues() else {
+                    return Some((f64::NAN, f64::NAN));
+                };
                 ev = e.iter().map(|z| (z.re, z.im)).collect();
             }
             let ambiguous = AMBIGUOUS * norm(&self.k).max(1.0);
@@ -329,7 +371,11 @@ impl System {
         }
         if vectors_needed {
             rate = f64::NEG_INFINITY;
-            raw = if has_hidden_ones { 0.0 } else { f64::NEG_INFINITY };
+            raw = if has_hidden_ones {
+                0.0
+            } else {
+                f64::NEG_INFINITY
+            };
             let Ok(evd) = self.k_mat().eigen() else {
                 return Some((f64::NAN, f64::NAN));
             };
@@ -365,13 +411,32 @@ impl System {
             Some(g) => {
                 let mut y_re = Mat::zeros(r, r);
                 let mut y_im = Mat::zeros(r, r);
-                faer::linalg::matmul::matmul(y_re.as_mut(), Accum::Replace, g.as_ref(), u_re.as_ref(), 1.0, Par::Seq);
-                faer::linalg::matmul::matmul(y_im.as_mut(), Accum::Replace, g.as_ref(), u_im.as_ref(), 1.0, Par::Seq);
+                faer::linalg::matmul::matmul(
+                    y_re.as_mut(),
+                    Accum::Replace,
+                    g.as_ref(),
+                    u_re.as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
+                faer::linalg::matmul::matmul(
+                    y_im.as_mut(),
+                    Accum::Replace,
+                    g.as_ref(),
+                    u_im.as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
                 let trace: f64 = (0..r).map(|i| g[(i, i)]).sum();
                 (0..r)
                     .map(|c| {
-                        let q: f64 = (0..r).map(|i| u_re[(i, c)] * y_re[(i, c)] + u_im[(i, c)] * y_im[(i, c)]).sum();
-                        q > VISIBLE_TOL * VISIBLE_TOL * trace * (col_sq(&u_re, c) + col_sq(&u_im, c))
+                        let q: f64 = (0..r)
+                            .map(|i| u_re[(i, c)] * y_re[(i, c)] + u_im[(i, c)] * y_im[(i, c)])
+                            .sum();
+                        q > VISIBLE_TOL
+                            * VISIBLE_TOL
+                            * trace
+                            * (col_sq(&u_re, c) + col_sq(&u_im, c))
                     })
                     .collect()
             }
@@ -381,7 +446,8 @@ impl System {
                     .map(|c| {
                         let v_re: Vec<f64> = (0..r).map(|i| u_re[(i, c)]).collect();
                         let v_im: Vec<f64> = (0..r).map(|i| u_im[(i, c)]).collect();
-                        let hv = norm(&matvec(&self.h, r, &v_re)).hypot(norm(&matvec(&self.h, r, &v_im)));
+                        let hv = norm(&matvec(&self.h, r, &v_re))
+                            .hypot(norm(&matvec(&self.h, r, &v_im)));
                         hv > VISIBLE_TOL * h_norm * (col_sq(&u_re, c) + col_sq(&u_im, c)).sqrt()
                     })
                     .collect()
@@ -409,19 +475,30 @@ struct Visibility {
 /// positive definite (Cholesky pivots above 10⁻¹⁰ of the largest diagonal entry).
 fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     if let Some(rows) = &problem.rows {
-        return Visibility { eigenvalues_suffice: rows.weights.iter().all(|w| *w > 0.0), gram: None };
+        return Visibility {
+            eigenvalues_suffice: rows.weights.iter().all(|w| *w > 0.0),
+            gram: None,
+        };
     }
     let Some((mu_e, c_e)) = &problem.eval_moments else {
-        return Visibility { eigenvalues_suffice: false, gram: None };
+        return Visibility {
+            eigenvalues_suffice: false,
+            gram: None,
+        };
     };
     let k = m.len();
-    let g = Mat::from_fn(k, k, |i, j| c_e[(i, j)] - mu_e[i] * m[j] - m[i] * mu_e[j] + m[i] * m[j]);
+    let g = Mat::from_fn(k, k, |i, j| {
+        c_e[(i, j)] - mu_e[i] * m[j] - m[i] * mu_e[j] + m[i] * m[j]
+    });
     let max_diag = (0..k).map(|i| g[(i, i)]).fold(0.0f64, f64::max);
     let full_rank = match g.llt(faer::Side::Lower) {
         Ok(llt) => (0..k).all(|i| llt.L()[(i, i)].powi(2) > 1e-10 * max_diag),
         Err(_) => false,
     };
-    Visibility { eigenvalues_suffice: full_rank, gram: Some(g) }
+    Visibility {
+        eigenvalues_suffice: full_rank,
+        gram: Some(g),
+    }
 }
 
 /// out = a · a for row-major n × n `a` (i-k-j order, contiguous inner loop).
@@ -448,7 +525,13 @@ fn square(a: &[f64], out: &mut [f64], n: usize) {
 
 /// θ_T by the literal loop θ ← θ + η(Âθ + b̂), in the full k-dimensional space.
 /// Returns (θ_T, V̄); an overflowing θ gives non-finite values.
-pub fn iterate_theta(problem: &Problem, alpha: f64, beta: f64, eta: f64, iters: u64) -> (Vec<f64>, f64) {
+pub fn iterate_theta(
+    problem: &Problem,
+    alpha: f64,
+    beta: f64,
+    eta: f64,
+    iters: u64,
+) -> (Vec<f64>, f64) {
     let m = problem.moments.mixture(alpha, beta);
     let (a, b) = problem.moments.recentered(problem.gamma, &m);
     let k = problem.k();
@@ -466,38 +549,72 @@ pub fn iterate_theta(problem: &Problem, alpha: f64, beta: f64, eta: f64, iters: 
     }
     let phi_e = centered(problem.eval_phi.as_ref(), &m);
     let v = matvec(&phi_e, k, &theta);
-    let vbar: f64 = problem.eval_weights.iter().zip(&v).map(|(w, x)| w * x.abs()).sum();
+    let vbar: f64 = problem
+        .eval_weights
+        .iter()
+        .zip(&v)
+        .map(|(w, x)| w * x.abs())
+        .sum();
     (theta, vbar)
 }
 
 /// Solve one (α, β) pixel.
-pub fn solve_pixel(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> PixelResult {
+pub fn solve_pixel(
+    problem: &Problem,
+    alpha: f64,
+    beta: f64,
+    settings: &SolveSettings,
+) -> PixelResult {
     let sys = System::new(problem, alpha, beta, settings.eta, true);
     let (ln_vbar, ln_theta) = match settings.method {
         Method::Power => sys.power(problem, settings.eta, settings.iters),
         Method::Iterate => {
             let (theta, vbar) = iterate_theta(problem, alpha, beta, settings.eta, settings.iters);
-            let ln = if vbar.is_finite() { if vbar > 0.0 { vbar.ln() } else { LN_ZERO } } else { f64::INFINITY };
+            let ln = if vbar.is_finite() {
+                if vbar > 0.0 {
+                    vbar.ln()
+                } else {
+                    LN_ZERO
+                }
+            } else {
+                f64::INFINITY
+            };
             (ln, norm(&theta).ln())
         }
     };
     let has_hidden_ones = sys.lift.is_some();
     let vis = visibility(problem, &problem.moments.mixture(alpha, beta));
-    let (rate, raw_rate) = sys.rates(settings.eta, has_hidden_ones, &vis).expect("built with output");
+    let (rate, raw_rate) = sys
+        .rates(settings.eta, has_hidden_ones, &vis)
+        .expect("built with output");
     let max_phi = sys.max_phi;
     let ln_theta = ln_theta.max(norm(&problem.theta0).ln());
     let floor = if ln_theta.is_finite() {
-        f64::EPSILON.ln() + 0.5 * (settings.iters.max(1) as f64).ln() + ln_theta + max_phi.max(f64::MIN_POSITIVE).ln()
+        f64::EPSILON.ln()
+            + 0.5 * (settings.iters.max(1) as f64).ln()
+            + ln_theta
+            + max_phi.max(f64::MIN_POSITIVE).ln()
     } else {
         f64::INFINITY
     };
     let verdict = verdict_of(rate, settings.marginal_tol);
-    PixelResult { ln_vbar, rate, raw_rate, floor, verdict }
+    PixelResult {
+        ln_vbar,
+        rate,
+        raw_rate,
+        floor,
+        verdict,
+    }
 }
 
 /// The growth rate alone (no T-step solve): (rate, raw_rate) as in [`PixelResult`],
 /// and its verdict. This is what stress sweeps call per MDP and point.
-pub fn growth_rate(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> (f64, f64, Verdict) {
+pub fn growth_rate(
+    problem: &Problem,
+    alpha: f64,
+    beta: f64,
+    settings: &SolveSettings,
+) -> (f64, f64, Verdict) {
     let vis = visibility(problem, &problem.moments.mixture(alpha, beta));
     let sys = System::new(problem, alpha, beta, settings.eta, false);
     let (rate, raw) = match sys.rates(settings.eta, sys.lift.is_some(), &vis) {

@@ -10,7 +10,6 @@ use plotters::prelude::*;
 
 use super::{draw_err, init_font};
 
-
 /// One run directory's evaluations.
 #[derive(Clone, Debug)]
 pub struct Run {
@@ -25,26 +24,55 @@ pub struct Run {
 /// Reads `config.json` and `evaluations.csv` of a run directory.
 pub fn read_run(dir: &Path) -> Result<Run> {
     let cfg_path = dir.join("config.json");
-    let text = std::fs::read_to_string(&cfg_path).with_context(|| format!("{}: cannot read (is it a run directory?)", cfg_path.display()))?;
-    let cfg: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", cfg_path.display()))?;
-    let field = |v: &serde_json::Value, name: &str| v.as_str().map(str::to_owned).with_context(|| format!("{}: missing `{name}`", cfg_path.display()));
+    let text = std::fs::read_to_string(&cfg_path).with_context(|| {
+        format!(
+            "{}: cannot read (is it a run directory?)",
+            cfg_path.display()
+        )
+    })?;
+    let cfg: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", cfg_path.display()))?;
+    let field = |v: &serde_json::Value, name: &str| {
+        v.as_str()
+            .map(str::to_owned)
+            .with_context(|| format!("{}: missing `{name}`", cfg_path.display()))
+    };
     let preset = field(&cfg["config"]["preset"], "config.preset")?;
     let env = field(&cfg["env"], "env")?;
-    let seed = cfg["seed"].as_u64().with_context(|| format!("{}: missing `seed`", cfg_path.display()))?;
+    let seed = cfg["seed"]
+        .as_u64()
+        .with_context(|| format!("{}: missing `seed`", cfg_path.display()))?;
     let ev_path = dir.join("evaluations.csv");
-    let text = std::fs::read_to_string(&ev_path).with_context(|| format!("{}: cannot read", ev_path.display()))?;
+    let text = std::fs::read_to_string(&ev_path)
+        .with_context(|| format!("{}: cannot read", ev_path.display()))?;
     let mut evals = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         let mut f = line.split(',');
-        let (Some(s), Some(m)) = (f.next(), f.next()) else { bail!("{}: line {}: expected step,mean_return,std_return", ev_path.display(), i + 1) };
-        let step = s.parse().with_context(|| format!("{}: line {}: step `{s}`", ev_path.display(), i + 1))?;
-        let mean = m.parse().with_context(|| format!("{}: line {}: mean_return `{m}`", ev_path.display(), i + 1))?;
+        let (Some(s), Some(m)) = (f.next(), f.next()) else {
+            bail!(
+                "{}: line {}: expected step,mean_return,std_return",
+                ev_path.display(),
+                i + 1
+            )
+        };
+        let step = s
+            .parse()
+            .with_context(|| format!("{}: line {}: step `{s}`", ev_path.display(), i + 1))?;
+        let mean = m
+            .parse()
+            .with_context(|| format!("{}: line {}: mean_return `{m}`", ev_path.display(), i + 1))?;
         evals.push((step, mean));
     }
     if evals.is_empty() {
         bail!("{}: no evaluations", ev_path.display());
     }
-    Ok(Run { dir: dir.to_path_buf(), preset, env, seed, evals })
+    Ok(Run {
+        dir: dir.to_path_buf(),
+        preset,
+        env,
+        seed,
+        evals,
+    })
 }
 
 /// A (preset, env) group: steps, mean and std across seeds at each step.
@@ -72,7 +100,10 @@ pub fn smooth(v: &[f64], window: usize) -> Vec<f64> {
 pub fn curves(runs: &[Run], window: usize) -> BTreeMap<String, Vec<Curve>> {
     let mut groups: BTreeMap<(String, String), Vec<&Run>> = BTreeMap::new();
     for r in runs {
-        groups.entry((r.env.clone(), r.preset.clone())).or_default().push(r);
+        groups
+            .entry((r.env.clone(), r.preset.clone()))
+            .or_default()
+            .push(r);
     }
     let mut out: BTreeMap<String, Vec<Curve>> = BTreeMap::new();
     for ((env, preset), rs) in groups {
@@ -85,7 +116,13 @@ pub fn curves(runs: &[Run], window: usize) -> BTreeMap<String, Vec<Curve>> {
             mean.push(m);
             std.push((v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt());
         }
-        out.entry(env).or_default().push(Curve { preset, seeds: rs.len(), steps, mean: smooth(&mean, window), std: smooth(&std, window) });
+        out.entry(env).or_default().push(Curve {
+            preset,
+            seeds: rs.len(),
+            steps,
+            mean: smooth(&mean, window),
+            std: smooth(&std, window),
+        });
     }
     out
 }
@@ -95,9 +132,18 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(draw_err)?;
-    let x_max = curves.iter().flat_map(|c| c.steps.last()).fold(1.0f64, |a, &b| a.max(b));
-    let lo = curves.iter().flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m - 0.5 * s)).fold(f64::INFINITY, f64::min);
-    let hi = curves.iter().flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m + 0.5 * s)).fold(f64::NEG_INFINITY, f64::max);
+    let x_max = curves
+        .iter()
+        .flat_map(|c| c.steps.last())
+        .fold(1.0f64, |a, &b| a.max(b));
+    let lo = curves
+        .iter()
+        .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m - 0.5 * s))
+        .fold(f64::INFINITY, f64::min);
+    let hi = curves
+        .iter()
+        .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m + 0.5 * s))
+        .fold(f64::NEG_INFINITY, f64::max);
     let pad = ((hi - lo) * 0.05).max(1.0);
     let mut chart = ChartBuilder::on(&root)
         .caption(env, ("sans-serif", 20))
@@ -110,7 +156,13 @@ where
         .configure_mesh()
         .x_desc("environment steps")
         .y_desc("average return")
-        .x_label_formatter(&|x| if x_max >= 1e5 { format!("{:.1}M", x / 1e6) } else { format!("{x:.0}") })
+        .x_label_formatter(&|x| {
+            if x_max >= 1e5 {
+                format!("{:.1}M", x / 1e6)
+            } else {
+                format!("{x:.0}")
+            }
+        })
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(draw_err)?;
@@ -121,14 +173,35 @@ where
             .iter()
             .zip(c.mean.iter().zip(&c.std))
             .map(|(&x, (m, s))| (x, m + 0.5 * s))
-            .chain(c.steps.iter().zip(c.mean.iter().zip(&c.std)).rev().map(|(&x, (m, s))| (x, m - 0.5 * s)))
+            .chain(
+                c.steps
+                    .iter()
+                    .zip(c.mean.iter().zip(&c.std))
+                    .rev()
+                    .map(|(&x, (m, s))| (x, m - 0.5 * s)),
+            )
             .collect();
-        chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.2).filled()))).map_err(draw_err)?;
         chart
-            .draw_series(LineSeries::new(c.steps.iter().copied().zip(c.mean.iter().copied()), colour.stroke_width(2)))
+            .draw_series(std::iter::once(Polygon::new(
+                band,
+                colour.mix(0.2).filled(),
+            )))
+            .map_err(draw_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                c.steps.iter().copied().zip(c.mean.iter().copied()),
+                colour.stroke_width(2),
+            ))
             .map_err(draw_err)?
-            .label(format!("{} ({} seed{})", c.preset, c.seeds, if c.seeds == 1 { "" } else { "s" }))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+            .label(format!(
+                "{} ({} seed{})",
+                c.preset,
+                c.seeds,
+                if c.seeds == 1 { "" } else { "s" }
+            ))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -148,13 +221,24 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
     let (w, h) = (800u32, 560u32);
     let mut written = Vec::new();
     for (env, cs) in curves(runs, window) {
-        let stem = format!("curves-{}", env.replace(|c: char| !c.is_ascii_alphanumeric() && c != '-', "_"));
+        let stem = format!(
+            "curves-{}",
+            env.replace(|c: char| !c.is_ascii_alphanumeric() && c != '-', "_")
+        );
         let mut rgb = vec![0u8; (w * h * 3) as usize];
-        draw(BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area(), &env, &cs)?;
+        draw(
+            BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area(),
+            &env,
+            &cs,
+        )?;
         let png = out.join(format!("{stem}.png"));
         crate::io::write_atomic(&png, &crate::plot::encode_png(&rgb, w, h)?)?;
         let mut svg = String::new();
-        draw(SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(), &env, &cs)?;
+        draw(
+            SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(),
+            &env,
+            &cs,
+        )?;
         let svg_path = out.join(format!("{stem}.svg"));
         crate::io::write_atomic(&svg_path, svg.as_bytes())?;
         written.extend([png, svg_path]);
@@ -181,7 +265,11 @@ mod tests {
             seed,
             evals: v.iter().enumerate().map(|(i, &x)| (i * 10, x)).collect(),
         };
-        let runs = [run("a", 0, &[0.0, 2.0, 4.0]), run("a", 1, &[2.0, 4.0]), run("b", 0, &[1.0])];
+        let runs = [
+            run("a", 0, &[0.0, 2.0, 4.0]),
+            run("a", 1, &[2.0, 4.0]),
+            run("b", 0, &[1.0]),
+        ];
         let c = curves(&runs, 1);
         let e = &c["E"];
         assert_eq!(e.len(), 2);

@@ -9,11 +9,20 @@ use plotters::prelude::*;
 use super::{draw_err, init_font};
 use crate::rl::fixed_buffer::Variant;
 
-const COLOURS: [RGBColor; 3] = [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44)];
+const COLOURS: [RGBColor; 3] = [
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+];
 
 type Series = (Variant, Vec<(usize, f64, f64, f64)>);
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, series: &[Series], seeds: u64) -> Result<()>
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    series: &[Series],
+    seeds: u64,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -34,7 +43,13 @@ where
         .configure_mesh()
         .x_desc("gradient updates")
         .y_desc("ln mean |Q|")
-        .x_label_formatter(&|x| if x_max >= 1e4 { format!("{:.0}k", x / 1e3) } else { format!("{x:.0}") })
+        .x_label_formatter(&|x| {
+            if x_max >= 1e4 {
+                format!("{:.0}k", x / 1e3)
+            } else {
+                format!("{x:.0}")
+            }
+        })
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(draw_err)?;
@@ -45,12 +60,26 @@ where
             .map(|p| (p.0 as f64, p.3))
             .chain(rows.iter().rev().map(|p| (p.0 as f64, p.2)))
             .collect();
-        chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.2).filled()))).map_err(draw_err)?;
         chart
-            .draw_series(LineSeries::new(rows.iter().map(|p| (p.0 as f64, p.1)), colour.stroke_width(2)))
+            .draw_series(std::iter::once(Polygon::new(
+                band,
+                colour.mix(0.2).filled(),
+            )))
+            .map_err(draw_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                rows.iter().map(|p| (p.0 as f64, p.1)),
+                colour.stroke_width(2),
+            ))
             .map_err(draw_err)?
-            .label(format!("{} ({seeds} seed{})", variant.name(), if seeds == 1 { "" } else { "s" }))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+            .label(format!(
+                "{} ({seeds} seed{})",
+                variant.name(),
+                if seeds == 1 { "" } else { "s" }
+            ))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -65,15 +94,31 @@ where
 }
 
 /// Writes `{stem}.png` and `{stem}.svg` into `out`; returns the paths.
-pub fn write_figure(out: &Path, stem: &str, title: &str, series: &[Series], seeds: u64) -> Result<Vec<PathBuf>> {
+pub fn write_figure(
+    out: &Path,
+    stem: &str,
+    title: &str,
+    series: &[Series],
+    seeds: u64,
+) -> Result<Vec<PathBuf>> {
     init_font();
     let (w, h) = (800u32, 520u32);
     let mut rgb = vec![0u8; (w * h * 3) as usize];
-    draw(BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area(), title, series, seeds)?;
+    draw(
+        BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area(),
+        title,
+        series,
+        seeds,
+    )?;
     let png = out.join(format!("{stem}.png"));
     crate::io::write_atomic(&png, &crate::plot::encode_png(&rgb, w, h)?)?;
     let mut svg = String::new();
-    draw(SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(), title, series, seeds)?;
+    draw(
+        SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(),
+        title,
+        series,
+        seeds,
+    )?;
     let svg_path = out.join(format!("{stem}.svg"));
     crate::io::write_atomic(&svg_path, svg.as_bytes())?;
     Ok(vec![png, svg_path])

@@ -27,8 +27,14 @@ const BELOW_FLOOR: RGBColor = RGBColor(200, 200, 200);
 /// finite value, so the floor never takes colour.
 pub fn colour_range(grid: &GridResult, vmax: Option<f64>) -> (f64, f64) {
     let floor = grid.floor();
-    let vals = grid.pixels.iter().filter(|p| p.ln_vbar.is_finite() && p.ln_vbar >= p.floor).map(|p| p.ln_vbar);
-    let (mut lo, mut hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let vals = grid
+        .pixels
+        .iter()
+        .filter(|p| p.ln_vbar.is_finite() && p.ln_vbar >= p.floor)
+        .map(|p| p.ln_vbar);
+    let (mut lo, mut hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
     if !lo.is_finite() {
         (lo, hi) = (floor, floor + 1.0);
     }
@@ -44,22 +50,40 @@ pub fn colour_range(grid: &GridResult, vmax: Option<f64>) -> (f64, f64) {
     (lo, hi)
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, grid: &GridResult, labels: &HeatmapLabels) -> Result<()>
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    grid: &GridResult,
+    labels: &HeatmapLabels,
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(draw_err)?;
     let (header, body) = root.split_vertically(62);
     header
-        .draw(&Text::new(labels.title.to_string(), (20, 8), ("sans-serif", 21).into_font().color(&BLACK)))
+        .draw(&Text::new(
+            labels.title.to_string(),
+            (20, 8),
+            ("sans-serif", 21).into_font().color(&BLACK),
+        ))
         .map_err(draw_err)?;
     header
-        .draw(&Text::new(labels.subtitle.to_string(), (20, 36), ("sans-serif", 14).into_font().color(&BLACK.mix(0.7))))
+        .draw(&Text::new(
+            labels.subtitle.to_string(),
+            (20, 36),
+            ("sans-serif", 14).into_font().color(&BLACK.mix(0.7)),
+        ))
         .map_err(draw_err)?;
     let (w, _h) = body.dim_in_pixel();
     let (main, bar) = body.split_horizontally(w as i32 - 130);
     let (na, nb) = (grid.alpha.len(), grid.beta.len());
-    let half = |v: &[f64]| if v.len() > 1 { (v[1] - v[0]) / 2.0 } else { 0.5 };
+    let half = |v: &[f64]| {
+        if v.len() > 1 {
+            (v[1] - v[0]) / 2.0
+        } else {
+            0.5
+        }
+    };
     let (ha, hb) = (half(&grid.alpha), half(&grid.beta));
     let (xa, xb) = (grid.alpha[0] - ha, grid.alpha[na - 1] + ha);
     let (ya, yb) = (grid.beta[0] - hb, grid.beta[nb - 1] + hb);
@@ -80,12 +104,20 @@ where
         .map_err(draw_err)?;
     let (lo, hi) = colour_range(grid, labels.vmax);
     chart
-        .draw_series((0..nb).flat_map(|ib| (0..na).map(move |ia| (ia, ib))).map(|(ia, ib)| {
-            let p = grid.at(ia, ib);
-            let colour = if p.ln_vbar < p.floor { BELOW_FLOOR } else { viridis((p.ln_vbar - lo) / (hi - lo)) };
-            let (a, b) = (grid.alpha[ia], grid.beta[ib]);
-            Rectangle::new([(a - ha, b - hb), (a + ha, b + hb)], colour.filled())
-        }))
+        .draw_series(
+            (0..nb)
+                .flat_map(|ib| (0..na).map(move |ia| (ia, ib)))
+                .map(|(ia, ib)| {
+                    let p = grid.at(ia, ib);
+                    let colour = if p.ln_vbar < p.floor {
+                        BELOW_FLOOR
+                    } else {
+                        viridis((p.ln_vbar - lo) / (hi - lo))
+                    };
+                    let (a, b) = (grid.alpha[ia], grid.beta[ib]);
+                    Rectangle::new([(a - ha, b - hb), (a + ha, b + hb)], colour.filled())
+                }),
+        )
         .map_err(draw_err)?;
     // Converge/diverge boundary: pixels whose verdict differs from a right or upper neighbour.
     let diverges = |ia: usize, ib: usize| grid.at(ia, ib).verdict == Verdict::Diverges;
@@ -103,7 +135,11 @@ where
         }
     }
     chart
-        .draw_series(edges.into_iter().map(|e| PathElement::new(e.to_vec(), WHITE.stroke_width(2))))
+        .draw_series(
+            edges
+                .into_iter()
+                .map(|e| PathElement::new(e.to_vec(), WHITE.stroke_width(2))),
+        )
         .map_err(draw_err)?
         .label("growth rate = 0 (converge | diverge)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], WHITE.stroke_width(2)));
@@ -125,21 +161,33 @@ where
     let inside = |a: f64, b: f64| a >= xa && a <= xb && b >= ya && b <= yb;
     if inside(0.0, 0.0) {
         chart
-            .draw_series(std::iter::once(Cross::new((0.0, 0.0), 9, RED.stroke_width(3))))
+            .draw_series(std::iter::once(Cross::new(
+                (0.0, 0.0),
+                9,
+                RED.stroke_width(3),
+            )))
             .map_err(draw_err)?
             .label("(0, 0): no normalization")
             .legend(|(x, y)| Cross::new((x + 10, y), 6, RED.stroke_width(3)));
     }
     if inside(0.5, 0.5) {
         chart
-            .draw_series(std::iter::once(Circle::new((0.5, 0.5), 6, WHITE.stroke_width(2))))
+            .draw_series(std::iter::once(Circle::new(
+                (0.5, 0.5),
+                6,
+                WHITE.stroke_width(2),
+            )))
             .map_err(draw_err)?
             .label("(½, ½): CrossNorm")
             .legend(|(x, y)| Circle::new((x + 10, y), 5, WHITE.stroke_width(2)));
     }
     if inside(0.99, 0.01) {
         chart
-            .draw_series(std::iter::once(TriangleMarker::new((0.99, 0.01), 7, MAGENTA.filled())))
+            .draw_series(std::iter::once(TriangleMarker::new(
+                (0.99, 0.01),
+                7,
+                MAGENTA.filled(),
+            )))
             .map_err(draw_err)?
             .label("(0.99, 0.01): CrossRenorm")
             .legend(|(x, y)| TriangleMarker::new((x + 10, y), 5, MAGENTA.filled()));
@@ -172,15 +220,25 @@ where
     cb.configure_mesh()
         .disable_mesh()
         .disable_x_axis()
-        .y_desc(if saturated { "ln V̄   (top: ≥)" } else { "ln V̄" })
+        .y_desc(if saturated {
+            "ln V̄   (top: ≥)"
+        } else {
+            "ln V̄"
+        })
         .label_style(("sans-serif", 13))
         .axis_desc_style(("sans-serif", 16))
         .draw()
         .map_err(draw_err)?;
     let steps = 256;
     cb.draw_series((0..steps).map(|i| {
-        let (a, b) = (lo + (hi - lo) * i as f64 / steps as f64, lo + (hi - lo) * (i + 1) as f64 / steps as f64);
-        Rectangle::new([(0.0, a), (1.0, b)], viridis((i as f64 + 0.5) / steps as f64).filled())
+        let (a, b) = (
+            lo + (hi - lo) * i as f64 / steps as f64,
+            lo + (hi - lo) * (i + 1) as f64 / steps as f64,
+        );
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            viridis((i as f64 + 0.5) / steps as f64).filled(),
+        )
     }))
     .map_err(draw_err)?;
     root.present().map_err(draw_err)?;
@@ -196,7 +254,10 @@ pub fn write_heatmaps(dir: &Path, grid: &GridResult, labels: &HeatmapLabels) -> 
         let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
         draw(root, grid, labels)?;
     }
-    crate::io::write_atomic(&dir.join("heatmap.png"), &crate::plot::encode_png(&rgb, w, h)?)?;
+    crate::io::write_atomic(
+        &dir.join("heatmap.png"),
+        &crate::plot::encode_png(&rgb, w, h)?,
+    )?;
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();

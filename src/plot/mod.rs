@@ -56,7 +56,11 @@ pub fn viridis(t: f64) -> RGBColor {
     let i = (t.floor() as usize).min(V.len() - 2);
     let f = t - i as f64;
     let lerp = |a: u8, b: u8| (a as f64 + f * (b as f64 - a as f64)).round() as u8;
-    RGBColor(lerp(V[i].0, V[i + 1].0), lerp(V[i].1, V[i + 1].1), lerp(V[i].2, V[i + 1].2))
+    RGBColor(
+        lerp(V[i].0, V[i + 1].0),
+        lerp(V[i].1, V[i + 1].1),
+        lerp(V[i].2, V[i + 1].2),
+    )
 }
 
 /// Map a plotters drawing error (generic over the backend) to anyhow.

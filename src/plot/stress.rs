@@ -9,8 +9,11 @@ use plotters::prelude::*;
 use super::{draw_err, init_font};
 use crate::stress::{families::Family, summary::Summary};
 
-
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, summary: &Summary, rates: &[(Family, Vec<f64>)]) -> Result<()>
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    summary: &Summary,
+    rates: &[(Family, Vec<f64>)],
+) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -65,7 +68,11 @@ where
         .x_labels(np.min(12))
         .x_label_formatter(&|x| {
             let i = x.round();
-            if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() { names[i as usize].clone() } else { String::new() }
+            if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+                names[i as usize].clone()
+            } else {
+                String::new()
+            }
         })
         .y_label_formatter(&|y| format!("{:.0}%", 100.0 * y))
         .y_desc("MDPs diverging (growth rate > 0), 95% CI")
@@ -80,7 +87,10 @@ where
         let x0 = |p: usize| p as f64 - 0.4 + width * fi as f64;
         chart
             .draw_series(fam.points.iter().enumerate().map(|(p, s)| {
-                Rectangle::new([(x0(p), 0.0), (x0(p) + width * 0.9, s.fraction_diverging)], colour.filled())
+                Rectangle::new(
+                    [(x0(p), 0.0), (x0(p) + width * 0.9, s.fraction_diverging)],
+                    colour.filled(),
+                )
             }))
             .map_err(draw_err)?
             .label(fam.family.name())
@@ -88,7 +98,10 @@ where
         chart
             .draw_series(fam.points.iter().enumerate().map(|(p, s)| {
                 let xm = x0(p) + width * 0.45;
-                PathElement::new(vec![(xm, s.ci95[0]), (xm, s.ci95[1])], BLACK.stroke_width(1))
+                PathElement::new(
+                    vec![(xm, s.ci95[0]), (xm, s.ci95[1])],
+                    BLACK.stroke_width(1),
+                )
             }))
             .map_err(draw_err)?;
     }
@@ -108,8 +121,12 @@ where
     const LIN: f64 = 1e-4;
     let fwd = |v: f64| (v / (eta * LIN)).asinh();
     let back = |x: f64| x.sinh() * LIN;
-    let mut all: Vec<f64> =
-        rates.iter().flat_map(|(_, r)| r.iter().copied()).filter(|v| v.is_finite()).map(fwd).collect();
+    let mut all: Vec<f64> = rates
+        .iter()
+        .flat_map(|(_, r)| r.iter().copied())
+        .filter(|v| v.is_finite())
+        .map(fwd)
+        .collect();
     all.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
     let (lo, hi) = if all.is_empty() {
         (-1.0, 1.0)
@@ -137,10 +154,17 @@ where
                     }
                 }
             }
-            h.iter().map(|x| if total > 0.0 { x / total } else { 0.0 }).collect()
+            h.iter()
+                .map(|x| if total > 0.0 { x / total } else { 0.0 })
+                .collect()
         })
         .collect();
-    let hmax = hists.iter().flatten().fold(0.0f64, |a, &b| a.max(b)).max(1e-6) * 1.1;
+    let hmax = hists
+        .iter()
+        .flatten()
+        .fold(0.0f64, |a, &b| a.max(b))
+        .max(1e-6)
+        * 1.1;
     let mut hc = ChartBuilder::on(&right)
         .margin(12)
         .x_label_area_size(60)
@@ -150,26 +174,38 @@ where
     hc.configure_mesh()
         .x_label_formatter(&|x| {
             let v = back(*x);
-            if v.abs() < 1e-12 { "0".into() } else { format!("{v:.0e}") }
+            if v.abs() < 1e-12 {
+                "0".into()
+            } else {
+                format!("{v:.0e}")
+            }
         })
-        .x_desc("growth rate / η  (max Re λ of the visible spectrum; > 0 diverges; symmetric log axis)")
+        .x_desc(
+            "growth rate / η  (max Re λ of the visible spectrum; > 0 diverges; symmetric log axis)",
+        )
         .y_desc("fraction of MDPs (all families)")
         .label_style(("sans-serif", 12))
         .axis_desc_style(("sans-serif", 14))
         .draw()
         .map_err(draw_err)?;
     if lo < 0.0 && hi > 0.0 {
-        hc.draw_series(std::iter::once(PathElement::new(vec![(0.0, 0.0), (0.0, hmax)], BLACK.mix(0.6).stroke_width(1))))
-            .map_err(draw_err)?;
+        hc.draw_series(std::iter::once(PathElement::new(
+            vec![(0.0, 0.0), (0.0, hmax)],
+            BLACK.mix(0.6).stroke_width(1),
+        )))
+        .map_err(draw_err)?;
     }
     for (p, h) in hists.iter().enumerate() {
         let colour = super::PALETTE[p % super::PALETTE.len()];
-        let pts: Vec<(f64, f64)> =
-            (0..bins).flat_map(|b| [(lo + bw * b as f64, h[b]), (lo + bw * (b + 1) as f64, h[b])]).collect();
+        let pts: Vec<(f64, f64)> = (0..bins)
+            .flat_map(|b| [(lo + bw * b as f64, h[b]), (lo + bw * (b + 1) as f64, h[b])])
+            .collect();
         hc.draw_series(LineSeries::new(pts, colour.stroke_width(2)))
             .map_err(draw_err)?
             .label(c.points[p].name.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
     }
     hc.configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)

@@ -27,8 +27,8 @@ use serde::{Deserialize, Serialize};
 use super::presets::{Algo, Config, CriticNorm, OptimizerKind};
 use super::{ddpg::Ddpg, sac::Sac, td3::Td3};
 use crate::nn::{
-    Activation, Adam, AdamConfig, BatchNormConfig, CrossNormConfig, LayerNormConfig, Mlp, MlpConfig, Mode, Norm,
-    Optimizer, RenormConfig, RmsProp, RmsPropConfig,
+    Activation, Adam, AdamConfig, BatchNormConfig, CrossNormConfig, LayerNormConfig, Mlp,
+    MlpConfig, Mode, Norm, Optimizer, RenormConfig, RmsProp, RmsPropConfig,
 };
 use crate::rl::buffer::Batch;
 
@@ -63,7 +63,11 @@ fn column(m: &Mat<f32>, start: usize, len: usize) -> Vec<f32> {
 
 /// A policy action in [−1, 1] mapped to the env's box: low + (a + 1)/2 · (high − low).
 pub fn to_env_action(action: &[f32], low: &[f32], high: &[f32]) -> Vec<f32> {
-    action.iter().zip(low.iter().zip(high)).map(|(&a, (&l, &h))| l + 0.5 * (a.clamp(-1.0, 1.0) + 1.0) * (h - l)).collect()
+    action
+        .iter()
+        .zip(low.iter().zip(high))
+        .map(|(&a, (&l, &h))| l + 0.5 * (a.clamp(-1.0, 1.0) + 1.0) * (h - l))
+        .collect()
 }
 
 /// Adam or RMSprop over f32 tensors (serde, for checkpoints).
@@ -76,8 +80,14 @@ pub enum Optim {
 impl Optim {
     pub fn new(kind: OptimizerKind, lr: f64) -> Self {
         match kind {
-            OptimizerKind::Adam => Optim::Adam(Adam::new(AdamConfig { lr, ..AdamConfig::default() })),
-            OptimizerKind::Rmsprop => Optim::RmsProp(RmsProp::new(RmsPropConfig { lr, ..RmsPropConfig::default() })),
+            OptimizerKind::Adam => Optim::Adam(Adam::new(AdamConfig {
+                lr,
+                ..AdamConfig::default()
+            })),
+            OptimizerKind::Rmsprop => Optim::RmsProp(RmsProp::new(RmsPropConfig {
+                lr,
+                ..RmsPropConfig::default()
+            })),
         }
     }
 
@@ -105,16 +115,37 @@ pub fn actor_config(obs_dim: usize, hidden: &[usize], out: usize, tanh: bool) ->
 /// The MLP of a critic on cat(s, a), with the normalization placed as in the paper:
 /// after every hidden activation, and on the input except for LayerNorm.
 pub fn critic_config(config: &Config, input: usize) -> MlpConfig {
-    let renorm = RenormConfig { start: config.renorm_start, r_max: config.renorm_r_max, d_max: config.renorm_d_max };
+    let renorm = RenormConfig {
+        start: config.renorm_start,
+        r_max: config.renorm_r_max,
+        d_max: config.renorm_d_max,
+    };
     let cross = |alpha: f64, renorm: Option<RenormConfig>| {
-        Norm::CrossNorm(CrossNormConfig { alpha, eps: config.norm_eps, momentum: config.norm_momentum, renorm, ..CrossNormConfig::default() })
+        Norm::CrossNorm(CrossNormConfig {
+            alpha,
+            eps: config.norm_eps,
+            momentum: config.norm_momentum,
+            renorm,
+            ..CrossNormConfig::default()
+        })
     };
     let (norm, norm_input) = match config.critic_norm {
         CriticNorm::None => (None, false),
-        CriticNorm::BatchNorm => {
-            (Some(Norm::BatchNorm(BatchNormConfig { eps: config.norm_eps, momentum: config.norm_momentum, affine: true })), true)
-        }
-        CriticNorm::LayerNorm => (Some(Norm::LayerNorm(LayerNormConfig { eps: config.norm_eps, elementwise_affine: true })), false),
+        CriticNorm::BatchNorm => (
+            Some(Norm::BatchNorm(BatchNormConfig {
+                eps: config.norm_eps,
+                momentum: config.norm_momentum,
+                affine: true,
+            })),
+            true,
+        ),
+        CriticNorm::LayerNorm => (
+            Some(Norm::LayerNorm(LayerNormConfig {
+                eps: config.norm_eps,
+                elementwise_affine: true,
+            })),
+            false,
+        ),
         CriticNorm::CrossNorm => (Some(cross(config.cross_alpha, None)), true),
         CriticNorm::CrossRenorm => (Some(cross(config.cross_alpha, Some(renorm))), true),
         CriticNorm::BatchRenorm => (Some(cross(0.5, Some(renorm))), true),
@@ -160,7 +191,12 @@ impl Critics {
             CriticNorm::CrossNorm | CriticNorm::CrossRenorm => PassKind::Concatenated,
         };
         let targets = config.target_networks.then(|| nets.clone());
-        Self { nets, targets, kind, rows: 0 }
+        Self {
+            nets,
+            targets,
+            kind,
+            rows: 0,
+        }
     }
 
     /// Train-mode pass for the critic loss: returns, per critic, Q(s, a) (cached for
@@ -226,7 +262,11 @@ impl Critics {
         let n = self.rows;
         for (net, dq) in self.nets.iter_mut().zip(dq) {
             net.zero_grad();
-            let rows = if self.kind == PassKind::Concatenated { 2 * n } else { n };
+            let rows = if self.kind == PassKind::Concatenated {
+                2 * n
+            } else {
+                n
+            };
             let grad = Mat::from_fn(rows, 1, |i, _| if i < n { dq[i] } else { 0.0 });
             net.backward(grad.as_ref());
         }
@@ -284,7 +324,12 @@ pub enum Agent {
 
 impl Agent {
     /// A fresh agent for `config`; networks are initialized from `rng` (actor first).
-    pub fn new(config: &Config, obs_dim: usize, action_dim: usize, rng: &mut impl rand::Rng) -> Self {
+    pub fn new(
+        config: &Config,
+        obs_dim: usize,
+        action_dim: usize,
+        rng: &mut impl rand::Rng,
+    ) -> Self {
         match config.algo {
             Algo::Ddpg => Agent::Ddpg(Ddpg::new(config, obs_dim, action_dim, rng)),
             Algo::Td3 => Agent::Td3(Td3::new(config, obs_dim, action_dim, rng)),
@@ -308,7 +353,10 @@ impl Agent {
             Agent::Ddpg(_) | Agent::Td3(_) => self
                 .act(obs)
                 .into_iter()
-                .map(|a| (a + noise as f32 * rng.sample::<f32, _>(rand_distr::StandardNormal)).clamp(-1.0, 1.0))
+                .map(|a| {
+                    (a + noise as f32 * rng.sample::<f32, _>(rand_distr::StandardNormal))
+                        .clamp(-1.0, 1.0)
+                })
                 .collect(),
             Agent::Sac(a) => a.sample(obs, rng),
         }
@@ -316,7 +364,12 @@ impl Agent {
 
     /// One gradient update on `batch`; `stats` is the larger batch of a CrossNorm-2048
     /// critic (its first `batch.size` rows are `batch`).
-    pub fn update(&mut self, batch: &Batch, stats: Option<&Batch>, rng: &mut impl rand::Rng) -> UpdateStats {
+    pub fn update(
+        &mut self,
+        batch: &Batch,
+        stats: Option<&Batch>,
+        rng: &mut impl rand::Rng,
+    ) -> UpdateStats {
         match self {
             Agent::Ddpg(a) => a.update(batch, stats, rng),
             Agent::Td3(a) => a.update(batch, stats, rng),
@@ -335,18 +388,29 @@ pub struct BatchMats {
 impl BatchMats {
     pub fn new(b: &Batch) -> Self {
         let (o, a) = (b.obs.len() / b.size, b.action.len() / b.size);
-        Self { obs: rows_to_mat(&b.obs, b.size, o), action: rows_to_mat(&b.action, b.size, a), next_obs: rows_to_mat(&b.next_obs, b.size, o) }
+        Self {
+            obs: rows_to_mat(&b.obs, b.size, o),
+            action: rows_to_mat(&b.action, b.size, a),
+            next_obs: rows_to_mat(&b.next_obs, b.size, o),
+        }
     }
 }
 
 /// TD target y = r + γ · not_done · q_next.
 pub fn td_target(batch: &Batch, gamma: f64, q_next: impl Fn(usize) -> f32) -> Vec<f32> {
-    (0..batch.size).map(|i| batch.reward[i] + gamma as f32 * batch.not_done[i] * q_next(i)).collect()
+    (0..batch.size)
+        .map(|i| batch.reward[i] + gamma as f32 * batch.not_done[i] * q_next(i))
+        .collect()
 }
 
 /// The deterministic-actor step shared by DDPG and TD3: L = −mean Q₁(s, π(s)) with the
 /// critic in eval mode; returns L.
-pub fn deterministic_actor_step(actor: &mut Mlp<f32>, opt: &mut Optim, critics: &mut Critics, obs: &Mat<f32>) -> f64 {
+pub fn deterministic_actor_step(
+    actor: &mut Mlp<f32>,
+    opt: &mut Optim,
+    critics: &mut Critics,
+    obs: &Mat<f32>,
+) -> f64 {
     let n = obs.nrows();
     let pi = actor.forward_train(obs.as_ref());
     let q = critics.q_eval_cached(0, hcat(obs.as_ref(), pi.as_ref()).as_ref());

@@ -38,9 +38,17 @@ pub const META_FILE: &str = "buffer.json";
 #[derive(Debug, Error)]
 pub enum BufferError {
     #[error("{}: {field}: {reason}", path.display())]
-    Invalid { path: PathBuf, field: &'static str, reason: String },
+    Invalid {
+        path: PathBuf,
+        field: &'static str,
+        reason: String,
+    },
     #[error("{}: {during}: {source}", path.display())]
-    Io { path: PathBuf, during: &'static str, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        during: &'static str,
+        source: std::io::Error,
+    },
     /// From [`crate::io::write_atomic`], whose message already names the file.
     #[error("{0:#}")]
     Write(anyhow::Error),
@@ -174,10 +182,35 @@ impl ReplayBuffer {
     /// Store a transition, overwriting the oldest once full. `terminated` is the env's
     /// `terminated` flag only, never `terminated || truncated` (see the module docs).
     #[track_caller]
-    pub fn push(&mut self, obs: &[f32], action: &[f32], reward: f32, next_obs: &[f32], terminated: bool) {
-        assert_eq!(obs.len(), self.obs_dim, "push: obs has {} entries, expected {}", obs.len(), self.obs_dim);
-        assert_eq!(action.len(), self.action_dim, "push: action has {} entries, expected {}", action.len(), self.action_dim);
-        assert_eq!(next_obs.len(), self.obs_dim, "push: next_obs has {} entries, expected {}", next_obs.len(), self.obs_dim);
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+    ) {
+        assert_eq!(
+            obs.len(),
+            self.obs_dim,
+            "push: obs has {} entries, expected {}",
+            obs.len(),
+            self.obs_dim
+        );
+        assert_eq!(
+            action.len(),
+            self.action_dim,
+            "push: action has {} entries, expected {}",
+            action.len(),
+            self.action_dim
+        );
+        assert_eq!(
+            next_obs.len(),
+            self.obs_dim,
+            "push: next_obs has {} entries, expected {}",
+            next_obs.len(),
+            self.obs_dim
+        );
         let not_done = if terminated { 0.0 } else { 1.0 };
         let i = self.position;
         if self.len() < self.capacity {
@@ -206,7 +239,11 @@ impl ReplayBuffer {
     /// Row `index` in storage order (panics if `index ≥ len`).
     #[track_caller]
     pub fn transition(&self, index: usize) -> Transition<'_> {
-        assert!(index < self.len(), "transition {index} out of range for a buffer of {}", self.len());
+        assert!(
+            index < self.len(),
+            "transition {index} out of range for a buffer of {}",
+            self.len()
+        );
         let (o, a) = (self.obs_dim, self.action_dim);
         Transition {
             obs: &self.obs[index * o..(index + 1) * o],
@@ -259,7 +296,8 @@ impl ReplayBuffer {
             batch.obs[row * o..(row + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
             batch.action[row * a..(row + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
             batch.reward[row] = self.reward[i];
-            batch.next_obs[row * o..(row + 1) * o].copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            batch.next_obs[row * o..(row + 1) * o]
+                .copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             batch.not_done[row] = self.not_done[i];
         }
     }
@@ -267,14 +305,20 @@ impl ReplayBuffer {
     /// Write the five `.npy` arrays and `buffer.json` into `dir` (created if absent),
     /// each file atomically. `buffer.json` goes last, after the arrays it describes.
     pub fn save(&self, dir: &Path) -> Result<(), BufferError> {
-        fs::create_dir_all(dir).map_err(|source| BufferError::Io { path: dir.to_path_buf(), during: "cannot create directory", source })?;
+        fs::create_dir_all(dir).map_err(|source| BufferError::Io {
+            path: dir.to_path_buf(),
+            during: "cannot create directory",
+            source,
+        })?;
         let n = self.len();
         for (field, width, data) in self.fields() {
             // Encoded from a view of the storage: no copy of the rows besides the bytes.
             let view = ArrayView2::from_shape((n, width), data).expect("storage holds len rows");
             let mut bytes = Vec::with_capacity(128 + data.len() * 4);
-            ndarray_npy::WriteNpyExt::write_npy(&view, &mut bytes).expect("writing to a Vec cannot fail");
-            crate::io::write_atomic(&dir.join(format!("{field}.npy")), &bytes).map_err(BufferError::Write)?;
+            ndarray_npy::WriteNpyExt::write_npy(&view, &mut bytes)
+                .expect("writing to a Vec cannot fail");
+            crate::io::write_atomic(&dir.join(format!("{field}.npy")), &bytes)
+                .map_err(BufferError::Write)?;
         }
         crate::io::write_json(&dir.join(META_FILE), &self.meta()).map_err(BufferError::Write)
     }
@@ -285,7 +329,11 @@ impl ReplayBuffer {
     ///
     /// `obs_dim` / `action_dim`, when given, must match the arrays' widths (loading a
     /// Hopper buffer into a Walker2d run is an error, not a crash later).
-    pub fn load(dir: &Path, obs_dim: Option<usize>, action_dim: Option<usize>) -> Result<Self, BufferError> {
+    pub fn load(
+        dir: &Path,
+        obs_dim: Option<usize>,
+        action_dim: Option<usize>,
+    ) -> Result<Self, BufferError> {
         let obs = read_array(dir, "obs")?;
         let action = read_array(dir, "action")?;
         let reward = read_array(dir, "reward")?;
@@ -293,7 +341,11 @@ impl ReplayBuffer {
         let not_done = read_array(dir, "not_done")?;
         let n = obs.rows;
 
-        let invalid = |field: &'static str, reason: String| BufferError::Invalid { path: dir.join(format!("{field}.npy")), field, reason };
+        let invalid = |field: &'static str, reason: String| BufferError::Invalid {
+            path: dir.join(format!("{field}.npy")),
+            field,
+            reason,
+        };
         for (array, expected, what) in [
             (&obs, obs_dim, "the env's observation size"),
             (&action, action_dim, "the env's action size"),
@@ -302,46 +354,118 @@ impl ReplayBuffer {
             (&not_done, Some(1), "1 ([n, 1])"),
         ] {
             if let Some(expected) = expected.filter(|&w| w != array.width) {
-                return Err(invalid(array.field, format!("has width {}, expected {expected} ({what})", array.width)));
+                return Err(invalid(
+                    array.field,
+                    format!("has width {}, expected {expected} ({what})", array.width),
+                ));
             }
             if array.rows != n {
-                return Err(invalid(array.field, format!("has {} rows, but obs.npy has {n}", array.rows)));
+                return Err(invalid(
+                    array.field,
+                    format!("has {} rows, but obs.npy has {n}", array.rows),
+                ));
             }
             if let Some((i, v)) = array.data.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-                return Err(invalid(array.field, format!("row {} column {} is {v}, expected a finite value", i / array.width.max(1), i % array.width.max(1))));
+                return Err(invalid(
+                    array.field,
+                    format!(
+                        "row {} column {} is {v}, expected a finite value",
+                        i / array.width.max(1),
+                        i % array.width.max(1)
+                    ),
+                ));
             }
         }
         if obs.width == 0 {
-            return Err(invalid("obs", "has width 0, expected at least one observation value".into()));
+            return Err(invalid(
+                "obs",
+                "has width 0, expected at least one observation value".into(),
+            ));
         }
-        if let Some((i, v)) = not_done.data.iter().enumerate().find(|(_, &v)| v != 0.0 && v != 1.0) {
-            return Err(invalid("not_done", format!("row {i} is {v}, expected 0 (terminated) or 1")));
+        if let Some((i, v)) = not_done
+            .data
+            .iter()
+            .enumerate()
+            .find(|(_, &v)| v != 0.0 && v != 1.0)
+        {
+            return Err(invalid(
+                "not_done",
+                format!("row {i} is {v}, expected 0 (terminated) or 1"),
+            ));
         }
 
         let meta_path = dir.join(META_FILE);
         let meta = match fs::read(&meta_path) {
             Ok(bytes) => {
-                let meta: BufferMeta = serde_json::from_slice(&bytes).map_err(|e| BufferError::Invalid {
+                let meta: BufferMeta =
+                    serde_json::from_slice(&bytes).map_err(|e| BufferError::Invalid {
+                        path: meta_path.clone(),
+                        field: "buffer meta",
+                        reason: format!(
+                            "{e}, expected {{obs_dim, action_dim, capacity, len, position}}"
+                        ),
+                    })?;
+                let found = BufferMeta {
+                    obs_dim: obs.width,
+                    action_dim: action.width,
+                    len: n,
+                    ..meta
+                };
+                check_meta(&meta, &found).map_err(|(field, reason)| BufferError::Invalid {
                     path: meta_path.clone(),
-                    field: "buffer meta",
-                    reason: format!("{e}, expected {{obs_dim, action_dim, capacity, len, position}}"),
+                    field,
+                    reason,
                 })?;
-                let found = BufferMeta { obs_dim: obs.width, action_dim: action.width, len: n, ..meta };
-                check_meta(&meta, &found).map_err(|(field, reason)| BufferError::Invalid { path: meta_path.clone(), field, reason })?;
                 meta
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 let capacity = n.max(DEFAULT_CAPACITY);
-                BufferMeta { obs_dim: obs.width, action_dim: action.width, capacity, len: n, position: n % capacity }
+                BufferMeta {
+                    obs_dim: obs.width,
+                    action_dim: action.width,
+                    capacity,
+                    len: n,
+                    position: n % capacity,
+                }
             }
-            Err(source) => return Err(BufferError::Io { path: meta_path, during: "cannot read", source }),
+            Err(source) => {
+                return Err(BufferError::Io {
+                    path: meta_path,
+                    during: "cannot read",
+                    source,
+                })
+            }
         };
-        Ok(Self::from_parts(meta, obs.data, action.data, reward.data, next_obs.data, not_done.data))
+        Ok(Self::from_parts(
+            meta,
+            obs.data,
+            action.data,
+            reward.data,
+            next_obs.data,
+            not_done.data,
+        ))
     }
 
     /// Assemble a validated buffer, reserving the rest of the capacity once.
-    fn from_parts(meta: BufferMeta, obs: Vec<f32>, action: Vec<f32>, reward: Vec<f32>, next_obs: Vec<f32>, not_done: Vec<f32>) -> Self {
-        let mut buffer = Self { obs_dim: meta.obs_dim, action_dim: meta.action_dim, capacity: meta.capacity, position: meta.position, obs, action, reward, next_obs, not_done };
+    fn from_parts(
+        meta: BufferMeta,
+        obs: Vec<f32>,
+        action: Vec<f32>,
+        reward: Vec<f32>,
+        next_obs: Vec<f32>,
+        not_done: Vec<f32>,
+    ) -> Self {
+        let mut buffer = Self {
+            obs_dim: meta.obs_dim,
+            action_dim: meta.action_dim,
+            capacity: meta.capacity,
+            position: meta.position,
+            obs,
+            action,
+            reward,
+            next_obs,
+            not_done,
+        };
         let free = meta.capacity - meta.len;
         buffer.obs.reserve_exact(free * meta.obs_dim);
         buffer.action.reserve_exact(free * meta.action_dim);
@@ -365,20 +489,58 @@ impl ReplayBuffer {
 /// `meta` as recorded against what the arrays show (`found`: widths and length).
 fn check_meta(meta: &BufferMeta, found: &BufferMeta) -> Result<(), (&'static str, String)> {
     if meta.obs_dim != found.obs_dim {
-        return Err(("obs_dim", format!("is {}, but obs.npy has width {}", meta.obs_dim, found.obs_dim)));
+        return Err((
+            "obs_dim",
+            format!(
+                "is {}, but obs.npy has width {}",
+                meta.obs_dim, found.obs_dim
+            ),
+        ));
     }
     if meta.action_dim != found.action_dim {
-        return Err(("action_dim", format!("is {}, but action.npy has width {}", meta.action_dim, found.action_dim)));
+        return Err((
+            "action_dim",
+            format!(
+                "is {}, but action.npy has width {}",
+                meta.action_dim, found.action_dim
+            ),
+        ));
     }
     if meta.len != found.len {
-        return Err(("len", format!("is {}, but the arrays have {} rows", meta.len, found.len)));
+        return Err((
+            "len",
+            format!("is {}, but the arrays have {} rows", meta.len, found.len),
+        ));
     }
     if meta.capacity == 0 || meta.capacity < meta.len {
-        return Err(("capacity", format!("is {}, expected at least len = {} and at least 1", meta.capacity, meta.len)));
+        return Err((
+            "capacity",
+            format!(
+                "is {}, expected at least len = {} and at least 1",
+                meta.capacity, meta.len
+            ),
+        ));
     }
-    let position_ok = if meta.len < meta.capacity { meta.position == meta.len } else { meta.position < meta.capacity };
+    let position_ok = if meta.len < meta.capacity {
+        meta.position == meta.len
+    } else {
+        meta.position < meta.capacity
+    };
     if !position_ok {
-        return Err(("position", format!("is {}, expected {} (len {}, capacity {})", meta.position, if meta.len < meta.capacity { format!("{}", meta.len) } else { format!("below {}", meta.capacity) }, meta.len, meta.capacity)));
+        return Err((
+            "position",
+            format!(
+                "is {}, expected {} (len {}, capacity {})",
+                meta.position,
+                if meta.len < meta.capacity {
+                    format!("{}", meta.len)
+                } else {
+                    format!("below {}", meta.capacity)
+                },
+                meta.len,
+                meta.capacity
+            ),
+        ));
     }
     Ok(())
 }
@@ -398,8 +560,17 @@ fn read_array(dir: &Path, field: &'static str) -> Result<LoadedArray, BufferErro
         reason: format!("cannot read as a 2-D float32 array: {e}"),
     })?;
     let (rows, width) = array.dim();
-    let data = if array.is_standard_layout() { array.into_raw_vec_and_offset().0 } else { array.iter().copied().collect() };
-    Ok(LoadedArray { field, rows, width, data })
+    let data = if array.is_standard_layout() {
+        array.into_raw_vec_and_offset().0
+    } else {
+        array.iter().copied().collect()
+    };
+    Ok(LoadedArray {
+        field,
+        rows,
+        width,
+        data,
+    })
 }
 
 /// The serde form of [`ReplayBuffer`] before its lengths are checked.
@@ -425,7 +596,10 @@ impl TryFrom<UncheckedBuffer> for ReplayBuffer {
             if data.len() == len * width {
                 Ok(())
             } else {
-                Err(format!("replay buffer field {field} has {} values, expected {len} rows × {width}", data.len()))
+                Err(format!(
+                    "replay buffer field {field} has {} values, expected {len} rows × {width}",
+                    data.len()
+                ))
             }
         };
         rows("obs", &raw.obs, raw.obs_dim)?;
@@ -435,9 +609,23 @@ impl TryFrom<UncheckedBuffer> for ReplayBuffer {
         if raw.obs_dim == 0 {
             return Err("replay buffer field obs_dim is 0, expected at least 1".into());
         }
-        let meta = BufferMeta { obs_dim: raw.obs_dim, action_dim: raw.action_dim, capacity: raw.capacity, len, position: raw.position };
-        check_meta(&meta, &meta).map_err(|(field, reason)| format!("replay buffer field {field} {reason}"))?;
-        Ok(Self::from_parts(meta, raw.obs, raw.action, raw.reward, raw.next_obs, raw.not_done))
+        let meta = BufferMeta {
+            obs_dim: raw.obs_dim,
+            action_dim: raw.action_dim,
+            capacity: raw.capacity,
+            len,
+            position: raw.position,
+        };
+        check_meta(&meta, &meta)
+            .map_err(|(field, reason)| format!("replay buffer field {field} {reason}"))?;
+        Ok(Self::from_parts(
+            meta,
+            raw.obs,
+            raw.action,
+            raw.reward,
+            raw.next_obs,
+            raw.not_done,
+        ))
     }
 }
 
@@ -477,7 +665,14 @@ mod tests {
             assert_eq!(tr.obs[0], t);
             assert_eq!(tr.next_obs[2], t + 0.02 + 1.0);
             assert_eq!(tr.action, &[-t, -t]);
-            assert_eq!(tr.not_done, if (t as usize).is_multiple_of(3) { 0.0 } else { 1.0 });
+            assert_eq!(
+                tr.not_done,
+                if (t as usize).is_multiple_of(3) {
+                    0.0
+                } else {
+                    1.0
+                }
+            );
         }
         // The reserved allocation is never outgrown.
         assert_eq!(buffer.obs.capacity(), 5 * 3);
@@ -486,9 +681,24 @@ mod tests {
     #[test]
     fn truncation_is_not_terminal() {
         let mut buffer = ReplayBuffer::new(1, 1, 4);
-        let truncated = Step { obs: vec![2.0], reward: 1.0, terminated: false, truncated: true };
-        let terminated = Step { obs: vec![3.0], reward: 1.0, terminated: true, truncated: false };
-        let both = Step { obs: vec![4.0], reward: 1.0, terminated: true, truncated: true };
+        let truncated = Step {
+            obs: vec![2.0],
+            reward: 1.0,
+            terminated: false,
+            truncated: true,
+        };
+        let terminated = Step {
+            obs: vec![3.0],
+            reward: 1.0,
+            terminated: true,
+            truncated: false,
+        };
+        let both = Step {
+            obs: vec![4.0],
+            reward: 1.0,
+            terminated: true,
+            truncated: true,
+        };
         buffer.push_step(&[1.0], &[0.0], &truncated);
         buffer.push_step(&[1.0], &[0.0], &terminated);
         buffer.push_step(&[1.0], &[0.0], &both);
@@ -517,9 +727,14 @@ mod tests {
         let mut big = Batch::new(100_000, 2, 1);
         buffer.sample(&mut ChaCha8Rng::seed_from_u64(1), &mut big);
         let mut counts = [0usize; 10];
-        big.reward.iter().for_each(|r| counts[(r / 10.0) as usize] += 1);
+        big.reward
+            .iter()
+            .for_each(|r| counts[(r / 10.0) as usize] += 1);
         let (mean, sd) = (10_000.0, (100_000.0f64 * 0.1 * 0.9).sqrt());
-        assert!(counts.iter().all(|&c| (c as f64 - mean).abs() < 5.0 * sd), "{counts:?}");
+        assert!(
+            counts.iter().all(|&c| (c as f64 - mean).abs() < 5.0 * sd),
+            "{counts:?}"
+        );
     }
 
     #[test]
@@ -527,7 +742,13 @@ mod tests {
         let buffer = ReplayBuffer::new(17, 6, DEFAULT_CAPACITY);
         assert_eq!(buffer.reserved_bytes(), 168_000_000);
         assert!(buffer.reserved_bytes() < 200_000_000);
-        assert!(buffer.obs.capacity() * 4 + buffer.next_obs.capacity() * 4 + buffer.action.capacity() * 4 + buffer.reward.capacity() * 8 <= buffer.reserved_bytes());
+        assert!(
+            buffer.obs.capacity() * 4
+                + buffer.next_obs.capacity() * 4
+                + buffer.action.capacity() * 4
+                + buffer.reward.capacity() * 8
+                <= buffer.reserved_bytes()
+        );
     }
 
     #[test]
@@ -559,14 +780,39 @@ mod tests {
         let reward: Array2<f32> = ndarray_npy::read_npy(dir.path().join("reward.npy")).unwrap();
         let next_obs: Array2<f32> = ndarray_npy::read_npy(dir.path().join("next_obs.npy")).unwrap();
         let not_done: Array2<f32> = ndarray_npy::read_npy(dir.path().join("not_done.npy")).unwrap();
-        assert_eq!((obs.dim(), action.dim(), reward.dim(), next_obs.dim(), not_done.dim()), ((6, 4), (6, 3), (6, 1), (6, 4), (6, 1)));
+        assert_eq!(
+            (
+                obs.dim(),
+                action.dim(),
+                reward.dim(),
+                next_obs.dim(),
+                not_done.dim()
+            ),
+            ((6, 4), (6, 3), (6, 1), (6, 4), (6, 1))
+        );
         assert_eq!(obs[[5, 1]], 5.01);
         assert_eq!(reward[[4, 0]], 40.0);
-        assert_eq!(not_done.column(0).to_vec(), vec![0.0, 1.0, 1.0, 0.0, 1.0, 1.0]);
+        assert_eq!(
+            not_done.column(0).to_vec(),
+            vec![0.0, 1.0, 1.0, 0.0, 1.0, 1.0]
+        );
         // No temporary files left behind.
-        let mut names: Vec<String> = fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        let mut names: Vec<String> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
         names.sort();
-        assert_eq!(names, ["action.npy", "buffer.json", "next_obs.npy", "not_done.npy", "obs.npy", "reward.npy"]);
+        assert_eq!(
+            names,
+            [
+                "action.npy",
+                "buffer.json",
+                "next_obs.npy",
+                "not_done.npy",
+                "obs.npy",
+                "reward.npy"
+            ]
+        );
     }
 
     #[test]
@@ -575,14 +821,29 @@ mod tests {
         filled(2, 1, 10, 4).save(dir.path()).unwrap();
         fs::remove_file(dir.path().join(META_FILE)).unwrap();
         let loaded = ReplayBuffer::load(dir.path(), None, None).unwrap();
-        assert_eq!(loaded.meta(), BufferMeta { obs_dim: 2, action_dim: 1, capacity: DEFAULT_CAPACITY, len: 4, position: 4 });
+        assert_eq!(
+            loaded.meta(),
+            BufferMeta {
+                obs_dim: 2,
+                action_dim: 1,
+                capacity: DEFAULT_CAPACITY,
+                len: 4,
+                position: 4
+            }
+        );
     }
 
-    fn load_error(setup: impl FnOnce(&Path), obs_dim: Option<usize>, action_dim: Option<usize>) -> String {
+    fn load_error(
+        setup: impl FnOnce(&Path),
+        obs_dim: Option<usize>,
+        action_dim: Option<usize>,
+    ) -> String {
         let dir = tempfile::tempdir().unwrap();
         filled(3, 2, 8, 5).save(dir.path()).unwrap();
         setup(dir.path());
-        ReplayBuffer::load(dir.path(), obs_dim, action_dim).unwrap_err().to_string()
+        ReplayBuffer::load(dir.path(), obs_dim, action_dim)
+            .unwrap_err()
+            .to_string()
     }
 
     fn write_f32(path: &Path, rows: usize, cols: usize, data: &[f32]) {
@@ -595,29 +856,78 @@ mod tests {
         assert!(e.contains("obs.npy: obs: has width 3, expected 17"), "{e}");
 
         let e = load_error(|_| {}, Some(3), Some(6));
-        assert!(e.contains("action.npy: action: has width 2, expected 6"), "{e}");
+        assert!(
+            e.contains("action.npy: action: has width 2, expected 6"),
+            "{e}"
+        );
 
-        let e = load_error(|d| fs::remove_file(d.join("next_obs.npy")).unwrap(), None, None);
+        let e = load_error(
+            |d| fs::remove_file(d.join("next_obs.npy")).unwrap(),
+            None,
+            None,
+        );
         assert!(e.contains("next_obs.npy: next_obs: cannot read"), "{e}");
 
-        let e = load_error(|d| write_f32(&d.join("reward.npy"), 4, 1, &[0.0; 4]), None, None);
-        assert!(e.contains("reward.npy: reward: has 4 rows, but obs.npy has 5"), "{e}");
+        let e = load_error(
+            |d| write_f32(&d.join("reward.npy"), 4, 1, &[0.0; 4]),
+            None,
+            None,
+        );
+        assert!(
+            e.contains("reward.npy: reward: has 4 rows, but obs.npy has 5"),
+            "{e}"
+        );
 
-        let e = load_error(|d| write_f32(&d.join("reward.npy"), 5, 2, &[0.0; 10]), None, None);
-        assert!(e.contains("reward.npy: reward: has width 2, expected 1"), "{e}");
+        let e = load_error(
+            |d| write_f32(&d.join("reward.npy"), 5, 2, &[0.0; 10]),
+            None,
+            None,
+        );
+        assert!(
+            e.contains("reward.npy: reward: has width 2, expected 1"),
+            "{e}"
+        );
 
-        let e = load_error(|d| write_f32(&d.join("not_done.npy"), 5, 1, &[1.0, 1.0, 0.5, 1.0, 0.0]), None, None);
+        let e = load_error(
+            |d| write_f32(&d.join("not_done.npy"), 5, 1, &[1.0, 1.0, 0.5, 1.0, 0.0]),
+            None,
+            None,
+        );
         assert!(e.contains("not_done.npy: not_done: row 2 is 0.5"), "{e}");
 
         let mut bad = vec![0.0f32; 15];
         bad[7] = f32::NAN;
-        let e = load_error(|d| write_f32(&d.join("next_obs.npy"), 5, 3, &bad), None, None);
-        assert!(e.contains("next_obs.npy: next_obs: row 2 column 1 is NaN"), "{e}");
+        let e = load_error(
+            |d| write_f32(&d.join("next_obs.npy"), 5, 3, &bad),
+            None,
+            None,
+        );
+        assert!(
+            e.contains("next_obs.npy: next_obs: row 2 column 1 is NaN"),
+            "{e}"
+        );
 
-        let e = load_error(|d| fs::write(d.join("obs.npy"), crate::io::npy_f64_2d(5, 3, &[0.0; 15])).unwrap(), None, None);
-        assert!(e.contains("obs.npy: obs: cannot read as a 2-D float32 array"), "{e}");
+        let e = load_error(
+            |d| fs::write(d.join("obs.npy"), crate::io::npy_f64_2d(5, 3, &[0.0; 15])).unwrap(),
+            None,
+            None,
+        );
+        assert!(
+            e.contains("obs.npy: obs: cannot read as a 2-D float32 array"),
+            "{e}"
+        );
 
-        let e = load_error(|d| fs::write(d.join(META_FILE), r#"{"obs_dim":3,"action_dim":2,"capacity":4,"len":5,"position":0}"#).unwrap(), None, None);
+        let e = load_error(
+            |d| {
+                fs::write(
+                    d.join(META_FILE),
+                    r#"{"obs_dim":3,"action_dim":2,"capacity":4,"len":5,"position":0}"#,
+                )
+                .unwrap()
+            },
+            None,
+            None,
+        );
         assert!(e.contains("buffer.json: capacity: is 4"), "{e}");
     }
 
@@ -628,7 +938,12 @@ mod tests {
         let back: ReplayBuffer = serde_json::from_str(&json).unwrap();
         assert_eq!(back, buffer);
         let broken = json.replace("\"obs_dim\":2", "\"obs_dim\":3");
-        let e = serde_json::from_str::<ReplayBuffer>(&broken).unwrap_err().to_string();
-        assert!(e.contains("field obs has 8 values, expected 4 rows × 3"), "{e}");
+        let e = serde_json::from_str::<ReplayBuffer>(&broken)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("field obs has 8 values, expected 4 rows × 3"),
+            "{e}"
+        );
     }
 }

@@ -26,13 +26,20 @@ const MAGIC: &[u8; 8] = b"CNCKPT01";
 pub fn save<H: Serialize>(dir: &Path, header: &H, buffer: &ReplayBuffer) -> Result<()> {
     let path = dir.join(FILE);
     let tmp = dir.join(format!(".{FILE}.tmp-{}", std::process::id()));
-    let json = serde_json::to_vec(&(header, buffer.meta())).context("checkpoint: cannot serialize the training state")?;
+    let json = serde_json::to_vec(&(header, buffer.meta()))
+        .context("checkpoint: cannot serialize the training state")?;
     let result = (|| -> std::io::Result<()> {
         let mut w = BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
         w.write_all(MAGIC)?;
         w.write_all(&(json.len() as u64).to_le_bytes())?;
         w.write_all(&json)?;
-        for data in [buffer.obs(), buffer.actions(), buffer.rewards(), buffer.next_obs(), buffer.not_done()] {
+        for data in [
+            buffer.obs(),
+            buffer.actions(),
+            buffer.rewards(),
+            buffer.next_obs(),
+            buffer.not_done(),
+        ] {
             for chunk in data.chunks(1 << 16) {
                 let bytes: Vec<u8> = chunk.iter().flat_map(|v| v.to_le_bytes()).collect();
                 w.write_all(&bytes)?;
@@ -44,7 +51,12 @@ pub fn save<H: Serialize>(dir: &Path, header: &H, buffer: &ReplayBuffer) -> Resu
     })();
     if let Err(e) = result {
         let _ = fs::remove_file(&tmp);
-        return Err(e).with_context(|| format!("{}: cannot write checkpoint (the previous one, if any, is intact)", path.display()));
+        return Err(e).with_context(|| {
+            format!(
+                "{}: cannot write checkpoint (the previous one, if any, is intact)",
+                path.display()
+            )
+        });
     }
     Ok(())
 }
@@ -52,33 +64,63 @@ pub fn save<H: Serialize>(dir: &Path, header: &H, buffer: &ReplayBuffer) -> Resu
 /// Reads `dir/checkpoint.bin`: the header and the replay buffer.
 pub fn load<H: DeserializeOwned>(dir: &Path) -> Result<(H, ReplayBuffer)> {
     let path = dir.join(FILE);
-    let file = File::open(&path).with_context(|| format!("{}: cannot open checkpoint", path.display()))?;
+    let file =
+        File::open(&path).with_context(|| format!("{}: cannot open checkpoint", path.display()))?;
     let mut r = BufReader::with_capacity(1 << 20, file);
-    let ctx = || format!("{}: truncated or not a crossnorm checkpoint", path.display());
+    let ctx = || {
+        format!(
+            "{}: truncated or not a crossnorm checkpoint",
+            path.display()
+        )
+    };
     let mut magic = [0u8; 8];
     r.read_exact(&mut magic).with_context(ctx)?;
     if &magic != MAGIC {
-        bail!("{}: not a crossnorm checkpoint (bad magic {:?}, expected {:?})", path.display(), magic, MAGIC);
+        bail!(
+            "{}: not a crossnorm checkpoint (bad magic {:?}, expected {:?})",
+            path.display(),
+            magic,
+            MAGIC
+        );
     }
     let mut len = [0u8; 8];
     r.read_exact(&mut len).with_context(ctx)?;
     let mut json = vec![0u8; u64::from_le_bytes(len) as usize];
     r.read_exact(&mut json).with_context(ctx)?;
-    let (header, meta): (H, BufferMeta) =
-        serde_json::from_slice(&json).with_context(|| format!("{}: header does not match this crossnorm version", path.display()))?;
+    let (header, meta): (H, BufferMeta) = serde_json::from_slice(&json).with_context(|| {
+        format!(
+            "{}: header does not match this crossnorm version",
+            path.display()
+        )
+    })?;
     let (o, a, n) = (meta.obs_dim, meta.action_dim, meta.len);
     if n > meta.capacity || meta.position >= meta.capacity.max(1) || meta.capacity == 0 {
-        bail!("{}: buffer metadata inconsistent (len {n}, capacity {}, position {})", path.display(), meta.capacity, meta.position);
+        bail!(
+            "{}: buffer metadata inconsistent (len {n}, capacity {}, position {})",
+            path.display(),
+            meta.capacity,
+            meta.position
+        );
     }
     let mut read = |count: usize| -> Result<Vec<f32>> {
         let mut bytes = vec![0u8; count * 4];
         r.read_exact(&mut bytes).with_context(ctx)?;
-        Ok(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect())
     };
-    let (obs, action, reward, next_obs, not_done) = (read(n * o)?, read(n * a)?, read(n)?, read(n * o)?, read(n)?);
+    let (obs, action, reward, next_obs, not_done) =
+        (read(n * o)?, read(n * a)?, read(n)?, read(n * o)?, read(n)?);
     let mut buffer = ReplayBuffer::new(o, a, meta.capacity);
     let push = |buffer: &mut ReplayBuffer, i: usize| {
-        buffer.push(&obs[i * o..(i + 1) * o], &action[i * a..(i + 1) * a], reward[i], &next_obs[i * o..(i + 1) * o], not_done[i] == 0.0)
+        buffer.push(
+            &obs[i * o..(i + 1) * o],
+            &action[i * a..(i + 1) * a],
+            reward[i],
+            &next_obs[i * o..(i + 1) * o],
+            not_done[i] == 0.0,
+        )
     };
     for i in 0..n {
         push(&mut buffer, i);

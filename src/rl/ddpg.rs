@@ -4,7 +4,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::agent::{act_one, actor_config, deterministic_actor_step, hcat, mean, td_target, BatchMats, Critics, Optim, UpdateStats};
+use super::agent::{
+    act_one, actor_config, deterministic_actor_step, hcat, mean, td_target, BatchMats, Critics,
+    Optim, UpdateStats,
+};
 use super::presets::Config;
 use crate::nn::Mlp;
 use crate::rl::buffer::Batch;
@@ -24,8 +27,16 @@ pub struct Ddpg {
 
 impl Ddpg {
     /// Initializes the actor, then the critic from `rng`.
-    pub fn new(config: &Config, obs_dim: usize, action_dim: usize, rng: &mut impl rand::Rng) -> Self {
-        let actor = Mlp::new(&actor_config(obs_dim, &config.actor_hidden, action_dim, true), rng);
+    pub fn new(
+        config: &Config,
+        obs_dim: usize,
+        action_dim: usize,
+        rng: &mut impl rand::Rng,
+    ) -> Self {
+        let actor = Mlp::new(
+            &actor_config(obs_dim, &config.actor_hidden, action_dim, true),
+            rng,
+        );
         let critics = Critics::new(config, obs_dim + action_dim, 1, rng);
         Self {
             actor_target: config.target_networks.then(|| actor.clone()),
@@ -44,7 +55,12 @@ impl Ddpg {
     }
 
     /// One DDPG update. `_rng` is unused (no target noise); kept for a uniform signature.
-    pub fn update(&mut self, batch: &Batch, stats: Option<&Batch>, _rng: &mut impl rand::Rng) -> UpdateStats {
+    pub fn update(
+        &mut self,
+        batch: &Batch,
+        stats: Option<&Batch>,
+        _rng: &mut impl rand::Rng,
+    ) -> UpdateStats {
         self.updates += 1;
         let n = batch.size;
         let m = BatchMats::new(batch);
@@ -55,7 +71,10 @@ impl Ddpg {
         let stats_mats = stats.map(|b| {
             let sm = BatchMats::new(b);
             let next = actor.forward_eval(sm.next_obs.as_ref());
-            (hcat(sm.obs.as_ref(), sm.action.as_ref()), hcat(sm.next_obs.as_ref(), next.as_ref()))
+            (
+                hcat(sm.obs.as_ref(), sm.action.as_ref()),
+                hcat(sm.next_obs.as_ref(), next.as_ref()),
+            )
         });
         let (q, q_next) = self.critics.q_train(
             hcat(m.obs.as_ref(), m.action.as_ref()).as_ref(),
@@ -63,17 +82,36 @@ impl Ddpg {
             stats_mats.as_ref().map(|(a, b)| (a.as_ref(), b.as_ref())),
         );
         let y = td_target(batch, self.gamma, |i| q_next[0][i]);
-        let critic_loss = q[0].iter().zip(&y).map(|(&q, &y)| ((q - y) as f64).powi(2)).sum::<f64>() / n as f64;
-        let dq = vec![q[0].iter().zip(&y).map(|(&q, &y)| 2.0 * (q - y) / n as f32).collect::<Vec<f32>>()];
+        let critic_loss = q[0]
+            .iter()
+            .zip(&y)
+            .map(|(&q, &y)| ((q - y) as f64).powi(2))
+            .sum::<f64>()
+            / n as f64;
+        let dq = vec![q[0]
+            .iter()
+            .zip(&y)
+            .map(|(&q, &y)| 2.0 * (q - y) / n as f32)
+            .collect::<Vec<f32>>()];
         self.critics.backward(&dq);
         self.critic_opt.step(&mut self.critics.nets);
 
         // Actor: L = −mean Q(s, π(s)) with the critic in eval mode; then Polyak targets.
-        let actor_loss = deterministic_actor_step(&mut self.actor, &mut self.actor_opt, &mut self.critics, &m.obs);
+        let actor_loss = deterministic_actor_step(
+            &mut self.actor,
+            &mut self.actor_opt,
+            &mut self.critics,
+            &m.obs,
+        );
         self.critics.polyak(self.tau as f32);
         if let Some(t) = &mut self.actor_target {
             t.polyak(&self.actor, self.tau as f32);
         }
-        UpdateStats { critic_loss, mean_q: mean(&q[0]), actor_loss: Some(actor_loss), alpha: None }
+        UpdateStats {
+            critic_loss,
+            mean_q: mean(&q[0]),
+            actor_loss: Some(actor_loss),
+            alpha: None,
+        }
     }
 }

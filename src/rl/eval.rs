@@ -7,7 +7,12 @@ use crate::env::{Env, EnvError};
 
 /// Mean and (population) standard deviation of the undiscounted return over
 /// `episodes` noise-free episodes.
-pub fn evaluate(agent: &Agent, env: &mut dyn Env, seed: u64, episodes: usize) -> Result<(f64, f64), EnvError> {
+pub fn evaluate(
+    agent: &Agent,
+    env: &mut dyn Env,
+    seed: u64,
+    episodes: usize,
+) -> Result<(f64, f64), EnvError> {
     let mut returns = Vec::with_capacity(episodes);
     for episode in 0..episodes {
         let mut obs = env.reset(if episode == 0 { Some(seed) } else { None })?;

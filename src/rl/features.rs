@@ -35,7 +35,9 @@ use crate::linear::{problem::MomentsAccumulator, Problem};
 use crate::nn::{Mlp, Module};
 
 /// Which reward and next features the problem uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum RewardMode {
     /// r = 0, φ′ unmasked (the paper's Fig. 6(b)).
@@ -59,7 +61,13 @@ pub struct FeatureOptions {
 
 impl Default for FeatureOptions {
     fn default() -> Self {
-        Self { chunk: 8192, eval_rows: 1024, seed: 0, rewards: RewardMode::Zero, gamma: 0.99 }
+        Self {
+            chunk: 8192,
+            eval_rows: 1024,
+            seed: 0,
+            rewards: RewardMode::Zero,
+            gamma: 0.99,
+        }
     }
 }
 
@@ -80,12 +88,26 @@ impl<'a> CriticFeatures<'a> {
     /// Errors (a plain message) unless `critic` ends in a Linear with one output.
     pub fn new(critic: &'a Mlp<f32>, actor: &'a Mlp<f32>) -> Result<Self> {
         let layers = critic.layers();
-        let Some(Module::Linear(last)) = layers.last() else { bail!("the critic does not end in a Linear layer") };
+        let Some(Module::Linear(last)) = layers.last() else {
+            bail!("the critic does not end in a Linear layer")
+        };
         if last.out_features() != 1 {
-            bail!("the critic's last layer has {} outputs, expected 1", last.out_features());
+            bail!(
+                "the critic's last layer has {} outputs, expected 1",
+                last.out_features()
+            );
         }
-        let Some(Module::Linear(first)) = layers.iter().find(|l| matches!(l, Module::Linear(_))) else { unreachable!() };
-        Ok(Self { critic, actor, prefix: layers.len() - 1, hidden: last.in_features(), input: first.in_features() })
+        let Some(Module::Linear(first)) = layers.iter().find(|l| matches!(l, Module::Linear(_)))
+        else {
+            unreachable!()
+        };
+        Ok(Self {
+            critic,
+            actor,
+            prefix: layers.len() - 1,
+            hidden: last.in_features(),
+            input: first.in_features(),
+        })
     }
 
     /// k = hidden + 1 (the bias feature).
@@ -95,15 +117,26 @@ impl<'a> CriticFeatures<'a> {
 
     /// θ₀ = [w; b] of the output layer, so θ₀ᵀφ = Q(s, a).
     pub fn theta0(&self) -> Vec<f64> {
-        let Some(Module::Linear(last)) = self.critic.layers().last() else { unreachable!("checked in new") };
+        let Some(Module::Linear(last)) = self.critic.layers().last() else {
+            unreachable!("checked in new")
+        };
         let w = last.weight();
-        (0..self.hidden).map(|i| w[(i, 0)] as f64).chain(std::iter::once(last.bias()[0] as f64)).collect()
+        (0..self.hidden)
+            .map(|i| w[(i, 0)] as f64)
+            .chain(std::iter::once(last.bias()[0] as f64))
+            .collect()
     }
 
     /// [f(x), 1] in f64 for the rows of `x` (= cat(s, a)).
     pub fn phi(&self, x: MatRef<'_, f32>) -> Mat<f64> {
         let h = self.critic.forward_eval_prefix(x, self.prefix);
-        Mat::from_fn(h.nrows(), self.k(), |i, j| if j < self.hidden { h[(i, j)] as f64 } else { 1.0 })
+        Mat::from_fn(h.nrows(), self.k(), |i, j| {
+            if j < self.hidden {
+                h[(i, j)] as f64
+            } else {
+                1.0
+            }
+        })
     }
 
     /// φ and φ′ of buffer rows `rows` (row-major slices of the buffer's arrays).
@@ -113,8 +146,20 @@ impl<'a> CriticFeatures<'a> {
         let n = rows.len();
         let next_obs = Mat::from_fn(n, o, |i, j| next[rows[i] * o + j]);
         let pi = self.actor.forward_eval(next_obs.as_ref());
-        let sa = Mat::from_fn(n, o + a, |i, j| if j < o { obs[rows[i] * o + j] } else { act[rows[i] * a + j - o] });
-        let sa_next = Mat::from_fn(n, o + a, |i, j| if j < o { next_obs[(i, j)] } else { pi[(i, j - o)] });
+        let sa = Mat::from_fn(n, o + a, |i, j| {
+            if j < o {
+                obs[rows[i] * o + j]
+            } else {
+                act[rows[i] * a + j - o]
+            }
+        });
+        let sa_next = Mat::from_fn(n, o + a, |i, j| {
+            if j < o {
+                next_obs[(i, j)]
+            } else {
+                pi[(i, j - o)]
+            }
+        });
         (self.phi(sa.as_ref()), self.phi(sa_next.as_ref()))
     }
 }
@@ -230,11 +275,25 @@ pub fn critic_problem(
     check(&eval_phi, "φ (evaluation sample)", 0)?;
     let theta0 = features.theta0();
     let mean_abs_q = (0..eval_phi.nrows())
-        .map(|i| (0..k).map(|j| eval_phi[(i, j)] * theta0[j]).sum::<f64>().abs())
+        .map(|i| {
+            (0..k)
+                .map(|j| eval_phi[(i, j)] * theta0[j])
+                .sum::<f64>()
+                .abs()
+        })
         .sum::<f64>()
         / eval_phi.nrows() as f64;
     let eval_rows = eval_phi.nrows();
     let problem = Problem::from_moments(name, options.gamma, moments, eval_phi, theta0)
         .map_err(|e| anyhow::anyhow!("{}: {e}", source.display()))?;
-    Ok((problem, FeatureStats { rows: n, k, eval_rows, seconds: start.elapsed().as_secs_f64(), mean_abs_q }))
+    Ok((
+        problem,
+        FeatureStats {
+            rows: n,
+            k,
+            eval_rows,
+            seconds: start.elapsed().as_secs_f64(),
+            mean_abs_q,
+        },
+    ))
 }

@@ -51,7 +51,11 @@ impl Variant {
     /// `ddpg-no-tn` with this critic normalization.
     pub fn config(self) -> Config {
         let mut c = presets::preset("ddpg-no-tn").expect("the preset exists");
-        c.critic_norm = if self == Variant::None { CriticNorm::None } else { CriticNorm::CrossNorm };
+        c.critic_norm = if self == Variant::None {
+            CriticNorm::None
+        } else {
+            CriticNorm::CrossNorm
+        };
         c.cross_alpha = 0.5;
         c
     }
@@ -100,7 +104,10 @@ pub struct RunLog {
 fn make_mean_only(net: &mut Mlp<f32>) {
     for layer in net.layers_mut() {
         if let Module::CrossNorm(cn) = layer {
-            let config = CrossNormConfig { mean_only: true, ..*cn.config() };
+            let config = CrossNormConfig {
+                mean_only: true,
+                ..*cn.config()
+            };
             *cn = CrossNorm::new(cn.running_mean().len(), config);
         }
     }
@@ -109,12 +116,22 @@ fn make_mean_only(net: &mut Mlp<f32>) {
 /// ln mean |Q| of `critic` over the rows `sa`.
 fn ln_mean_abs_q(critic: &Mlp<f32>, sa: faer::MatRef<'_, f32>) -> f64 {
     let q = critic.forward_eval(sa);
-    let mean = q.col_as_slice(0).iter().map(|&v| (v as f64).abs()).sum::<f64>() / q.nrows() as f64;
+    let mean = q
+        .col_as_slice(0)
+        .iter()
+        .map(|&v| (v as f64).abs())
+        .sum::<f64>()
+        / q.nrows() as f64;
     mean.ln()
 }
 
 /// Runs one (variant, seed).
-pub fn run_one(buffer: &ReplayBuffer, options: &StudyOptions, variant: Variant, seed: u64) -> RunLog {
+pub fn run_one(
+    buffer: &ReplayBuffer,
+    options: &StudyOptions,
+    variant: Variant,
+    seed: u64,
+) -> RunLog {
     let start = std::time::Instant::now();
     let mut config = variant.config();
     if let Some(h) = &options.critic_hidden {
@@ -122,7 +139,9 @@ pub fn run_one(buffer: &ReplayBuffer, options: &StudyOptions, variant: Variant, 
     }
     let (o, a) = (buffer.obs_dim(), buffer.action_dim());
     let mut agent = Agent::new(&config, o, a, &mut stream(seed, 0));
-    let Agent::Ddpg(ddpg) = &mut agent else { unreachable!("ddpg-no-tn is DDPG") };
+    let Agent::Ddpg(ddpg) = &mut agent else {
+        unreachable!("ddpg-no-tn is DDPG")
+    };
     if variant == Variant::CrossnormMeanOnly {
         for net in &mut ddpg.critics.nets {
             make_mean_only(net);
@@ -130,8 +149,20 @@ pub fn run_one(buffer: &ReplayBuffer, options: &StudyOptions, variant: Variant, 
     }
     let idx = eval_indices(buffer.len(), options.eval_rows, options.eval_seed);
     let (obs, act) = (buffer.obs(), buffer.actions());
-    let s = rows_to_mat(&idx.iter().flat_map(|&i| obs[i * o..(i + 1) * o].iter().copied()).collect::<Vec<_>>(), idx.len(), o);
-    let aa = rows_to_mat(&idx.iter().flat_map(|&i| act[i * a..(i + 1) * a].iter().copied()).collect::<Vec<_>>(), idx.len(), a);
+    let s = rows_to_mat(
+        &idx.iter()
+            .flat_map(|&i| obs[i * o..(i + 1) * o].iter().copied())
+            .collect::<Vec<_>>(),
+        idx.len(),
+        o,
+    );
+    let aa = rows_to_mat(
+        &idx.iter()
+            .flat_map(|&i| act[i * a..(i + 1) * a].iter().copied())
+            .collect::<Vec<_>>(),
+        idx.len(),
+        a,
+    );
     let sa = hcat(s.as_ref(), aa.as_ref());
 
     let mut sample_rng = stream(seed, 2);
@@ -140,7 +171,11 @@ pub fn run_one(buffer: &ReplayBuffer, options: &StudyOptions, variant: Variant, 
         Agent::Ddpg(d) => ln_mean_abs_q(&d.critics.nets[0], sa.as_ref()),
         _ => unreachable!(),
     };
-    let mut points = vec![Point { update: 0, ln_mean_abs_q: q_of(&agent), critic_loss: f64::NAN }];
+    let mut points = vec![Point {
+        update: 0,
+        ln_mean_abs_q: q_of(&agent),
+        critic_loss: f64::NAN,
+    }];
     let (mut loss_sum, mut loss_n) = (0.0, 0usize);
     let mut overflow_at = None;
     for u in 1..=options.updates {
@@ -157,24 +192,48 @@ pub fn run_one(buffer: &ReplayBuffer, options: &StudyOptions, variant: Variant, 
                 break;
             }
             if logged {
-                points.push(Point { update: u, ln_mean_abs_q: ln_q, critic_loss });
+                points.push(Point {
+                    update: u,
+                    ln_mean_abs_q: ln_q,
+                    critic_loss,
+                });
                 (loss_sum, loss_n) = (0.0, 0);
             }
         }
     }
-    RunLog { variant, seed, points, overflow_at, seconds: start.elapsed().as_secs_f64() }
+    RunLog {
+        variant,
+        seed,
+        points,
+        overflow_at,
+        seconds: start.elapsed().as_secs_f64(),
+    }
 }
 
 /// Runs every (variant, seed) of `options` on `buffer`, in parallel.
 pub fn run_study(buffer: &ReplayBuffer, options: &StudyOptions) -> Result<Vec<RunLog>> {
     if buffer.len() < 2 {
-        bail!("the buffer has {} transitions, expected at least 2", buffer.len());
+        bail!(
+            "the buffer has {} transitions, expected at least 2",
+            buffer.len()
+        );
     }
-    if options.variants.is_empty() || options.seeds == 0 || options.updates == 0 || options.log_every == 0 {
+    if options.variants.is_empty()
+        || options.seeds == 0
+        || options.updates == 0
+        || options.log_every == 0
+    {
         bail!("--variants, --seeds, --updates and --log-every must all be non-empty / positive");
     }
-    let jobs: Vec<(Variant, u64)> = options.variants.iter().flat_map(|&v| (0..options.seeds).map(move |s| (v, s))).collect();
-    Ok(jobs.into_par_iter().map(|(v, s)| run_one(buffer, options, v, s)).collect())
+    let jobs: Vec<(Variant, u64)> = options
+        .variants
+        .iter()
+        .flat_map(|&v| (0..options.seeds).map(move |s| (v, s)))
+        .collect();
+    Ok(jobs
+        .into_par_iter()
+        .map(|(v, s)| run_one(buffer, options, v, s))
+        .collect())
 }
 
 /// Per variant and logged update: (update, mean, min, max) of ln mean |Q| over the seeds

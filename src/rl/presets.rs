@@ -182,7 +182,11 @@ pub enum ConfigError {
     #[error("unknown preset `{0}`; known presets: {known}", known = names().join(", "))]
     UnknownPreset(String),
     #[error("setting `{field}` = {value} is invalid; expected {expected}")]
-    Invalid { field: &'static str, value: String, expected: &'static str },
+    Invalid {
+        field: &'static str,
+        value: String,
+        expected: &'static str,
+    },
 }
 
 impl Config {
@@ -199,31 +203,60 @@ impl Config {
 
     /// Whether the critic runs one concatenated pass over [(s, a); (s′, a′)].
     pub fn cross(&self) -> bool {
-        matches!(self.critic_norm, CriticNorm::CrossNorm | CriticNorm::CrossRenorm)
+        matches!(
+            self.critic_norm,
+            CriticNorm::CrossNorm | CriticNorm::CrossRenorm
+        )
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |field, value: String, expected| Err(ConfigError::Invalid { field, value, expected });
+        let bad = |field, value: String, expected| {
+            Err(ConfigError::Invalid {
+                field,
+                value,
+                expected,
+            })
+        };
         if self.actor_hidden.is_empty() || self.actor_hidden.contains(&0) {
-            return bad("actor_hidden", format!("{:?}", self.actor_hidden), "one or more positive widths");
+            return bad(
+                "actor_hidden",
+                format!("{:?}", self.actor_hidden),
+                "one or more positive widths",
+            );
         }
         if self.critic_hidden.is_empty() || self.critic_hidden.contains(&0) {
-            return bad("critic_hidden", format!("{:?}", self.critic_hidden), "one or more positive widths");
+            return bad(
+                "critic_hidden",
+                format!("{:?}", self.critic_hidden),
+                "one or more positive widths",
+            );
         }
-        for (field, v) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr), ("sac_alpha_lr", self.sac_alpha_lr)] {
+        for (field, v) in [
+            ("actor_lr", self.actor_lr),
+            ("critic_lr", self.critic_lr),
+            ("sac_alpha_lr", self.sac_alpha_lr),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, v.to_string(), "a positive number");
             }
         }
         if self.batch_size < 2 {
-            return bad("batch_size", self.batch_size.to_string(), "an integer ≥ 2 (normalization needs two rows)");
+            return bad(
+                "batch_size",
+                self.batch_size.to_string(),
+                "an integer ≥ 2 (normalization needs two rows)",
+            );
         }
         if let Some(m) = self.stats_batch {
             if m < self.batch_size {
                 return bad("stats_batch", m.to_string(), "at least batch_size");
             }
             if !self.cross() {
-                return bad("stats_batch", m.to_string(), "unset unless critic_norm is crossnorm or crossrenorm");
+                return bad(
+                    "stats_batch",
+                    m.to_string(),
+                    "unset unless critic_norm is crossnorm or crossrenorm",
+                );
             }
         }
         if !(0.0..=1.0).contains(&self.gamma) {
@@ -233,15 +266,27 @@ impl Config {
             return bad("tau", self.tau.to_string(), "a number in (0, 1]");
         }
         if !self.cross_alpha.is_finite() {
-            return bad("cross_alpha", self.cross_alpha.to_string(), "a finite number");
+            return bad(
+                "cross_alpha",
+                self.cross_alpha.to_string(),
+                "a finite number",
+            );
         }
         if !(self.norm_eps.is_finite() && self.norm_eps >= 0.0) {
             return bad("norm_eps", self.norm_eps.to_string(), "a number ≥ 0");
         }
         if !(0.0..=1.0).contains(&self.norm_momentum) {
-            return bad("norm_momentum", self.norm_momentum.to_string(), "a number in [0, 1]");
+            return bad(
+                "norm_momentum",
+                self.norm_momentum.to_string(),
+                "a number in [0, 1]",
+            );
         }
-        for (field, v) in [("exploration_noise", self.exploration_noise), ("policy_noise", self.policy_noise), ("noise_clip", self.noise_clip)] {
+        for (field, v) in [
+            ("exploration_noise", self.exploration_noise),
+            ("policy_noise", self.policy_noise),
+            ("noise_clip", self.noise_clip),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, v.to_string(), "a number ≥ 0");
             }
@@ -250,7 +295,11 @@ impl Config {
             return bad("policy_delay", "0".into(), "a positive integer");
         }
         if !(self.sac_init_alpha.is_finite() && self.sac_init_alpha > 0.0) {
-            return bad("sac_init_alpha", self.sac_init_alpha.to_string(), "a positive number");
+            return bad(
+                "sac_init_alpha",
+                self.sac_init_alpha.to_string(),
+                "a positive number",
+            );
         }
         if self.eval_every == 0 {
             return bad("eval_every", "0".into(), "a positive integer");
@@ -262,10 +311,22 @@ impl Config {
             return bad("buffer_capacity", "0".into(), "a positive integer");
         }
         if self.critic_norm == CriticNorm::BatchRenorm && !self.batch_size.is_multiple_of(2) {
-            return bad("batch_size", self.batch_size.to_string(), "an even number with critic_norm batchrenorm");
+            return bad(
+                "batch_size",
+                self.batch_size.to_string(),
+                "an even number with critic_norm batchrenorm",
+            );
         }
-        if matches!(self.critic_norm, CriticNorm::CrossRenorm | CriticNorm::BatchRenorm) && (self.renorm_r_max < 1.0 || self.renorm_d_max < 0.0) {
-            return bad("renorm_r_max/renorm_d_max", format!("{}/{}", self.renorm_r_max, self.renorm_d_max), "r_max ≥ 1 and d_max ≥ 0");
+        if matches!(
+            self.critic_norm,
+            CriticNorm::CrossRenorm | CriticNorm::BatchRenorm
+        ) && (self.renorm_r_max < 1.0 || self.renorm_d_max < 0.0)
+        {
+            return bad(
+                "renorm_r_max/renorm_d_max",
+                format!("{}/{}", self.renorm_r_max, self.renorm_d_max),
+                "r_max ≥ 1 and d_max ≥ 0",
+            );
         }
         Ok(())
     }
@@ -280,7 +341,14 @@ pub struct Preset {
 
 fn ddpg() -> Config {
     // OurDDPG.py (paper era): one critic, actor updated every step, no target smoothing.
-    Config { preset: "ddpg".into(), algo: Algo::Ddpg, policy_delay: 1, policy_noise: 0.0, noise_clip: 0.0, ..Config::default() }
+    Config {
+        preset: "ddpg".into(),
+        algo: Algo::Ddpg,
+        policy_delay: 1,
+        policy_noise: 0.0,
+        noise_clip: 0.0,
+        ..Config::default()
+    }
 }
 
 fn td3() -> Config {
@@ -441,7 +509,11 @@ pub fn names() -> Vec<&'static str> {
 
 /// The preset called `name`.
 pub fn preset(name: &str) -> Result<Config, ConfigError> {
-    PRESETS.iter().find(|p| p.name == name).map(|p| (p.build)()).ok_or_else(|| ConfigError::UnknownPreset(name.into()))
+    PRESETS
+        .iter()
+        .find(|p| p.name == name)
+        .map(|p| (p.build)())
+        .ok_or_else(|| ConfigError::UnknownPreset(name.into()))
 }
 
 #[cfg(test)]
@@ -460,11 +532,19 @@ mod tests {
 
     #[test]
     fn crossnorm_rows_drop_target_networks() {
-        for name in ["ddpg-crossnorm", "td3-crossnorm", "td3-crossnorm-2048", "td3-crossrenorm"] {
+        for name in [
+            "ddpg-crossnorm",
+            "td3-crossnorm",
+            "td3-crossnorm-2048",
+            "td3-crossrenorm",
+        ] {
             let c = preset(name).unwrap();
             assert!(c.cross() && !c.target_networks, "{name}");
         }
         assert_eq!(preset("td3-crossrenorm").unwrap().cross_alpha, 0.99);
-        assert_eq!(preset("td3-crossnorm-2048").unwrap().stats_batch, Some(2048));
+        assert_eq!(
+            preset("td3-crossnorm-2048").unwrap().stats_batch,
+            Some(2048)
+        );
     }
 }

@@ -18,7 +18,9 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{actor_config, hcat, mean, rows_to_mat, td_target, BatchMats, Critics, Optim, UpdateStats};
+use super::agent::{
+    actor_config, hcat, mean, rows_to_mat, td_target, BatchMats, Critics, Optim, UpdateStats,
+};
 use super::presets::Config;
 use crate::nn::{Adam, AdamConfig, Mlp, Optimizer};
 use crate::rl::buffer::Batch;
@@ -56,8 +58,16 @@ struct Sample {
 }
 
 impl Sac {
-    pub fn new(config: &Config, obs_dim: usize, action_dim: usize, rng: &mut impl rand::Rng) -> Self {
-        let actor = Mlp::new(&actor_config(obs_dim, &config.actor_hidden, 2 * action_dim, false), rng);
+    pub fn new(
+        config: &Config,
+        obs_dim: usize,
+        action_dim: usize,
+        rng: &mut impl rand::Rng,
+    ) -> Self {
+        let actor = Mlp::new(
+            &actor_config(obs_dim, &config.actor_hidden, 2 * action_dim, false),
+            rng,
+        );
         let critics = Critics::new(config, obs_dim + action_dim, 2, rng);
         Self {
             actor,
@@ -65,7 +75,10 @@ impl Sac {
             actor_opt: Optim::new(config.optimizer, config.actor_lr),
             critic_opt: Optim::new(config.optimizer, config.critic_lr),
             log_alpha: vec![config.sac_init_alpha.ln() as f32],
-            alpha_opt: Adam::new(AdamConfig { lr: config.sac_alpha_lr, ..AdamConfig::default() }),
+            alpha_opt: Adam::new(AdamConfig {
+                lr: config.sac_alpha_lr,
+                ..AdamConfig::default()
+            }),
             autotune: config.sac_autotune,
             target_entropy: -(action_dim as f32),
             action_dim,
@@ -81,24 +94,34 @@ impl Sac {
 
     /// tanh(μ(s)): the deterministic action used for evaluation.
     pub fn act(&self, obs: &[f32]) -> Vec<f32> {
-        let out = self.actor.forward_eval(rows_to_mat(obs, 1, obs.len()).as_ref());
+        let out = self
+            .actor
+            .forward_eval(rows_to_mat(obs, 1, obs.len()).as_ref());
         (0..self.action_dim).map(|j| out[(0, j)].tanh()).collect()
     }
 
     /// One policy sample for one observation (exploration).
     pub fn sample(&self, obs: &[f32], rng: &mut impl rand::Rng) -> Vec<f32> {
-        let out = self.actor.forward_eval(rows_to_mat(obs, 1, obs.len()).as_ref());
+        let out = self
+            .actor
+            .forward_eval(rows_to_mat(obs, 1, obs.len()).as_ref());
         let s = self.squash(&out, rng);
         (0..self.action_dim).map(|j| s.action[(0, j)]).collect()
     }
 
     fn squash(&self, out: &Mat<f32>, rng: &mut impl rand::Rng) -> Sample {
         let (n, a) = (out.nrows(), self.action_dim);
-        let eps = Mat::from_fn(n, a, |_, _| rng.sample::<f32, _>(rand_distr::StandardNormal));
+        let eps = Mat::from_fn(n, a, |_, _| {
+            rng.sample::<f32, _>(rand_distr::StandardNormal)
+        });
         let raw_log_std = Mat::from_fn(n, a, |i, j| out[(i, a + j)]);
-        let log_std = Mat::from_fn(n, a, |i, j| LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (raw_log_std[(i, j)].tanh() + 1.0));
+        let log_std = Mat::from_fn(n, a, |i, j| {
+            LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (raw_log_std[(i, j)].tanh() + 1.0)
+        });
         let std = Mat::from_fn(n, a, |i, j| log_std[(i, j)].exp());
-        let action = Mat::from_fn(n, a, |i, j| (out[(i, j)] + std[(i, j)] * eps[(i, j)]).tanh());
+        let action = Mat::from_fn(n, a, |i, j| {
+            (out[(i, j)] + std[(i, j)] * eps[(i, j)]).tanh()
+        });
         let log_prob = (0..n)
             .map(|i| {
                 (0..a)
@@ -109,11 +132,22 @@ impl Sac {
                     .sum()
             })
             .collect();
-        Sample { action, log_prob, eps, std, raw_log_std }
+        Sample {
+            action,
+            log_prob,
+            eps,
+            std,
+            raw_log_std,
+        }
     }
 
     /// One SAC update.
-    pub fn update(&mut self, batch: &Batch, stats: Option<&Batch>, rng: &mut impl rand::Rng) -> UpdateStats {
+    pub fn update(
+        &mut self,
+        batch: &Batch,
+        stats: Option<&Batch>,
+        rng: &mut impl rand::Rng,
+    ) -> UpdateStats {
         self.updates += 1;
         let n = batch.size;
         let m = BatchMats::new(batch);
@@ -124,20 +158,33 @@ impl Sac {
         let stats_mats = stats.map(|b| {
             let sm = BatchMats::new(b);
             let nx = self.squash(&self.actor.forward_eval(sm.next_obs.as_ref()), rng);
-            (hcat(sm.obs.as_ref(), sm.action.as_ref()), hcat(sm.next_obs.as_ref(), nx.action.as_ref()))
+            (
+                hcat(sm.obs.as_ref(), sm.action.as_ref()),
+                hcat(sm.next_obs.as_ref(), nx.action.as_ref()),
+            )
         });
         let (q, q_next) = self.critics.q_train(
             hcat(m.obs.as_ref(), m.action.as_ref()).as_ref(),
             hcat(m.next_obs.as_ref(), next.action.as_ref()).as_ref(),
             stats_mats.as_ref().map(|(a, b)| (a.as_ref(), b.as_ref())),
         );
-        let y = td_target(batch, self.gamma, |i| q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i]);
+        let y = td_target(batch, self.gamma, |i| {
+            q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i]
+        });
         let mut critic_loss = 0.0;
         let dq: Vec<Vec<f32>> = q
             .iter()
             .map(|qk| {
-                critic_loss += qk.iter().zip(&y).map(|(&q, &y)| ((q - y) as f64).powi(2)).sum::<f64>() / n as f64;
-                qk.iter().zip(&y).map(|(&q, &y)| 2.0 * (q - y) / n as f32).collect()
+                critic_loss += qk
+                    .iter()
+                    .zip(&y)
+                    .map(|(&q, &y)| ((q - y) as f64).powi(2))
+                    .sum::<f64>()
+                    / n as f64;
+                qk.iter()
+                    .zip(&y)
+                    .map(|(&q, &y)| 2.0 * (q - y) / n as f32)
+                    .collect()
             })
             .collect();
         self.critics.backward(&dq);
@@ -150,8 +197,12 @@ impl Sac {
         let q1 = self.critics.q_eval_cached(0, sa.as_ref());
         let q2 = self.critics.q_eval_cached(1, sa.as_ref());
         let inv_n = 1.0 / n as f32;
-        let dq1: Vec<f32> = (0..n).map(|i| if q1[i] <= q2[i] { -inv_n } else { 0.0 }).collect();
-        let dq2: Vec<f32> = (0..n).map(|i| if q1[i] <= q2[i] { 0.0 } else { -inv_n }).collect();
+        let dq1: Vec<f32> = (0..n)
+            .map(|i| if q1[i] <= q2[i] { -inv_n } else { 0.0 })
+            .collect();
+        let dq2: Vec<f32> = (0..n)
+            .map(|i| if q1[i] <= q2[i] { 0.0 } else { -inv_n })
+            .collect();
         let dx1 = self.critics.input_grad(0, &dq1);
         let dx2 = self.critics.input_grad(1, &dq2);
         let (o, a) = (m.obs.ncols(), self.action_dim);
@@ -161,7 +212,8 @@ impl Sac {
                 let act = s.action[(i, j)];
                 let one_minus = 1.0 - act * act;
                 let d_action = dx1[(i, o + j)] + dx2[(i, o + j)];
-                let du = d_action * one_minus + alpha * inv_n * 2.0 * act * one_minus / (one_minus + 1e-6);
+                let du = d_action * one_minus
+                    + alpha * inv_n * 2.0 * act * one_minus / (one_minus + 1e-6);
                 grad[(i, j)] = du;
                 let d_log_std = -alpha * inv_n + du * s.std[(i, j)] * s.eps[(i, j)];
                 let t = s.raw_log_std[(i, j)].tanh();
@@ -171,7 +223,10 @@ impl Sac {
         self.actor.zero_grad();
         self.actor.backward(grad.as_ref());
         self.actor_opt.step(std::slice::from_mut(&mut self.actor));
-        let actor_loss = (0..n).map(|i| (alpha * s.log_prob[i] - q1[i].min(q2[i])) as f64).sum::<f64>() / n as f64;
+        let actor_loss = (0..n)
+            .map(|i| (alpha * s.log_prob[i] - q1[i].min(q2[i])) as f64)
+            .sum::<f64>()
+            / n as f64;
 
         // Temperature: d/dlog α of −α·mean(log π + H̄).
         if self.autotune {
@@ -179,6 +234,11 @@ impl Sac {
             self.alpha_opt.update(0, &mut self.log_alpha, &[g]);
         }
         self.critics.polyak(self.tau as f32);
-        UpdateStats { critic_loss, mean_q: mean(&q[0]), actor_loss: Some(actor_loss), alpha: Some(alpha as f64) }
+        UpdateStats {
+            critic_loss,
+            mean_q: mean(&q[0]),
+            actor_loss: Some(actor_loss),
+            alpha: Some(alpha as f64),
+        }
     }
 }

@@ -5,7 +5,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::agent::{act_one, deterministic_actor_step, hcat, mean, smooth, td_target, BatchMats, Critics, Optim, UpdateStats};
+use super::agent::{
+    act_one, deterministic_actor_step, hcat, mean, smooth, td_target, BatchMats, Critics, Optim,
+    UpdateStats,
+};
 use super::presets::Config;
 use crate::nn::Mlp;
 use crate::rl::buffer::Batch;
@@ -29,8 +32,16 @@ pub struct Td3 {
 
 impl Td3 {
     /// Initializes the actor, then critic 1, then critic 2 from `rng`.
-    pub fn new(config: &Config, obs_dim: usize, action_dim: usize, rng: &mut impl rand::Rng) -> Self {
-        let actor = Mlp::new(&super::agent::actor_config(obs_dim, &config.actor_hidden, action_dim, true), rng);
+    pub fn new(
+        config: &Config,
+        obs_dim: usize,
+        action_dim: usize,
+        rng: &mut impl rand::Rng,
+    ) -> Self {
+        let actor = Mlp::new(
+            &super::agent::actor_config(obs_dim, &config.actor_hidden, action_dim, true),
+            rng,
+        );
         let critics = Critics::new(config, obs_dim + action_dim, 2, rng);
         Self {
             actor_target: config.target_networks.then(|| actor.clone()),
@@ -60,7 +71,12 @@ impl Td3 {
     }
 
     /// One TD3 update.
-    pub fn update(&mut self, batch: &Batch, stats: Option<&Batch>, rng: &mut impl rand::Rng) -> UpdateStats {
+    pub fn update(
+        &mut self,
+        batch: &Batch,
+        stats: Option<&Batch>,
+        rng: &mut impl rand::Rng,
+    ) -> UpdateStats {
         self.updates += 1;
         let n = batch.size;
         let m = BatchMats::new(batch);
@@ -70,7 +86,10 @@ impl Td3 {
         let stats_mats = stats.map(|b| {
             let sm = BatchMats::new(b);
             let next = self.next_action(&sm.next_obs, rng);
-            (hcat(sm.obs.as_ref(), sm.action.as_ref()), hcat(sm.next_obs.as_ref(), next.as_ref()))
+            (
+                hcat(sm.obs.as_ref(), sm.action.as_ref()),
+                hcat(sm.next_obs.as_ref(), next.as_ref()),
+            )
         });
         let (q, q_next) = self.critics.q_train(
             hcat(m.obs.as_ref(), m.action.as_ref()).as_ref(),
@@ -82,8 +101,16 @@ impl Td3 {
         let dq: Vec<Vec<f32>> = q
             .iter()
             .map(|qk| {
-                critic_loss += qk.iter().zip(&y).map(|(&q, &y)| ((q - y) as f64).powi(2)).sum::<f64>() / n as f64;
-                qk.iter().zip(&y).map(|(&q, &y)| 2.0 * (q - y) / n as f32).collect()
+                critic_loss += qk
+                    .iter()
+                    .zip(&y)
+                    .map(|(&q, &y)| ((q - y) as f64).powi(2))
+                    .sum::<f64>()
+                    / n as f64;
+                qk.iter()
+                    .zip(&y)
+                    .map(|(&q, &y)| 2.0 * (q - y) / n as f32)
+                    .collect()
             })
             .collect();
         self.critics.backward(&dq);
@@ -92,12 +119,22 @@ impl Td3 {
         // Delayed actor: L = −mean Q₁(s, π(s)) (critic in eval mode), then Polyak targets.
         let mut actor_loss = None;
         if self.updates.is_multiple_of(self.policy_delay as u64) {
-            actor_loss = Some(deterministic_actor_step(&mut self.actor, &mut self.actor_opt, &mut self.critics, &m.obs));
+            actor_loss = Some(deterministic_actor_step(
+                &mut self.actor,
+                &mut self.actor_opt,
+                &mut self.critics,
+                &m.obs,
+            ));
             self.critics.polyak(self.tau as f32);
             if let Some(t) = &mut self.actor_target {
                 t.polyak(&self.actor, self.tau as f32);
             }
         }
-        UpdateStats { critic_loss, mean_q: mean(&q[0]), actor_loss, alpha: None }
+        UpdateStats {
+            critic_loss,
+            mean_q: mean(&q[0]),
+            actor_loss,
+            alpha: None,
+        }
     }
 }

@@ -40,9 +40,9 @@ use serde::{Deserialize, Serialize};
 
 use super::agent::{to_env_action, Agent};
 use super::buffer::{Batch, ReplayBuffer};
+use super::checkpoint;
 use super::eval::evaluate;
 use super::presets::Config;
-use super::checkpoint;
 use crate::env::{make_env, Env};
 
 /// Everything that defines a run (written to `config.json`).
@@ -123,14 +123,20 @@ fn write_evaluations(dir: &Path, evals: &[(usize, f64, f64)]) -> Result<()> {
     crate::io::write_atomic(&dir.join("evaluations.csv"), s.as_bytes())
 }
 
-const LOG_HEADER: &str = "step,episodes,critic_loss,mean_q,actor_loss,alpha,updates_per_s,last_return\n";
+const LOG_HEADER: &str =
+    "step,episodes,critic_loss,mean_q,actor_loss,alpha,updates_per_s,last_return\n";
 
 /// Keeps the header and the rows of `log.csv` with step ≤ `step` (on resume).
 fn truncate_log(path: &Path, step: usize) -> Result<()> {
     let text = fs::read_to_string(path).unwrap_or_default();
     let mut out = String::from(LOG_HEADER);
     for line in text.lines().skip(1) {
-        if line.split(',').next().and_then(|s| s.parse::<usize>().ok()).is_some_and(|s| s <= step) {
+        if line
+            .split(',')
+            .next()
+            .and_then(|s| s.parse::<usize>().ok())
+            .is_some_and(|s| s <= step)
+        {
             out.push_str(line);
             out.push('\n');
         }
@@ -155,7 +161,11 @@ pub fn start(run: RunConfig, out: &Path, options: &TrainOptions) -> Result<Outco
     run.config.validate()?;
     crate::io::check_out_dir(out)?;
     if out.join(checkpoint::FILE).exists() {
-        bail!("--out {}: already holds a run (checkpoint.bin); use --resume {} or another --out", out.display(), out.display());
+        bail!(
+            "--out {}: already holds a run (checkpoint.bin); use --resume {} or another --out",
+            out.display(),
+            out.display()
+        );
     }
     let env = make_env(&run.env, run.seed)?;
     let eval_env = make_env(&run.env, eval_seed(run.seed))?;
@@ -176,14 +186,20 @@ pub fn start(run: RunConfig, out: &Path, options: &TrainOptions) -> Result<Outco
         sample_pos: "0".into(),
         evaluations: Vec::new(),
     };
-    fs::write(out.join("log.csv"), LOG_HEADER).with_context(|| format!("{}: cannot write", out.join("log.csv").display()))?;
+    fs::write(out.join("log.csv"), LOG_HEADER)
+        .with_context(|| format!("{}: cannot write", out.join("log.csv").display()))?;
     run_loop(state, buffer, env, eval_env, out, options)
 }
 
 /// Resumes the run in `dir` from its checkpoint; `steps`, if given, replaces the total.
 /// `expect`, if given, must equal the checkpoint's settings (a checkpoint of another
 /// preset or other settings is an error).
-pub fn resume(dir: &Path, steps: Option<usize>, expect: Option<&Config>, options: &TrainOptions) -> Result<Outcome> {
+pub fn resume(
+    dir: &Path,
+    steps: Option<usize>,
+    expect: Option<&Config>,
+    options: &TrainOptions,
+) -> Result<Outcome> {
     let (mut state, buffer): (TrainState, ReplayBuffer) = checkpoint::load(dir)?;
     if let Some(expect) = expect {
         if expect.preset != state.run.config.preset {
@@ -197,20 +213,38 @@ pub fn resume(dir: &Path, steps: Option<usize>, expect: Option<&Config>, options
         if expect != &state.run.config {
             let a = serde_json::to_value(expect)?;
             let b = serde_json::to_value(&state.run.config)?;
-            let field = a.as_object().and_then(|a| a.iter().find(|(k, v)| b.get(k.as_str()) != Some(*v)).map(|(k, _)| k.clone())).unwrap_or_default();
+            let field = a
+                .as_object()
+                .and_then(|a| {
+                    a.iter()
+                        .find(|(k, v)| b.get(k.as_str()) != Some(*v))
+                        .map(|(k, _)| k.clone())
+                })
+                .unwrap_or_default();
             bail!("--resume {}: setting `{field}` differs from the checkpoint's ({} vs {}); resume without overrides", dir.display(), a[&field], b[&field]);
         }
     }
     if let Some(steps) = steps {
         if steps < state.step {
-            bail!("--steps {steps}: the checkpoint is already at step {}; expected at least that", state.step);
+            bail!(
+                "--steps {steps}: the checkpoint is already at step {}; expected at least that",
+                state.step
+            );
         }
         state.run.steps = steps;
     }
     let env = make_env(&state.run.env, state.run.seed)?;
     let eval_env = make_env(&state.run.env, eval_seed(state.run.seed))?;
     if (env.obs_dim(), env.action_dim()) != (buffer.obs_dim(), buffer.action_dim()) {
-        bail!("--resume {}: checkpoint is for obs/action sizes {}/{}, env {} has {}/{}", dir.display(), buffer.obs_dim(), buffer.action_dim(), state.run.env, env.obs_dim(), env.action_dim());
+        bail!(
+            "--resume {}: checkpoint is for obs/action sizes {}/{}, env {} has {}/{}",
+            dir.display(),
+            buffer.obs_dim(),
+            buffer.action_dim(),
+            state.run.env,
+            env.obs_dim(),
+            env.action_dim()
+        );
     }
     crate::io::write_json(&dir.join("config.json"), &state.run)?;
     write_evaluations(dir, &state.evaluations)?;
@@ -220,7 +254,10 @@ pub fn resume(dir: &Path, steps: Option<usize>, expect: Option<&Config>, options
 
 fn restore(seed: u64, which: u64, pos: &str) -> Result<ChaCha8Rng> {
     let mut rng = stream(seed, which);
-    rng.set_word_pos(pos.parse::<u128>().with_context(|| format!("checkpoint: bad RNG position `{pos}`"))?);
+    rng.set_word_pos(
+        pos.parse::<u128>()
+            .with_context(|| format!("checkpoint: bad RNG position `{pos}`"))?,
+    );
     Ok(rng)
 }
 
@@ -245,7 +282,12 @@ fn run_loop(
     let mut last_checkpoint = state.step;
 
     if state.step == 0 && state.evaluations.is_empty() {
-        let (m, s) = evaluate(&state.agent, eval_env.as_mut(), eval_seed(run.seed), cfg.eval_episodes)?;
+        let (m, s) = evaluate(
+            &state.agent,
+            eval_env.as_mut(),
+            eval_seed(run.seed),
+            cfg.eval_episodes,
+        )?;
         state.evaluations.push((0, m, s));
         write_evaluations(out, &state.evaluations)?;
     }
@@ -253,8 +295,10 @@ fn run_loop(
     let bar = options.progress.then(|| {
         let bar = indicatif::ProgressBar::new(run.steps as u64);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {per_sec}  ETA {eta}  {msg}")
-                .expect("valid template"),
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} steps  {per_sec}  ETA {eta}  {msg}",
+            )
+            .expect("valid template"),
         );
         bar.set_position(state.step as u64);
         bar
@@ -266,17 +310,31 @@ fn run_loop(
     while state.step < run.steps {
         let t = state.step;
         let action = if t < run.start_steps {
-            (0..action_dim).map(|_| explore_rng.random_range(-1.0f32..=1.0)).collect()
+            (0..action_dim)
+                .map(|_| explore_rng.random_range(-1.0f32..=1.0))
+                .collect()
         } else {
-            state.agent.explore(&obs, cfg.exploration_noise, &mut explore_rng)
+            state
+                .agent
+                .explore(&obs, cfg.exploration_noise, &mut explore_rng)
         };
         let step = env.step(&to_env_action(&action, &low, &high))?;
         // The gymnasium bridge already rejects these; any other Env must not poison the buffer.
         if let Some(i) = step.obs.iter().position(|v| !v.is_finite()) {
-            bail!("env {}: step {}: observation value {} at index {i} is not finite", run.env, state.step, step.obs[i]);
+            bail!(
+                "env {}: step {}: observation value {} at index {i} is not finite",
+                run.env,
+                state.step,
+                step.obs[i]
+            );
         }
         if !step.reward.is_finite() {
-            bail!("env {}: step {}: reward {} is not finite", run.env, state.step, step.reward);
+            bail!(
+                "env {}: step {}: reward {} is not finite",
+                run.env,
+                state.step,
+                step.reward
+            );
         }
         buffer.push_step(&obs, &action, &step);
         episode_return += step.reward;
@@ -317,7 +375,12 @@ fn run_loop(
         }
 
         if state.step.is_multiple_of(cfg.eval_every) {
-            let (m, s) = evaluate(&state.agent, eval_env.as_mut(), eval_seed(run.seed), cfg.eval_episodes)?;
+            let (m, s) = evaluate(
+                &state.agent,
+                eval_env.as_mut(),
+                eval_seed(run.seed),
+                cfg.eval_episodes,
+            )?;
             state.evaluations.push((state.step, m, s));
             write_evaluations(out, &state.evaluations)?;
         }
@@ -328,7 +391,9 @@ fn run_loop(
         if step.done() {
             state.last_return = Some(episode_return);
             if let Some(bar) = &bar {
-                bar.set_message(format!("last return {episode_return:.1} ({episode_steps} steps)"));
+                bar.set_message(format!(
+                    "last return {episode_return:.1} ({episode_steps} steps)"
+                ));
             }
             state.episode += 1;
             episode_return = 0.0;
@@ -353,7 +418,10 @@ fn run_loop(
     if run.save_buffer {
         buffer.save(&out.join("buffer"))?;
     }
-    Ok(Outcome { evaluations: state.evaluations, steps: state.step })
+    Ok(Outcome {
+        evaluations: state.evaluations,
+        steps: state.step,
+    })
 }
 
 /// Copies the first `dst.size` rows of `src` into `dst`.
@@ -369,21 +437,37 @@ fn head_into(src: &Batch, dst: &mut Batch) {
 
 fn write_log_row(path: &PathBuf, state: &TrainState, log: &mut LogAcc) -> Result<()> {
     let n = log.updates.max(1) as f64;
-    let ups = log.since.map(|t| log.updates as f64 / t.elapsed().as_secs_f64().max(1e-9)).unwrap_or(0.0);
+    let ups = log
+        .since
+        .map(|t| log.updates as f64 / t.elapsed().as_secs_f64().max(1e-9))
+        .unwrap_or(0.0);
     let fmt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
     let row = format!(
         "{},{},{},{},{},{},{:.1},{}\n",
         state.step,
         state.episode,
-        if log.updates > 0 { (log.critic_loss / n).to_string() } else { String::new() },
-        if log.updates > 0 { (log.mean_q / n).to_string() } else { String::new() },
+        if log.updates > 0 {
+            (log.critic_loss / n).to_string()
+        } else {
+            String::new()
+        },
+        if log.updates > 0 {
+            (log.mean_q / n).to_string()
+        } else {
+            String::new()
+        },
         fmt((log.actor_updates > 0).then(|| log.actor_loss / log.actor_updates as f64)),
         fmt(log.alpha),
         ups,
         fmt(state.last_return),
     );
-    let mut f = fs::OpenOptions::new().append(true).create(true).open(path).with_context(|| format!("{}: cannot open", path.display()))?;
-    f.write_all(row.as_bytes()).with_context(|| format!("{}: cannot write", path.display()))?;
+    let mut f = fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+        .with_context(|| format!("{}: cannot open", path.display()))?;
+    f.write_all(row.as_bytes())
+        .with_context(|| format!("{}: cannot write", path.display()))?;
     *log = LogAcc::default();
     Ok(())
 }

@@ -108,7 +108,10 @@ impl FamilySpec {
             return Err(format!("--mix: value {} is outside [0, 1]", self.mix));
         }
         if !(self.concentration.is_finite() && self.concentration > 0.0) {
-            return Err(format!("--concentration: value {} is invalid, expected a finite number > 0", self.concentration));
+            return Err(format!(
+                "--concentration: value {} is invalid, expected a finite number > 0",
+                self.concentration
+            ));
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return Err(format!("--gamma: value {} is outside [0, 1]", self.gamma));
@@ -145,7 +148,9 @@ impl FamilySpec {
         let (transitions, target, behaviour, dist) = match self.family {
             Family::Dense | Family::NearOnPolicy => {
                 let c = self.concentration;
-                let p: Vec<Vec<Vec<f64>>> = (0..n).map(|_| (0..na).map(|_| dirichlet(n, c, rng)).collect()).collect();
+                let p: Vec<Vec<Vec<f64>>> = (0..n)
+                    .map(|_| (0..na).map(|_| dirichlet(n, c, rng)).collect())
+                    .collect();
                 let pi: Vec<Vec<f64>> = (0..n).map(|_| dirichlet1(na, rng)).collect();
                 let mu0: Vec<Vec<f64>> = (0..n).map(|_| dirichlet1(na, rng)).collect();
                 let d0 = dirichlet(n, c, rng);
@@ -187,8 +192,12 @@ impl FamilySpec {
             }
             Family::Star => {
                 let spokes = n - 1;
-                let dashed: Vec<f64> = (0..n).map(|t| if t < spokes { 1.0 / spokes as f64 } else { 0.0 }).collect();
-                let solid: Vec<f64> = (0..n).map(|t| if t == spokes { 1.0 } else { 0.0 }).collect();
+                let dashed: Vec<f64> = (0..n)
+                    .map(|t| if t < spokes { 1.0 / spokes as f64 } else { 0.0 })
+                    .collect();
+                let solid: Vec<f64> = (0..n)
+                    .map(|t| if t == spokes { 1.0 } else { 0.0 })
+                    .collect();
                 let p = vec![vec![dashed, solid]; n];
                 let pi = vec![vec![0.0, 1.0]; n];
                 let mu = vec![vec![spokes as f64 / n as f64, 1.0 / n as f64]; n];
@@ -197,14 +206,21 @@ impl FamilySpec {
         };
         let (state_features, state_action_features) = match self.feature_kind {
             FeatureKind::State => (Some(self.feature_dist.sample(n, k, rng)), None),
-            FeatureKind::StateAction => {
-                (None, Some((0..n).map(|_| self.feature_dist.sample(na, k, rng)).collect::<Vec<_>>()))
-            }
+            FeatureKind::StateAction => (
+                None,
+                Some(
+                    (0..n)
+                        .map(|_| self.feature_dist.sample(na, k, rng))
+                        .collect::<Vec<_>>(),
+                ),
+            ),
         };
         let rewards = if self.family == Family::Star {
             vec![vec![0.0; na]; n]
         } else {
-            (0..n).map(|_| (0..na).map(|_| StandardNormal.sample(rng)).collect()).collect()
+            (0..n)
+                .map(|_| (0..na).map(|_| StandardNormal.sample(rng)).collect())
+                .collect()
         };
         let theta0 = (0..k).map(|_| StandardNormal.sample(rng)).collect();
         MdpFile {
@@ -243,7 +259,9 @@ pub fn mdp_seed(root: u64, index: u64) -> u64 {
 /// Every entry is strictly positive.
 pub fn dirichlet1(len: usize, rng: &mut impl Rng) -> Vec<f64> {
     // 1 − U ∈ (0, 1], so −ln is finite; a tiny floor keeps every entry > 0.
-    let mut v: Vec<f64> = (0..len).map(|_| (-(1.0 - rng.random::<f64>()).ln()).max(1e-300)).collect();
+    let mut v: Vec<f64> = (0..len)
+        .map(|_| (-(1.0 - rng.random::<f64>()).ln()).max(1e-300))
+        .collect();
     let s: f64 = v.iter().sum();
     v.iter_mut().for_each(|x| *x /= s);
     v
@@ -263,14 +281,21 @@ pub fn dirichlet(len: usize, c: f64, rng: &mut impl Rng) -> Vec<f64> {
 }
 
 fn mix(a: &[f64], b: &[f64], eps: f64) -> Vec<f64> {
-    a.iter().zip(b).map(|(x, y)| (1.0 - eps) * x + eps * y).collect()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (1.0 - eps) * x + eps * y)
+        .collect()
 }
 
 /// P_π(s'|s) = Σₐ π(a|s) P(s'|s,a), row-major n × n.
 pub fn chain(p: &[Vec<Vec<f64>>], pi: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let n = p.len();
     (0..n)
-        .map(|s| (0..n).map(|t| pi[s].iter().zip(&p[s]).map(|(w, row)| w * row[t]).sum()).collect())
+        .map(|s| {
+            (0..n)
+                .map(|t| pi[s].iter().zip(&p[s]).map(|(w, row)| w * row[t]).sum())
+                .collect()
+        })
         .collect()
 }
 
@@ -278,7 +303,13 @@ pub fn chain(p: &[Vec<Vec<f64>>], pi: &[Vec<f64>]) -> Vec<Vec<f64>> {
 /// by LU (the chains of the `dense` family are irreducible, so it is unique).
 pub fn stationary(p: &[Vec<f64>]) -> Vec<f64> {
     let n = p.len();
-    let a = faer::Mat::from_fn(n, n, |i, j| if i == n - 1 { 1.0 } else { p[j][i] - if i == j { 1.0 } else { 0.0 } });
+    let a = faer::Mat::from_fn(n, n, |i, j| {
+        if i == n - 1 {
+            1.0
+        } else {
+            p[j][i] - if i == j { 1.0 } else { 0.0 }
+        }
+    });
     let mut rhs = faer::Mat::zeros(n, 1);
     rhs[(n - 1, 0)] = 1.0;
     let sol = faer::linalg::solvers::Solve::solve(&a.full_piv_lu(), rhs.as_ref());
@@ -307,7 +338,12 @@ mod tests {
         }
     }
 
-    const FAMILIES: [Family; 4] = [Family::Dense, Family::Sparse, Family::Star, Family::NearOnPolicy];
+    const FAMILIES: [Family; 4] = [
+        Family::Dense,
+        Family::Sparse,
+        Family::Star,
+        Family::NearOnPolicy,
+    ];
 
     /// Every family gives valid MDP files: rows sum to 1, distributions positive, sizes right.
     #[test]
@@ -319,7 +355,9 @@ mod tests {
                     s.validate().unwrap();
                     for i in 0..20 {
                         let m = s.generate(9, i);
-                        m.validate().unwrap_or_else(|e| panic!("{family:?} {kind:?} n={n} k={k} i={i}: {e}"));
+                        m.validate().unwrap_or_else(|e| {
+                            panic!("{family:?} {kind:?} n={n} k={k} i={i}: {e}")
+                        });
                         let d = m.state_distribution.as_ref().unwrap();
                         assert!(d.iter().all(|v| *v > 0.0), "{family:?}: d has a zero entry");
                         assert!((d.iter().sum::<f64>() - 1.0).abs() < 1e-12);
@@ -328,10 +366,16 @@ mod tests {
                             assert!(row.iter().all(|p| *p >= 0.0));
                         }
                         for pol in [&m.target_policy, m.behaviour_policy.as_ref().unwrap()] {
-                            assert!(pol.iter().all(|r| (r.iter().sum::<f64>() - 1.0).abs() < 1e-12));
+                            assert!(pol
+                                .iter()
+                                .all(|r| (r.iter().sum::<f64>() - 1.0).abs() < 1e-12));
                         }
                         if family == Family::Sparse {
-                            assert!(m.transitions.iter().flatten().all(|r| r.iter().filter(|p| **p > 0.0).count() <= 2));
+                            assert!(m.transitions.iter().flatten().all(|r| r
+                                .iter()
+                                .filter(|p| **p > 0.0)
+                                .count()
+                                <= 2));
                         }
                         assert_eq!(m.theta0.len(), k);
                         m.to_problem().unwrap();
@@ -346,7 +390,10 @@ mod tests {
     #[test]
     fn dirichlet_draws_are_random_with_the_right_mean() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mean_max: f64 = (0..4000).map(|_| dirichlet1(2, &mut rng).into_iter().fold(0.0, f64::max)).sum::<f64>() / 4000.0;
+        let mean_max: f64 = (0..4000)
+            .map(|_| dirichlet1(2, &mut rng).into_iter().fold(0.0, f64::max))
+            .sum::<f64>()
+            / 4000.0;
         assert!((mean_max - 0.75).abs() < 0.02, "E[max] = {mean_max}");
         let v = dirichlet(5, 0.3, &mut rng);
         assert!(v.iter().any(|x| (x - 0.2).abs() > 1e-3), "{v:?}");
@@ -369,9 +416,16 @@ mod tests {
     fn near_on_policy_is_stable_and_dense_is_not() {
         let settings = SolveSettings::default();
         let frac = |family: Family| {
-            let s = FamilySpec { feature_dist: FeatureDist::Gaussian, actions: 2, ..spec(family, FeatureKind::State, 7, 8) };
+            let s = FamilySpec {
+                feature_dist: FeatureDist::Gaussian,
+                actions: 2,
+                ..spec(family, FeatureKind::State, 7, 8)
+            };
             let diverging = (0..400)
-                .filter(|&i| growth_rate(&s.generate(5, i).to_problem().unwrap(), 0.0, 0.0, &settings).2 == Verdict::Diverges)
+                .filter(|&i| {
+                    growth_rate(&s.generate(5, i).to_problem().unwrap(), 0.0, 0.0, &settings).2
+                        == Verdict::Diverges
+                })
                 .count();
             diverging as f64 / 400.0
         };
@@ -383,7 +437,10 @@ mod tests {
     /// At ε = 0 the near-on-policy family is on-policy: d is the target's stationary distribution.
     #[test]
     fn near_on_policy_at_zero_mix_is_stationary() {
-        let s = FamilySpec { mix: 0.0, ..spec(Family::NearOnPolicy, FeatureKind::State, 6, 3) };
+        let s = FamilySpec {
+            mix: 0.0,
+            ..spec(Family::NearOnPolicy, FeatureKind::State, 6, 3)
+        };
         let m = s.generate(1, 0);
         let d = m.state_distribution.clone().unwrap();
         let p = chain(&m.transitions, &m.target_policy);

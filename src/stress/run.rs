@@ -67,7 +67,8 @@ fn save_counterexamples(
         let bad: Vec<usize> = (0..np)
             .filter(|&p| {
                 !config.points[p].is_none()
-                    && crate::linear::solve::verdict_of(row[p], config.marginal_tol) == Verdict::Diverges
+                    && crate::linear::solve::verdict_of(row[p], config.marginal_tol)
+                        == Verdict::Diverges
             })
             .collect();
         if bad.is_empty() {
@@ -79,7 +80,10 @@ fn save_counterexamples(
             .iter()
             .map(|&p| {
                 let pt = &config.points[p];
-                format!("{} (α = {}, β = {}) with growth rate {:.3e} per update", pt.name, pt.alpha, pt.beta, row[p])
+                format!(
+                    "{} (α = {}, β = {}) with growth rate {:.3e} per update",
+                    pt.name, pt.alpha, pt.beta, row[p]
+                )
             })
             .collect();
         mdp.comment = Some(format!(
@@ -101,7 +105,8 @@ fn save_counterexamples(
             at.join("; "),
             config.eta
         ));
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create directory", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create directory", dir.display()))?;
         let name = counterexample_name(family, index);
         let path = dir.join(&name);
         crate::io::write_json(&path, &mdp)?;
@@ -112,7 +117,8 @@ fn save_counterexamples(
             growth_rate(&problem, pt.alpha, pt.beta, &settings).2 == Verdict::Diverges
         });
         if !confirmed {
-            std::fs::remove_file(&path).with_context(|| format!("{}: cannot remove", path.display()))?;
+            std::fs::remove_file(&path)
+                .with_context(|| format!("{}: cannot remove", path.display()))?;
             continue;
         }
         saved.push(Counterexample {
@@ -155,37 +161,55 @@ fn rates_npy(rows: usize, cols: usize, rates: &[f64]) -> Vec<u8> {
 }
 
 /// Run the sweep over MDPs `range` of every family into `out`; returns the final summary.
-pub fn run_sweep(config: &SweepConfig, shard: Option<String>, range: (u64, u64), out: &Path) -> Result<Summary> {
+pub fn run_sweep(
+    config: &SweepConfig,
+    shard: Option<String>,
+    range: (u64, u64),
+    out: &Path,
+) -> Result<Summary> {
     let out = crate::io::create_out_dir(out)?;
     let chunks_dir = out.join("rates-chunks");
     let cx_dir = out.join("counterexamples");
     // A previous run's leftovers would mix into this one's results.
     for stale in [&chunks_dir, &cx_dir] {
         if stale.exists() {
-            std::fs::remove_dir_all(stale).with_context(|| format!("{}: cannot remove old results", stale.display()))?;
+            std::fs::remove_dir_all(stale)
+                .with_context(|| format!("{}: cannot remove old results", stale.display()))?;
         }
     }
-    std::fs::create_dir_all(&chunks_dir).with_context(|| format!("{}: cannot create", chunks_dir.display()))?;
+    std::fs::create_dir_all(&chunks_dir)
+        .with_context(|| format!("{}: cannot create", chunks_dir.display()))?;
     let np = config.points.len();
     let per_family = range.1 - range.0;
     let planned = per_family * config.families.len() as u64;
     let bar = indicatif::ProgressBar::new(planned).with_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} MDPs, {per_sec}, eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} MDPs, {per_sec}, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     let t0 = Instant::now();
     let threads = rayon::current_num_threads();
     let timing = |done: u64| {
         let s = t0.elapsed().as_secs_f64();
-        Timing { seconds: s, mdps_per_second: if s > 0.0 { done as f64 / s } else { 0.0 }, threads }
+        Timing {
+            seconds: s,
+            mdps_per_second: if s > 0.0 { done as f64 / s } else { 0.0 },
+            threads,
+        }
     };
     let mut runs: Vec<FamilyRun> = Vec::new();
     let mut done = 0u64;
     let mut chunk = 2048u64;
     for &family in &config.families {
         bar.set_message(format!("stress {}", family.name()));
-        runs.push(FamilyRun { family, lo: range.0, rates: Vec::new(), saved: Vec::new() });
+        runs.push(FamilyRun {
+            family,
+            lo: range.0,
+            rates: Vec::new(),
+            saved: Vec::new(),
+        });
         let mut at = range.0;
         while at < range.1 {
             let hi = (at + chunk).min(range.1);
@@ -211,11 +235,15 @@ pub fn run_sweep(config: &SweepConfig, shard: Option<String>, range: (u64, u64),
     // Consolidate the chunks into one array per family, then drop them.
     for run in &runs {
         let rows = run.rates.len() / np;
-        crate::io::write_atomic(&out.join(format!("rates-{}.npy", run.family.name())), &rates_npy(rows, np, &run.rates))?;
+        crate::io::write_atomic(
+            &out.join(format!("rates-{}.npy", run.family.name())),
+            &rates_npy(rows, np, &run.rates),
+        )?;
     }
     let summary = write_partial(config, &shard, range, &runs, planned, timing(done), &out)?;
     crate::plot::stress::write_figure(&out.join("stress.png"), &summary, &family_rates(&runs))?;
-    std::fs::remove_dir_all(&chunks_dir).with_context(|| format!("{}: cannot remove", chunks_dir.display()))?;
+    std::fs::remove_dir_all(&chunks_dir)
+        .with_context(|| format!("{}: cannot remove", chunks_dir.display()))?;
     Ok(summary)
 }
 
@@ -233,8 +261,15 @@ fn write_partial(
     timing: Timing,
     out: &Path,
 ) -> Result<Summary> {
-    let stats: Vec<(FamilyStats, usize)> =
-        runs.iter().map(|r| (family_stats(config, r.family, r.lo, &r.rates), r.saved.len())).collect();
+    let stats: Vec<(FamilyStats, usize)> = runs
+        .iter()
+        .map(|r| {
+            (
+                family_stats(config, r.family, r.lo, &r.rates),
+                r.saved.len(),
+            )
+        })
+        .collect();
     let all: Vec<&Counterexample> = runs.iter().flat_map(|r| r.saved.iter()).collect();
     if !all.is_empty() {
         crate::io::write_json(&out.join("counterexamples").join("index.json"), &all)?;
@@ -247,11 +282,16 @@ fn write_partial(
 /// Read a summary.json (any output of `stress`).
 pub fn read_summary(dir: &Path) -> Result<Summary> {
     let path = dir.join("summary.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let summary: Summary =
-        serde_json::from_str(&text).with_context(|| format!("{}: not a crossnorm stress summary", path.display()))?;
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let summary: Summary = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a crossnorm stress summary", path.display()))?;
     if summary.kind != KIND {
-        bail!("{}: field \"kind\" is {:?}, expected {KIND:?}", path.display(), summary.kind);
+        bail!(
+            "{}: field \"kind\" is {:?}, expected {KIND:?}",
+            path.display(),
+            summary.kind
+        );
     }
     Ok(summary)
 }
@@ -260,7 +300,9 @@ pub fn read_summary(dir: &Path) -> Result<Summary> {
 fn config_difference(a: &SweepConfig, b: &SweepConfig) -> Option<String> {
     let (va, vb) = (serde_json::to_value(a).ok()?, serde_json::to_value(b).ok()?);
     let (oa, ob) = (va.as_object()?, vb.as_object()?);
-    oa.iter().find(|(k, v)| ob.get(*k) != Some(v)).map(|(k, v)| format!("config.{k} is {v} here but {} in the first", ob[k]))
+    oa.iter()
+        .find(|(k, v)| ob.get(*k) != Some(v))
+        .map(|(k, v)| format!("config.{k} is {v} here but {} in the first", ob[k]))
 }
 
 fn read_rates(dir: &Path, family: Family, rows: u64, np: usize) -> Result<Vec<f64>> {
@@ -269,7 +311,11 @@ fn read_rates(dir: &Path, family: Family, rows: u64, np: usize) -> Result<Vec<f6
     let arr: ndarray::Array2<f64> = ndarray_npy::ReadNpyExt::read_npy(&bytes[..])
         .map_err(|e| anyhow::anyhow!("{}: not a float64 2-D .npy: {e}", path.display()))?;
     if arr.nrows() as u64 != rows || arr.ncols() != np {
-        bail!("{}: shape {:?}, expected [{rows}, {np}] as its summary.json says", path.display(), arr.shape());
+        bail!(
+            "{}: shape {:?}, expected [{rows}, {np}] as its summary.json says",
+            path.display(),
+            arr.shape()
+        );
     }
     Ok(arr.iter().copied().collect())
 }
@@ -316,7 +362,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
         }
     }
     let config = parts[0].1.config.clone();
-    let range = (parts[0].1.index_range[0], parts.last().expect("non-empty").1.index_range[1]);
+    let range = (
+        parts[0].1.index_range[0],
+        parts.last().expect("non-empty").1.index_range[1],
+    );
     let np = config.points.len();
     let out = crate::io::create_out_dir(out)?;
     let cx_dir = out.join("counterexamples");
@@ -327,17 +376,25 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
         let mut rates = Vec::new();
         let mut saved: Vec<Counterexample> = Vec::new();
         for (dir, s) in &parts {
-            rates.extend(read_rates(dir, family, s.index_range[1] - s.index_range[0], np)?);
+            rates.extend(read_rates(
+                dir,
+                family,
+                s.index_range[1] - s.index_range[0],
+                np,
+            )?);
             let index = dir.join("counterexamples").join("index.json");
             if index.exists() {
-                let text = std::fs::read_to_string(&index).with_context(|| format!("{}: cannot read", index.display()))?;
-                let list: Vec<Counterexample> =
-                    serde_json::from_str(&text).with_context(|| format!("{}: malformed", index.display()))?;
+                let text = std::fs::read_to_string(&index)
+                    .with_context(|| format!("{}: cannot read", index.display()))?;
+                let list: Vec<Counterexample> = serde_json::from_str(&text)
+                    .with_context(|| format!("{}: malformed", index.display()))?;
                 for c in list.into_iter().filter(|c| c.family == family) {
                     if saved.len() < config.max_counterexamples {
-                        std::fs::create_dir_all(&cx_dir).with_context(|| format!("{}: cannot create", cx_dir.display()))?;
+                        std::fs::create_dir_all(&cx_dir)
+                            .with_context(|| format!("{}: cannot create", cx_dir.display()))?;
                         let src = dir.join("counterexamples").join(&c.file);
-                        let bytes = std::fs::read(&src).with_context(|| format!("{}: cannot read", src.display()))?;
+                        let bytes = std::fs::read(&src)
+                            .with_context(|| format!("{}: cannot read", src.display()))?;
                         crate::io::write_atomic(&cx_dir.join(&c.file), &bytes)?;
                         saved.push(c);
                     }
@@ -345,7 +402,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
             }
         }
         let rows = rates.len() / np;
-        crate::io::write_atomic(&out.join(format!("rates-{}.npy", family.name())), &rates_npy(rows, np, &rates))?;
+        crate::io::write_atomic(
+            &out.join(format!("rates-{}.npy", family.name())),
+            &rates_npy(rows, np, &rates),
+        )?;
         stats.push((family_stats(&config, family, range.0, &rates), saved.len()));
         index_all.extend(saved);
         rates_all.push((family, rates));
@@ -357,8 +417,16 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
     let covered: u64 = stats.iter().map(|(f, _)| f.mdps).sum();
     let timing = Timing {
         seconds,
-        mdps_per_second: if seconds > 0.0 { covered as f64 / seconds } else { 0.0 },
-        threads: parts.iter().map(|(_, s)| s.timing.threads).max().unwrap_or(1),
+        mdps_per_second: if seconds > 0.0 {
+            covered as f64 / seconds
+        } else {
+            0.0
+        },
+        threads: parts
+            .iter()
+            .map(|(_, s)| s.timing.threads)
+            .max()
+            .unwrap_or(1),
     };
     let planned = (range.1 - range.0) * config.families.len() as u64;
     let summary = build_summary(&config, None, range, &stats, planned, timing);

@@ -27,12 +27,8 @@ use super::{
     sweep::{Point, SweepConfig},
 };
 use crate::linear::{
-    growth_rate,
-    load::load_file,
-    mdp::MdpFile,
-    random::FeatureDist,
-    solve::verdict_of,
-    Problem, Verdict,
+    growth_rate, load::load_file, mdp::MdpFile, random::FeatureDist, solve::verdict_of, Problem,
+    Verdict,
 };
 
 /// Descriptive statistics of one MDP, to compare found counterexamples with their starts.
@@ -53,9 +49,16 @@ pub struct Diagnostics {
     pub rates: Vec<f64>,
 }
 
-pub fn diagnostics(mdp: &MdpFile, problem: &Problem, points: &[Point], settings: &crate::linear::SolveSettings) -> Diagnostics {
+pub fn diagnostics(
+    mdp: &MdpFile,
+    problem: &Problem,
+    points: &[Point],
+    settings: &crate::linear::SolveSettings,
+) -> Diagnostics {
     let n = mdp.states;
-    let d = mdp.behaviour_distribution().unwrap_or_else(|_| vec![1.0 / n as f64; n]);
+    let d = mdp
+        .behaviour_distribution()
+        .unwrap_or_else(|_| vec![1.0 / n as f64; n]);
     let d_pi = stationary(&chain(&mdp.transitions, &mdp.target_policy));
     let off_policy_tv = 0.5 * d.iter().zip(&d_pi).map(|(a, b)| (a - b).abs()).sum::<f64>();
     let min_w = d.iter().copied().fold(f64::INFINITY, f64::min) * n as f64;
@@ -63,7 +66,13 @@ pub fn diagnostics(mdp: &MdpFile, problem: &Problem, points: &[Point], settings:
     let rows: Vec<&Vec<f64>> = mdp.transitions.iter().flatten().collect();
     let entropy = rows
         .iter()
-        .map(|r| -r.iter().filter(|p| **p > 0.0).map(|p| p * p.ln()).sum::<f64>() / ln_n)
+        .map(|r| {
+            -r.iter()
+                .filter(|p| **p > 0.0)
+                .map(|p| p * p.ln())
+                .sum::<f64>()
+                / ln_n
+        })
         .sum::<f64>()
         / rows.len() as f64;
     let m = &problem.moments;
@@ -76,7 +85,10 @@ pub fn diagnostics(mdp: &MdpFile, problem: &Problem, points: &[Point], settings:
         transition_entropy: entropy,
         mean_shift: norm(&diff) / norm(&m.mu).max(1e-300),
         mean_energy: norm(&m.mu).powi(2) / trace.max(1e-300),
-        rates: points.iter().map(|p| growth_rate(problem, p.alpha, p.beta, settings).0).collect(),
+        rates: points
+            .iter()
+            .map(|p| growth_rate(problem, p.alpha, p.beta, settings).0)
+            .collect(),
     }
 }
 
@@ -124,7 +136,11 @@ fn lognormal_scale(v: &mut [f64], sigma: f64, rng: &mut impl Rng) {
 fn perturb(m: &mut MdpFile, dist: FeatureDist, rng: &mut impl Rng) {
     let sigma = [0.05, 0.3, 1.0][rng.random_range(0..3)];
     let (n, na) = (m.states, m.actions);
-    let kinds = if m.state_action_features.is_some() { 4 } else { 3 };
+    let kinds = if m.state_action_features.is_some() {
+        4
+    } else {
+        3
+    };
     match rng.random_range(0..kinds) {
         0 => {
             let (s, a) = (rng.random_range(0..n), rng.random_range(0..na));
@@ -147,26 +163,46 @@ fn perturb(m: &mut MdpFile, dist: FeatureDist, rng: &mut impl Rng) {
                 }
             }
         }
-        2 => lognormal_scale(m.state_distribution.as_mut().expect("generated MDPs have d"), sigma, rng),
+        2 => lognormal_scale(
+            m.state_distribution
+                .as_mut()
+                .expect("generated MDPs have d"),
+            sigma,
+            rng,
+        ),
         _ => {
             let s = rng.random_range(0..n);
-            lognormal_scale(&mut m.behaviour_policy.as_mut().expect("generated MDPs have μ")[s], sigma, rng);
+            lognormal_scale(
+                &mut m.behaviour_policy.as_mut().expect("generated MDPs have μ")[s],
+                sigma,
+                rng,
+            );
         }
     }
 }
 
 /// Hill-climb from every start, save the diverging results, write `search.json`.
-pub fn run_search(config: &SweepConfig, point: &Point, steps: usize, out: &Path) -> Result<SearchReport> {
+pub fn run_search(
+    config: &SweepConfig,
+    point: &Point,
+    steps: usize,
+    out: &Path,
+) -> Result<SearchReport> {
     let out = crate::io::create_out_dir(out)?;
     let cx_dir = out.join("counterexamples");
     let settings = config.solve_settings();
     let t0 = std::time::Instant::now();
-    let starts: Vec<(Family, u64)> =
-        config.families.iter().flat_map(|&f| (0..config.count).map(move |i| (f, i))).collect();
+    let starts: Vec<(Family, u64)> = config
+        .families
+        .iter()
+        .flat_map(|&f| (0..config.count).map(move |i| (f, i)))
+        .collect();
     let bar = indicatif::ProgressBar::new(starts.len() as u64).with_style(
-        indicatif::ProgressStyle::with_template("search [{bar:40}] {pos}/{len} starts, {per_sec}, eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "search [{bar:40}] {pos}/{len} starts, {per_sec}, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     let climbed: Vec<(Family, u64, MdpFile, f64, f64, usize)> = starts
         .par_iter()
@@ -199,7 +235,12 @@ pub fn run_search(config: &SweepConfig, point: &Point, steps: usize, out: &Path)
     let mut results = Vec::new();
     for (family, index, mut mdp, start_rate, final_rate, accepted) in climbed {
         let start_mdp = config.spec(family).generate(config.seed, index);
-        let start = diagnostics(&start_mdp, &start_mdp.to_problem()?, &config.points, &settings);
+        let start = diagnostics(
+            &start_mdp,
+            &start_mdp.to_problem()?,
+            &config.points,
+            &settings,
+        );
         let problem = mdp.to_problem()?;
         let diverges = verdict_of(final_rate, config.marginal_tol) == Verdict::Diverges;
         let mut file = None;
@@ -224,14 +265,16 @@ pub fn run_search(config: &SweepConfig, point: &Point, steps: usize, out: &Path)
                 final_rate,
                 config.eta
             ));
-            std::fs::create_dir_all(&cx_dir).with_context(|| format!("{}: cannot create", cx_dir.display()))?;
+            std::fs::create_dir_all(&cx_dir)
+                .with_context(|| format!("{}: cannot create", cx_dir.display()))?;
             let path = cx_dir.join(&name);
             crate::io::write_json(&path, &mdp)?;
             let reloaded = load_file(&path)?;
             if growth_rate(&reloaded, point.alpha, point.beta, &settings).2 == Verdict::Diverges {
                 file = Some(name);
             } else {
-                std::fs::remove_file(&path).with_context(|| format!("{}: cannot remove", path.display()))?;
+                std::fs::remove_file(&path)
+                    .with_context(|| format!("{}: cannot remove", path.display()))?;
             }
         }
         let found = diagnostics(&mdp, &problem, &config.points, &settings);
@@ -274,10 +317,17 @@ pub fn report_table(report: &SearchReport) -> String {
         report.seconds
     );
     let mean = |f: &dyn Fn(&SearchResult) -> f64, set: &[&SearchResult]| {
-        if set.is_empty() { f64::NAN } else { set.iter().map(|r| f(r)).sum::<f64>() / set.len() as f64 }
+        if set.is_empty() {
+            f64::NAN
+        } else {
+            set.iter().map(|r| f(r)).sum::<f64>() / set.len() as f64
+        }
     };
     let all: Vec<&SearchResult> = report.results.iter().collect();
-    s.push_str(&format!("{:<34} {:>14} {:>14}\n", "diagnostic (mean)", "all starts", "found"));
+    s.push_str(&format!(
+        "{:<34} {:>14} {:>14}\n",
+        "diagnostic (mean)", "all starts", "found"
+    ));
     type Getter = fn(&Diagnostics) -> f64;
     let rows: [(&str, Getter); 5] = [
         ("off-policy TV(d, d_π)", |d| d.off_policy_tv),
@@ -296,7 +346,11 @@ pub fn report_table(report: &SearchReport) -> String {
     }
     for (p, point) in report.config.points.iter().enumerate() {
         let div = |set: &[&SearchResult], pick: fn(&SearchResult) -> &Diagnostics| {
-            set.iter().filter(|r| verdict_of(pick(r).rates[p], report.config.marginal_tol) == Verdict::Diverges).count()
+            set.iter()
+                .filter(|r| {
+                    verdict_of(pick(r).rates[p], report.config.marginal_tol) == Verdict::Diverges
+                })
+                .count()
         };
         s.push_str(&format!(
             "{:<34} {:>8} / {:<4} {:>8} / {:<4}\n",

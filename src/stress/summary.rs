@@ -66,12 +66,24 @@ pub struct FamilyStats {
 /// Statistics of `rates` (row-major MDP × point) of MDPs `lo..lo + rows`.
 pub fn family_stats(config: &SweepConfig, family: Family, lo: u64, rates: &[f64]) -> FamilyStats {
     let np = config.points.len();
-    assert_eq!(rates.len() % np, 0, "family_stats: rates are not MDPs × points");
+    assert_eq!(
+        rates.len() % np,
+        0,
+        "family_stats: rates are not MDPs × points"
+    );
     let rows = rates.len() / np;
     let verdict = |r: usize, p: usize| verdict_of(rates[r * np + p], config.marginal_tol);
-    let base = config.points.iter().position(|p| p.is_none()).expect("(0, 0) is always a point");
-    let base_div = (0..rows).filter(|&r| verdict(r, base) == Verdict::Diverges).count() as u64;
-    let base_conv = (0..rows).filter(|&r| verdict(r, base) == Verdict::Converges).count() as u64;
+    let base = config
+        .points
+        .iter()
+        .position(|p| p.is_none())
+        .expect("(0, 0) is always a point");
+    let base_div = (0..rows)
+        .filter(|&r| verdict(r, base) == Verdict::Diverges)
+        .count() as u64;
+    let base_conv = (0..rows)
+        .filter(|&r| verdict(r, base) == Verdict::Converges)
+        .count() as u64;
     let points = config
         .points
         .iter()
@@ -80,14 +92,27 @@ pub fn family_stats(config: &SweepConfig, family: Family, lo: u64, rates: &[f64]
             let count = |v: Verdict| (0..rows).filter(|&r| verdict(r, p) == v).count() as u64;
             let diverging = count(Verdict::Diverges);
             let stabilizes = (0..rows)
-                .filter(|&r| verdict(r, base) == Verdict::Diverges && verdict(r, p) == Verdict::Converges)
+                .filter(|&r| {
+                    verdict(r, base) == Verdict::Diverges && verdict(r, p) == Verdict::Converges
+                })
                 .count() as u64;
             let destabilizes = (0..rows)
-                .filter(|&r| verdict(r, base) == Verdict::Converges && verdict(r, p) == Verdict::Diverges)
+                .filter(|&r| {
+                    verdict(r, base) == Verdict::Converges && verdict(r, p) == Verdict::Diverges
+                })
                 .count() as u64;
-            let mut col: Vec<f64> = (0..rows).map(|r| rates[r * np + p]).filter(|v| !v.is_nan()).collect();
+            let mut col: Vec<f64> = (0..rows)
+                .map(|r| rates[r * np + p])
+                .filter(|v| !v.is_nan())
+                .collect();
             col.sort_by(|a, b| a.partial_cmp(b).expect("NaN filtered"));
-            let frac = |x: u64, of: u64| if of == 0 { None } else { Some(x as f64 / of as f64) };
+            let frac = |x: u64, of: u64| {
+                if of == 0 {
+                    None
+                } else {
+                    Some(x as f64 / of as f64)
+                }
+            };
             PointStats {
                 name: point.name.clone(),
                 alpha: point.alpha,
@@ -95,7 +120,11 @@ pub fn family_stats(config: &SweepConfig, family: Family, lo: u64, rates: &[f64]
                 converging: count(Verdict::Converges),
                 diverging,
                 marginal: count(Verdict::Marginal),
-                fraction_diverging: if rows == 0 { 0.0 } else { diverging as f64 / rows as f64 },
+                fraction_diverging: if rows == 0 {
+                    0.0
+                } else {
+                    diverging as f64 / rows as f64
+                },
                 ci95: wilson95(diverging, rows as u64),
                 stabilizes,
                 destabilizes,
@@ -110,7 +139,13 @@ pub fn family_stats(config: &SweepConfig, family: Family, lo: u64, rates: &[f64]
     let counterexamples = (0..rows)
         .filter(|&r| (0..np).any(|p| p != base && verdict(r, p) == Verdict::Diverges))
         .count() as u64;
-    FamilyStats { family, index_range: [lo, lo + rows as u64], mdps: rows as u64, points, counterexamples }
+    FamilyStats {
+        family,
+        index_range: [lo, lo + rows as u64],
+        mdps: rows as u64,
+        points,
+        counterexamples,
+    }
 }
 
 /// Wall-clock facts of a run (the only part of a summary that differs between runs).
@@ -165,11 +200,19 @@ pub fn table(summary: &Summary) -> String {
     );
     s.push_str(&format!(
         "{:<15} {:<12} {:>8} {:>9} {:>9} {:>22} {:>16} {:>16}\n",
-        "family", "point", "mdps", "diverge", "marginal", "diverging [95% CI]", "stabilizes", "destabilizes"
+        "family",
+        "point",
+        "mdps",
+        "diverge",
+        "marginal",
+        "diverging [95% CI]",
+        "stabilizes",
+        "destabilizes"
     ));
     for f in &summary.families {
         for p in &f.points {
-            let pct = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{:.2}%", 100.0 * v));
+            let pct =
+                |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{:.2}%", 100.0 * v));
             s.push_str(&format!(
                 "{:<15} {:<12} {:>8} {:>9} {:>9} {:>7.3}% [{:.3}, {:.3}]% {:>7} {:>8} {:>7} {:>8}\n",
                 f.family.name(),
@@ -186,7 +229,11 @@ pub fn table(summary: &Summary) -> String {
                 pct(p.destabilized_fraction),
             ));
         }
-        s.push_str(&format!("{:<15} {} MDPs diverge at a normalized point\n", f.family.name(), f.counterexamples));
+        s.push_str(&format!(
+            "{:<15} {} MDPs diverge at a normalized point\n",
+            f.family.name(),
+            f.counterexamples
+        ));
     }
     s
 }

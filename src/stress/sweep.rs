@@ -21,7 +21,11 @@ pub struct Point {
 
 impl Point {
     pub fn new(alpha: f64, beta: f64) -> Point {
-        Point { name: point_name(alpha, beta), alpha, beta }
+        Point {
+            name: point_name(alpha, beta),
+            alpha,
+            beta,
+        }
     }
 
     /// (0, 0): no normalization, the baseline every other point is compared with.
@@ -46,7 +50,9 @@ pub const DEFAULT_POINTS: &str = "0:0,0.5:0.5,0.99:0.01,1:0,0:1";
 /// Parse `a:b,a:b,...`; add `line` points on α + β = 1 (α = i/(line−1)), drop exact
 /// duplicates, and put (0, 0) first (added when absent: it is the baseline).
 pub fn parse_points(list: &str, line: usize) -> Result<Vec<Point>, String> {
-    let bad = |item: &str, why: &str| format!("--points {list:?}: item {item:?} {why}, expected a:b,a:b,... with finite numbers");
+    let bad = |item: &str, why: &str| {
+        format!("--points {list:?}: item {item:?} {why}, expected a:b,a:b,... with finite numbers")
+    };
     let mut points: Vec<Point> = Vec::new();
     for item in list.split(',') {
         let item = item.trim();
@@ -54,15 +60,23 @@ pub fn parse_points(list: &str, line: usize) -> Result<Vec<Point>, String> {
         if parts.len() != 2 {
             return Err(bad(item, "is not of the form a:b"));
         }
-        let a: f64 = parts[0].trim().parse().map_err(|_| bad(item, "has a non-numeric α"))?;
-        let b: f64 = parts[1].trim().parse().map_err(|_| bad(item, "has a non-numeric β"))?;
+        let a: f64 = parts[0]
+            .trim()
+            .parse()
+            .map_err(|_| bad(item, "has a non-numeric α"))?;
+        let b: f64 = parts[1]
+            .trim()
+            .parse()
+            .map_err(|_| bad(item, "has a non-numeric β"))?;
         if !a.is_finite() || !b.is_finite() {
             return Err(bad(item, "is not finite"));
         }
         points.push(Point::new(a, b));
     }
     if line == 1 {
-        return Err("--line: value 1 is invalid, expected 0 (no line) or K ≥ 2 points on α + β = 1".into());
+        return Err(
+            "--line: value 1 is invalid, expected 0 (no line) or K ≥ 2 points on α + β = 1".into(),
+        );
     }
     for i in 0..line {
         let alpha = i as f64 / (line - 1) as f64;
@@ -117,16 +131,28 @@ impl SweepConfig {
     }
 
     pub fn solve_settings(&self) -> SolveSettings {
-        SolveSettings { eta: self.eta, marginal_tol: self.marginal_tol, ..SolveSettings::default() }
+        SolveSettings {
+            eta: self.eta,
+            marginal_tol: self.marginal_tol,
+            ..SolveSettings::default()
+        }
     }
 }
 
 /// `--shard I/N` (I counted from 0): the I-th of N contiguous slices of 0..count.
 pub fn parse_shard(s: &str) -> Result<(u64, u64), String> {
     let bad = |why: &str| format!("--shard {s:?}: {why}, expected I/N with 0 ≤ I < N");
-    let (i, n) = s.split_once('/').ok_or_else(|| bad("is not of the form I/N"))?;
-    let i: u64 = i.trim().parse().map_err(|_| bad("I is not a non-negative integer"))?;
-    let n: u64 = n.trim().parse().map_err(|_| bad("N is not a positive integer"))?;
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| bad("is not of the form I/N"))?;
+    let i: u64 = i
+        .trim()
+        .parse()
+        .map_err(|_| bad("I is not a non-negative integer"))?;
+    let n: u64 = n
+        .trim()
+        .parse()
+        .map_err(|_| bad("N is not a positive integer"))?;
     if n == 0 {
         return Err(bad("N is 0"));
     }
@@ -144,7 +170,10 @@ pub fn shard_range(count: u64, shard: (u64, u64)) -> (u64, u64) {
 
 /// Growth rates of one problem at every point.
 pub fn rates_of(problem: &Problem, points: &[Point], settings: &SolveSettings) -> Vec<f64> {
-    points.iter().map(|p| growth_rate(problem, p.alpha, p.beta, settings).0).collect()
+    points
+        .iter()
+        .map(|p| growth_rate(problem, p.alpha, p.beta, settings).0)
+        .collect()
 }
 
 /// Rates of MDPs lo..hi of one family, row-major (MDP, point), in parallel over MDPs.
@@ -154,7 +183,10 @@ pub fn run_range(config: &SweepConfig, family: Family, lo: u64, hi: u64) -> Vec<
     let rows: Vec<Vec<f64>> = (lo..hi)
         .into_par_iter()
         .map(|i| {
-            let problem = spec.generate(config.seed, i).to_problem().expect("family MDPs are valid");
+            let problem = spec
+                .generate(config.seed, i)
+                .to_problem()
+                .expect("family MDPs are valid");
             rates_of(&problem, &config.points, &settings)
         })
         .collect();
