@@ -403,6 +403,29 @@ pub fn td_target(batch: &Batch, gamma: f64, q_next: impl Fn(usize) -> f32) -> Ve
         .collect()
 }
 
+/// The critic loss L = Σₖ mean((Qₖ − y)²) over the critics, and dL/dQₖ = 2(Qₖ − y)/N:
+/// the regression step shared by DDPG, TD3 and SAC.
+pub fn critic_mse(q: &[Vec<f32>], y: &[f32]) -> (f64, Vec<Vec<f32>>) {
+    let n = y.len();
+    let mut loss = 0.0;
+    let dq = q
+        .iter()
+        .map(|qk| {
+            loss += qk
+                .iter()
+                .zip(y)
+                .map(|(&q, &y)| ((q - y) as f64).powi(2))
+                .sum::<f64>()
+                / n as f64;
+            qk.iter()
+                .zip(y)
+                .map(|(&q, &y)| 2.0 * (q - y) / n as f32)
+                .collect()
+        })
+        .collect();
+    (loss, dq)
+}
+
 /// The deterministic-actor step shared by DDPG and TD3: L = −mean Q₁(s, π(s)) with the
 /// critic in eval mode; returns L.
 pub fn deterministic_actor_step(

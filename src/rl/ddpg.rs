@@ -5,8 +5,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::agent::{
-    act_one, actor_config, deterministic_actor_step, hcat, mean, td_target, BatchMats, Critics,
-    Optim, UpdateStats,
+    act_one, actor_config, critic_mse, deterministic_actor_step, hcat, mean, td_target, BatchMats,
+    Critics, Optim, UpdateStats,
 };
 use super::presets::Config;
 use crate::nn::Mlp;
@@ -62,7 +62,6 @@ impl Ddpg {
         _rng: &mut impl rand::Rng,
     ) -> UpdateStats {
         self.updates += 1;
-        let n = batch.size;
         let m = BatchMats::new(batch);
         let actor = self.actor_target.as_ref().unwrap_or(&self.actor);
 
@@ -82,17 +81,7 @@ impl Ddpg {
             stats_mats.as_ref().map(|(a, b)| (a.as_ref(), b.as_ref())),
         );
         let y = td_target(batch, self.gamma, |i| q_next[0][i]);
-        let critic_loss = q[0]
-            .iter()
-            .zip(&y)
-            .map(|(&q, &y)| ((q - y) as f64).powi(2))
-            .sum::<f64>()
-            / n as f64;
-        let dq = vec![q[0]
-            .iter()
-            .zip(&y)
-            .map(|(&q, &y)| 2.0 * (q - y) / n as f32)
-            .collect::<Vec<f32>>()];
+        let (critic_loss, dq) = critic_mse(&q, &y);
         self.critics.backward(&dq);
         self.critic_opt.step(&mut self.critics.nets);
 

@@ -19,7 +19,8 @@ use faer::Mat;
 use serde::{Deserialize, Serialize};
 
 use super::agent::{
-    actor_config, hcat, mean, rows_to_mat, td_target, BatchMats, Critics, Optim, UpdateStats,
+    actor_config, critic_mse, hcat, mean, rows_to_mat, td_target, BatchMats, Critics, Optim,
+    UpdateStats,
 };
 use super::presets::Config;
 use crate::nn::{Adam, AdamConfig, Mlp, Optimizer};
@@ -171,22 +172,7 @@ impl Sac {
         let y = td_target(batch, self.gamma, |i| {
             q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i]
         });
-        let mut critic_loss = 0.0;
-        let dq: Vec<Vec<f32>> = q
-            .iter()
-            .map(|qk| {
-                critic_loss += qk
-                    .iter()
-                    .zip(&y)
-                    .map(|(&q, &y)| ((q - y) as f64).powi(2))
-                    .sum::<f64>()
-                    / n as f64;
-                qk.iter()
-                    .zip(&y)
-                    .map(|(&q, &y)| 2.0 * (q - y) / n as f32)
-                    .collect()
-            })
-            .collect();
+        let (critic_loss, dq) = critic_mse(&q, &y);
         self.critics.backward(&dq);
         self.critic_opt.step(&mut self.critics.nets);
 

@@ -6,8 +6,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::agent::{
-    act_one, deterministic_actor_step, hcat, mean, smooth, td_target, BatchMats, Critics, Optim,
-    UpdateStats,
+    act_one, critic_mse, deterministic_actor_step, hcat, mean, smooth, td_target, BatchMats,
+    Critics, Optim, UpdateStats,
 };
 use super::presets::Config;
 use crate::nn::Mlp;
@@ -78,7 +78,6 @@ impl Td3 {
         rng: &mut impl rand::Rng,
     ) -> UpdateStats {
         self.updates += 1;
-        let n = batch.size;
         let m = BatchMats::new(batch);
 
         // Critic: y = r + γ·not_done·min(Q₁′(s′, a′), Q₂′(s′, a′)),  L = Σₖ mean (Qₖ(s, a) − y)².
@@ -97,22 +96,7 @@ impl Td3 {
             stats_mats.as_ref().map(|(a, b)| (a.as_ref(), b.as_ref())),
         );
         let y = td_target(batch, self.gamma, |i| q_next[0][i].min(q_next[1][i]));
-        let mut critic_loss = 0.0;
-        let dq: Vec<Vec<f32>> = q
-            .iter()
-            .map(|qk| {
-                critic_loss += qk
-                    .iter()
-                    .zip(&y)
-                    .map(|(&q, &y)| ((q - y) as f64).powi(2))
-                    .sum::<f64>()
-                    / n as f64;
-                qk.iter()
-                    .zip(&y)
-                    .map(|(&q, &y)| 2.0 * (q - y) / n as f32)
-                    .collect()
-            })
-            .collect();
+        let (critic_loss, dq) = critic_mse(&q, &y);
         self.critics.backward(&dq);
         self.critic_opt.step(&mut self.critics.nets);
 
