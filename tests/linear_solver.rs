@@ -346,3 +346,76 @@ fn grid_is_thread_count_independent() {
         assert_eq!(a.rate.to_bits(), b.rate.to_bits());
     }
 }
+
+/// A buffer-form problem (moments + evaluation rows) from random rows.
+fn buffer_problem(n: usize, k: usize, seed: u64, zero_cols: &[usize]) -> Problem {
+    let p = random_problem(n, k, seed, true);
+    let mut rows = p.rows.clone().unwrap();
+    for &j in zero_cols {
+        for i in 0..n {
+            rows.phi[(i, j)] = 0.0;
+            rows.next_phi[(i, j)] = 0.0;
+        }
+    }
+    let moments = crossnorm::linear::Moments::from_rows(&rows, faer::Par::Seq);
+    Problem::from_moments("buffer", p.gamma, moments, rows.phi.clone(), p.theta0).unwrap()
+}
+
+/// Features that never fire (dead ReLU units) are dropped before a grid is solved;
+/// the grid's pixels equal the full problem's, solved without dropping.
+#[test]
+fn inert_features_are_dropped_without_changing_results() {
+    let p = buffer_problem(30, 12, 7, &[2, 5, 11]);
+    assert_eq!(p.inert_features(), vec![2, 5, 11]);
+    assert!(buffer_problem(30, 12, 7, &[]).inert_features().is_empty());
+    let s = SolveSettings {
+        iters: 4000,
+        eta: 0.02,
+        ..SolveSettings::default()
+    };
+    let axis = Axis::parse("--alpha", "-1:2:5").unwrap();
+    let grid = Grid::new(&axis, &axis);
+    let res = grid.solve(&p, &s, &|_| {});
+    assert_eq!(res.inert_features, 3);
+    for (ib, &b) in grid.beta.iter().enumerate() {
+        for (ia, &a) in grid.alpha.iter().enumerate() {
+            let (got, want) = (res.at(ia, ib), solve_pixel(&p, a, b, &s));
+            let close = |x: f64, y: f64, tol: f64| (x - y).abs() <= tol * y.abs().max(1.0);
+            assert!(
+                close(got.ln_vbar, want.ln_vbar, 1e-10),
+                "({a},{b}): {got:?} vs {want:?}"
+            );
+            assert!(
+                close(got.rate, want.rate, 1e-9),
+                "({a},{b}): {got:?} vs {want:?}"
+            );
+            assert!(
+                close(got.floor, want.floor, 1e-12),
+                "({a},{b}): {got:?} vs {want:?}"
+            );
+            assert_eq!(got.verdict, want.verdict, "({a},{b})");
+            // The dropped directions have eigenvalue 1 of I + ηÂ: raw ρ counts them.
+            assert!(got.raw_rate >= 0.0 && close(got.raw_rate, want.raw_rate, 1e-9));
+        }
+    }
+}
+
+/// Beyond the fixed-size kernel (k + 1 > 32) power squares to B^(2^g) and then takes
+/// matrix–vector products: still the same θ_T as the literal loop.
+#[test]
+fn blocked_power_equals_iterate_for_large_k() {
+    let p = buffer_problem(60, 40, 11, &[]);
+    for (a, b) in [(0.0, 0.0), (0.5, 0.5), (1.2, -0.3)] {
+        for t in [1u64, 37, 1000, 5000] {
+            let pw = solve_pixel(&p, a, b, &settings(Method::Power, 0.01, t));
+            let it = solve_pixel(&p, a, b, &settings(Method::Iterate, 0.01, t));
+            assert!(it.ln_vbar.is_finite());
+            assert!(
+                (pw.ln_vbar - it.ln_vbar).abs() < 1e-9 * it.ln_vbar.abs().max(1.0),
+                "({a},{b}) T={t}: power {} vs iterate {}",
+                pw.ln_vbar,
+                it.ln_vbar
+            );
+        }
+    }
+}

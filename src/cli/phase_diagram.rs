@@ -7,7 +7,7 @@ use clap::Args as ClapArgs;
 use serde_json::json;
 
 use crate::linear::{
-    load::ProblemSpec, random::FeatureDist, solve::solve_pixel, Axis, Grid, Method, Problem,
+    load::ProblemSpec, random::FeatureDist, solve::Prepared, Axis, Grid, Method, Problem,
     SolveSettings, Verdict,
 };
 
@@ -157,6 +157,7 @@ pub fn run(args: Args) -> Result<()> {
     crate::io::write_json(&out.join("problem.json"), &problem.to_json())?;
 
     // The paper's named points, solved directly (whether or not they lie on the grid).
+    let prepared = Prepared::new(&problem);
     let points: Vec<_> = [
         ("none", 0.0, 0.0),
         ("crossnorm", 0.5, 0.5),
@@ -165,7 +166,7 @@ pub fn run(args: Args) -> Result<()> {
     ]
     .iter()
     .map(|&(name, a, b)| {
-        let p = solve_pixel(&problem, a, b, &settings);
+        let p = prepared.solve(a, b, &settings);
         json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
                    "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
     })
@@ -173,6 +174,7 @@ pub fn run(args: Args) -> Result<()> {
     let summary = json!({
         "problem": problem.name,
         "features": problem.k(),
+        "inert_features": result.inert_features,
         "rows": problem.rows.as_ref().map(|r| r.phi.nrows()),
         "alpha": result.alpha,
         "beta": result.beta,

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::{
-    solve::{solve_pixel, PixelResult, SolveSettings, Verdict},
+    solve::{PixelResult, Prepared, SolveSettings, Verdict},
     Problem,
 };
 
@@ -89,6 +89,8 @@ pub struct GridResult {
     pub alpha: Vec<f64>,
     pub beta: Vec<f64>,
     pub pixels: Vec<PixelResult>,
+    /// Features dropped as inert before solving ([`Problem::inert_features`]).
+    pub inert_features: usize,
 }
 
 impl GridResult {
@@ -149,11 +151,12 @@ impl Grid {
         progress: &(dyn Fn(usize) + Sync),
     ) -> GridResult {
         let na = self.alpha.len();
+        let prepared = Prepared::new(problem);
         let done = AtomicUsize::new(0);
         let pixels = (0..self.len())
             .into_par_iter()
             .map(|idx| {
-                let r = solve_pixel(problem, self.alpha[idx % na], self.beta[idx / na], settings);
+                let r = prepared.solve(self.alpha[idx % na], self.beta[idx / na], settings);
                 let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                 if d.is_multiple_of(64) || d == self.len() {
                     progress(d);
@@ -165,6 +168,7 @@ impl Grid {
             alpha: self.alpha.clone(),
             beta: self.beta.clone(),
             pixels,
+            inert_features: prepared.dropped(),
         }
     }
 }

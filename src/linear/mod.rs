@@ -16,4 +16,4 @@ pub mod solve;
 
 pub use grid::{Axis, Grid, GridResult};
 pub use problem::{Moments, MomentsAccumulator, Problem, ProblemError, Rows};
-pub use solve::{growth_rate, solve_pixel, Method, PixelResult, SolveSettings, Verdict};
+pub use solve::{growth_rate, solve_pixel, Method, PixelResult, Prepared, SolveSettings, Verdict};

@@ -431,6 +431,73 @@ impl Problem {
         self.moments.k()
     }
 
+    /// Features that can neither move nor be seen: φⱼ = φ'ⱼ = 0 on every row (a ReLU
+    /// unit that never fires on the buffer). Exactly: μⱼ = μ'ⱼ = bⱼ = 0, row and column
+    /// j of C and X zero, and column j of the evaluation rows zero. Then mⱼ = 0 for every
+    /// (α, β), row and column j of Â and b̂ⱼ vanish, θⱼ stays at θ₀ⱼ, and predictions
+    /// never see it: dropping j changes neither V̄ nor the visible spectrum.
+    /// Only buffer problems (no explicit rows) are searched; tabular ones have the
+    /// rank-n form instead.
+    pub fn inert_features(&self) -> Vec<usize> {
+        if self.rows.is_some() {
+            return Vec::new();
+        }
+        let (mo, k) = (&self.moments, self.k());
+        let ne = self.eval_phi.nrows();
+        (0..k)
+            .filter(|&j| {
+                mo.mu[j] == 0.0
+                    && mo.mu_next[j] == 0.0
+                    && mo.b[j] == 0.0
+                    && (0..k).all(|i| {
+                        mo.c[(i, j)] == 0.0
+                            && mo.c[(j, i)] == 0.0
+                            && mo.x[(i, j)] == 0.0
+                            && mo.x[(j, i)] == 0.0
+                    })
+                    && (0..ne).all(|e| self.eval_phi[(e, j)] == 0.0)
+            })
+            .collect()
+    }
+
+    /// The same buffer problem without the features in `drop` (sorted, from
+    /// [`Problem::inert_features`]). θ₀'s dropped entries are simply left out.
+    pub fn without_features(&self, drop: &[usize]) -> Problem {
+        assert!(
+            self.rows.is_none(),
+            "without_features: only buffer problems"
+        );
+        let keep: Vec<usize> = (0..self.k())
+            .filter(|j| drop.binary_search(j).is_err())
+            .collect();
+        let kk = keep.len();
+        let pick = |v: &[f64]| keep.iter().map(|&j| v[j]).collect::<Vec<f64>>();
+        let sub = |m: &Mat<f64>| Mat::from_fn(kk, kk, |i, j| m[(keep[i], keep[j])]);
+        let mo = &self.moments;
+        Problem {
+            name: self.name.clone(),
+            gamma: self.gamma,
+            theta0: pick(&self.theta0),
+            moments: Moments {
+                mu: pick(&mo.mu),
+                mu_next: pick(&mo.mu_next),
+                c: sub(&mo.c),
+                x: sub(&mo.x),
+                b: pick(&mo.b),
+                rbar: mo.rbar,
+            },
+            eval_weights: self.eval_weights.clone(),
+            eval_phi: Mat::from_fn(self.eval_phi.nrows(), kk, |e, j| {
+                self.eval_phi[(e, keep[j])]
+            }),
+            rows: None,
+            eval_moments: self
+                .eval_moments
+                .as_ref()
+                .map(|(mu_e, c_e)| (pick(mu_e), sub(c_e))),
+        }
+    }
+
     /// The reduced problem as `problem.json` (design.md "Formats").
     pub fn to_json(&self) -> ProblemFile {
         let mat = |m: &Mat<f64>| -> Vec<Vec<f64>> {

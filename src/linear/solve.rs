@@ -287,22 +287,44 @@ impl System {
         let mut z = z0;
         let mut nz = vec![0.0; n1];
         let mut z_scale = 0.0f64;
+        // z ← e^b_scale · B̂ z, rescaled by its largest entry.
+        let mut apply = |b: &[f64], b_scale: f64, z: &mut Vec<f64>, z_scale: &mut f64| {
+            for i in 0..n1 {
+                nz[i] = b[i * n1..(i + 1) * n1]
+                    .iter()
+                    .zip(z.iter())
+                    .map(|(a, b)| a * b)
+                    .sum();
+            }
+            let mx = nz.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            *z_scale += b_scale;
+            if mx > 0.0 && mx.is_finite() {
+                nz.iter_mut().for_each(|v| *v /= mx);
+                *z_scale += mx.ln();
+            }
+            std::mem::swap(z, &mut nz);
+        };
+        // Square only up to B^(2^g), then apply it q = T >> g times: a GEMM costs about
+        // n1/4 matrix–vector products here, so log₂T squarings would waste most of their
+        // work on the top bits (k = 257, T = 50 000: 8 squarings + 195 products instead
+        // of 15 squarings, ≈ 1.5× less work).
+        let log2t = 64 - iters.leading_zeros();
+        let g = (0..=log2t)
+            .min_by(|&a, &b| {
+                let cost = |g: u32| g as f64 + (iters >> g) as f64 * 4.0 / n1 as f64;
+                cost(a).total_cmp(&cost(b))
+            })
+            .unwrap_or(0);
         let mut t = iters;
-        loop {
+        for level in 0..=g {
+            if level == g {
+                for _ in 0..t {
+                    apply(&b, b_scale, &mut z, &mut z_scale);
+                }
+                break;
+            }
             if t & 1 == 1 {
-                for i in 0..n1 {
-                    nz[i] = b[i * n1..(i + 1) * n1]
-                        .iter()
-                        .zip(&z)
-                        .map(|(a, b)| a * b)
-                        .sum();
-                }
-                let mx = nz.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-                if mx > 0.0 && mx.is_finite() {
-                    nz.iter_mut().for_each(|v| *v /= mx);
-                    z_scale += b_scale + mx.ln();
-                }
-                std::mem::swap(&mut z, &mut nz);
+                apply(&b, b_scale, &mut z, &mut z_scale);
             }
             t >>= 1;
             if t == 0 {
@@ -470,9 +492,9 @@ struct Visibility {
 }
 
 /// Tabular problems evaluated on all their rows (all weights positive; see `rates`)
-/// need no eigenvectors; buffer problems need none when their evaluation rows span
-/// every direction at this m, i.e. when Gₑ = Cₑ − μₑmᵀ − mμₑᵀ + mmᵀ is numerically
-/// positive definite (Cholesky pivots above 10⁻¹⁰ of the largest diagonal entry).
+/// need no eigenvectors; buffer problems need none when their evaluation rows see
+/// every direction at this m, i.e. when Gₑ = Cₑ − μₑmᵀ − mμₑᵀ + mmᵀ has
+/// λ_min > VISIBLE_TOL²·tr Gₑ (bounded below through its Cholesky factor).
 fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     if let Some(rows) = &problem.rows {
         return Visibility {
@@ -490,9 +512,22 @@ fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     let g = Mat::from_fn(k, k, |i, j| {
         c_e[(i, j)] - mu_e[i] * m[j] - m[i] * mu_e[j] + m[i] * m[j]
     });
-    let max_diag = (0..k).map(|i| g[(i, i)]).fold(0.0f64, f64::max);
+    // Every eigenvector passes the test of `visible_eigenvectors` when
+    // v*Gv > VISIBLE_TOL²·tr G·‖v‖² for every v, i.e. λ_min(G) > VISIBLE_TOL²·tr G.
+    // With G = LLᵀ, λ_min(G) = 1/‖L⁻¹‖₂² ≥ 1/‖L⁻¹‖_F², a safe lower bound that costs
+    // one triangular inverse (k³/3) instead of eigenvectors (≈ 25 k³).
+    let trace: f64 = (0..k).map(|i| g[(i, i)]).sum();
     let full_rank = match g.llt(faer::Side::Lower) {
-        Ok(llt) => (0..k).all(|i| llt.L()[(i, i)].powi(2) > 1e-10 * max_diag),
+        Ok(llt) => {
+            let mut inv = Mat::<f64>::identity(k, k);
+            faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+                llt.L(),
+                inv.as_mut(),
+                Par::Seq,
+            );
+            let inv_fro_sq = inv.squared_norm_l2();
+            inv_fro_sq.is_finite() && 1.0 / inv_fro_sq > VISIBLE_TOL * VISIBLE_TOL * trace
+        }
         Err(_) => false,
     };
     Visibility {
@@ -565,6 +600,75 @@ pub fn solve_pixel(
     beta: f64,
     settings: &SolveSettings,
 ) -> PixelResult {
+    solve_core(problem, &Dropped::default(), alpha, beta, settings)
+}
+
+/// What a reduced problem keeps of the features it dropped.
+#[derive(Clone, Copy, Debug, Default)]
+struct Dropped {
+    count: usize,
+    /// ‖θ₀‖² over the dropped features (they stay at θ₀ and count in ‖θ‖ for the floor).
+    theta0_sq: f64,
+}
+
+/// A problem prepared for many pixels: its inert features
+/// ([`Problem::inert_features`], e.g. ReLU units that never fire on a buffer) are
+/// dropped once. Each pixel's ln V̄, rate and verdict are those of the full problem
+/// (inert directions have λ = 0 and are invisible); `raw_rate` counts their
+/// eigenvalue 1 and the floor their share of ‖θ‖. On a 20k-step Walker2d critic 39 of
+/// 257 features are inert: the pixel cost falls with k³, and the evaluation Gram
+/// matrix, singular with them, becomes definite, so eigenvalues alone decide the rate.
+pub struct Prepared<'a> {
+    problem: std::borrow::Cow<'a, Problem>,
+    dropped: Dropped,
+}
+
+impl<'a> Prepared<'a> {
+    pub fn new(problem: &'a Problem) -> Prepared<'a> {
+        let drop = problem.inert_features();
+        if drop.is_empty() {
+            return Prepared {
+                problem: std::borrow::Cow::Borrowed(problem),
+                dropped: Dropped::default(),
+            };
+        }
+        Prepared {
+            problem: std::borrow::Cow::Owned(problem.without_features(&drop)),
+            dropped: Dropped {
+                count: drop.len(),
+                theta0_sq: drop.iter().map(|&j| problem.theta0[j].powi(2)).sum(),
+            },
+        }
+    }
+
+    /// How many inert features were dropped.
+    pub fn dropped(&self) -> usize {
+        self.dropped.count
+    }
+
+    pub fn solve(&self, alpha: f64, beta: f64, settings: &SolveSettings) -> PixelResult {
+        solve_core(&self.problem, &self.dropped, alpha, beta, settings)
+    }
+}
+
+/// ½ ln(e^(2a) + s): the log-norm of a vector of log-norm a extended by entries of
+/// squared norm s.
+fn ln_norm_with(a: f64, s: f64) -> f64 {
+    if s <= 0.0 {
+        return a;
+    }
+    let (x, y) = (2.0 * a, s.ln());
+    let (hi, lo) = if x > y { (x, y) } else { (y, x) };
+    0.5 * (hi + (lo - hi).exp().ln_1p())
+}
+
+fn solve_core(
+    problem: &Problem,
+    dropped: &Dropped,
+    alpha: f64,
+    beta: f64,
+    settings: &SolveSettings,
+) -> PixelResult {
     let sys = System::new(problem, alpha, beta, settings.eta, true);
     let (ln_vbar, ln_theta) = match settings.method {
         Method::Power => sys.power(problem, settings.eta, settings.iters),
@@ -585,10 +689,11 @@ pub fn solve_pixel(
     let has_hidden_ones = sys.lift.is_some();
     let vis = visibility(problem, &problem.moments.mixture(alpha, beta));
     let (rate, raw_rate) = sys
-        .rates(settings.eta, has_hidden_ones, &vis)
+        .rates(settings.eta, has_hidden_ones || dropped.count > 0, &vis)
         .expect("built with output");
     let max_phi = sys.max_phi;
-    let ln_theta = ln_theta.max(norm(&problem.theta0).ln());
+    let ln_theta = ln_norm_with(ln_theta, dropped.theta0_sq)
+        .max(ln_norm_with(norm(&problem.theta0).ln(), dropped.theta0_sq));
     let floor = if ln_theta.is_finite() {
         f64::EPSILON.ln()
             + 0.5 * (settings.iters.max(1) as f64).ln()
