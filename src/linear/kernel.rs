@@ -87,6 +87,82 @@ fn power_impl<const N: usize>(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) 
     (z, z_exp as f64 * std::f64::consts::LN_2)
 }
 
+/// The 8 × 8 case with AVX-512: B's rows live in eight zmm registers and a squaring is
+/// 64 broadcast-multiplies and 64 adds. Same operations in the same order as
+/// [`power_impl`] (products summed over k from 0.0, no FMA; NaN-ignoring max), so the
+/// result is bit-identical to the portable code (tested).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn power8_avx512(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) -> ([f64; 8], f64) {
+    use std::arch::x86_64::*;
+    // B in memory, row-major: each product's coefficient is a broadcast load
+    // (vmulpd m64{1to8}), its row a register.
+    let mut b = [[0.0f64; 8]; 8];
+    for i in 0..n {
+        b[i][..n].copy_from_slice(&b_in[i * n..(i + 1) * n]);
+    }
+    let mut z = [0.0f64; 8];
+    z[..n].copy_from_slice(z_in);
+    let (mut b_exp, mut z_exp) = (0i64, 0i64);
+    let mut t = iters;
+    let abs_mask = _mm512_set1_epi64(0x7fff_ffff_ffff_ffff);
+    loop {
+        if t & 1 == 1 {
+            let mut nz = [0.0f64; 8];
+            for i in 0..8 {
+                let mut acc = 0.0;
+                for j in 0..8 {
+                    acc += b[i][j] * z[j];
+                }
+                nz[i] = acc;
+            }
+            z_exp += b_exp;
+            if let Some((inv, e)) = pow2_scale(max_abs(&nz)) {
+                nz.iter_mut().for_each(|v| *v *= inv);
+                z_exp += e;
+            }
+            z = nz;
+        }
+        t >>= 1;
+        if t == 0 {
+            break;
+        }
+        let mut rows = [_mm512_setzero_pd(); 8];
+        for k in 0..8 {
+            rows[k] = _mm512_loadu_pd(b[k].as_ptr());
+        }
+        let mut sq = [_mm512_setzero_pd(); 8];
+        for i in 0..8 {
+            let mut acc = _mm512_setzero_pd();
+            for k in 0..8 {
+                let c = _mm512_set1_pd(std::ptr::read_volatile(&b[i][k]));
+                acc = _mm512_add_pd(acc, _mm512_mul_pd(c, rows[k]));
+            }
+            sq[i] = acc;
+        }
+        // Largest |entry|, NaNs ignored (like f64::max): |x| as bits orders like |x|.
+        let mut mx = _mm512_setzero_si512();
+        for r in sq {
+            let bits = _mm512_and_si512(_mm512_castpd_si512(r), abs_mask);
+            let ordered = _mm512_cmp_pd_mask::<_CMP_ORD_Q>(r, r);
+            mx = _mm512_mask_max_epu64(mx, ordered, mx, bits);
+        }
+        let mx = f64::from_bits(_mm512_reduce_max_epu64(mx));
+        b_exp *= 2;
+        let s = match pow2_scale(mx) {
+            Some((inv, e)) => {
+                b_exp += e;
+                _mm512_set1_pd(inv)
+            }
+            None => _mm512_set1_pd(1.0),
+        };
+        for (row, r) in b.iter_mut().zip(sq) {
+            _mm512_storeu_pd(row.as_mut_ptr(), _mm512_mul_pd(r, s));
+        }
+    }
+    (z, z_exp as f64 * std::f64::consts::LN_2)
+}
+
 fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
     #[cfg(target_arch = "x86_64")]
     {
@@ -98,6 +174,28 @@ fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut
             iters: u64,
         ) -> ([f64; N], f64) {
             power_impl::<N>(b, n, z, iters)
+        }
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512<const N: usize>(
+            b: &[f64],
+            n: usize,
+            z: &[f64],
+            iters: u64,
+        ) -> ([f64; N], f64) {
+            power_impl::<N>(b, n, z, iters)
+        }
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            let (zz, s) = if N == 8 {
+                let (z8, s) = unsafe { power8_avx512(b, n, z, iters) };
+                let mut zz = [0.0; N];
+                zz[..8].copy_from_slice(&z8);
+                (zz, s)
+            } else {
+                unsafe { avx512::<N>(b, n, z, iters) }
+            };
+            out.copy_from_slice(&zz[..n]);
+            return s;
         }
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
@@ -130,3 +228,34 @@ pub fn power_small(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) 
 
 /// Largest matrix the fixed-size kernel takes.
 pub const MAX_FIXED: usize = 32;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Every build of the kernel gives the same bits as the portable code.
+    #[test]
+    fn simd_kernels_match_portable_bit_for_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for case in 0..200 {
+            let n = 1 + case % 8;
+            let scale = [1e-3, 0.3, 2.0][case % 3];
+            let b: Vec<f64> = (0..n * n)
+                .map(|i| {
+                    f64::from(u8::from(i % (n + 1) == 0)) + scale * rng.random_range(-1.0..1.0)
+                })
+                .collect();
+            let z: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            for iters in [0u64, 1, 2, 3, 50, 777, 50_000, 1 << 40] {
+                let (want, ws) = power_impl::<8>(&b, n, &z, iters);
+                let mut got = vec![0.0; n];
+                let gs = power_small(&b, n, &z, iters, &mut got);
+                assert_eq!(gs.to_bits(), ws.to_bits(), "n={n} T={iters}");
+                for i in 0..n {
+                    assert_eq!(got[i].to_bits(), want[i].to_bits(), "n={n} T={iters} i={i}");
+                }
+            }
+        }
+    }
+}

@@ -24,7 +24,14 @@ fn at(a: &[f64], n: usize, i: usize, j: usize) -> f64 {
 /// In-place similarity reduction to upper Hessenberg form by Householder reflections:
 /// for each column k, P = I − 2vvᵀ/(vᵀv) zeroes a[k+2.., k]; A ← P A P.
 fn hessenberg(a: &mut [f64], n: usize) {
-    let mut v = vec![0.0; n];
+    let mut buf = [0.0; 128];
+    let mut heap = Vec::new();
+    let (v, w) = if 2 * n <= buf.len() {
+        buf[..2 * n].split_at_mut(n)
+    } else {
+        heap.resize(2 * n, 0.0);
+        heap.split_at_mut(n)
+    };
     for k in 0..n.saturating_sub(2) {
         let norm: f64 = (k + 1..n)
             .map(|i| at(a, n, i, k).powi(2))
@@ -44,12 +51,20 @@ fn hessenberg(a: &mut [f64], n: usize) {
             continue;
         }
         let beta = 2.0 / vtv;
-        // A ← (I − β v vᵀ) A
-        for j in 0..n {
-            let s: f64 = (k + 1..n).map(|i| v[i] * a[i * n + j]).sum();
-            let s = beta * s;
-            for i in k + 1..n {
-                a[i * n + j] -= s * v[i];
+        // A ← (I − β v vᵀ) A: w = β vᵀA accumulated row by row (contiguous, the same
+        // summation order over i as a column-wise dot), then A −= v wᵀ.
+        w.iter_mut().for_each(|x| *x = 0.0);
+        for i in k + 1..n {
+            let vi = v[i];
+            for (wj, aij) in w.iter_mut().zip(&a[i * n..(i + 1) * n]) {
+                *wj += vi * aij;
+            }
+        }
+        w.iter_mut().for_each(|x| *x *= beta);
+        for i in k + 1..n {
+            let vi = v[i];
+            for (aij, wj) in a[i * n..(i + 1) * n].iter_mut().zip(w.iter()) {
+                *aij -= wj * vi;
             }
         }
         // A ← A (I − β v vᵀ)

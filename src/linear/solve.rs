@@ -126,9 +126,7 @@ struct System {
 }
 
 fn matvec(a: &[f64], cols: usize, x: &[f64]) -> Vec<f64> {
-    a.chunks_exact(cols)
-        .map(|row| row.iter().zip(x).map(|(a, b)| a * b).sum())
-        .collect()
+    a.chunks_exact(cols).map(|row| dot(row, x)).collect()
 }
 
 /// Rows of `phi` minus m, flat row-major.
@@ -139,6 +137,26 @@ fn centered(phi: MatRef<f64>, m: &[f64]) -> Vec<f64> {
         out.extend((0..k).map(|j| phi[(i, j)] - m[j]));
     }
     out
+}
+
+/// Σ aᵢbᵢ in four interleaved partial sums (so it vectorizes; a fixed order, so every
+/// CPU gives the same bits).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut l = [0.0f64; 4];
+    for (x, y) in ca.zip(cb) {
+        for i in 0..4 {
+            l[i] += x[i] * y[i];
+        }
+    }
+    ((l[0] + l[1]) + (l[2] + l[3])) + tail
 }
 
 fn norm(x: &[f64]) -> f64 {
@@ -167,7 +185,6 @@ impl System {
                             problem.gamma * (rows.next_phi[(i, j)] - m[j]) - phi_h[i * kf + j];
                     }
                 }
-                let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
                 let mut k = vec![0.0; n * n];
                 let mut h = vec![0.0; if with_output { n * n } else { 0 }];
                 let mut u = vec![0.0; n];
