@@ -36,6 +36,26 @@ fn pow2_scale(mx: f64) -> Option<(f64, i64)> {
     Some((f64::from_bits(((1023 - e) as u64) << 52), e))
 }
 
+/// z ← B̂ z rescaled by a power of two, with z's exponent updated:
+/// B^(2^j) z = 2^(b_exp + z_exp) · B̂ ẑ.
+#[inline(always)]
+fn apply<const N: usize>(b: &[[f64; N]; N], b_exp: i64, z: &mut [f64; N], z_exp: &mut i64) {
+    let mut nz = [0.0f64; N];
+    for i in 0..N {
+        let mut acc = 0.0;
+        for j in 0..N {
+            acc += b[i][j] * z[j];
+        }
+        nz[i] = acc;
+    }
+    *z_exp += b_exp;
+    if let Some((inv, e)) = pow2_scale(max_abs(&nz)) {
+        nz.iter_mut().for_each(|v| *v *= inv);
+        *z_exp += e;
+    }
+    *z = nz;
+}
+
 /// z = 2^z_exp · ẑ, B = 2^b_exp · B̂: scales are kept as exact powers of two.
 #[inline(always)]
 fn power_impl<const N: usize>(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) -> ([f64; N], f64) {
@@ -50,20 +70,7 @@ fn power_impl<const N: usize>(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) 
     let mut t = iters;
     loop {
         if t & 1 == 1 {
-            let mut nz = [0.0f64; N];
-            for i in 0..N {
-                let mut acc = 0.0;
-                for j in 0..N {
-                    acc += b[i][j] * z[j];
-                }
-                nz[i] = acc;
-            }
-            z_exp += b_exp;
-            if let Some((inv, e)) = pow2_scale(max_abs(&nz)) {
-                nz.iter_mut().for_each(|v| *v *= inv);
-                z_exp += e;
-            }
-            z = nz;
+            apply(&b, b_exp, &mut z, &mut z_exp);
         }
         t >>= 1;
         if t == 0 {
@@ -108,20 +115,7 @@ unsafe fn power8_avx512(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) -> ([f
     let abs_mask = _mm512_set1_epi64(0x7fff_ffff_ffff_ffff);
     loop {
         if t & 1 == 1 {
-            let mut nz = [0.0f64; 8];
-            for i in 0..8 {
-                let mut acc = 0.0;
-                for j in 0..8 {
-                    acc += b[i][j] * z[j];
-                }
-                nz[i] = acc;
-            }
-            z_exp += b_exp;
-            if let Some((inv, e)) = pow2_scale(max_abs(&nz)) {
-                nz.iter_mut().for_each(|v| *v *= inv);
-                z_exp += e;
-            }
-            z = nz;
+            apply(&b, b_exp, &mut z, &mut z_exp);
         }
         t >>= 1;
         if t == 0 {
