@@ -170,14 +170,13 @@ fn max_row_norm(a: &[f64], cols: usize) -> f64 {
 impl System {
     /// `with_output`: also build H, v₀ and the floor's ‖φ̂‖ (not needed for rates of
     /// tabular problems, whose eigenvalues alone decide unless one is ambiguous).
-    fn new(problem: &Problem, alpha: f64, beta: f64, eta: f64, with_output: bool) -> System {
-        let m = problem.moments.mixture(alpha, beta);
+    fn new(problem: &Problem, m: &[f64], eta: f64, with_output: bool) -> System {
         let kf = problem.k();
         match &problem.rows {
             // Rank-n form. For row problems the evaluation rows are the rows themselves.
             Some(rows) if rows.phi.nrows() < kf => {
                 let n = rows.phi.nrows();
-                let phi_h = centered(rows.phi.as_ref(), &m);
+                let phi_h = centered(rows.phi.as_ref(), m);
                 let mut g = vec![0.0; n * kf];
                 for i in 0..n {
                     for j in 0..kf {
@@ -221,8 +220,8 @@ impl System {
                 }
             }
             _ => {
-                let (a, b) = problem.moments.recentered(problem.gamma, &m);
-                let phi_e = centered(problem.eval_phi.as_ref(), &m);
+                let (a, b) = problem.moments.recentered(problem.gamma, m);
+                let phi_e = centered(problem.eval_phi.as_ref(), m);
                 System {
                     r: kf,
                     k: (0..kf * kf).map(|i| a[(i / kf, i % kf)]).collect(),
@@ -686,7 +685,8 @@ fn solve_core(
     beta: f64,
     settings: &SolveSettings,
 ) -> PixelResult {
-    let sys = System::new(problem, alpha, beta, settings.eta, true);
+    let m = problem.moments.mixture(alpha, beta);
+    let sys = System::new(problem, &m, settings.eta, true);
     let (ln_vbar, ln_theta) = match settings.method {
         Method::Power => sys.power(problem, settings.eta, settings.iters),
         Method::Iterate => {
@@ -704,7 +704,7 @@ fn solve_core(
         }
     };
     let has_hidden_ones = sys.lift.is_some();
-    let vis = visibility(problem, &problem.moments.mixture(alpha, beta));
+    let vis = visibility(problem, &m);
     let (rate, raw_rate) = sys
         .rates(settings.eta, has_hidden_ones || dropped.count > 0, &vis)
         .expect("built with output");
@@ -737,11 +737,12 @@ pub fn growth_rate(
     beta: f64,
     settings: &SolveSettings,
 ) -> (f64, f64, Verdict) {
-    let vis = visibility(problem, &problem.moments.mixture(alpha, beta));
-    let sys = System::new(problem, alpha, beta, settings.eta, false);
+    let m = problem.moments.mixture(alpha, beta);
+    let vis = visibility(problem, &m);
+    let sys = System::new(problem, &m, settings.eta, false);
     let (rate, raw) = match sys.rates(settings.eta, sys.lift.is_some(), &vis) {
         Some(r) => r,
-        None => System::new(problem, alpha, beta, settings.eta, true)
+        None => System::new(problem, &m, settings.eta, true)
             .rates(settings.eta, sys.lift.is_some(), &vis)
             .expect("built with output"),
     };
