@@ -1,5 +1,6 @@
 //! Batch normalization over the batch dimension (PyTorch's `BatchNorm1d` on N × F input).
 
+use super::norm_common::{affine_params, assert_grad_shape, running_buffers, scale_shift};
 use super::{assert_features, col, dot, reshape, sum, sum_sq_dev, Float, Layer, Mode};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -86,17 +87,13 @@ impl<T: Float> BatchNorm1d<T> {
             "BatchNorm1d: momentum must lie in [0, 1], got {}",
             config.momentum
         );
-        let params = if config.affine {
-            [vec![T::ONE; features], vec![T::ZERO; features]].concat()
-        } else {
-            Vec::new()
-        };
+        let (params, grads) = affine_params(features, config.affine);
         Self {
             features,
             config,
-            grads: vec![T::ZERO; params.len()],
             params,
-            buffers: [vec![T::ZERO; features], vec![T::ONE; features]].concat(),
+            grads,
+            buffers: running_buffers(features),
             cache: Cache::default(),
         }
     }
@@ -104,20 +101,11 @@ impl<T: Float> BatchNorm1d<T> {
     pub fn config(&self) -> &BatchNormConfig {
         &self.config
     }
-    pub fn running_mean(&self) -> &[T] {
-        &self.buffers[..self.features]
-    }
-    pub fn running_var(&self) -> &[T] {
-        &self.buffers[self.features..]
-    }
+    running_stat_accessors!();
 
     /// (γ_j, β_j), or (1, 0) without affine.
     fn scale_shift(&self, j: usize) -> (T, T) {
-        if self.config.affine {
-            (self.params[j], self.params[self.features + j])
-        } else {
-            (T::ONE, T::ZERO)
-        }
+        scale_shift(&self.params, self.features, self.config.affine, j)
     }
 
     /// Shared forward: normalizes each column with (mean, inv_std) from `stats`, writes x̂
@@ -200,12 +188,7 @@ impl<T: Float> Layer<T> for BatchNorm1d<T> {
     fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
         let cache = &self.cache;
         let (n, f) = cache.normalized.shape();
-        assert!(
-            grad_out.shape() == (n, f),
-            "BatchNorm1d::backward: grad_out is {:?}, the last forward was {:?}",
-            grad_out.shape(),
-            (n, f)
-        );
+        assert_grad_shape("BatchNorm1d", grad_out.shape(), (n, f));
         let inv_n = T::from_f64(1.0 / n as f64);
         let mut grad_in = Mat::zeros(n, f);
         for j in 0..f {

@@ -22,6 +22,7 @@
 //!   train-mode passes that computed batch statistics — reaches `renorm.start`; checkpoint
 //!   the layer (serde) or use [`CrossNorm::set_steps`] to resume.
 
+use super::norm_common::{affine_params, assert_grad_shape, running_buffers, scale_shift};
 use super::{assert_features, col, dot, reshape, sum, sum_sq_dev, Float, Layer, Mode};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -275,17 +276,13 @@ impl<T: Float> CrossNorm<T> {
         if let Err(err) = config.validate() {
             panic!("{err}");
         }
-        let params = if config.affine {
-            [vec![T::ONE; features], vec![T::ZERO; features]].concat()
-        } else {
-            Vec::new()
-        };
+        let (params, grads) = affine_params(features, config.affine);
         Self {
             features,
             config,
-            grads: vec![T::ZERO; params.len()],
             params,
-            buffers: [vec![T::ZERO; features], vec![T::ONE; features]].concat(),
+            grads,
+            buffers: running_buffers(features),
             steps: 0,
             held: None,
             cache: Cache::default(),
@@ -295,12 +292,7 @@ impl<T: Float> CrossNorm<T> {
     pub fn config(&self) -> &CrossNormConfig {
         &self.config
     }
-    pub fn running_mean(&self) -> &[T] {
-        &self.buffers[..self.features]
-    }
-    pub fn running_var(&self) -> &[T] {
-        &self.buffers[self.features..]
-    }
+    running_stat_accessors!();
     /// Train-mode passes so far that computed statistics (drives the renorm start).
     pub fn steps(&self) -> u64 {
         self.steps
@@ -418,11 +410,7 @@ impl<T: Float> CrossNorm<T> {
     }
 
     fn scale_shift(&self, j: usize) -> (T, T) {
-        if self.config.affine {
-            (self.params[j], self.params[self.features + j])
-        } else {
-            (T::ONE, T::ZERO)
-        }
+        scale_shift(&self.params, self.features, self.config.affine, j)
     }
 }
 
@@ -462,12 +450,7 @@ impl<T: Float> Layer<T> for CrossNorm<T> {
     fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
         let cache = &self.cache;
         let (rows, f) = cache.z.shape();
-        assert!(
-            grad_out.shape() == (rows, f),
-            "CrossNorm::backward: grad_out is {:?}, the last forward was {:?}",
-            grad_out.shape(),
-            (rows, f)
-        );
+        assert_grad_shape("CrossNorm", grad_out.shape(), (rows, f));
         let n = rows / 2;
         let c = &self.config;
         let c_off = T::from_f64(c.alpha / n as f64);

@@ -1,5 +1,6 @@
 //! Layer normalization over the features of each sample (PyTorch's `LayerNorm(F)`).
 
+use super::norm_common::{affine_params, assert_grad_shape, scale_shift};
 use super::{assert_features, col, reshape, Float, Layer, Mode};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -68,16 +69,12 @@ impl<T: Float> LayerNorm<T> {
             "LayerNorm: eps must be ≥ 0, got {}",
             config.eps
         );
-        let params = if config.elementwise_affine {
-            [vec![T::ONE; features], vec![T::ZERO; features]].concat()
-        } else {
-            Vec::new()
-        };
+        let (params, grads) = affine_params(features, config.elementwise_affine);
         Self {
             features,
             config,
-            grads: vec![T::ZERO; params.len()],
             params,
+            grads,
             cache: Cache::default(),
         }
     }
@@ -87,11 +84,12 @@ impl<T: Float> LayerNorm<T> {
     }
 
     fn scale_shift(&self, j: usize) -> (T, T) {
-        if self.config.elementwise_affine {
-            (self.params[j], self.params[self.features + j])
-        } else {
-            (T::ONE, T::ZERO)
-        }
+        scale_shift(
+            &self.params,
+            self.features,
+            self.config.elementwise_affine,
+            j,
+        )
     }
 
     /// Writes x̂ into `normalized` and 1/sᵢ into `inv_std`; returns y.
@@ -146,12 +144,7 @@ impl<T: Float> Layer<T> for LayerNorm<T> {
 
     fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
         let (n, f) = self.cache.normalized.shape();
-        assert!(
-            grad_out.shape() == (n, f),
-            "LayerNorm::backward: grad_out is {:?}, the last forward was {:?}",
-            grad_out.shape(),
-            (n, f)
-        );
+        assert_grad_shape("LayerNorm", grad_out.shape(), (n, f));
         let inv_f = T::from_f64(1.0 / f as f64);
         let z = &self.cache.normalized;
         // Per-sample means over features of g and g ⊙ x̂.

@@ -49,12 +49,29 @@ macro_rules! buffer_accessors {
     };
 }
 
+/// `running_mean()` and `running_var()` of a normalization layer whose `buffers` are
+/// `[running_mean (F), running_var (F)]` with F = `self.features` (as made by
+/// `norm_common::running_buffers`).
+macro_rules! running_stat_accessors {
+    () => {
+        /// Per-feature running average of the batch means.
+        pub fn running_mean(&self) -> &[T] {
+            &self.buffers[..self.features]
+        }
+        /// Per-feature running average of the (unbiased) batch variances.
+        pub fn running_var(&self) -> &[T] {
+            &self.buffers[self.features..]
+        }
+    };
+}
+
 pub mod activation;
 pub mod batchnorm;
 pub mod crossnorm;
 pub mod layernorm;
 pub mod linear;
 pub mod mlp;
+mod norm_common;
 pub mod optim;
 
 pub use activation::{Relu, Tanh};

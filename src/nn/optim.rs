@@ -30,28 +30,44 @@ pub trait Optimizer<T: Float> {
     fn set_learning_rate(&mut self, lr: f64);
 }
 
-/// The state vector of `slot`, created (zeroed, `len` long) on first use.
+/// The per-tensor state of an optimizer with settings `C`.
+trait SlotState<C> {
+    /// The state of a tensor of `len` parameters before its first update.
+    fn zeroed(config: &C, len: usize) -> Self;
+    /// The number of parameters the state is for.
+    fn state_len(&self) -> usize;
+}
+
+/// The state of `slot` for a tensor `params` with gradients `grads`, created (zeroed) on
+/// first use; `optimizer` names the optimizer in the messages of the length checks.
 #[track_caller]
-fn slot_state<S>(
-    slots: &mut Vec<S>,
+fn slot_state<'s, T, C, S: SlotState<C>>(
+    optimizer: &str,
+    config: &C,
+    slots: &'s mut Vec<S>,
     slot: usize,
-    len: usize,
-    new: impl Fn(usize) -> S,
-    state_len: impl Fn(&S) -> usize,
-) -> &mut S {
+    params: &[T],
+    grads: &[T],
+) -> &'s mut S {
+    let len = params.len();
+    assert!(
+        len == grads.len(),
+        "{optimizer}: {len} parameters but {} gradients",
+        grads.len()
+    );
     assert!(
         slot <= slots.len(),
         "optimizer slot {slot} used before slot {}",
         slots.len()
     );
     if slot == slots.len() {
-        slots.push(new(len));
+        slots.push(S::zeroed(config, len));
     }
     let state = &mut slots[slot];
     assert!(
-        state_len(state) == len,
+        state.state_len() == len,
         "optimizer slot {slot} holds state for {} parameters, got a tensor of {len}",
-        state_len(state)
+        state.state_len()
     );
     state
 }
@@ -103,6 +119,19 @@ struct AdamSlot<T> {
     exp_avg_sq: Vec<T>,
 }
 
+impl<T: Float> SlotState<AdamConfig> for AdamSlot<T> {
+    fn zeroed(_: &AdamConfig, len: usize) -> Self {
+        Self {
+            step: 0,
+            exp_avg: vec![T::ZERO; len],
+            exp_avg_sq: vec![T::ZERO; len],
+        }
+    }
+    fn state_len(&self) -> usize {
+        self.exp_avg.len()
+    }
+}
+
 impl<T: Float> Adam<T> {
     pub fn new(config: AdamConfig) -> Self {
         Self {
@@ -117,24 +146,8 @@ impl<T: Float> Adam<T> {
 
 impl<T: Float> Optimizer<T> for Adam<T> {
     fn update(&mut self, slot: usize, params: &mut [T], grads: &[T]) {
-        assert!(
-            params.len() == grads.len(),
-            "Adam: {} parameters but {} gradients",
-            params.len(),
-            grads.len()
-        );
         let c = self.config;
-        let state = slot_state(
-            &mut self.slots,
-            slot,
-            params.len(),
-            |n| AdamSlot {
-                step: 0,
-                exp_avg: vec![T::ZERO; n],
-                exp_avg_sq: vec![T::ZERO; n],
-            },
-            |s| s.exp_avg.len(),
-        );
+        let state = slot_state("Adam", &c, &mut self.slots, slot, params, grads);
         state.step += 1;
         let t = i32::try_from(state.step).unwrap_or(i32::MAX);
         let step_size = T::from_f64(c.lr / (1.0 - c.beta1.powi(t)));
@@ -218,6 +231,20 @@ struct RmsPropSlot<T> {
     momentum_buffer: Vec<T>,
 }
 
+impl<T: Float> SlotState<RmsPropConfig> for RmsPropSlot<T> {
+    fn zeroed(c: &RmsPropConfig, len: usize) -> Self {
+        let zeroed_if = |on: bool| if on { vec![T::ZERO; len] } else { Vec::new() };
+        Self {
+            square_avg: vec![T::ZERO; len],
+            grad_avg: zeroed_if(c.centered),
+            momentum_buffer: zeroed_if(c.momentum > 0.0),
+        }
+    }
+    fn state_len(&self) -> usize {
+        self.square_avg.len()
+    }
+}
+
 impl<T: Float> RmsProp<T> {
     pub fn new(config: RmsPropConfig) -> Self {
         Self {
@@ -232,32 +259,8 @@ impl<T: Float> RmsProp<T> {
 
 impl<T: Float> Optimizer<T> for RmsProp<T> {
     fn update(&mut self, slot: usize, params: &mut [T], grads: &[T]) {
-        assert!(
-            params.len() == grads.len(),
-            "RmsProp: {} parameters but {} gradients",
-            params.len(),
-            grads.len()
-        );
         let c = self.config;
-        let state = slot_state(
-            &mut self.slots,
-            slot,
-            params.len(),
-            |n| RmsPropSlot {
-                square_avg: vec![T::ZERO; n],
-                grad_avg: if c.centered {
-                    vec![T::ZERO; n]
-                } else {
-                    Vec::new()
-                },
-                momentum_buffer: if c.momentum > 0.0 {
-                    vec![T::ZERO; n]
-                } else {
-                    Vec::new()
-                },
-            },
-            |s| s.square_avg.len(),
-        );
+        let state = slot_state("RmsProp", &c, &mut self.slots, slot, params, grads);
         let (alpha, w, eps, lr, mu) = (
             T::from_f64(c.alpha),
             T::from_f64(1.0 - c.alpha),

@@ -5,10 +5,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use plotters::coord::Shift;
-use plotters::prelude::*;
+use plotters::chart::SeriesLabelPosition;
 
-use super::{draw_err, init_font};
+use super::bands::{write_band_chart, Band, BandChart};
+use super::PALETTE;
 
 /// One run directory's evaluations.
 #[derive(Clone, Debug)]
@@ -127,121 +127,56 @@ pub fn curves(runs: &[Run], window: usize) -> BTreeMap<String, Vec<Curve>> {
     out
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, env: &str, curves: &[Curve]) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
-    root.fill(&WHITE).map_err(draw_err)?;
-    let x_max = curves
-        .iter()
-        .flat_map(|c| c.steps.last())
-        .fold(1.0f64, |a, &b| a.max(b));
-    let lo = curves
-        .iter()
-        .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m - 0.5 * s))
-        .fold(f64::INFINITY, f64::min);
-    let hi = curves
-        .iter()
-        .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m + 0.5 * s))
-        .fold(f64::NEG_INFINITY, f64::max);
-    let pad = ((hi - lo) * 0.05).max(1.0);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(env, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(64)
-        .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
-        .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .x_desc("environment steps")
-        .y_desc("average return")
-        .x_label_formatter(&|x| {
-            if x_max >= 1e5 {
-                format!("{:.1}M", x / 1e6)
-            } else {
-                format!("{x:.0}")
-            }
-        })
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(draw_err)?;
-    for (k, c) in curves.iter().enumerate() {
-        let colour = super::PALETTE[k % super::PALETTE.len()];
-        let band: Vec<(f64, f64)> = c
-            .steps
-            .iter()
-            .zip(c.mean.iter().zip(&c.std))
-            .map(|(&x, (m, s))| (x, m + 0.5 * s))
-            .chain(
-                c.steps
-                    .iter()
-                    .zip(c.mean.iter().zip(&c.std))
-                    .rev()
-                    .map(|(&x, (m, s))| (x, m - 0.5 * s)),
-            )
-            .collect();
-        chart
-            .draw_series(std::iter::once(Polygon::new(
-                band,
-                colour.mix(0.2).filled(),
-            )))
-            .map_err(draw_err)?;
-        chart
-            .draw_series(LineSeries::new(
-                c.steps.iter().copied().zip(c.mean.iter().copied()),
-                colour.stroke_width(2),
-            ))
-            .map_err(draw_err)?
-            .label(format!(
-                "{} ({} seed{})",
-                c.preset,
-                c.seeds,
-                if c.seeds == 1 { "" } else { "s" }
-            ))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
-            });
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(draw_err)?;
-    root.present().map_err(draw_err)?;
-    Ok(())
-}
-
 /// Writes `curves-{env}.png` and `.svg` into `out` for every env; returns the paths.
 pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathBuf>> {
-    init_font();
-    let (w, h) = (800u32, 560u32);
     let mut written = Vec::new();
     for (env, cs) in curves(runs, window) {
         let stem = format!(
             "curves-{}",
             env.replace(|c: char| !c.is_ascii_alphanumeric() && c != '-', "_")
         );
-        let mut rgb = vec![0u8; (w * h * 3) as usize];
-        draw(
-            BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area(),
-            &env,
-            &cs,
-        )?;
-        let png = out.join(format!("{stem}.png"));
-        crate::io::write_atomic(&png, &crate::plot::encode_png(&rgb, w, h)?)?;
-        let mut svg = String::new();
-        draw(
-            SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(),
-            &env,
-            &cs,
-        )?;
-        let svg_path = out.join(format!("{stem}.svg"));
-        crate::io::write_atomic(&svg_path, svg.as_bytes())?;
-        written.extend([png, svg_path]);
+        let x_max = cs
+            .iter()
+            .flat_map(|c| c.steps.last())
+            .fold(1.0f64, |a, &b| a.max(b));
+        let x_label = |x: &f64| {
+            if x_max >= 1e5 {
+                format!("{:.1}M", x / 1e6)
+            } else {
+                format!("{x:.0}")
+            }
+        };
+        let spec = BandChart {
+            title: &env,
+            title_size: 20,
+            x_desc: "environment steps",
+            y_desc: "average return",
+            y_label_area: 64,
+            x_max,
+            x_label: &x_label,
+            min_pad: 1.0,
+            legend: SeriesLabelPosition::LowerRight,
+        };
+        let bands: Vec<Band> = cs
+            .iter()
+            .enumerate()
+            .map(|(k, c)| Band {
+                label: format!(
+                    "{} ({} seed{})",
+                    c.preset,
+                    c.seeds,
+                    if c.seeds == 1 { "" } else { "s" }
+                ),
+                colour: PALETTE[k % PALETTE.len()],
+                points: c
+                    .steps
+                    .iter()
+                    .zip(c.mean.iter().zip(&c.std))
+                    .map(|(&x, (m, s))| (x, *m, m - 0.5 * s, m + 0.5 * s))
+                    .collect(),
+            })
+            .collect();
+        written.extend(write_band_chart(out, &stem, (800, 560), &spec, &bands)?);
     }
     Ok(written)
 }

@@ -1,8 +1,10 @@
-//! Figures (plotters): phase-diagram heatmaps and shared drawing helpers.
+//! Figures (plotters): phase-diagram heatmaps, band charts (learning curves, the
+//! fixed-buffer study) and shared drawing helpers.
 //!
 //! Text is drawn with the bundled DejaVu Sans (assets/fonts), so figures look the
 //! same on every machine and no system font library is needed.
 
+pub mod bands;
 pub mod curves;
 pub mod fixed_buffer;
 pub mod heatmap;
