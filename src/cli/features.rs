@@ -75,8 +75,8 @@ pub fn run(args: Args) -> Result<()> {
     let (state, ckpt_buffer): (TrainState, ReplayBuffer) = checkpoint::load(&args.run)?;
     let config = state.run.config.clone();
     let (actor, critics) = match &state.agent {
-        Agent::Ddpg(a) => (&a.actor, &a.critics),
-        Agent::Td3(a) => (&a.actor, &a.critics),
+        Agent::Ddpg(a) => (&a.core.actor, &a.core.critics),
+        Agent::Td3(a) => (&a.core.actor, &a.core.critics),
         Agent::Sac(_) => bail!(
             "{}: a SAC run; features need a deterministic actor (DDPG or TD3)",
             ckpt.display()

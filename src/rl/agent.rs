@@ -1,6 +1,7 @@
 //! What the agents share: the critic ensemble with its normalization plumbing
-//! ([`Critics`]), optimizers, network builders, batch-to-matrix helpers, and the
-//! [`Agent`] enum the trainer drives.
+//! ([`Critics`]), the networks, optimizers and update steps common to DDPG, TD3 and SAC
+//! ([`Core`]), network builders, batch-to-matrix helpers, and the [`Agent`] enum the
+//! trainer drives.
 //!
 //! Actions inside the agents and the replay buffer are **normalized to [−1, 1]** per
 //! dimension (the actor ends in tanh); the trainer maps them to the env's box
@@ -296,6 +297,109 @@ impl Critics {
     }
 }
 
+/// What DDPG, TD3 and SAC share: the actor (and its target copy, DDPG and TD3 only),
+/// the critics, one optimizer for each, γ, τ and the update count — with the steps
+/// common to their updates.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Core {
+    pub actor: Mlp<f32>,
+    /// `None` without target networks, and always for SAC.
+    pub actor_target: Option<Mlp<f32>>,
+    pub critics: Critics,
+    actor_opt: Optim,
+    critic_opt: Optim,
+    gamma: f64,
+    tau: f64,
+    /// Updates so far (TD3: drives the policy delay).
+    pub updates: u64,
+}
+
+impl Core {
+    /// `actor` and `critics` with `config`'s optimizers, γ and τ; the actor gets a
+    /// target copy if `actor_target` and `config.target_networks`.
+    pub fn new(config: &Config, actor: Mlp<f32>, critics: Critics, actor_target: bool) -> Self {
+        Self {
+            actor_target: (actor_target && config.target_networks).then(|| actor.clone()),
+            actor,
+            critics,
+            actor_opt: Optim::new(config.optimizer, config.actor_lr),
+            critic_opt: Optim::new(config.optimizer, config.critic_lr),
+            gamma: config.gamma,
+            tau: config.tau,
+            updates: 0,
+        }
+    }
+
+    /// π′: the target actor if any, else the actor.
+    pub fn target_actor(&self) -> &Mlp<f32> {
+        self.actor_target.as_ref().unwrap_or(&self.actor)
+    }
+
+    /// The critic step: Q(s, a) and Q(s′, a′) from one [`Critics::q_train`] on `m` with
+    /// a′ = `next_action` (and `stats`, see [`stats_inputs`]), the target
+    /// y = r + γ·not_done·`next_value(q_next, i)` for row i, L = Σₖ mean (Qₖ(s, a) − y)²
+    /// and one optimizer step. Returns the update's critic metrics: L and the mean
+    /// Q(s, a) of the first critic (the actor's fields unset).
+    pub fn critic_step(
+        &mut self,
+        batch: &Batch,
+        m: &BatchMats,
+        next_action: &Mat<f32>,
+        stats: Option<(Mat<f32>, Mat<f32>)>,
+        next_value: impl Fn(&[Vec<f32>], usize) -> f32,
+    ) -> UpdateStats {
+        let (sa, sa_next) = m.critic_inputs(next_action);
+        let (q, q_next) = self.critics.q_train(
+            sa.as_ref(),
+            sa_next.as_ref(),
+            stats.as_ref().map(|(a, b)| (a.as_ref(), b.as_ref())),
+        );
+        let y = td_target(batch, self.gamma, |i| next_value(&q_next, i));
+        let (critic_loss, dq) = critic_mse(&q, &y);
+        self.critics.backward(&dq);
+        self.critic_opt.step(&mut self.critics.nets);
+        UpdateStats {
+            critic_loss,
+            mean_q: mean(&q[0]),
+            ..UpdateStats::default()
+        }
+    }
+
+    /// The actor step after a train-mode [`Mlp::forward_train`] of the actor: backward
+    /// from dL/d(output) `grad` (gradients zeroed first), then one optimizer step.
+    pub fn actor_step(&mut self, grad: MatRef<'_, f32>) {
+        self.actor.zero_grad();
+        self.actor.backward(grad);
+        self.actor_opt.step(std::slice::from_mut(&mut self.actor));
+    }
+
+    /// The deterministic-actor step of DDPG and TD3: L = −mean Q₁(s, π(s)) with the
+    /// critic in eval mode; returns L.
+    pub fn deterministic_actor_step(&mut self, obs: &Mat<f32>) -> f64 {
+        let n = obs.nrows();
+        let pi = self.actor.forward_train(obs.as_ref());
+        let q = self
+            .critics
+            .q_eval_cached(0, hcat(obs.as_ref(), pi.as_ref()).as_ref());
+        let dx = self.critics.input_grad(0, &vec![-1.0 / n as f32; n]);
+        let dpi = dx.as_ref().subcols(obs.ncols(), pi.ncols());
+        let mut grad = Mat::zeros(n, pi.ncols());
+        grad.copy_from(dpi);
+        self.actor_step(grad.as_ref());
+        -mean(&q)
+    }
+
+    /// θ′ ← τ θ + (1 − τ) θ′ for the target critics, then the target actor (no-op for
+    /// those without targets).
+    pub fn polyak(&mut self) {
+        let tau = self.tau as f32;
+        self.critics.polyak(tau);
+        if let Some(t) = &mut self.actor_target {
+            t.polyak(&self.actor, tau);
+        }
+    }
+}
+
 /// Metrics of one update, for the training log.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UpdateStats {
@@ -323,25 +427,37 @@ pub enum Agent {
 }
 
 impl Agent {
-    /// A fresh agent for `config`; networks are initialized from `rng` (actor first).
+    /// A fresh agent for `config`; networks are initialized from `rng`, the actor first,
+    /// then the critics in order. DDPG and TD3 have a tanh actor s → a (with a target
+    /// copy when `config.target_networks`) and one or two critics; SAC has a policy net
+    /// s → (μ, r) without a target (CleanRL's) and two critics.
     pub fn new(
         config: &Config,
         obs_dim: usize,
         action_dim: usize,
         rng: &mut impl rand::Rng,
     ) -> Self {
+        let deterministic = config.algo != Algo::Sac;
+        let (actor_out, critic_count) = match config.algo {
+            Algo::Ddpg => (action_dim, 1),
+            Algo::Td3 => (action_dim, 2),
+            Algo::Sac => (2 * action_dim, 2),
+        };
+        let actor_mlp = actor_config(obs_dim, &config.actor_hidden, actor_out, deterministic);
+        let actor = Mlp::new(&actor_mlp, rng);
+        let critics = Critics::new(config, obs_dim + action_dim, critic_count, rng);
+        let core = Core::new(config, actor, critics, deterministic);
         match config.algo {
-            Algo::Ddpg => Agent::Ddpg(Ddpg::new(config, obs_dim, action_dim, rng)),
-            Algo::Td3 => Agent::Td3(Td3::new(config, obs_dim, action_dim, rng)),
-            Algo::Sac => Agent::Sac(Sac::new(config, obs_dim, action_dim, rng)),
+            Algo::Ddpg => Agent::Ddpg(Ddpg { core }),
+            Algo::Td3 => Agent::Td3(Td3::new(config, core)),
+            Algo::Sac => Agent::Sac(Sac::new(config, action_dim, core)),
         }
     }
 
     /// The noise-free action in [−1, 1] (evaluation).
     pub fn act(&self, obs: &[f32]) -> Vec<f32> {
         match self {
-            Agent::Ddpg(a) => a.act(obs),
-            Agent::Td3(a) => a.act(obs),
+            Agent::Ddpg(Ddpg { core }) | Agent::Td3(Td3 { core, .. }) => act_one(&core.actor, obs),
             Agent::Sac(a) => a.act(obs),
         }
     }
@@ -394,6 +510,26 @@ impl BatchMats {
             next_obs: rows_to_mat(&b.next_obs, b.size, o),
         }
     }
+
+    /// The critic's inputs cat(s, a) and cat(s′, a′), a′ = `next_action`.
+    pub fn critic_inputs(&self, next_action: &Mat<f32>) -> (Mat<f32>, Mat<f32>) {
+        (
+            hcat(self.obs.as_ref(), self.action.as_ref()),
+            hcat(self.next_obs.as_ref(), next_action.as_ref()),
+        )
+    }
+}
+
+/// The critic's inputs for the statistics batch of a CrossNorm-2048 critic, if any (see
+/// [`Critics::q_train`]), a′ = `next_action(s′)`.
+pub fn stats_inputs(
+    stats: Option<&Batch>,
+    next_action: impl FnOnce(&Mat<f32>) -> Mat<f32>,
+) -> Option<(Mat<f32>, Mat<f32>)> {
+    stats.map(|b| {
+        let sm = BatchMats::new(b);
+        sm.critic_inputs(&next_action(&sm.next_obs))
+    })
 }
 
 /// TD target y = r + γ · not_done · q_next.
@@ -424,27 +560,6 @@ pub fn critic_mse(q: &[Vec<f32>], y: &[f32]) -> (f64, Vec<Vec<f32>>) {
         })
         .collect();
     (loss, dq)
-}
-
-/// The deterministic-actor step shared by DDPG and TD3: L = −mean Q₁(s, π(s)) with the
-/// critic in eval mode; returns L.
-pub fn deterministic_actor_step(
-    actor: &mut Mlp<f32>,
-    opt: &mut Optim,
-    critics: &mut Critics,
-    obs: &Mat<f32>,
-) -> f64 {
-    let n = obs.nrows();
-    let pi = actor.forward_train(obs.as_ref());
-    let q = critics.q_eval_cached(0, hcat(obs.as_ref(), pi.as_ref()).as_ref());
-    let dx = critics.input_grad(0, &vec![-1.0 / n as f32; n]);
-    let dpi = dx.as_ref().subcols(obs.ncols(), pi.ncols());
-    let mut grad = Mat::zeros(n, pi.ncols());
-    grad.copy_from(dpi);
-    actor.zero_grad();
-    actor.backward(grad.as_ref());
-    opt.step(std::slice::from_mut(actor));
-    -mean(&q)
 }
 
 /// Adds clipped Gaussian noise (TD3 target policy smoothing) and clamps to [−1, 1].

@@ -143,7 +143,7 @@ pub fn run_one(
         unreachable!("ddpg-no-tn is DDPG")
     };
     if variant == Variant::CrossnormMeanOnly {
-        for net in &mut ddpg.critics.nets {
+        for net in &mut ddpg.core.critics.nets {
             make_mean_only(net);
         }
     }
@@ -168,7 +168,7 @@ pub fn run_one(
     let mut sample_rng = stream(seed, 2);
     let mut batch = Batch::new(config.batch_size, o, a);
     let q_of = |agent: &Agent| match agent {
-        Agent::Ddpg(d) => ln_mean_abs_q(&d.critics.nets[0], sa.as_ref()),
+        Agent::Ddpg(d) => ln_mean_abs_q(&d.core.critics.nets[0], sa.as_ref()),
         _ => unreachable!(),
     };
     let mut points = vec![Point {

@@ -18,34 +18,26 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{
-    actor_config, critic_mse, hcat, mean, rows_to_mat, td_target, BatchMats, Critics, Optim,
-    UpdateStats,
-};
+use super::agent::{hcat, mean, rows_to_mat, stats_inputs, BatchMats, Core, UpdateStats};
 use super::presets::Config;
-use crate::nn::{Adam, AdamConfig, Mlp, Optimizer};
+use crate::nn::{Adam, AdamConfig, Optimizer};
 use crate::rl::buffer::Batch;
 
 const LOG_STD_MIN: f32 = -5.0;
 const LOG_STD_MAX: f32 = 2.0;
 const HALF_LN_2PI: f32 = 0.918_938_5;
 
-/// A SAC agent.
+/// A SAC agent: the shared [`Core`] (policy net, twin critics) and the temperature;
+/// built by [`Agent::new`](super::agent::Agent::new).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Sac {
-    pub actor: Mlp<f32>,
-    pub critics: Critics,
-    actor_opt: Optim,
-    critic_opt: Optim,
+    pub core: Core,
     /// `[log α]`, a one-parameter tensor for its Adam.
     log_alpha: Vec<f32>,
     alpha_opt: Adam<f32>,
     autotune: bool,
     target_entropy: f32,
     action_dim: usize,
-    gamma: f64,
-    tau: f64,
-    pub updates: u64,
 }
 
 /// A squashed-Gaussian sample of a batch: actions, log-probabilities and what the
@@ -59,22 +51,11 @@ struct Sample {
 }
 
 impl Sac {
-    pub fn new(
-        config: &Config,
-        obs_dim: usize,
-        action_dim: usize,
-        rng: &mut impl rand::Rng,
-    ) -> Self {
-        let actor = Mlp::new(
-            &actor_config(obs_dim, &config.actor_hidden, 2 * action_dim, false),
-            rng,
-        );
-        let critics = Critics::new(config, obs_dim + action_dim, 2, rng);
+    /// `core`, whose actor outputs (μ, r) per dimension of `action_dim`, with `config`'s
+    /// temperature settings.
+    pub fn new(config: &Config, action_dim: usize, core: Core) -> Self {
         Self {
-            actor,
-            critics,
-            actor_opt: Optim::new(config.optimizer, config.actor_lr),
-            critic_opt: Optim::new(config.optimizer, config.critic_lr),
+            core,
             log_alpha: vec![config.sac_init_alpha.ln() as f32],
             alpha_opt: Adam::new(AdamConfig {
                 lr: config.sac_alpha_lr,
@@ -83,9 +64,6 @@ impl Sac {
             autotune: config.sac_autotune,
             target_entropy: -(action_dim as f32),
             action_dim,
-            gamma: config.gamma,
-            tau: config.tau,
-            updates: 0,
         }
     }
 
@@ -96,6 +74,7 @@ impl Sac {
     /// tanh(μ(s)): the deterministic action used for evaluation.
     pub fn act(&self, obs: &[f32]) -> Vec<f32> {
         let out = self
+            .core
             .actor
             .forward_eval(rows_to_mat(obs, 1, obs.len()).as_ref());
         (0..self.action_dim).map(|j| out[(0, j)].tanh()).collect()
@@ -104,6 +83,7 @@ impl Sac {
     /// One policy sample for one observation (exploration).
     pub fn sample(&self, obs: &[f32], rng: &mut impl rand::Rng) -> Vec<f32> {
         let out = self
+            .core
             .actor
             .forward_eval(rows_to_mat(obs, 1, obs.len()).as_ref());
         let s = self.squash(&out, rng);
@@ -149,39 +129,30 @@ impl Sac {
         stats: Option<&Batch>,
         rng: &mut impl rand::Rng,
     ) -> UpdateStats {
-        self.updates += 1;
+        self.core.updates += 1;
         let n = batch.size;
         let m = BatchMats::new(batch);
         let alpha = self.alpha();
 
         // Critic: y = r + γ·not_done·(minₖ Qₖ′(s′, a′) − α log π(a′|s′)), a′ ~ π(·|s′).
-        let next = self.squash(&self.actor.forward_eval(m.next_obs.as_ref()), rng);
-        let stats_mats = stats.map(|b| {
-            let sm = BatchMats::new(b);
-            let nx = self.squash(&self.actor.forward_eval(sm.next_obs.as_ref()), rng);
-            (
-                hcat(sm.obs.as_ref(), sm.action.as_ref()),
-                hcat(sm.next_obs.as_ref(), nx.action.as_ref()),
-            )
+        let actor = &self.core.actor;
+        let next = self.squash(&actor.forward_eval(m.next_obs.as_ref()), rng);
+        let stats = stats_inputs(stats, |next_obs| {
+            self.squash(&actor.forward_eval(next_obs.as_ref()), rng)
+                .action
         });
-        let (q, q_next) = self.critics.q_train(
-            hcat(m.obs.as_ref(), m.action.as_ref()).as_ref(),
-            hcat(m.next_obs.as_ref(), next.action.as_ref()).as_ref(),
-            stats_mats.as_ref().map(|(a, b)| (a.as_ref(), b.as_ref())),
-        );
-        let y = td_target(batch, self.gamma, |i| {
-            q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i]
-        });
-        let (critic_loss, dq) = critic_mse(&q, &y);
-        self.critics.backward(&dq);
-        self.critic_opt.step(&mut self.critics.nets);
+        let critic = self
+            .core
+            .critic_step(batch, &m, &next.action, stats, |q_next, i| {
+                q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i]
+            });
 
         // Actor: L = mean(α log π(a|s) − min Q(s, a)), a = tanh(μ + σε).
-        let out = self.actor.forward_train(m.obs.as_ref());
+        let out = self.core.actor.forward_train(m.obs.as_ref());
         let s = self.squash(&out, rng);
         let sa = hcat(m.obs.as_ref(), s.action.as_ref());
-        let q1 = self.critics.q_eval_cached(0, sa.as_ref());
-        let q2 = self.critics.q_eval_cached(1, sa.as_ref());
+        let q1 = self.core.critics.q_eval_cached(0, sa.as_ref());
+        let q2 = self.core.critics.q_eval_cached(1, sa.as_ref());
         let inv_n = 1.0 / n as f32;
         let dq1: Vec<f32> = (0..n)
             .map(|i| if q1[i] <= q2[i] { -inv_n } else { 0.0 })
@@ -189,8 +160,8 @@ impl Sac {
         let dq2: Vec<f32> = (0..n)
             .map(|i| if q1[i] <= q2[i] { 0.0 } else { -inv_n })
             .collect();
-        let dx1 = self.critics.input_grad(0, &dq1);
-        let dx2 = self.critics.input_grad(1, &dq2);
+        let dx1 = self.core.critics.input_grad(0, &dq1);
+        let dx2 = self.core.critics.input_grad(1, &dq2);
         let (o, a) = (m.obs.ncols(), self.action_dim);
         let mut grad = Mat::zeros(n, 2 * a);
         for j in 0..a {
@@ -206,9 +177,7 @@ impl Sac {
                 grad[(i, a + j)] = d_log_std * 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (1.0 - t * t);
             }
         }
-        self.actor.zero_grad();
-        self.actor.backward(grad.as_ref());
-        self.actor_opt.step(std::slice::from_mut(&mut self.actor));
+        self.core.actor_step(grad.as_ref());
         let actor_loss = (0..n)
             .map(|i| (alpha * s.log_prob[i] - q1[i].min(q2[i])) as f64)
             .sum::<f64>()
@@ -219,12 +188,11 @@ impl Sac {
             let g = -alpha * (mean(&s.log_prob) as f32 + self.target_entropy);
             self.alpha_opt.update(0, &mut self.log_alpha, &[g]);
         }
-        self.critics.polyak(self.tau as f32);
+        self.core.polyak();
         UpdateStats {
-            critic_loss,
-            mean_q: mean(&q[0]),
             actor_loss: Some(actor_loss),
             alpha: Some(alpha as f64),
+            ..critic
         }
     }
 }
