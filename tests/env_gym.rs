@@ -104,24 +104,3 @@ fn the_mujoco_set_builds() {
         assert!(step.obs.iter().all(|v| v.is_finite()), "{id}");
     }
 }
-
-/// Throughput through the wrapper (prints, never asserts on time):
-/// `cargo test --features python --test env_gym -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn walker2d_steps_per_second() {
-    let mut env = make_env("Walker2d-v5", 0).unwrap();
-    env.reset(None).unwrap();
-    let action = [0.1f32, -0.2, 0.3, -0.1, 0.2, 0.0];
-    let (steps, start) = (50_000, std::time::Instant::now());
-    for _ in 0..steps {
-        if env.step(&action).unwrap().done() {
-            env.reset(None).unwrap();
-        }
-    }
-    let elapsed = start.elapsed().as_secs_f64();
-    println!(
-        "Walker2d-v5 through crossnorm::env: {:.0} steps/s ({steps} steps, resets included)",
-        steps as f64 / elapsed
-    );
-}

@@ -24,6 +24,19 @@ pub enum Which {
     /// TD3 gradient updates/s (256-256, batch 256, synthetic Walker2d-sized data)
     /// against ../shared/peers/td3_torch.py, plus the CrossNorm / CrossRenorm presets.
     Update(super::bench_update::UpdateArgs),
+    /// Environment steps/s through crossnorm's Env trait (gymnasium through pyo3, or
+    /// the built-in PointMass-v0), fixed action, resets included. No peer.
+    Env(EnvArgs),
+}
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct EnvArgs {
+    /// A gymnasium id (needs the `python` feature) or PointMass-v0.
+    #[arg(long, default_value = "Walker2d-v5")]
+    pub env: String,
+    /// Steps to time.
+    #[arg(long, default_value_t = 50_000)]
+    pub steps: usize,
 }
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -49,7 +62,30 @@ pub fn run(args: Args) -> Result<()> {
     match args.which {
         Which::Phase(a) => phase(a),
         Which::Update(a) => super::bench_update::run(a),
+        Which::Env(a) => env_steps(a),
     }
+}
+
+fn env_steps(a: EnvArgs) -> Result<()> {
+    let mut env = crate::env::make_env(&a.env, 0)?;
+    let action: Vec<f32> = (0..env.action_dim())
+        .map(|i| 0.2 * ((i as f32) * 1.7).sin())
+        .collect();
+    env.reset(None)?;
+    let start = Instant::now();
+    for _ in 0..a.steps {
+        if env.step(&action)?.done() {
+            env.reset(None)?;
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "{} through crossnorm::env: {:.0} steps/s ({} steps in {secs:.2} s, resets included)",
+        a.env,
+        a.steps as f64 / secs,
+        a.steps
+    );
+    Ok(())
 }
 
 /// Run a peer script and read `KEY value` from its stdout.

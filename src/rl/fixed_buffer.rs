@@ -236,9 +236,12 @@ pub fn run_study(buffer: &ReplayBuffer, options: &StudyOptions) -> Result<Vec<Ru
         .collect())
 }
 
+/// One variant's curve: (update, mean, min, max) of ln mean |Q| over the seeds.
+pub type SeedBand = Vec<(usize, f64, f64, f64)>;
+
 /// Per variant and logged update: (update, mean, min, max) of ln mean |Q| over the seeds
 /// that reached it.
-pub fn aggregate(runs: &[RunLog]) -> Vec<(Variant, Vec<(usize, f64, f64, f64)>)> {
+pub fn aggregate(runs: &[RunLog]) -> Vec<(Variant, SeedBand)> {
     let mut variants: Vec<Variant> = runs.iter().map(|r| r.variant).collect();
     variants.dedup();
     variants.sort();
