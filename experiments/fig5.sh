@@ -3,12 +3,13 @@
 # buffer only (no env steps), ln mean |Q| over a fixed batch of 1024 (s, a), for no
 # critic normalization, CrossNorm (α = ½) and mean-only CrossNorm; mean and min–max
 # over seeds. Usage: experiments/fig5.sh [RUN_DIR] [UPDATES] [SEEDS] [OUT_DIR]
-#   RUN_DIR from experiments/walker-buffer.sh (default out/walker-buffer-20k, made
-#   with `experiments/walker-buffer.sh out/walker-buffer-20k 20000` if absent).
+#   RUN_DIR from experiments/walker-buffer.sh (default out/walker-buffer-100k, made
+#   with `experiments/walker-buffer.sh out/walker-buffer-100k 100000` if absent, ≈ 15
+#   min here); defaults 20 000 updates and 3 seeds per variant (≈ 22 min here).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-run=${1:-out/walker-buffer-20k}; updates=${2:-10000}; seeds=${3:-2}; out=${4:-out/fig5}
-[ -d "$run/buffer" ] || experiments/walker-buffer.sh "$run" 20000
+run=${1:-out/walker-buffer-100k}; updates=${2:-20000}; seeds=${3:-3}; out=${4:-out/fig5}
+[ -d "$run/buffer" ] || experiments/walker-buffer.sh "$run" 100000
 cargo build --release --quiet --features python
 target/release/crossnorm fixed-buffer --buffer "$run/buffer" --updates "$updates" --seeds "$seeds" \
   --log-every 250 --critic-hidden 256,256 --out "$out"
