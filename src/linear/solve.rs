@@ -322,8 +322,8 @@ impl System {
         };
         // Square only up to B^(2^g), then apply it q = T >> g times: a GEMM costs about
         // n1/4 matrix–vector products here, so log₂T squarings would waste most of their
-        // work on the top bits (k = 257, T = 50 000: 8 squarings + 195 products instead
-        // of 15 squarings, ≈ 1.5× less work).
+        // work on the top bits (k = 218–257, T = 50 000: 9 squarings + 100 products instead
+        // of 15 squarings and 6 products, ≈ 1.4× less work).
         let log2t = 64 - iters.leading_zeros();
         let g = (0..=log2t)
             .min_by(|&a, &b| {
