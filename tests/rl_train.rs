@@ -370,3 +370,40 @@ fn walker_buffer_of_one_million_fits_in_200_mb() {
     assert_eq!(buffer.reserved_bytes(), 168_000_000);
     assert!(buffer.reserved_bytes() < 200_000_000);
 }
+
+/// The checkpoint format is stable: runs checkpointed by an earlier build (PointMass,
+/// 16-16 networks, 300 steps; tests/data/checkpoints, made by the command in its
+/// config.json) still resume and continue.
+#[test]
+fn checkpoints_of_an_earlier_build_still_resume() {
+    for preset in ["td3", "sac"] {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join(preset);
+        std::fs::create_dir(&run).unwrap();
+        let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data/checkpoints")
+            .join(preset);
+        for f in [
+            "checkpoint.bin",
+            "config.json",
+            "evaluations.csv",
+            "log.csv",
+        ] {
+            std::fs::copy(src.join(f), run.join(f)).unwrap();
+        }
+        crossnorm()
+            .args([
+                "train",
+                "--quiet",
+                "--resume",
+                run.to_str().unwrap(),
+                "--steps",
+                "450",
+            ])
+            .assert()
+            .success();
+        let evals = evaluations(&run);
+        assert_eq!(evals.last().unwrap().0, 450, "{preset}: {evals:?}");
+        assert!(evals.iter().all(|e| e.1.is_finite()));
+    }
+}

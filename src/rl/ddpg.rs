@@ -11,6 +11,8 @@ use crate::rl::buffer::Batch;
 /// [`Agent::new`](super::agent::Agent::new).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Ddpg {
+    /// Flattened: the checkpoint keeps the agent's fields at its top level.
+    #[serde(flatten)]
     pub core: Core,
 }
 

@@ -31,6 +31,8 @@ const HALF_LN_2PI: f32 = 0.918_938_5;
 /// built by [`Agent::new`](super::agent::Agent::new).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Sac {
+    /// Flattened: the checkpoint keeps the agent's fields at its top level.
+    #[serde(flatten)]
     pub core: Core,
     /// `[log α]`, a one-parameter tensor for its Adam.
     log_alpha: Vec<f32>,

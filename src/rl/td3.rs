@@ -13,6 +13,8 @@ use crate::rl::buffer::Batch;
 /// and policy delay; built by [`Agent::new`](super::agent::Agent::new).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Td3 {
+    /// Flattened: the checkpoint keeps the agent's fields at its top level.
+    #[serde(flatten)]
     pub core: Core,
     policy_noise: f64,
     noise_clip: f64,
