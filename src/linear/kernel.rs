@@ -3,9 +3,11 @@
 //! A pixel's augmented matrix is (r+1) × (r+1) with r ≈ 7–16 for tabular problems, so
 //! it is padded with zeros to a compile-time size N (a block diag(B, 0) squares to
 //! diag(B², 0)) and held in stack arrays the compiler unrolls and vectorizes. On
-//! x86-64 with AVX2 the same code is compiled a second time for AVX2 and chosen at run
-//! time. No fused multiply-add is used, so both builds round identically and a result
-//! never depends on the CPU's features.
+//! x86-64 the same code is compiled again for AVX2 and for AVX-512 and chosen at run
+//! time, and the 8 × 8 case (Baird's rank-n system) has an explicit AVX-512 kernel
+//! that keeps B's rows in registers. No fused multiply-add is used and every build sums
+//! in the same order, so all builds round identically and a result never depends on
+//! the CPU's features (tested).
 
 /// Largest |x| over a slice, with independent lanes so it vectorizes.
 #[inline(always)]
@@ -232,8 +234,13 @@ mod tests {
     #[test]
     fn simd_kernels_match_portable_bit_for_bit() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        for case in 0..200 {
-            let n = 1 + case % 8;
+        for case in 0..240 {
+            // n ≤ 8 takes the 8 × 8 kernels, up to 24 the padded N = 12, 16, 24 builds.
+            let n = if case < 160 {
+                1 + case % 8
+            } else {
+                9 + case % 16
+            };
             let scale = [1e-3, 0.3, 2.0][case % 3];
             let b: Vec<f64> = (0..n * n)
                 .map(|i| {
@@ -242,7 +249,7 @@ mod tests {
                 .collect();
             let z: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
             for iters in [0u64, 1, 2, 3, 50, 777, 50_000, 1 << 40] {
-                let (want, ws) = power_impl::<8>(&b, n, &z, iters);
+                let (want, ws) = power_impl::<32>(&b, n, &z, iters);
                 let mut got = vec![0.0; n];
                 let gs = power_small(&b, n, &z, iters, &mut got);
                 assert_eq!(gs.to_bits(), ws.to_bits(), "n={n} T={iters}");
