@@ -38,7 +38,7 @@ pub struct MdpFile {
     pub gamma: f64,
     pub states: usize,
     pub actions: usize,
-    /// P[s][a][s'].
+    /// `P[s][a][s']`.
     pub transitions: Vec<Vec<Vec<f64>>>,
     /// r(s, a).
     pub rewards: Vec<Vec<f64>>,

@@ -108,7 +108,7 @@ pub struct Outcome {
     pub steps: usize,
 }
 
-/// Options of [`train`] beyond the run's definition.
+/// Options of [`start`] and [`resume`] beyond the run's definition.
 #[derive(Default)]
 pub struct TrainOptions {
     /// Show a progress bar on stderr (hidden when stderr is not a terminal).

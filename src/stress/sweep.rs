@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::families::{Family, FamilySpec, FeatureKind};
 use crate::linear::{growth_rate, random::FeatureDist, Problem, SolveSettings};
 
-/// One recentering point m = α E[φ] + β E[φ'].
+/// One recentering point `m = α E[φ] + β E[φ']`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Point {
     pub name: String,
