@@ -215,8 +215,12 @@ pub fn run(args: Args) -> Result<()> {
     )?;
     // summary.json last: its presence marks a complete result.
     crate::io::write_json(&out.join("summary.json"), &summary)?;
+    let inert = match result.inert_features {
+        0 => String::new(),
+        n => format!(" ({n} of {} features inert, dropped)", problem.k()),
+    };
     eprintln!(
-        "{}: {}×{} pixels in {:.2} s ({} threads): {} converge, {} diverge, {} marginal; floor ln V̄ = {:.1}; wrote {}",
+        "{}{inert}: {}×{} pixels in {:.2} s ({} threads): {} converge, {} diverge, {} marginal; floor ln V̄ = {:.1}; wrote {}",
         problem.name,
         nb,
         na,
