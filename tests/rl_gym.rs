@@ -1,6 +1,6 @@
 //! `crossnorm train` on gymnasium envs (needs `--features python` and the .venv with
-//! gymnasium[mujoco]): an end-to-end MuJoCo run, TD3 learning Pendulum-v1, and the
-//! discrete-action-space error.
+//! gymnasium[mujoco]): an end-to-end MuJoCo run, TD3 learning Pendulum-v1, the
+//! discrete-action-space error, and a non-finite observation mid-run.
 #![cfg(feature = "python")]
 use std::path::Path;
 use std::time::Instant;
@@ -200,4 +200,86 @@ fn discrete_action_space_is_exit_2() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("Discrete action space"));
+}
+
+/// A real MuJoCo env (Hopper-v5) behind a gymnasium wrapper that returns NaN in its
+/// 700th observation, registered from a module on PYTHONPATH (`module:EnvId`).
+#[test]
+fn a_non_finite_observation_is_an_error_and_keeps_the_last_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("nan_hopper.py"),
+        r#"import gymnasium as gym
+import numpy as np
+
+
+class NanAfter(gym.Wrapper):
+    """Hopper-v5 whose 700th step (counted across episodes) observes NaN."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.steps = 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        if self.steps == 700:
+            obs = np.array(obs, dtype=np.float64)
+            obs[3] = np.nan
+        return obs, reward, terminated, truncated, info
+
+
+gym.register("NanHopper-v0", entry_point=lambda **kw: NanAfter(gym.make("Hopper-v5", **kw)))
+"#,
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let run = |args: &[&str]| {
+        crossnorm()
+            .args(args)
+            .env("PYTHONPATH", dir.path())
+            .output()
+            .unwrap()
+    };
+    // Exit 2, one line, naming the problem; no temporary file left behind.
+    let assert_refused = |out: &std::process::Output| {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+        assert!(stderr.contains("is not a finite"), "stderr: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+    };
+    let first = run(&[
+        "train",
+        "--quiet",
+        "--preset",
+        "td3",
+        "--env",
+        "nan_hopper:NanHopper-v0",
+        "--steps",
+        "2000",
+        "--start-steps",
+        "1000",
+        "--eval-every",
+        "5000",
+        "--checkpoint-every",
+        "100",
+        "--actor-hidden",
+        "32,32",
+        "--critic-hidden",
+        "32,32",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_refused(&first);
+    let ckpt = out.join("checkpoint.bin");
+    let before = std::fs::read(&ckpt).expect("a checkpoint from before step 700");
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains(".tmp-")));
+    // The checkpoint loads: resuming gets as far as the (new process's) 700th step.
+    let again = run(&["train", "--quiet", "--resume", out.to_str().unwrap()]);
+    assert_refused(&again);
+    assert!(std::fs::read(&ckpt).unwrap().len() >= before.len());
 }

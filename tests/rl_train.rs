@@ -407,3 +407,57 @@ fn checkpoints_of_an_earlier_build_still_resume() {
         assert!(evals.iter().all(|e| e.1.is_finite()));
     }
 }
+
+/// A checkpoint write that fails part-way, as on a full disk: writes beyond a size
+/// limit fail with EFBIG (RLIMIT_FSIZE via util-linux `prlimit`, SIGXFSZ ignored), the
+/// same error path as ENOSPC, without needing a full disk. The limit sits just above
+/// the first run's checkpoint, so the resumed run's next (larger) one cannot be written:
+/// exit 2, the last checkpoint intact, no temporary file left, and the run resumes.
+#[test]
+fn a_failed_checkpoint_write_is_an_error_and_keeps_the_last_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    train(&out, "td3", 600, &["--checkpoint-every", "100"]).success();
+    let ckpt = out.join("checkpoint.bin");
+    let before = std::fs::read(&ckpt).unwrap();
+    let limit = before.len() + 512;
+    assert_exit_2(
+        Command::new("sh")
+            .arg("-c")
+            .arg(r#"trap "" XFSZ; exec prlimit --fsize="$LIMIT" "$0" "$@""#)
+            .arg(assert_cmd::cargo::cargo_bin("crossnorm"))
+            .args([
+                "train",
+                "--quiet",
+                "--resume",
+                out.to_str().unwrap(),
+                "--steps",
+                "3000",
+            ])
+            .env("LIMIT", limit.to_string())
+            .assert(),
+        "cannot write checkpoint",
+    );
+    assert_eq!(
+        std::fs::read(&ckpt).unwrap(),
+        before,
+        "last checkpoint intact"
+    );
+    let tmp: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .filter(|n| n.to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(tmp.is_empty(), "temporary files left: {tmp:?}");
+    crossnorm()
+        .args([
+            "train",
+            "--quiet",
+            "--resume",
+            out.to_str().unwrap(),
+            "--steps",
+            "700",
+        ])
+        .assert()
+        .success();
+}
