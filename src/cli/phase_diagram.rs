@@ -140,7 +140,8 @@ pub fn run(args: Args) -> Result<()> {
     );
     bar.set_message(format!("phase-diagram {}", problem.name));
     let t0 = Instant::now();
-    let result = grid.solve(&problem, &settings, &|d| bar.set_position(d as u64));
+    let prepared = Prepared::new(&problem);
+    let result = grid.solve_prepared(&prepared, &settings, &|d| bar.set_position(d as u64));
     let solve_seconds = t0.elapsed().as_secs_f64();
     bar.finish_and_clear();
 
@@ -157,7 +158,6 @@ pub fn run(args: Args) -> Result<()> {
     crate::io::write_json(&out.join("problem.json"), &problem.to_json())?;
 
     // The paper's named points, solved directly (whether or not they lie on the grid).
-    let prepared = Prepared::new(&problem);
     let points: Vec<_> = [
         ("none", 0.0, 0.0),
         ("crossnorm", 0.5, 0.5),

@@ -150,8 +150,18 @@ impl Grid {
         settings: &SolveSettings,
         progress: &(dyn Fn(usize) + Sync),
     ) -> GridResult {
+        self.solve_prepared(&Prepared::new(problem), settings, progress)
+    }
+
+    /// [`Grid::solve`] for a problem already prepared (so a caller that also solves
+    /// single pixels prepares it once).
+    pub fn solve_prepared(
+        &self,
+        prepared: &Prepared,
+        settings: &SolveSettings,
+        progress: &(dyn Fn(usize) + Sync),
+    ) -> GridResult {
         let na = self.alpha.len();
-        let prepared = Prepared::new(problem);
         let done = AtomicUsize::new(0);
         let pixels = (0..self.len())
             .into_par_iter()
