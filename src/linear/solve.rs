@@ -115,7 +115,7 @@ struct System {
     u: Vec<f64>,
     /// x₀ = θ₀ (full) or 0 (rank-n).
     x0: Vec<f64>,
-    /// H (n_eval × r): Φ̂ₑ (full) or Φ̂ₑ Φ̂ᵀ (rank-n).
+    /// H (n_eval × r, column-major): Φ̂ₑ (full) or Φ̂ₑ Φ̂ᵀ (rank-n, symmetric).
     h: Vec<f64>,
     /// v₀ = 0 (full) or Φ̂ₑ θ₀ (rank-n): the part of V that θ₀ carries outside span{φ̂ᵢ}.
     v0: Vec<f64>,
@@ -220,20 +220,58 @@ impl System {
                 }
             }
             _ => {
-                let (a, b) = problem.moments.recentered(problem.gamma, m);
-                let phi_e = centered(problem.eval_phi.as_ref(), m);
+                // Â and b̂ as in `Moments::recentered` (the same arithmetic), written
+                // straight into row-major K.
+                let (mo, gamma) = (&problem.moments, problem.gamma);
+                let mut k = vec![0.0; kf * kf];
+                for (i, row) in k.chunks_exact_mut(kf).enumerate() {
+                    let (mu_i, m_i) = (mo.mu[i], m[i]);
+                    for (j, out) in row.iter_mut().enumerate() {
+                        let mm = m_i * m[j];
+                        let x = mo.x[(i, j)] - mu_i * m[j] - m_i * mo.mu_next[j] + mm;
+                        let c = mo.c[(i, j)] - mu_i * m[j] - m_i * mo.mu[j] + mm;
+                        *out = gamma * x - c;
+                    }
+                }
+                let ne = problem.eval_phi.nrows();
+                // H = Φₑ − 1mᵀ, column-major; row norms accumulate in the order of a
+                // row-wise sum.
+                let mut h = vec![0.0; ne * kf];
+                let mut row_sq = vec![0.0; ne];
+                for (j, col) in h.chunks_exact_mut(ne).enumerate() {
+                    let src = problem.eval_phi.col(j);
+                    for (i, out) in col.iter_mut().enumerate() {
+                        *out = src[i] - m[j];
+                        row_sq[i] += *out * *out;
+                    }
+                }
                 System {
                     r: kf,
-                    k: (0..kf * kf).map(|i| a[(i / kf, i % kf)]).collect(),
-                    u: b.iter().map(|v| eta * v).collect(),
+                    k,
+                    u: (0..kf).map(|i| eta * (mo.b[i] - mo.rbar * m[i])).collect(),
                     x0: problem.theta0.clone(),
-                    v0: vec![0.0; problem.eval_phi.nrows()],
-                    max_phi: max_row_norm(&phi_e, kf),
-                    h: phi_e,
+                    v0: vec![0.0; ne],
+                    max_phi: row_sq.iter().fold(0.0f64, |a, v| a.max(v.sqrt())),
+                    h,
                     lift: None,
                 }
             }
         }
+    }
+
+    /// H x for the system state x (H is n_eval × r, column-major).
+    fn h_mul(&self, x: &[f64]) -> Vec<f64> {
+        let ne = self.h.len() / self.r;
+        let mut out = vec![0.0; ne];
+        faer::linalg::matmul::matmul(
+            faer::MatMut::from_column_major_slice_mut(&mut out, ne, 1),
+            Accum::Replace,
+            faer::MatRef::from_column_major_slice(&self.h, ne, self.r),
+            faer::MatRef::from_column_major_slice(x, self.r, 1),
+            1.0,
+            Par::Seq,
+        );
+        out
     }
 
     fn dim(&self) -> usize {
@@ -243,7 +281,7 @@ impl System {
     /// ln V̄ and ln‖θ‖ for a state given as e^scale · (x, last), where `last` is the
     /// coefficient of the constant (1 in exact arithmetic, up to the common scale).
     fn evaluate(&self, problem: &Problem, x: &[f64], last: f64, scale: f64) -> (f64, f64) {
-        let hx = matvec(&self.h, self.r, x);
+        let hx = self.h_mul(x);
         let vbar: f64 = problem
             .eval_weights
             .iter()
@@ -305,13 +343,15 @@ impl System {
         let mut z_scale = 0.0f64;
         // z ← e^b_scale · B̂ z, rescaled by its largest entry.
         let mut apply = |b: &[f64], b_scale: f64, z: &mut Vec<f64>, z_scale: &mut f64| {
-            for i in 0..n1 {
-                nz[i] = b[i * n1..(i + 1) * n1]
-                    .iter()
-                    .zip(z.iter())
-                    .map(|(a, b)| a * b)
-                    .sum();
-            }
+            // faer's matrix–vector product: ≈ 3× a scalar loop at this size.
+            faer::linalg::matmul::matmul(
+                faer::MatMut::from_column_major_slice_mut(&mut nz, n1, 1),
+                Accum::Replace,
+                faer::MatRef::from_row_major_slice(b, n1, n1),
+                faer::MatRef::from_column_major_slice(z, n1, 1),
+                1.0,
+                Par::Seq,
+            );
             let mx = nz.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             *z_scale += b_scale;
             if mx > 0.0 && mx.is_finite() {
@@ -321,13 +361,13 @@ impl System {
             std::mem::swap(z, &mut nz);
         };
         // Square only up to B^(2^g), then apply it q = T >> g times: a GEMM costs about
-        // n1/4 matrix–vector products here, so log₂T squarings would waste most of their
-        // work on the top bits (k = 218–257, T = 50 000: 9 squarings + 100 products instead
-        // of 15 squarings and 6 products, ≈ 1.4× less work).
+        // n1/5 matrix–vector products here (n1 = 219: 0.41 ms against 11 µs), so log₂T
+        // squarings would waste most of their work on the top bits (k = 218–257,
+        // T = 50 000: 10 squarings + 48 products instead of 15 squarings and 6 products).
         let log2t = 64 - iters.leading_zeros();
         let g = (0..=log2t)
             .min_by(|&a, &b| {
-                let cost = |g: u32| g as f64 + (iters >> g) as f64 * 4.0 / n1 as f64;
+                let cost = |g: u32| g as f64 + (iters >> g) as f64 * 5.0 / n1 as f64;
                 cost(a).total_cmp(&cost(b))
             })
             .unwrap_or(0);
@@ -369,126 +409,251 @@ impl System {
     /// problems (an evaluation sample of a buffer) test ‖Hv‖ per eigenvector.
     /// None: eigenvectors are needed but the system was built without its output map.
     fn rates(&self, eta: f64, has_hidden_ones: bool, vis: &Visibility) -> Option<(f64, f64)> {
-        // ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
-        let ln_abs =
-            |re: f64, im: f64| 0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p();
         let r = self.dim();
-        let zero = ZERO_TOL * norm(&self.k).max(1.0);
-        let mut rate = f64::NEG_INFINITY;
-        let mut raw = if has_hidden_ones {
+        let scale = norm(&self.k).max(1.0);
+        let zero = ZERO_TOL * scale;
+        let ambiguous = AMBIGUOUS * scale;
+        let hidden = if has_hidden_ones {
             0.0
         } else {
             f64::NEG_INFINITY
         };
-        let mut vectors_needed = !vis.eigenvalues_suffice;
+        let mut ev = None;
         if vis.eigenvalues_suffice {
             let mut flat = self.k.clone();
-            let mut ev = Vec::with_capacity(r);
+            let mut small = Vec::with_capacity(r);
             // Beyond ~64, faer's blocked solver wins over the unblocked one.
-            if r > 64 || small_eig::eigenvalues(&mut flat, r, &mut ev).is_none() {
-                let Ok(e) = self.k_mat().eigenvalues() else {
-                    return Some((f64::NAN, f64::NAN));
-                };
-                ev = e.iter().map(|z| (z.re, z.im)).collect();
-            }
-            let ambiguous = AMBIGUOUS * norm(&self.k).max(1.0);
-            for &(re, im) in &ev {
-                let lr = ln_abs(re, im);
+            let values = if r <= 64 && small_eig::eigenvalues(&mut flat, r, &mut small).is_some() {
+                small
+            } else {
+                match self.k_mat().eigenvalues() {
+                    Ok(e) => e.iter().map(|z| (z.re, z.im)).collect(),
+                    Err(_) => return Some((f64::NAN, f64::NAN)),
+                }
+            };
+            let mut rate = f64::NEG_INFINITY;
+            let mut raw = hidden;
+            let mut clear = true;
+            for &(re, im) in &values {
+                let lr = ln_abs(eta, re, im);
                 raw = raw.max(lr);
                 let size = re.hypot(im);
                 if size > zero && size <= ambiguous {
-                    vectors_needed = true;
+                    clear = false;
                 }
                 if size > zero {
                     rate = rate.max(lr);
                 }
             }
+            if clear {
+                return Some((nothing_moves(rate), raw));
+            }
+            ev = Some(values);
         }
-        if vectors_needed && self.h.is_empty() {
+        if self.h.is_empty() {
             return None;
         }
-        if vectors_needed {
-            rate = f64::NEG_INFINITY;
-            raw = if has_hidden_ones {
-                0.0
-            } else {
-                f64::NEG_INFINITY
+        if r > TARGETED_MIN_DIM {
+            let values = match ev {
+                Some(v) => v,
+                None => match self.k_mat().eigenvalues() {
+                    Ok(e) => e.iter().map(|z| (z.re, z.im)).collect(),
+                    Err(_) => return Some((f64::NAN, f64::NAN)),
+                },
             };
-            let Ok(evd) = self.k_mat().eigen() else {
-                return Some((f64::NAN, f64::NAN));
-            };
-            let (u, s) = (evd.U(), evd.S());
-            let visible = self.visible_eigenvectors(u, vis.gram.as_ref());
-            for c in 0..r {
-                let lam = s[c];
-                let lr = ln_abs(lam.re, lam.im);
-                raw = raw.max(lr);
-                if lam.re.hypot(lam.im) > zero && visible[c] {
-                    rate = rate.max(lr);
-                }
+            if let Some(rate) = self.targeted_rate(eta, &values, zero, ambiguous, vis) {
+                let raw = values
+                    .iter()
+                    .fold(hidden, |a, &(re, im)| a.max(ln_abs(eta, re, im)));
+                return Some((nothing_moves(rate), raw));
             }
         }
-        // Nothing visible moves: predictions stay where θ₀ put them.
-        if rate == f64::NEG_INFINITY {
-            rate = 0.0;
+        let Ok(evd) = self.k_mat().eigen() else {
+            return Some((f64::NAN, f64::NAN));
+        };
+        let (u, s) = (evd.U(), evd.S());
+        let visible = self.visible_eigenvectors(u, vis.gram.as_ref());
+        let mut rate = f64::NEG_INFINITY;
+        let mut raw = hidden;
+        for c in 0..r {
+            let lam = s[c];
+            let lr = ln_abs(eta, lam.re, lam.im);
+            raw = raw.max(lr);
+            if lam.re.hypot(lam.im) > zero && visible[c] {
+                rate = rate.max(lr);
+            }
         }
-        Some((rate, raw))
+        Some((nothing_moves(rate), raw))
+    }
+
+    /// The rate from eigenvalues alone plus one eigenvector per candidate: candidates
+    /// (λ ≠ 0, one of each conjugate pair) in decreasing ln|1 + ηλ| get their
+    /// eigenvector by inverse iteration until one is visible. The same rule as testing
+    /// every eigenvector of `eigen()`, at the cost of eigenvalues (≈ 30 % less at
+    /// k = 218) and an LU per candidate tried. None (use every eigenvector) when a
+    /// candidate is a possibly-perturbed zero, an inverse iteration fails its residual
+    /// check, or more than [`TARGETED_TRIES`] candidates are invisible.
+    fn targeted_rate(
+        &self,
+        eta: f64,
+        values: &[(f64, f64)],
+        zero: f64,
+        ambiguous: f64,
+        vis: &Visibility,
+    ) -> Option<f64> {
+        let mut cand: Vec<(f64, f64, f64)> = values
+            .iter()
+            .filter(|&&(re, im)| re.hypot(im) > zero && im >= 0.0)
+            .map(|&(re, im)| (ln_abs(eta, re, im), re, im))
+            .collect();
+        cand.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let trace = vis
+            .gram
+            .as_ref()
+            .map(|g| (0..self.r).map(|i| g[(i, i)]).sum::<f64>());
+        for (tried, &(lr, re, im)) in cand.iter().enumerate() {
+            if tried >= TARGETED_TRIES || re.hypot(im) <= ambiguous {
+                return None;
+            }
+            let (v_re, v_im) = self.inverse_iteration(re, im)?;
+            if self.vector_visible(&v_re, &v_im, vis.gram.as_ref(), trace) {
+                return Some(lr);
+            }
+        }
+        Some(f64::NEG_INFINITY)
+    }
+
+    /// An eigenvector of K for the computed eigenvalue λ = re + i·im: three steps of
+    /// inverse iteration from a fixed start, accepted only if ‖Kv − λv‖ ≤ 10⁻¹⁰‖K‖_F‖v‖.
+    /// A λ that makes K − λI exactly singular (an eigenvalue computed without error)
+    /// is shifted by 10⁻¹⁴‖K‖_F, then 10⁻¹²‖K‖_F.
+    fn inverse_iteration(&self, re: f64, im: f64) -> Option<(Vec<f64>, Vec<f64>)> {
+        let scale = norm(&self.k).max(1.0);
+        [0.0, 1e-14, 1e-12].iter().find_map(|&d| {
+            let (v_re, v_im) = self.inverse_steps(re + d * scale, im)?;
+            let r = self.r;
+            let (k_re, k_im) = (matvec(&self.k, r, &v_re), matvec(&self.k, r, &v_im));
+            let res: f64 = (0..r)
+                .map(|i| {
+                    let d_re = k_re[i] - (re * v_re[i] - im * v_im[i]);
+                    let d_im = k_im[i] - (re * v_im[i] + im * v_re[i]);
+                    d_re * d_re + d_im * d_im
+                })
+                .sum::<f64>()
+                .sqrt();
+            (res <= 1e-10 * scale).then_some((v_re, v_im))
+        })
+    }
+
+    /// Three inverse-iteration steps with shift σ = re + i·im (real arithmetic for a
+    /// real σ); None if K − σI is singular in floating point. The result has unit norm.
+    fn inverse_steps(&self, re: f64, im: f64) -> Option<(Vec<f64>, Vec<f64>)> {
+        use faer::c64;
+        use faer::linalg::solvers::Solve;
+        let r = self.r;
+        // A fixed, irregular start (no accidental orthogonality to the eigenvector).
+        let start = |i: usize| 1.0 + ((i * 7919) % 97) as f64 / 97.0;
+        if im == 0.0 {
+            let shifted = Mat::<f64>::from_fn(r, r, |i, j| {
+                self.k[i * r + j] - if i == j { re } else { 0.0 }
+            });
+            let lu = shifted.partial_piv_lu();
+            let mut x = Mat::<f64>::from_fn(r, 1, |i, _| start(i));
+            for _ in 0..3 {
+                lu.solve_in_place(x.as_mut());
+                let n = x.norm_l2();
+                if !(n.is_finite() && n > 0.0) {
+                    return None;
+                }
+                x.col_mut(0).iter_mut().for_each(|v| *v *= 1.0 / n);
+            }
+            return Some(((0..r).map(|i| x[(i, 0)]).collect(), vec![0.0; r]));
+        }
+        let shift = c64::new(re, im);
+        let shifted = Mat::<c64>::from_fn(r, r, |i, j| {
+            let v = c64::new(self.k[i * r + j], 0.0);
+            if i == j {
+                v - shift
+            } else {
+                v
+            }
+        });
+        let lu = shifted.partial_piv_lu();
+        let mut x = Mat::<c64>::from_fn(r, 1, |i, _| c64::new(start(i), 0.0));
+        for _ in 0..3 {
+            lu.solve_in_place(x.as_mut());
+            let n = x.norm_l2();
+            if !(n.is_finite() && n > 0.0) {
+                return None;
+            }
+            x.col_mut(0).iter_mut().for_each(|v| *v *= 1.0 / n);
+        }
+        Some((
+            (0..r).map(|i| x[(i, 0)].re).collect(),
+            (0..r).map(|i| x[(i, 0)].im).collect(),
+        ))
     }
 }
 
+/// ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
+fn ln_abs(eta: f64, re: f64, im: f64) -> f64 {
+    0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p()
+}
+
+/// Nothing visible moves: predictions stay where θ₀ put them.
+fn nothing_moves(rate: f64) -> f64 {
+    if rate == f64::NEG_INFINITY {
+        0.0
+    } else {
+        rate
+    }
+}
+
+/// Above this dimension the rate takes eigenvalues plus targeted eigenvectors
+/// ([`System::targeted_rate`]) instead of every eigenvector.
+const TARGETED_MIN_DIM: usize = 64;
+/// Invisible candidates tried before falling back to every eigenvector.
+const TARGETED_TRIES: usize = 4;
+
 impl System {
-    /// Which eigenvectors (columns of `u`) predictions see: ‖Hv‖ > VISIBLE_TOL·‖H‖_F·‖v‖,
-    /// through the Gram matrix when there is one (uniform evaluation weights:
-    /// ‖Hv‖²/‖H‖_F² = v*Gv / tr G, and v*Gv = reᵀG re + imᵀG im for real symmetric G).
+    /// Which eigenvectors (columns of `u`) predictions see ([`System::vector_visible`]).
     fn visible_eigenvectors(&self, u: MatRef<faer::c64>, gram: Option<&Mat<f64>>) -> Vec<bool> {
         let r = self.r;
-        let u_re = Mat::from_fn(r, r, |i, c| u[(i, c)].re);
-        let u_im = Mat::from_fn(r, r, |i, c| u[(i, c)].im);
-        let col_sq = |m: &Mat<f64>, c: usize| (0..r).map(|i| m[(i, c)] * m[(i, c)]).sum::<f64>();
-        match gram {
-            Some(g) => {
-                let mut y_re = Mat::zeros(r, r);
-                let mut y_im = Mat::zeros(r, r);
-                faer::linalg::matmul::matmul(
-                    y_re.as_mut(),
-                    Accum::Replace,
-                    g.as_ref(),
-                    u_re.as_ref(),
-                    1.0,
-                    Par::Seq,
-                );
-                faer::linalg::matmul::matmul(
-                    y_im.as_mut(),
-                    Accum::Replace,
-                    g.as_ref(),
-                    u_im.as_ref(),
-                    1.0,
-                    Par::Seq,
-                );
-                let trace: f64 = (0..r).map(|i| g[(i, i)]).sum();
-                (0..r)
-                    .map(|c| {
-                        let q: f64 = (0..r)
-                            .map(|i| u_re[(i, c)] * y_re[(i, c)] + u_im[(i, c)] * y_im[(i, c)])
-                            .sum();
-                        q > VISIBLE_TOL
-                            * VISIBLE_TOL
-                            * trace
-                            * (col_sq(&u_re, c) + col_sq(&u_im, c))
-                    })
-                    .collect()
+        let trace = gram.map(|g| (0..r).map(|i| g[(i, i)]).sum::<f64>());
+        (0..r)
+            .map(|c| {
+                let v_re: Vec<f64> = (0..r).map(|i| u[(i, c)].re).collect();
+                let v_im: Vec<f64> = (0..r).map(|i| u[(i, c)].im).collect();
+                self.vector_visible(&v_re, &v_im, gram, trace)
+            })
+            .collect()
+    }
+
+    /// Whether predictions see v = re + i·im: ‖Hv‖ > VISIBLE_TOL·‖H‖_F·‖v‖, through
+    /// the Gram matrix when there is one (uniform evaluation weights:
+    /// ‖Hv‖²/‖H‖_F² = v*Gv / tr G, and v*Gv = reᵀG re + imᵀG im for real symmetric G).
+    /// `trace` is tr G when `gram` is given.
+    fn vector_visible(
+        &self,
+        re: &[f64],
+        im: &[f64],
+        gram: Option<&Mat<f64>>,
+        trace: Option<f64>,
+    ) -> bool {
+        let r = self.r;
+        let v_sq = dot(re, re) + dot(im, im);
+        match (gram, trace) {
+            (Some(g), Some(trace)) => {
+                let quad = |x: &[f64]| -> f64 {
+                    (0..r)
+                        .map(|i| x[i] * (0..r).map(|j| g[(j, i)] * x[j]).sum::<f64>())
+                        .sum()
+                };
+                quad(re) + quad(im) > VISIBLE_TOL * VISIBLE_TOL * trace * v_sq
             }
-            None => {
-                let h_norm = norm(&self.h);
-                (0..r)
-                    .map(|c| {
-                        let v_re: Vec<f64> = (0..r).map(|i| u_re[(i, c)]).collect();
-                        let v_im: Vec<f64> = (0..r).map(|i| u_im[(i, c)]).collect();
-                        let hv = norm(&matvec(&self.h, r, &v_re))
-                            .hypot(norm(&matvec(&self.h, r, &v_im)));
-                        hv > VISIBLE_TOL * h_norm * (col_sq(&u_re, c) + col_sq(&u_im, c)).sqrt()
-                    })
-                    .collect()
+            _ => {
+                let hv = norm(&self.h_mul(re)).hypot(norm(&self.h_mul(im)));
+                hv > VISIBLE_TOL * norm(&self.h) * v_sq.sqrt()
             }
         }
     }
@@ -757,5 +922,128 @@ pub fn verdict_of(rate: f64, tol: f64) -> Verdict {
         Verdict::Converges
     } else {
         Verdict::Marginal
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linear::{Moments, Rows};
+    use rand::{Rng, SeedableRng};
+
+    /// A buffer problem (k = 80 > TARGETED_MIN_DIM) whose 50 evaluation rows cannot see
+    /// every direction, so every pixel needs eigenvectors. Feature 0 fires only on the
+    /// last 5 rows, with φ = e₀ and φ' = 3 e₀: at m = 0, e₀ is an exact eigenvector
+    /// of Â with λ > 0 (it grows), yet the evaluation rows never see it. The leading
+    /// visible eigenvalues are complex at some pixels and real at others.
+    fn hidden_growth_problem() -> Problem {
+        let (n, k, ne) = (300, 80, 50);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let rare = n - 5;
+        let mut phi = Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0));
+        let mut next_phi = Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0));
+        for i in 0..n {
+            for j in 0..k {
+                let on = if j == 0 { i >= rare } else { i < rare };
+                if !on {
+                    phi[(i, j)] = 0.0;
+                    next_phi[(i, j)] = 0.0;
+                } else if j == 0 {
+                    phi[(i, j)] = 1.0;
+                    next_phi[(i, j)] = 3.0;
+                }
+            }
+        }
+        // Elsewhere φ' is φ with feature pairs (1, 2), (3, 4), … up to k/2 rotated (plus the
+        // noise above at half weight), so the leading eigenvalues are complex pairs.
+        let (cs, sn) = (0.3f64.cos(), 0.3f64.sin());
+        for i in 0..rare {
+            for j in (1..k / 2).step_by(2) {
+                let (p, q) = (phi[(i, j)], phi[(i, j + 1)]);
+                next_phi[(i, j)] = cs * p - sn * q + 0.5 * next_phi[(i, j)];
+                next_phi[(i, j + 1)] = sn * p + cs * q + 0.5 * next_phi[(i, j + 1)];
+            }
+        }
+        let rows = Rows {
+            weights: vec![1.0 / n as f64; n],
+            phi,
+            next_phi,
+            reward: vec![0.0; n],
+        };
+        let moments = Moments::from_rows(&rows, Par::Seq);
+        let eval = rows.phi.as_ref().subrows(0, ne).to_owned();
+        let theta0 = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+        Problem::from_moments("hidden-growth", 0.99, moments, eval, theta0).unwrap()
+    }
+
+    /// Eigenvalues plus targeted eigenvectors give the same rate as testing every
+    /// eigenvector; where the fastest mode is invisible (m = 0) both skip it.
+    #[test]
+    fn targeted_rate_equals_every_eigenvector() {
+        let p = hidden_growth_problem();
+        let eta = 1e-2;
+        let mut skipped = 0;
+        for &(a, b) in &[
+            (0.0, 0.0),
+            (0.5, 0.5),
+            (1.0, 0.0),
+            (-0.7, 1.3),
+            (1.6, -0.4),
+            (2.0, 2.0),
+        ] {
+            let m = p.moments.mixture(a, b);
+            let vis = visibility(&p, &m);
+            assert!(!vis.eigenvalues_suffice, "({a},{b}): 50 rows, 80 features");
+            let sys = System::new(&p, &m, eta, true);
+            let (rate, raw) = sys.rates(eta, false, &vis).unwrap();
+            // Every eigenvector, as before the targeted path existed.
+            let evd = sys.k_mat().eigen().unwrap();
+            let visible = sys.visible_eigenvectors(evd.U(), vis.gram.as_ref());
+            let zero = ZERO_TOL * norm(&sys.k).max(1.0);
+            let (mut want, mut want_raw) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+            for (c, &seen) in visible.iter().enumerate() {
+                let lam = evd.S()[c];
+                let lr = ln_abs(eta, lam.re, lam.im);
+                want_raw = want_raw.max(lr);
+                if seen && lam.re.hypot(lam.im) > zero {
+                    want = want.max(lr);
+                }
+            }
+            assert!((rate - want).abs() <= 1e-13, "({a},{b}): {rate} vs {want}");
+            assert!(
+                (raw - want_raw).abs() <= 1e-13,
+                "({a},{b}): {raw} vs {want_raw}"
+            );
+            // The targeted path itself answered (no fallback to every eigenvector).
+            let values: Vec<(f64, f64)> = sys
+                .k_mat()
+                .eigenvalues()
+                .unwrap()
+                .iter()
+                .map(|z| (z.re, z.im))
+                .collect();
+            let ambiguous = AMBIGUOUS * norm(&sys.k).max(1.0);
+            let got = sys.targeted_rate(eta, &values, zero, ambiguous, &vis);
+            assert_eq!(
+                got.map(|r| (r - want).abs() <= 1e-13),
+                Some(true),
+                "({a},{b})"
+            );
+            if raw > rate + 1e-6 {
+                skipped += 1;
+            }
+        }
+        // At m = 0 the growing e₀ mode sets the raw radius but not the rate.
+        assert!(skipped >= 1, "the invisible growing mode was never skipped");
+        let m0 = vec![0.0; p.k()];
+        let (rate0, raw0) = System::new(&p, &m0, eta, true)
+            .rates(eta, false, &visibility(&p, &m0))
+            .unwrap();
+        let lam0 = (0.99 * 3.0 - 1.0) * 5.0 / 300.0;
+        assert!((raw0 - ln_abs(eta, lam0, 0.0)).abs() < 1e-12, "{raw0}");
+        assert!(
+            rate0 < raw0 - 1e-5,
+            "{rate0} vs raw {raw0}: e₀ must not set the rate"
+        );
     }
 }
