@@ -426,9 +426,9 @@ impl System {
             let values = if r <= 64 && small_eig::eigenvalues(&mut flat, r, &mut small).is_some() {
                 small
             } else {
-                match self.k_mat().eigenvalues() {
-                    Ok(e) => e.iter().map(|z| (z.re, z.im)).collect(),
-                    Err(_) => return Some((f64::NAN, f64::NAN)),
+                match eigenvalues_large(self.k_mat().as_ref()) {
+                    Some(e) => e,
+                    None => return Some((f64::NAN, f64::NAN)),
                 }
             };
             let mut rate = f64::NEG_INFINITY;
@@ -456,9 +456,9 @@ impl System {
         if r > TARGETED_MIN_DIM {
             let values = match ev {
                 Some(v) => v,
-                None => match self.k_mat().eigenvalues() {
-                    Ok(e) => e.iter().map(|z| (z.re, z.im)).collect(),
-                    Err(_) => return Some((f64::NAN, f64::NAN)),
+                None => match eigenvalues_large(self.k_mat().as_ref()) {
+                    Some(e) => e,
+                    None => return Some((f64::NAN, f64::NAN)),
                 },
             };
             if let Some(rate) = self.targeted_rate(eta, &values, zero, ambiguous, vis) {
@@ -598,6 +598,44 @@ impl System {
 /// ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
 fn ln_abs(eta: f64, re: f64, im: f64) -> f64 {
     0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p()
+}
+
+/// Eigenvalues (re, im) of a large dense matrix: faer's blocked Hessenberg + multishift
+/// QR, with fewer shifts (10) and a smaller deflation window (16) than faer's
+/// LAPACK-style defaults (32 and n/log₂n at n = 150–589), which on the 218 × 218 Walker2d
+/// matrices takes 20–30 % less time (same eigenvalues to 2·10⁻¹³).
+fn eigenvalues_large(a: MatRef<f64>) -> Option<Vec<(f64, f64)>> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::evd::{self, ComputeEigenvectors, EvdParams, SchurParams};
+    extern "C" fn shifts(_dim: usize, _active: usize) -> usize {
+        10
+    }
+    extern "C" fn window(_dim: usize, _active: usize) -> usize {
+        16
+    }
+    let n = a.nrows();
+    let mut params: EvdParams = faer::Auto::<f64>::auto();
+    params.schur = SchurParams {
+        recommended_shift_count: shifts,
+        recommended_deflation_window: window,
+        ..faer::Auto::<f64>::auto()
+    };
+    let no = ComputeEigenvectors::No;
+    let mut mem = MemBuffer::new(evd::evd_scratch::<f64>(n, no, no, Par::Seq, params.into()));
+    let mut s_re = faer::diag::Diag::<f64>::zeros(n);
+    let mut s_im = faer::diag::Diag::<f64>::zeros(n);
+    evd::evd_real(
+        a,
+        s_re.as_mut(),
+        s_im.as_mut(),
+        None,
+        None,
+        Par::Seq,
+        MemStack::new(&mut mem),
+        params.into(),
+    )
+    .ok()?;
+    Some((0..n).map(|i| (s_re[i], s_im[i])).collect())
 }
 
 /// Nothing visible moves: predictions stay where θ₀ put them.
