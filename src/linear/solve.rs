@@ -461,7 +461,7 @@ impl System {
                     None => return Some((f64::NAN, f64::NAN)),
                 },
             };
-            if let Some(rate) = self.targeted_rate(eta, &values, zero, ambiguous, vis) {
+            if let Some(rate) = self.targeted_rate(eta, &values, zero, vis) {
                 let raw = values
                     .iter()
                     .fold(hidden, |a, &(re, im)| a.max(ln_abs(eta, re, im)));
@@ -489,16 +489,16 @@ impl System {
     /// The rate from eigenvalues alone plus one eigenvector per candidate: candidates
     /// (λ ≠ 0, one of each conjugate pair) in decreasing ln|1 + ηλ| get their
     /// eigenvector by inverse iteration until one is visible. The same rule as testing
-    /// every eigenvector of `eigen()`, at the cost of eigenvalues (≈ 30 % less at
-    /// k = 218) and an LU per candidate tried. None (use every eigenvector) when a
-    /// candidate is a possibly-perturbed zero, an inverse iteration fails its residual
-    /// check, or more than [`TARGETED_TRIES`] candidates are invisible.
+    /// every eigenvector of `eigen()` (λ counts if |λ| > `zero` and its eigenvector is
+    /// visible, possibly-perturbed zeros included), at the cost of eigenvalues (≈ 30 %
+    /// less at k = 218) and an LU per candidate tried. None (use every eigenvector)
+    /// when an inverse iteration fails its residual check or more than
+    /// [`TARGETED_TRIES`] candidates are invisible.
     fn targeted_rate(
         &self,
         eta: f64,
         values: &[(f64, f64)],
         zero: f64,
-        ambiguous: f64,
         vis: &Visibility,
     ) -> Option<f64> {
         let mut cand: Vec<(f64, f64, f64)> = values
@@ -512,7 +512,7 @@ impl System {
             .as_ref()
             .map(|g| (0..self.r).map(|i| g[(i, i)]).sum::<f64>());
         for (tried, &(lr, re, im)) in cand.iter().enumerate() {
-            if tried >= TARGETED_TRIES || re.hypot(im) <= ambiguous {
+            if tried >= TARGETED_TRIES {
                 return None;
             }
             let (v_re, v_im) = self.inverse_iteration(re, im)?;
@@ -1060,8 +1060,7 @@ mod tests {
                 .iter()
                 .map(|z| (z.re, z.im))
                 .collect();
-            let ambiguous = AMBIGUOUS * norm(&sys.k).max(1.0);
-            let got = sys.targeted_rate(eta, &values, zero, ambiguous, &vis);
+            let got = sys.targeted_rate(eta, &values, zero, &vis);
             assert_eq!(
                 got.map(|r| (r - want).abs() <= 1e-13),
                 Some(true),
