@@ -971,15 +971,17 @@ mod tests {
 
     /// A buffer problem (k = 80 > TARGETED_MIN_DIM) whose 50 evaluation rows cannot see
     /// every direction, so every pixel needs eigenvectors. Feature 0 fires only on the
-    /// last 5 rows, with φ = e₀ and φ' = 3 e₀: at m = 0, e₀ is an exact eigenvector
-    /// of Â with λ > 0 (it grows), yet the evaluation rows never see it. The leading
-    /// visible eigenvalues are complex at some pixels and real at others.
-    fn hidden_growth_problem() -> Problem {
+    /// last 5 rows, with φ = e₀ and φ' = `next0`·e₀: at m = 0, e₀ is an exact
+    /// eigenvector of Â with λ = (5/300)(0.99·next0 − 1), yet the evaluation rows never
+    /// see it. Elsewhere φ' is `next_scale` times independent noise, plus, with
+    /// `rotate`, φ with the feature pairs (1, 2), (3, 4), … up to k/2 rotated, so that
+    /// the leading visible eigenvalues are complex at some pixels and real at others.
+    fn hidden_mode_problem(next0: f64, rotate: bool, next_scale: f64) -> Problem {
         let (n, k, ne) = (300, 80, 50);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let rare = n - 5;
         let mut phi = Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0));
-        let mut next_phi = Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0));
+        let mut next_phi = Mat::from_fn(n, k, |_, _| next_scale * rng.random_range(-1.0..1.0));
         for i in 0..n {
             for j in 0..k {
                 let on = if j == 0 { i >= rare } else { i < rare };
@@ -988,18 +990,18 @@ mod tests {
                     next_phi[(i, j)] = 0.0;
                 } else if j == 0 {
                     phi[(i, j)] = 1.0;
-                    next_phi[(i, j)] = 3.0;
+                    next_phi[(i, j)] = next0;
                 }
             }
         }
-        // Elsewhere φ' is φ with feature pairs (1, 2), (3, 4), … up to k/2 rotated (plus the
-        // noise above at half weight), so the leading eigenvalues are complex pairs.
-        let (cs, sn) = (0.3f64.cos(), 0.3f64.sin());
-        for i in 0..rare {
-            for j in (1..k / 2).step_by(2) {
-                let (p, q) = (phi[(i, j)], phi[(i, j + 1)]);
-                next_phi[(i, j)] = cs * p - sn * q + 0.5 * next_phi[(i, j)];
-                next_phi[(i, j + 1)] = sn * p + cs * q + 0.5 * next_phi[(i, j + 1)];
+        if rotate {
+            let (cs, sn) = (0.3f64.cos(), 0.3f64.sin());
+            for i in 0..rare {
+                for j in (1..k / 2).step_by(2) {
+                    let (p, q) = (phi[(i, j)], phi[(i, j + 1)]);
+                    next_phi[(i, j)] += cs * p - sn * q;
+                    next_phi[(i, j + 1)] += sn * p + cs * q;
+                }
             }
         }
         let rows = Rows {
@@ -1011,76 +1013,94 @@ mod tests {
         let moments = Moments::from_rows(&rows, Par::Seq);
         let eval = rows.phi.as_ref().subrows(0, ne).to_owned();
         let theta0 = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
-        Problem::from_moments("hidden-growth", 0.99, moments, eval, theta0).unwrap()
+        Problem::from_moments("hidden-mode", 0.99, moments, eval, theta0).unwrap()
+    }
+
+    const PIXELS: [(f64, f64); 6] = [
+        (0.0, 0.0),
+        (0.5, 0.5),
+        (1.0, 0.0),
+        (-0.7, 1.3),
+        (1.6, -0.4),
+        (2.0, 2.0),
+    ];
+
+    /// At each pixel: `rates` equals the rule applied to every eigenvector of `eigen()`,
+    /// and the targeted path answered itself (no fallback). Returns (rate, raw) per pixel.
+    fn assert_targeted_matches_every_eigenvector(p: &Problem, eta: f64) -> Vec<(f64, f64)> {
+        PIXELS
+            .iter()
+            .map(|&(a, b)| {
+                let m = p.moments.mixture(a, b);
+                let vis = visibility(p, &m);
+                assert!(!vis.eigenvalues_suffice, "({a},{b}): 50 rows, 80 features");
+                let sys = System::new(p, &m, eta, true);
+                let (rate, raw) = sys.rates(eta, false, &vis).unwrap();
+                let evd = sys.k_mat().eigen().unwrap();
+                let visible = sys.visible_eigenvectors(evd.U(), vis.gram.as_ref());
+                let zero = ZERO_TOL * norm(&sys.k).max(1.0);
+                let (mut want, mut want_raw) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+                for (c, &seen) in visible.iter().enumerate() {
+                    let lam = evd.S()[c];
+                    let lr = ln_abs(eta, lam.re, lam.im);
+                    want_raw = want_raw.max(lr);
+                    if seen && lam.re.hypot(lam.im) > zero {
+                        want = want.max(lr);
+                    }
+                }
+                let tol = 1e-13 * want.abs().max(1e-3);
+                assert!((rate - want).abs() <= tol, "({a},{b}): {rate} vs {want}");
+                assert!(
+                    (raw - want_raw).abs() <= 1e-13,
+                    "({a},{b}): {raw} vs {want_raw}"
+                );
+                let values = eigenvalues_large(sys.k_mat().as_ref()).unwrap();
+                let got = sys.targeted_rate(eta, &values, zero, &vis);
+                assert_eq!(
+                    got.map(|r| (r - want).abs() <= tol),
+                    Some(true),
+                    "({a},{b}): the targeted path fell back or differs"
+                );
+                (rate, raw)
+            })
+            .collect()
     }
 
     /// Eigenvalues plus targeted eigenvectors give the same rate as testing every
-    /// eigenvector; where the fastest mode is invisible (m = 0) both skip it.
+    /// eigenvector, with real and complex leading candidates; at m = 0 the growing e₀
+    /// mode is invisible and both skip it.
     #[test]
     fn targeted_rate_equals_every_eigenvector() {
-        let p = hidden_growth_problem();
         let eta = 1e-2;
-        let mut skipped = 0;
-        for &(a, b) in &[
-            (0.0, 0.0),
-            (0.5, 0.5),
-            (1.0, 0.0),
-            (-0.7, 1.3),
-            (1.6, -0.4),
-            (2.0, 2.0),
-        ] {
-            let m = p.moments.mixture(a, b);
-            let vis = visibility(&p, &m);
-            assert!(!vis.eigenvalues_suffice, "({a},{b}): 50 rows, 80 features");
-            let sys = System::new(&p, &m, eta, true);
-            let (rate, raw) = sys.rates(eta, false, &vis).unwrap();
-            // Every eigenvector, as before the targeted path existed.
-            let evd = sys.k_mat().eigen().unwrap();
-            let visible = sys.visible_eigenvectors(evd.U(), vis.gram.as_ref());
-            let zero = ZERO_TOL * norm(&sys.k).max(1.0);
-            let (mut want, mut want_raw) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
-            for (c, &seen) in visible.iter().enumerate() {
-                let lam = evd.S()[c];
-                let lr = ln_abs(eta, lam.re, lam.im);
-                want_raw = want_raw.max(lr);
-                if seen && lam.re.hypot(lam.im) > zero {
-                    want = want.max(lr);
-                }
-            }
-            assert!((rate - want).abs() <= 1e-13, "({a},{b}): {rate} vs {want}");
-            assert!(
-                (raw - want_raw).abs() <= 1e-13,
-                "({a},{b}): {raw} vs {want_raw}"
-            );
-            // The targeted path itself answered (no fallback to every eigenvector).
-            let values: Vec<(f64, f64)> = sys
-                .k_mat()
-                .eigenvalues()
-                .unwrap()
-                .iter()
-                .map(|z| (z.re, z.im))
-                .collect();
-            let got = sys.targeted_rate(eta, &values, zero, &vis);
-            assert_eq!(
-                got.map(|r| (r - want).abs() <= 1e-13),
-                Some(true),
-                "({a},{b})"
-            );
-            if raw > rate + 1e-6 {
-                skipped += 1;
-            }
-        }
-        // At m = 0 the growing e₀ mode sets the raw radius but not the rate.
-        assert!(skipped >= 1, "the invisible growing mode was never skipped");
-        let m0 = vec![0.0; p.k()];
-        let (rate0, raw0) = System::new(&p, &m0, eta, true)
-            .rates(eta, false, &visibility(&p, &m0))
-            .unwrap();
+        let p = hidden_mode_problem(3.0, true, 0.5);
+        let got = assert_targeted_matches_every_eigenvector(&p, eta);
+        let (rate0, raw0) = got[0];
         let lam0 = (0.99 * 3.0 - 1.0) * 5.0 / 300.0;
         assert!((raw0 - ln_abs(eta, lam0, 0.0)).abs() < 1e-12, "{raw0}");
         assert!(
             rate0 < raw0 - 1e-5,
             "{rate0} vs raw {raw0}: e₀ must not set the rate"
+        );
+    }
+
+    /// A leading eigenvalue that may be a perturbed zero (ZERO_TOL·s < |λ| ≤ AMBIGUOUS·s,
+    /// here λ = 10⁻⁹ of e₀ with every visible mode decaying): the targeted path follows
+    /// the same rule at every pixel. At m = 0 it leads, is invisible, and the rate is
+    /// negative.
+    #[test]
+    fn targeted_rate_with_a_near_zero_leading_eigenvalue() {
+        let eta = 1e-2;
+        let p = hidden_mode_problem((1.0 + 6e-8) / 0.99, false, 0.3);
+        let got = assert_targeted_matches_every_eigenvector(&p, eta);
+        let lam0 = 1e-9;
+        let zero_band = (ZERO_TOL, AMBIGUOUS);
+        assert!(zero_band.0 < lam0 && lam0 < zero_band.1);
+        assert!(got[0].0 < 0.0, "m = 0: {:?}", got[0]);
+        // The near-zero e₀ eigenvalue leads (it sets the raw radius) but is skipped.
+        assert!(
+            (got[0].1 - eta * lam0).abs() < 1e-13,
+            "m = 0 raw: {:?}",
+            got[0]
         );
     }
 }
