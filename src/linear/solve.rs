@@ -549,50 +549,45 @@ impl System {
     /// real σ); None if K − σI is singular in floating point. The result has unit norm.
     fn inverse_steps(&self, re: f64, im: f64) -> Option<(Vec<f64>, Vec<f64>)> {
         use faer::c64;
-        use faer::linalg::solvers::Solve;
         let r = self.r;
-        // A fixed, irregular start (no accidental orthogonality to the eigenvector).
-        let start = |i: usize| 1.0 + ((i * 7919) % 97) as f64 / 97.0;
+        let kij = |i: usize, j: usize| self.k[i * r + j];
         if im == 0.0 {
-            let shifted = Mat::<f64>::from_fn(r, r, |i, j| {
-                self.k[i * r + j] - if i == j { re } else { 0.0 }
-            });
-            let lu = shifted.partial_piv_lu();
-            let mut x = Mat::<f64>::from_fn(r, 1, |i, _| start(i));
-            for _ in 0..3 {
-                lu.solve_in_place(x.as_mut());
-                let n = x.norm_l2();
-                if !(n.is_finite() && n > 0.0) {
-                    return None;
-                }
-                x.col_mut(0).iter_mut().for_each(|v| *v *= 1.0 / n);
-            }
+            let x = inverse_iterate(Mat::<f64>::from_fn(r, r, |i, j| {
+                kij(i, j) - if i == j { re } else { 0.0 }
+            }))?;
             return Some(((0..r).map(|i| x[(i, 0)]).collect(), vec![0.0; r]));
         }
         let shift = c64::new(re, im);
-        let shifted = Mat::<c64>::from_fn(r, r, |i, j| {
-            let v = c64::new(self.k[i * r + j], 0.0);
-            if i == j {
-                v - shift
-            } else {
-                v
-            }
-        });
-        let lu = shifted.partial_piv_lu();
-        let mut x = Mat::<c64>::from_fn(r, 1, |i, _| c64::new(start(i), 0.0));
-        for _ in 0..3 {
-            lu.solve_in_place(x.as_mut());
-            let n = x.norm_l2();
-            if !(n.is_finite() && n > 0.0) {
-                return None;
-            }
-            x.col_mut(0).iter_mut().for_each(|v| *v *= 1.0 / n);
-        }
+        let x = inverse_iterate(Mat::<c64>::from_fn(r, r, |i, j| {
+            c64::new(kij(i, j), 0.0) - if i == j { shift } else { c64::new(0.0, 0.0) }
+        }))?;
         Some((
             (0..r).map(|i| x[(i, 0)].re).collect(),
             (0..r).map(|i| x[(i, 0)].im).collect(),
         ))
     }
+}
+
+/// Three steps x ← M⁻¹x / ‖M⁻¹x‖ from a fixed, irregular start (no accidental
+/// orthogonality to the eigenvector); None if a step is not finite.
+fn inverse_iterate<T: faer::traits::ComplexField<Real = f64>>(shifted: Mat<T>) -> Option<Mat<T>> {
+    use faer::linalg::solvers::Solve;
+    use faer::traits::math_utils::{from_f64, mul_real};
+    let lu = shifted.partial_piv_lu();
+    let mut x = Mat::<T>::from_fn(shifted.nrows(), 1, |i, _| {
+        from_f64::<T>(1.0 + ((i * 7919) % 97) as f64 / 97.0)
+    });
+    for _ in 0..3 {
+        lu.solve_in_place(x.as_mut());
+        let n = x.norm_l2();
+        if !(n.is_finite() && n > 0.0) {
+            return None;
+        }
+        x.col_mut(0)
+            .iter_mut()
+            .for_each(|v| *v = mul_real(v, &(1.0 / n)));
+    }
+    Some(x)
 }
 
 /// ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
