@@ -41,6 +41,14 @@ fn train(out: &Path, preset: &str, steps: usize, extra: &[&str]) -> assert_cmd::
     crossnorm().args(&args).assert()
 }
 
+/// `crossnorm train --quiet --resume DIR` plus `extra` flags.
+fn resume(dir: &Path, extra: &[&str]) -> assert_cmd::assert::Assert {
+    crossnorm()
+        .args(["train", "--quiet", "--resume", dir.to_str().unwrap()])
+        .args(extra)
+        .assert()
+}
+
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
@@ -106,17 +114,7 @@ fn resume_equals_uninterrupted() {
             part.join("checkpoint.bin").is_file(),
             "{preset}: no checkpoint written"
         );
-        crossnorm()
-            .args([
-                "train",
-                "--quiet",
-                "--resume",
-                part.to_str().unwrap(),
-                "--steps",
-                "1500",
-            ])
-            .assert()
-            .success();
+        resume(&part, &["--steps", "1500"]).success();
         assert_eq!(
             read(&full.join("evaluations.csv")),
             read(&part.join("evaluations.csv")),
@@ -309,16 +307,7 @@ fn bad_input_is_a_one_line_error_with_exit_2() {
     let ckpt = out.join("checkpoint.bin");
     let before = std::fs::read(&ckpt).unwrap();
     assert_exit_2(
-        crossnorm()
-            .args([
-                "train",
-                "--quiet",
-                "--resume",
-                out.to_str().unwrap(),
-                "--preset",
-                "ddpg",
-            ])
-            .assert(),
+        resume(&out, &["--preset", "ddpg"]),
         "checkpoint is from preset `td3`",
     );
     assert_eq!(std::fs::read(&ckpt).unwrap(), before);
@@ -326,12 +315,7 @@ fn bad_input_is_a_one_line_error_with_exit_2() {
     assert_exit_2(train(&out, "td3", 600, &[]), "already holds a run");
     // A corrupt checkpoint is a clear error.
     std::fs::write(&ckpt, b"garbage").unwrap();
-    assert_exit_2(
-        crossnorm()
-            .args(["train", "--quiet", "--resume", out.to_str().unwrap()])
-            .assert(),
-        "checkpoint",
-    );
+    assert_exit_2(resume(&out, &[]), "checkpoint");
 }
 
 #[test]
@@ -391,17 +375,7 @@ fn checkpoints_of_an_earlier_build_still_resume() {
         ] {
             std::fs::copy(src.join(f), run.join(f)).unwrap();
         }
-        crossnorm()
-            .args([
-                "train",
-                "--quiet",
-                "--resume",
-                run.to_str().unwrap(),
-                "--steps",
-                "450",
-            ])
-            .assert()
-            .success();
+        resume(&run, &["--steps", "450"]).success();
         let evals = evaluations(&run);
         assert_eq!(evals.last().unwrap().0, 450, "{preset}: {evals:?}");
         assert!(evals.iter().all(|e| e.1.is_finite()));
@@ -449,15 +423,5 @@ fn a_failed_checkpoint_write_is_an_error_and_keeps_the_last_checkpoint() {
         .filter(|n| n.to_string_lossy().contains(".tmp-"))
         .collect();
     assert!(tmp.is_empty(), "temporary files left: {tmp:?}");
-    crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--resume",
-            out.to_str().unwrap(),
-            "--steps",
-            "700",
-        ])
-        .assert()
-        .success();
+    resume(&out, &["--steps", "700"]).success();
 }
