@@ -163,17 +163,26 @@ impl Grid {
     ) -> GridResult {
         let na = self.alpha.len();
         let done = AtomicUsize::new(0);
-        let pixels = (0..self.len())
+        // Work items of 8 pixels (one SIMD batch of `lanes`): each pixel's result
+        // depends only on (problem, α, β), never on the batch or thread it lands in.
+        const CHUNK: usize = crate::linear::lanes::LANES;
+        let total = self.len();
+        let chunks: Vec<Vec<PixelResult>> = (0..total.div_ceil(CHUNK))
             .into_par_iter()
-            .map(|idx| {
-                let r = prepared.solve(self.alpha[idx % na], self.beta[idx / na], settings);
-                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                if d.is_multiple_of(64) || d == self.len() {
+            .map(|c| {
+                let pts: Vec<(f64, f64)> = (c * CHUNK..((c + 1) * CHUNK).min(total))
+                    .map(|idx| (self.alpha[idx % na], self.beta[idx / na]))
+                    .collect();
+                let r = prepared.solve_many(&pts, settings);
+                let before = done.fetch_add(pts.len(), Ordering::Relaxed);
+                let d = before + pts.len();
+                if d / 64 != before / 64 || d == total {
                     progress(d);
                 }
                 r
             })
             .collect();
+        let pixels = chunks.into_iter().flatten().collect();
         GridResult {
             alpha: self.alpha.clone(),
             beta: self.beta.clone(),

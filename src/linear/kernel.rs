@@ -29,7 +29,7 @@ fn max_abs(x: &[f64]) -> f64 {
 /// The power of two nearest below 1/mx, as (2^-e, e): scaling by it is exact, so the
 /// rescaling adds no rounding, and the log-scale is an integer count of factors 2.
 #[inline(always)]
-fn pow2_scale(mx: f64) -> Option<(f64, i64)> {
+pub(crate) fn pow2_scale(mx: f64) -> Option<(f64, i64)> {
     if !(mx > 0.0 && mx.is_finite()) {
         return None;
     }

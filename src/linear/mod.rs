@@ -7,6 +7,7 @@
 pub mod baird;
 pub mod grid;
 pub mod kernel;
+pub mod lanes;
 pub mod load;
 pub mod mdp;
 pub mod problem;

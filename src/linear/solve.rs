@@ -263,6 +263,18 @@ impl System {
     fn h_mul(&self, x: &[f64]) -> Vec<f64> {
         let ne = self.h.len() / self.r;
         let mut out = vec![0.0; ne];
+        if self.r <= SMALL_H {
+            // A plain loop in a fixed order (column j added after column j − 1): the
+            // 8-pixel batches of `lanes` repeat it bit for bit.
+            for (i, o) in out.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for (j, xj) in x.iter().enumerate() {
+                    acc += self.h[j * ne + i] * xj;
+                }
+                *o = acc;
+            }
+            return out;
+        }
         faer::linalg::matmul::matmul(
             faer::MatMut::from_column_major_slice_mut(&mut out, ne, 1),
             Accum::Replace,
@@ -591,7 +603,7 @@ fn inverse_iterate<T: faer::traits::ComplexField<Real = f64>>(shifted: Mat<T>) -
 }
 
 /// ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
-fn ln_abs(eta: f64, re: f64, im: f64) -> f64 {
+pub(crate) fn ln_abs(eta: f64, re: f64, im: f64) -> f64 {
     0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p()
 }
 
@@ -634,13 +646,16 @@ fn eigenvalues_large(a: MatRef<f64>) -> Option<Vec<(f64, f64)>> {
 }
 
 /// Nothing visible moves: predictions stay where θ₀ put them.
-fn nothing_moves(rate: f64) -> f64 {
+pub(crate) fn nothing_moves(rate: f64) -> f64 {
     if rate == f64::NEG_INFINITY {
         0.0
     } else {
         rate
     }
 }
+
+/// Up to this dimension H x is a plain loop (beyond it, faer's product).
+const SMALL_H: usize = 16;
 
 /// Above this dimension the rate takes eigenvalues plus targeted eigenvectors
 /// ([`System::targeted_rate`]) instead of every eigenvector.
@@ -819,10 +834,10 @@ pub fn solve_pixel(
 
 /// What a reduced problem keeps of the features it dropped.
 #[derive(Clone, Copy, Debug, Default)]
-struct Dropped {
-    count: usize,
+pub(crate) struct Dropped {
+    pub(crate) count: usize,
     /// ‖θ₀‖² over the dropped features (they stay at θ₀ and count in ‖θ‖ for the floor).
-    theta0_sq: f64,
+    pub(crate) theta0_sq: f64,
 }
 
 /// A problem prepared for many pixels: its inert features
@@ -863,6 +878,21 @@ impl<'a> Prepared<'a> {
     pub fn solve(&self, alpha: f64, beta: f64, settings: &SolveSettings) -> PixelResult {
         solve_core(&self.problem, &self.dropped, alpha, beta, settings)
     }
+
+    /// Solve several pixels (α, β): small rank-n problems eight at a time
+    /// ([`super::lanes`]), others one by one. The same results as [`Prepared::solve`]
+    /// on each, bit for bit (lanes never mix).
+    pub fn solve_many(&self, pts: &[(f64, f64)], settings: &SolveSettings) -> Vec<PixelResult> {
+        if super::lanes::eligible(&self.problem, settings) {
+            pts.chunks(super::lanes::LANES)
+                .flat_map(|c| super::lanes::solve_batch(&self.problem, &self.dropped, c, settings))
+                .collect()
+        } else {
+            pts.iter()
+                .map(|&(a, b)| self.solve(a, b, settings))
+                .collect()
+        }
+    }
 }
 
 /// ½ ln(e^(2a) + s): the log-norm of a vector of log-norm a extended by entries of
@@ -877,6 +907,20 @@ fn ln_norm_with(a: f64, s: f64) -> f64 {
 }
 
 fn solve_core(
+    problem: &Problem,
+    dropped: &Dropped,
+    alpha: f64,
+    beta: f64,
+    settings: &SolveSettings,
+) -> PixelResult {
+    if super::lanes::eligible(problem, settings) {
+        return super::lanes::solve_batch(problem, dropped, &[(alpha, beta)], settings)[0];
+    }
+    solve_core_scalar(problem, dropped, alpha, beta, settings)
+}
+
+/// One pixel by the per-pixel path (the reference [`super::lanes`] is tested against).
+pub(crate) fn solve_core_scalar(
     problem: &Problem,
     dropped: &Dropped,
     alpha: f64,
@@ -906,7 +950,43 @@ fn solve_core(
     let (rate, raw_rate) = sys
         .rates(settings.eta, has_hidden_ones || dropped.count > 0, &vis)
         .expect("built with output");
-    let max_phi = sys.max_phi;
+    finish(
+        problem,
+        dropped,
+        settings,
+        ln_vbar,
+        ln_theta,
+        rate,
+        raw_rate,
+        sys.max_phi,
+    )
+}
+
+/// (rate, raw_rate) of one pixel by the general path (eigenvectors where needed).
+pub(crate) fn rates_general(
+    problem: &Problem,
+    dropped: &Dropped,
+    m: &[f64],
+    eta: f64,
+) -> (f64, f64) {
+    let sys = System::new(problem, m, eta, true);
+    let vis = visibility(problem, m);
+    sys.rates(eta, sys.lift.is_some() || dropped.count > 0, &vis)
+        .expect("built with output")
+}
+
+/// A pixel's result from its ln V̄, ln‖θ_T‖, rates and max‖φₑ − m‖ (floor and verdict).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
+    problem: &Problem,
+    dropped: &Dropped,
+    settings: &SolveSettings,
+    ln_vbar: f64,
+    ln_theta: f64,
+    rate: f64,
+    raw_rate: f64,
+    max_phi: f64,
+) -> PixelResult {
     let ln_theta = ln_norm_with(ln_theta, dropped.theta0_sq)
         .max(ln_norm_with(norm(&problem.theta0).ln(), dropped.theta0_sq));
     let floor = if ln_theta.is_finite() {

@@ -1,0 +1,1075 @@
+//! Eight pixels at a time: the whole solve of a small rank-n problem (Baird's
+//! counterexample, its random-feature variants, tabular MDP files with at most 7
+//! rows), vectorized across pixels instead of within one.
+//!
+//! A Baird pixel is a 7 × 7 system: too small for one pixel's arithmetic to fill a
+//! SIMD register, yet every step (building K = D G Φ̂ᵀ, the squarings of the augmented
+//! matrix, the Hessenberg reduction and Francis QR for the rate) does the same
+//! operations on every pixel of the grid. So values are stored with the pixel
+//! innermost, `[f64; 8]` per matrix entry, and each loop body works on eight pixels
+//! at once. The QR iteration is data dependent (shifts, deflation, iteration counts):
+//! each lane keeps its own state, the bookkeeping is done lane by lane, and the
+//! O(n²) bulge chase runs in lockstep, every update masked to the lanes it belongs to.
+//!
+//! What each lane computes:
+//! - K, u, H, v₀ exactly as `System::new` does (same operations, same order), and the
+//!   eigenvalues of K exactly as `small_eig::eigenvalues` does, so rates, raw rates
+//!   and verdicts are bit for bit those of the per-pixel code (tested);
+//! - the power B^T z with fused multiply-adds (half the operations of the per-pixel
+//!   kernel), so ln V̄ agrees with the per-pixel code to rounding (tested), not bit
+//!   for bit.
+//!
+//! Lanes never mix: a pixel's result depends only on (problem, α, β), not on the batch
+//! it lands in, the thread count or the CPU (a fused multiply-add rounds the same in
+//! hardware and in software). Every entry point (grid, single pixel) sends eligible
+//! problems through here, so they all agree. Lanes whose rate needs eigenvectors (an
+//! eigenvalue near 0) or whose QR does not converge take the per-pixel rate.
+use super::kernel::pow2_scale;
+use super::problem::Problem;
+use super::solve::{
+    finish, ln_abs, nothing_moves, rates_general, Dropped, Method, PixelResult, SolveSettings,
+    AMBIGUOUS, LN_ZERO, ZERO_TOL,
+};
+
+/// Pixels per batch: one AVX-512 register of f64.
+pub const LANES: usize = 8;
+/// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
+const N: usize = 8;
+type V = [f64; LANES];
+const Z: V = [0.0; LANES];
+
+/// Whether [`solve_batch`] takes this problem: the `power` method on a rank-n problem
+/// (n < k rows, evaluated on its rows) with at most N − 1 rows, all of positive weight
+/// (so eigenvalues alone decide the rate, see `System::rates`).
+pub fn eligible(problem: &Problem, settings: &SolveSettings) -> bool {
+    let Some(rows) = &problem.rows else {
+        return false;
+    };
+    let n = rows.phi.nrows();
+    settings.method == Method::Power
+        && n >= 1
+        && n < problem.k()
+        && n < N
+        && problem.eval_weights.len() == n
+        && rows.weights.iter().all(|w| *w > 0.0)
+}
+
+/// Solve up to [`LANES`] pixels (α, β) of an [`eligible`] problem; the same results,
+/// bit for bit, as solving each alone.
+pub(crate) fn solve_batch(
+    problem: &Problem,
+    dropped: &Dropped,
+    pts: &[(f64, f64)],
+    settings: &SolveSettings,
+) -> Vec<PixelResult> {
+    assert!(
+        !pts.is_empty() && pts.len() <= LANES && eligible(problem, settings),
+        "solve_batch: 1..=8 pixels of an eligible problem"
+    );
+    let (mut alpha, mut beta) = (Z, Z);
+    for l in 0..LANES {
+        // Spare lanes repeat the last pixel: lanes never mix, so any values do.
+        (alpha[l], beta[l]) = pts[l.min(pts.len() - 1)];
+    }
+    let c = core_dispatch(problem, &alpha, &beta, settings.eta, settings.iters);
+    (0..pts.len())
+        .map(|l| {
+            let (rate, raw) = if c.rate_ok[l] {
+                (c.rate[l], c.raw[l])
+            } else {
+                let m = problem.moments.mixture(alpha[l], beta[l]);
+                rates_general(problem, dropped, &m, settings.eta)
+            };
+            finish(
+                problem,
+                dropped,
+                settings,
+                c.ln_vbar[l],
+                c.ln_theta[l],
+                rate,
+                raw,
+                c.max_phi[l],
+            )
+        })
+        .collect()
+}
+
+struct Core {
+    ln_vbar: V,
+    ln_theta: V,
+    max_phi: V,
+    rate: V,
+    raw: V,
+    /// false: the rate needs the per-pixel path (ambiguous eigenvalue or no QR convergence).
+    rate_ok: [bool; LANES],
+}
+
+fn core_dispatch(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,fma")]
+        fn avx512(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
+            core::<true>(problem, alpha, beta, eta, iters)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
+            core::<false>(problem, alpha, beta, eta, iters)
+        }
+        let fma = std::is_x86_feature_detected!("fma");
+        if fma && std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
+            return unsafe { avx512(problem, alpha, beta, eta, iters) };
+        }
+        if fma && std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { avx2(problem, alpha, beta, eta, iters) };
+        }
+    }
+    core::<false>(problem, alpha, beta, eta, iters)
+}
+
+/// The value of an empty `f64` sum: `Iterator::sum` folds from it, so lane sums that
+/// start from it round exactly like the per-pixel code's `.sum()`.
+#[inline(always)]
+fn sum_init() -> f64 {
+    std::iter::empty::<f64>().sum()
+}
+
+/// Lane-wise `solve::dot`: four interleaved partial sums, then the tail.
+#[inline(always)]
+fn dot(a: &[V], b: &[V]) -> V {
+    let len = a.len();
+    let body = len - len % 4;
+    let mut tail = [sum_init(); LANES];
+    for f in body..len {
+        for l in 0..LANES {
+            tail[l] += a[f][l] * b[f][l];
+        }
+    }
+    let mut p = [Z; 4];
+    for c in (0..body).step_by(4) {
+        for (i, pi) in p.iter_mut().enumerate() {
+            for l in 0..LANES {
+                pi[l] += a[c + i][l] * b[c + i][l];
+            }
+        }
+    }
+    let mut out = Z;
+    for l in 0..LANES {
+        out[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l])) + tail[l];
+    }
+    out
+}
+
+/// Lane-wise `solve::dot` of a lane vector with a vector shared by all lanes.
+#[inline(always)]
+fn dot_shared(a: &[V], b: &[f64]) -> V {
+    let len = a.len();
+    let body = len - len % 4;
+    let mut tail = [sum_init(); LANES];
+    for f in body..len {
+        for l in 0..LANES {
+            tail[l] += a[f][l] * b[f];
+        }
+    }
+    let mut p = [Z; 4];
+    for c in (0..body).step_by(4) {
+        for (i, pi) in p.iter_mut().enumerate() {
+            for l in 0..LANES {
+                pi[l] += a[c + i][l] * b[c + i];
+            }
+        }
+    }
+    let mut out = Z;
+    for l in 0..LANES {
+        out[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l])) + tail[l];
+    }
+    out
+}
+
+/// Per-lane largest |entry| (NaNs ignored, like `f64::max`).
+#[inline(always)]
+fn max_abs_lanes(rows: &[[V; N]]) -> V {
+    let mut mx = Z;
+    for row in rows {
+        for v in row {
+            for l in 0..LANES {
+                // = f64::max here (mx is never NaN), in a form that vectorizes.
+                let a = v[l].abs();
+                mx[l] = if a > mx[l] { a } else { mx[l] };
+            }
+        }
+    }
+    mx
+}
+
+/// Per lane, the exact power-of-two rescaling of `kernel::pow2_scale`: (factor, exponent).
+#[inline(always)]
+fn scales(mx: &V) -> (V, [i64; LANES]) {
+    let mut inv = [1.0; LANES];
+    let mut e = [0i64; LANES];
+    for l in 0..LANES {
+        if let Some((s, x)) = pow2_scale(mx[l]) {
+            inv[l] = s;
+            e[l] = x;
+        }
+    }
+    (inv, e)
+}
+
+/// `AVX512`: compiled for CPUs with AVX-512F and FMA (hand-written squaring).
+#[inline(always)]
+fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
+    let rows = problem.rows.as_ref().expect("eligible: a row problem");
+    let (n, kf, gamma) = (rows.phi.nrows(), problem.k(), problem.gamma);
+    let mo = &problem.moments;
+
+    // ---- System::new, rank-n form ----
+    let mut m = vec![Z; kf];
+    for (j, mj) in m.iter_mut().enumerate() {
+        for l in 0..LANES {
+            mj[l] = alpha[l] * mo.mu[j] + beta[l] * mo.mu_next[j];
+        }
+    }
+    let mut ph = vec![Z; n * kf];
+    let mut g = vec![Z; n * kf];
+    for i in 0..n {
+        for j in 0..kf {
+            let (p, q) = (rows.phi[(i, j)], rows.next_phi[(i, j)]);
+            let (c, gi) = (&mut ph[i * kf + j], &mut g[i * kf + j]);
+            for l in 0..LANES {
+                c[l] = p - m[j][l];
+                gi[l] = gamma * (q - m[j][l]) - c[l];
+            }
+        }
+    }
+    let mut k = [[Z; N]; N];
+    let mut h = [[Z; N]; N];
+    let mut u = [Z; N];
+    let mut v0 = [Z; N];
+    let mut max_phi = Z;
+    for i in 0..n {
+        let gi = &g[i * kf..(i + 1) * kf];
+        let pi = &ph[i * kf..(i + 1) * kf];
+        let d = rows.weights[i];
+        for j in 0..n {
+            let pj = &ph[j * kf..(j + 1) * kf];
+            let kg = dot(gi, pj);
+            for l in 0..LANES {
+                k[i][j][l] = d * kg[l];
+            }
+            h[i][j] = dot(pi, pj);
+        }
+        let gt = dot_shared(gi, &problem.theta0);
+        for l in 0..LANES {
+            u[i][l] = eta * d * (rows.reward[i] + gt[l]);
+        }
+        v0[i] = dot_shared(pi, &problem.theta0);
+        // max_row_norm: ‖φ̂ᵢ‖ = √(Σ φ̂ᵢⱼ²), summed like `.sum()`.
+        let mut sq = [sum_init(); LANES];
+        for c in pi {
+            for l in 0..LANES {
+                sq[l] += c[l] * c[l];
+            }
+        }
+        for l in 0..LANES {
+            max_phi[l] = max_phi[l].max(sq[l].sqrt());
+        }
+    }
+
+    // ---- System::power: B = [[I + ηK, u], [0, 1]] applied T times to [0; 1] ----
+    let mut b = [[Z; N]; N];
+    for i in 0..n {
+        for j in 0..n {
+            let one = if i == j { 1.0 } else { 0.0 };
+            for l in 0..LANES {
+                b[i][j][l] = eta * k[i][j][l] + one;
+            }
+        }
+        b[i][n] = u[i];
+    }
+    b[n][n] = [1.0; LANES];
+    let mut z = [Z; N];
+    z[n] = [1.0; LANES];
+    let (mut b_exp, mut z_exp) = ([0i64; LANES], [0i64; LANES]);
+    let mut t = iters;
+    loop {
+        if t & 1 == 1 {
+            apply(&b, &b_exp, &mut z, &mut z_exp);
+        }
+        t >>= 1;
+        if t == 0 {
+            break;
+        }
+        let e = square::<AVX512>(&mut b);
+        for l in 0..LANES {
+            b_exp[l] = 2 * b_exp[l] + e[l];
+        }
+    }
+
+    // ---- System::evaluate ----
+    let mut ln_vbar = Z;
+    let mut ln_theta = Z;
+    let mut vbar = [sum_init(); LANES];
+    for i in 0..n {
+        // H x in the order of `System::h_mul` (H is symmetric: h[j][i] = h[i][j]).
+        let mut hx = Z;
+        for j in 0..n {
+            for l in 0..LANES {
+                hx[l] += h[j][i][l] * z[j][l];
+            }
+        }
+        let w = problem.eval_weights[i];
+        for l in 0..LANES {
+            vbar[l] += w * (hx[l] + z[n][l] * v0[i][l]).abs();
+        }
+    }
+    let mut theta_sq = [sum_init(); LANES];
+    for f in 0..kf {
+        let mut th = Z;
+        for l in 0..LANES {
+            th[l] = z[n][l] * problem.theta0[f];
+        }
+        for (i, zi) in z.iter().enumerate().take(n) {
+            for l in 0..LANES {
+                th[l] += zi[l] * ph[i * kf + f][l];
+            }
+        }
+        for l in 0..LANES {
+            theta_sq[l] += th[l] * th[l];
+        }
+    }
+    for l in 0..LANES {
+        let scale = z_exp[l] as f64 * std::f64::consts::LN_2;
+        ln_vbar[l] = if vbar[l] > 0.0 {
+            scale + vbar[l].ln()
+        } else if vbar[l].is_nan() {
+            f64::INFINITY
+        } else {
+            LN_ZERO
+        };
+        ln_theta[l] = scale + theta_sq[l].sqrt().ln();
+    }
+
+    // ---- System::rates: eigenvalues of K ----
+    let mut kk = Z;
+    let mut norm_sq = [sum_init(); LANES];
+    for ki in k.iter().take(n) {
+        for kij in ki.iter().take(n) {
+            for l in 0..LANES {
+                norm_sq[l] += kij[l] * kij[l];
+            }
+        }
+    }
+    for l in 0..LANES {
+        kk[l] = norm_sq[l].sqrt().max(1.0);
+    }
+    hessenberg(&mut k, n);
+    let ev = hessenberg_qr(&mut k, n);
+    let (mut rate, mut raw) = (Z, Z);
+    let mut rate_ok = [true; LANES];
+    for l in 0..LANES {
+        let Some(values) = &ev[l] else {
+            rate_ok[l] = false;
+            continue;
+        };
+        let (zero, ambiguous) = (ZERO_TOL * kk[l], AMBIGUOUS * kk[l]);
+        // Rank-n systems always have hidden directions with eigenvalue 1: raw ≥ 0.
+        let (mut r, mut w, mut clear) = (f64::NEG_INFINITY, 0.0f64, true);
+        for &(re, im) in &values.0[..values.1] {
+            let lr = ln_abs(eta, re, im);
+            w = w.max(lr);
+            let size = re.hypot(im);
+            if size > zero && size <= ambiguous {
+                clear = false;
+            }
+            if size > zero {
+                r = r.max(lr);
+            }
+        }
+        rate_ok[l] = clear;
+        rate[l] = nothing_moves(r);
+        raw[l] = w;
+    }
+    Core {
+        ln_vbar,
+        ln_theta,
+        max_phi,
+        rate,
+        raw,
+        rate_ok,
+    }
+}
+
+/// `kernel`'s `apply` per lane: z ← B̂ z, rescaled by a power of two.
+#[inline(always)]
+fn apply(b: &[[V; N]; N], b_exp: &[i64; LANES], z: &mut [V; N], z_exp: &mut [i64; LANES]) {
+    let mut nz = [Z; N];
+    for (nzi, bi) in nz.iter_mut().zip(b) {
+        let mut acc = Z;
+        for (bij, zj) in bi.iter().zip(z.iter()) {
+            for l in 0..LANES {
+                acc[l] = bij[l].mul_add(zj[l], acc[l]);
+            }
+        }
+        *nzi = acc;
+    }
+    let (inv, e) = scales(&max_abs_lanes(std::slice::from_ref(&nz)));
+    for l in 0..LANES {
+        z_exp[l] += b_exp[l] + e[l];
+    }
+    for v in nz.iter_mut() {
+        for l in 0..LANES {
+            v[l] *= inv[l];
+        }
+    }
+    *z = nz;
+}
+
+/// B̂ ← B̂² / 2^e per lane, with fused multiply-adds (products summed over k in
+/// order). Entries beyond the system's size are zero and stay zero. Returns e per lane.
+#[inline(always)]
+fn square<const AVX512: bool>(b: &mut [[V; N]; N]) -> [i64; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if AVX512 {
+        // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
+        return unsafe { square_avx512(b) };
+    }
+    let mut sq = [[Z; N]; N];
+    let mut mx = Z;
+    for (sq_row, b_row) in sq.iter_mut().zip(b.iter()) {
+        let mut acc = [Z; N];
+        for (bik, b_k) in b_row.iter().zip(b.iter()) {
+            for (s, bkj) in acc.iter_mut().zip(b_k) {
+                for l in 0..LANES {
+                    s[l] = bik[l].mul_add(bkj[l], s[l]);
+                }
+            }
+        }
+        for v in &acc {
+            for l in 0..LANES {
+                // = f64::max (mx is never NaN), in a form that vectorizes.
+                let a = v[l].abs();
+                mx[l] = if a > mx[l] { a } else { mx[l] };
+            }
+        }
+        *sq_row = acc;
+    }
+    let (inv, e) = scales(&mx);
+    for (row, sq_row) in b.iter_mut().zip(&sq) {
+        for (d, s) in row.iter_mut().zip(sq_row) {
+            for l in 0..LANES {
+                d[l] = s[l] * inv[l];
+            }
+        }
+    }
+    e
+}
+
+/// The squaring with AVX-512 intrinsics: each output row's 8 accumulators stay in
+/// registers (the portable loop above spills them). The same fused operations in the
+/// same order, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+fn square_avx512(b: &mut [[V; N]; N]) -> [i64; LANES] {
+    use std::arch::x86_64::*;
+    // SAFETY: a V holds 8 f64.
+    let ld = |v: &V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
+    let mut sq = [[_mm512_setzero_pd(); N]; N];
+    let mut mx = _mm512_setzero_pd();
+    for (sq_i, b_i) in sq.iter_mut().zip(b.iter()) {
+        let mut acc = [_mm512_setzero_pd(); N];
+        for (bik, b_k) in b_i.iter().zip(b.iter()) {
+            let bik = ld(bik);
+            for (a, bkj) in acc.iter_mut().zip(b_k) {
+                *a = _mm512_fmadd_pd(bik, ld(bkj), *a);
+            }
+        }
+        for a in acc {
+            // max(|a|, mx) keeps mx where |a| is NaN, like f64::max.
+            mx = _mm512_max_pd(_mm512_abs_pd(a), mx);
+        }
+        *sq_i = acc;
+    }
+    let mut mxa = Z;
+    // SAFETY: mxa holds 8 f64.
+    unsafe { _mm512_storeu_pd(mxa.as_mut_ptr(), mx) };
+    let (inv, e) = scales(&mxa);
+    let inv = ld(&inv);
+    for (row, sq_row) in b.iter_mut().zip(&sq) {
+        for (d, s) in row.iter_mut().zip(sq_row) {
+            // SAFETY: d holds 8 f64.
+            unsafe { _mm512_storeu_pd(d.as_mut_ptr(), _mm512_mul_pd(*s, inv)) };
+        }
+    }
+    e
+}
+
+/// `small_eig::hessenberg` per lane (lanes with nothing to reflect keep their values).
+#[inline(always)]
+fn hessenberg(a: &mut [[V; N]; N], n: usize) {
+    for k in 0..n.saturating_sub(2) {
+        let mut nsq = [sum_init(); LANES];
+        for ai in a.iter().take(n).skip(k + 1) {
+            for l in 0..LANES {
+                nsq[l] += ai[k][l].powi(2);
+            }
+        }
+        let mut v = [Z; N];
+        let mut act = [false; LANES];
+        let mut beta = Z;
+        let mut vtv = [sum_init(); LANES];
+        for l in 0..LANES {
+            let norm = nsq[l].sqrt();
+            let x0 = a[k + 1][k][l];
+            let alpha = if x0 >= 0.0 { -norm } else { norm };
+            for (i, vi) in v.iter_mut().enumerate().take(n).skip(k + 1) {
+                vi[l] = a[i][k][l];
+            }
+            v[k + 1][l] -= alpha;
+            act[l] = norm != 0.0;
+        }
+        for vi in v.iter().take(n).skip(k + 1) {
+            for l in 0..LANES {
+                vtv[l] += vi[l] * vi[l];
+            }
+        }
+        for l in 0..LANES {
+            act[l] &= vtv[l] != 0.0;
+            beta[l] = 2.0 / vtv[l];
+        }
+        if !act.iter().any(|x| *x) {
+            continue;
+        }
+        // A ← (I − β v vᵀ) A.
+        let mut w = [Z; N];
+        for (vi, ai) in v.iter().zip(a.iter()).take(n).skip(k + 1) {
+            for (wj, aij) in w.iter_mut().zip(ai).take(n) {
+                for l in 0..LANES {
+                    wj[l] += vi[l] * aij[l];
+                }
+            }
+        }
+        for wj in w.iter_mut().take(n) {
+            for l in 0..LANES {
+                wj[l] *= beta[l];
+            }
+        }
+        for (vi, ai) in v.iter().zip(a.iter_mut()).take(n).skip(k + 1) {
+            for (aij, wj) in ai.iter_mut().zip(&w).take(n) {
+                for l in 0..LANES {
+                    let new = aij[l] - wj[l] * vi[l];
+                    aij[l] = if act[l] { new } else { aij[l] };
+                }
+            }
+        }
+        // A ← A (I − β v vᵀ).
+        for ai in a.iter_mut().take(n) {
+            let mut s = [sum_init(); LANES];
+            for (aij, vj) in ai.iter().zip(&v).take(n).skip(k + 1) {
+                for l in 0..LANES {
+                    s[l] += aij[l] * vj[l];
+                }
+            }
+            for l in 0..LANES {
+                s[l] *= beta[l];
+            }
+            for (aij, vj) in ai.iter_mut().zip(&v).take(n).skip(k + 1) {
+                for l in 0..LANES {
+                    let new = aij[l] - s[l] * vj[l];
+                    aij[l] = if act[l] { new } else { aij[l] };
+                }
+            }
+        }
+        for ai in a.iter_mut().take(n).skip(k + 2) {
+            for l in 0..LANES {
+                if act[l] {
+                    ai[k][l] = 0.0;
+                }
+            }
+        }
+    }
+}
+
+/// Eigenvalues of one lane: up to N values and their count.
+type LaneEig = ([(f64, f64); N], usize);
+
+/// Where a lane's next double-shift step runs and how it starts.
+#[derive(Clone, Copy, Default)]
+struct Step {
+    lo: usize,
+    m: usize,
+    nu: usize,
+    p: f64,
+    q: f64,
+    r: f64,
+}
+
+/// `small_eig::hessenberg_qr` per lane: the deflation search, shifts and start of each
+/// step are each lane's own (scalar code), the bulge chase runs for all lanes at once.
+#[inline(always)]
+fn hessenberg_qr(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
+    let eps = f64::EPSILON;
+    let mut out: [LaneEig; LANES] = [([(0.0, 0.0); N], 0); LANES];
+    let mut failed = [false; LANES];
+    let mut anorm = [sum_init(); LANES];
+    for (i, hi) in h.iter().enumerate().take(n) {
+        for hij in hi.iter().take(n).skip(i.saturating_sub(1)) {
+            for l in 0..LANES {
+                anorm[l] += hij[l].abs();
+            }
+        }
+    }
+    let mut nn = [n as isize - 1; LANES];
+    let mut t = Z;
+    let mut its = [0u32; LANES];
+    loop {
+        let mut steps: [Option<Step>; LANES] = [None; LANES];
+        for l in 0..LANES {
+            steps[l] = next_step(
+                h,
+                l,
+                anorm[l],
+                eps,
+                &mut nn[l],
+                &mut its[l],
+                &mut t[l],
+                &mut out[l],
+                &mut failed[l],
+            );
+        }
+        let (mut kmin, mut kmax) = (usize::MAX, 0);
+        for s in steps.iter().flatten() {
+            kmin = kmin.min(s.m);
+            kmax = kmax.max(s.nu);
+        }
+        if kmin == usize::MAX {
+            break;
+        }
+        let mut p = Z;
+        let mut q = Z;
+        let mut r = Z;
+        for l in 0..LANES {
+            if let Some(s) = steps[l] {
+                (p[l], q[l], r[l]) = (s.p, s.q, s.r);
+            }
+        }
+        let lane = |f: fn(&Step) -> usize, dflt: usize| -> [usize; LANES] {
+            let mut o = [dflt; LANES];
+            for l in 0..LANES {
+                if let Some(s) = &steps[l] {
+                    o[l] = f(s);
+                }
+            }
+            o
+        };
+        let lo = lane(|s| s.lo, 0);
+        let ms = lane(|s| s.m, usize::MAX);
+        let nus = lane(|s| s.nu, 0);
+        for k in kmin..kmax {
+            let mut act = [false; LANES];
+            let mut last = [false; LANES];
+            let mut first = [false; LANES];
+            for l in 0..LANES {
+                act[l] = ms[l] <= k && k < nus[l];
+                last[l] = k + 1 == nus[l];
+                first[l] = k == ms[l];
+            }
+            let (mut x, mut y, mut zz) = (Z, Z, Z);
+            let mut live = [false; LANES];
+            // The reflector of each lane, branch-free so that it vectorizes: every
+            // lane computes both the first-step and the later-step form, and keeps
+            // the one it needs (inactive lanes keep p, q, r and h unchanged).
+            let km1 = k.saturating_sub(1);
+            for l in 0..LANES {
+                let (hp, hq, hr) = (h[k][km1][l], h[k + 1][km1][l], h[k + 2][km1][l]);
+                let rn = if last[l] { 0.0 } else { hr };
+                let xn = hp.abs() + hq.abs() + rn.abs();
+                let (pd, qd, rd) = (hp / xn, hq / xn, rn / xn);
+                let nz = xn != 0.0;
+                let (pn, qn, rn) = if nz { (pd, qd, rd) } else { (hp, hq, rn) };
+                let f = first[l];
+                let pp = if f { p[l] } else { pn };
+                let qq = if f { q[l] } else { qn };
+                let rr = if f { r[l] } else { rn };
+                let xx = if f { 0.0 } else { xn };
+                let s = (pp * pp + qq * qq + rr * rr).sqrt().copysign(pp);
+                let on = act[l] && s != 0.0;
+                live[l] = on;
+                let hold = h[k][km1][l];
+                let negate = lo[l] != ms[l];
+                let hnew = if f {
+                    if negate {
+                        -hold
+                    } else {
+                        hold
+                    }
+                } else {
+                    -s * xx
+                };
+                h[k][km1][l] = if on { hnew } else { hold };
+                let p2 = pp + s;
+                let (xs, ys, zs) = (p2 / s, qq / s, rr / s);
+                let (q2, r2) = (qq / p2, rr / p2);
+                x[l] = xs;
+                y[l] = ys;
+                zz[l] = zs;
+                p[l] = if on {
+                    p2
+                } else if act[l] {
+                    pp
+                } else {
+                    p[l]
+                };
+                q[l] = if on {
+                    q2
+                } else if act[l] {
+                    qq
+                } else {
+                    q[l]
+                };
+                r[l] = if on {
+                    r2
+                } else if act[l] {
+                    rr
+                } else {
+                    r[l]
+                };
+            }
+            if !live.iter().any(|v| *v) {
+                continue;
+            }
+            // Row update on rows k..k+2, columns k..=nu (per lane).
+            for j in k..=kmax {
+                let (top, rest) = h.split_at_mut(k + 1);
+                let hk = &mut top[k][j];
+                let (r1, r2) = rest.split_at_mut(1);
+                let hk1 = &mut r1[0][j];
+                let hk2 = &mut r2[0][j];
+                for l in 0..LANES {
+                    let on = live[l] && j <= nus[l];
+                    let three = !last[l];
+                    let mut pp = hk[l] + q[l] * hk1[l];
+                    let pp3 = pp + r[l] * hk2[l];
+                    pp = if three { pp3 } else { pp };
+                    let n2 = hk2[l] - pp * zz[l];
+                    let n1 = hk1[l] - pp * y[l];
+                    let n0 = hk[l] - pp * x[l];
+                    hk2[l] = if on && three { n2 } else { hk2[l] };
+                    hk1[l] = if on { n1 } else { hk1[l] };
+                    hk[l] = if on { n0 } else { hk[l] };
+                }
+            }
+            // Column update on columns k..k+2, rows lo..=min(nu, k + 3) (per lane).
+            for (i, hi) in h.iter_mut().enumerate().take((k + 4).min(kmax + 1)) {
+                for l in 0..LANES {
+                    let on = live[l] && lo[l] <= i && i <= nus[l].min(k + 3);
+                    let three = !last[l];
+                    let mut pp = x[l] * hi[k][l] + y[l] * hi[k + 1][l];
+                    let pp3 = pp + zz[l] * hi[k + 2][l];
+                    pp = if three { pp3 } else { pp };
+                    let n2 = hi[k + 2][l] - pp * r[l];
+                    let n1 = hi[k + 1][l] - pp * q[l];
+                    let n0 = hi[k][l] - pp;
+                    hi[k + 2][l] = if on && three { n2 } else { hi[k + 2][l] };
+                    hi[k + 1][l] = if on { n1 } else { hi[k + 1][l] };
+                    hi[k][l] = if on { n0 } else { hi[k][l] };
+                }
+            }
+        }
+    }
+    let mut res: [Option<LaneEig>; LANES] = [None; LANES];
+    for l in 0..LANES {
+        if !failed[l] {
+            res[l] = Some(out[l]);
+        }
+    }
+    res
+}
+
+/// One lane's bookkeeping between double-shift steps, as in `small_eig::hessenberg_qr`:
+/// deflate what has converged (recording eigenvalues), then set up the next step.
+/// None: the lane is done (or failed).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn next_step(
+    h: &mut [[V; N]; N],
+    l: usize,
+    anorm: f64,
+    eps: f64,
+    nn: &mut isize,
+    its: &mut u32,
+    t: &mut f64,
+    out: &mut LaneEig,
+    failed: &mut bool,
+) -> Option<Step> {
+    let push = |out: &mut LaneEig, v: (f64, f64)| {
+        out.0[out.1] = v;
+        out.1 += 1;
+    };
+    while *nn >= 0 && !*failed {
+        let nu = *nn as usize;
+        let mut lo = nu;
+        while lo >= 1 {
+            let mut s = h[lo - 1][lo - 1][l].abs() + h[lo][lo][l].abs();
+            if s == 0.0 {
+                s = anorm;
+            }
+            if h[lo][lo - 1][l].abs() <= eps * s {
+                h[lo][lo - 1][l] = 0.0;
+                break;
+            }
+            lo -= 1;
+        }
+        let mut x = h[nu][nu][l];
+        if lo == nu {
+            push(out, (x + *t, 0.0));
+            *nn -= 1;
+            *its = 0;
+            continue;
+        }
+        let mut y = h[nu - 1][nu - 1][l];
+        let mut w = h[nu][nu - 1][l] * h[nu - 1][nu][l];
+        if lo == nu - 1 {
+            let p = 0.5 * (y - x);
+            let q = p * p + w;
+            let z = q.abs().sqrt();
+            x += *t;
+            if q >= 0.0 {
+                let z = p + z.copysign(p);
+                let e1 = x + z;
+                let e2 = if z != 0.0 { x - w / z } else { e1 };
+                push(out, (e1, 0.0));
+                push(out, (e2, 0.0));
+            } else {
+                push(out, (x + p, z));
+                push(out, (x + p, -z));
+            }
+            *nn -= 2;
+            *its = 0;
+            continue;
+        }
+        if *its == 60 {
+            *failed = true;
+            return None;
+        }
+        if *its == 10 || *its == 20 || *its == 40 {
+            *t += x;
+            for (i, hi) in h.iter_mut().enumerate().take(nu + 1) {
+                hi[i][l] -= x;
+            }
+            let s = h[nu][nu - 1][l].abs() + h[nu - 1][nu - 2][l].abs();
+            x = 0.75 * s;
+            y = x;
+            w = -0.4375 * s * s;
+        }
+        *its += 1;
+        let (mut p, mut q, mut r);
+        let mut m = nu - 2;
+        loop {
+            let z = h[m][m][l];
+            let rr = x - z;
+            let ss = y - z;
+            p = (rr * ss - w) / h[m + 1][m][l] + h[m][m + 1][l];
+            q = h[m + 1][m + 1][l] - z - rr - ss;
+            r = h[m + 2][m + 1][l];
+            let s = p.abs() + q.abs() + r.abs();
+            p /= s;
+            q /= s;
+            r /= s;
+            if m == lo {
+                break;
+            }
+            let u = h[m][m - 1][l].abs() * (q.abs() + r.abs());
+            let v = p.abs() * (h[m - 1][m - 1][l].abs() + z.abs() + h[m + 1][m + 1][l].abs());
+            if u <= eps * v {
+                break;
+            }
+            m -= 1;
+        }
+        for i in m + 2..=nu {
+            h[i][i - 2][l] = 0.0;
+            if i != m + 2 {
+                h[i][i - 3][l] = 0.0;
+            }
+        }
+        return Some(Step { lo, m, nu, p, q, r });
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linear::problem::Rows;
+    use crate::linear::solve::solve_core_scalar;
+    use crate::linear::{baird, random};
+    use faer::Mat;
+    use rand::{Rng, SeedableRng};
+
+    /// A random tabular problem with n rows of k > n features, non-zero rewards and θ₀.
+    fn random_rows(n: usize, k: usize, seed: u64) -> Problem {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let w: Vec<f64> = (0..n).map(|_| rng.random_range(0.2..1.0)).collect();
+        let s: f64 = w.iter().sum();
+        let rows = Rows {
+            weights: w.iter().map(|x| x / s).collect(),
+            phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..2.0)),
+            next_phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..2.0)),
+            reward: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+        };
+        let theta0 = (0..k).map(|_| rng.random_range(-2.0..2.0)).collect();
+        Problem::from_rows(format!("rows-{n}x{k}"), 0.9, rows, theta0).unwrap()
+    }
+
+    fn problems() -> Vec<Problem> {
+        let mut ps = vec![baird::problem()];
+        for (k, dist, seed) in [
+            (8, random::FeatureDist::Uniform, 1),
+            (12, random::FeatureDist::Gaussian, 2),
+            (64, random::FeatureDist::Gaussian, 1),
+        ] {
+            ps.push(random::random_baird(k, dist, seed).to_problem().unwrap());
+        }
+        for n in 1..=7 {
+            ps.push(random_rows(n, n + 1 + n % 3, 40 + n as u64));
+        }
+        ps
+    }
+
+    fn points() -> Vec<(f64, f64)> {
+        let axis: Vec<f64> = (0..11).map(|i| -1.0 + 0.3 * i as f64).collect();
+        let mut pts: Vec<(f64, f64)> = axis
+            .iter()
+            .flat_map(|&b| axis.iter().map(move |&a| (a, b)))
+            .collect();
+        pts.extend([(0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.25, 0.75)]);
+        pts
+    }
+
+    /// Rates, raw rates and verdicts are those of the per-pixel path bit for bit; ln V̄
+    /// and the floor agree to rounding (an absolute error in V̄ within 10 floors) wherever
+    /// ln V̄ is above the floor, and pixels below it stay near it.
+    #[test]
+    fn lanes_match_the_per_pixel_path() {
+        let dropped = Dropped::default();
+        for p in problems() {
+            for iters in [1u64, 7, 1000, 50_000] {
+                let settings = SolveSettings {
+                    iters,
+                    ..SolveSettings::default()
+                };
+                assert!(eligible(&p, &settings), "{}", p.name);
+                let pts = points();
+                let got: Vec<PixelResult> = pts
+                    .chunks(LANES)
+                    .flat_map(|c| solve_batch(&p, &dropped, c, &settings))
+                    .collect();
+                for (&(a, b), g) in pts.iter().zip(&got) {
+                    let w = solve_core_scalar(&p, &dropped, a, b, &settings);
+                    let at = format!("{} T={iters} (α, β) = ({a}, {b}): {g:?} vs {w:?}", p.name);
+                    assert_eq!(g.rate.to_bits(), w.rate.to_bits(), "{at}");
+                    assert_eq!(g.raw_rate.to_bits(), w.raw_rate.to_bits(), "{at}");
+                    assert_eq!(g.verdict, w.verdict, "{at}");
+                    assert!((g.floor - w.floor).abs() < 1e-9, "{at}");
+                    if w.ln_vbar > w.floor + 1.0 {
+                        // Rounding differences are absolute errors in V̄ of the size of
+                        // the floor e^floor: relative to V̄, e^(floor − ln V̄).
+                        let tol =
+                            1e-9 * w.ln_vbar.abs().max(1.0) + 10.0 * (w.floor - w.ln_vbar).exp();
+                        assert!((g.ln_vbar - w.ln_vbar).abs() < tol, "{at}");
+                    } else {
+                        assert!(g.ln_vbar < g.floor + 2.0, "{at}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// A pixel's result does not depend on its lane or on the other pixels of its batch.
+    #[test]
+    fn batch_neighbours_do_not_matter() {
+        let p = baird::problem();
+        let (d, s) = (Dropped::default(), SolveSettings::default());
+        let pts = points();
+        for (i, &pt) in pts.iter().enumerate().take(40) {
+            let alone = solve_batch(&p, &d, &[pt], &s)[0];
+            let mut batch: Vec<(f64, f64)> = pts[i + 1..i + 8].to_vec();
+            batch.insert(i % 8, pt);
+            let among = solve_batch(&p, &d, &batch, &s)[i % 8];
+            for (x, y) in [
+                (alone.ln_vbar, among.ln_vbar),
+                (alone.rate, among.rate),
+                (alone.raw_rate, among.raw_rate),
+                (alone.floor, among.floor),
+            ] {
+                assert_eq!(x.to_bits(), y.to_bits(), "pixel {pt:?}");
+            }
+        }
+    }
+
+    /// The lockstep QR gives each lane exactly the eigenvalues of `small_eig`, on
+    /// matrices whose lanes deflate at different times (random, triangular, with
+    /// repeated and zero eigenvalues, complex pairs).
+    #[test]
+    fn lockstep_qr_equals_small_eig() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for n in 1..N {
+            for trial in 0..30 {
+                let mut a = [[Z; N]; N];
+                let mut flat = vec![vec![0.0; n * n]; LANES];
+                for l in 0..LANES {
+                    let kind = (trial + l) % 5;
+                    for i in 0..n {
+                        for j in 0..n {
+                            let x: f64 = rng.random_range(-1.0..1.0);
+                            let v = match kind {
+                                0 => x,
+                                1 if j < i => 0.0,      // triangular
+                                2 if i % 2 == 1 => 0.5, // repeated rows
+                                3 => {
+                                    if i == j {
+                                        0.0
+                                    } else if j == (i + 1) % n {
+                                        1.0
+                                    } else {
+                                        0.0
+                                    }
+                                } // rotation
+                                4 => x * 1e-6 + if i == j { 1.0 } else { 0.0 },
+                                _ => x,
+                            };
+                            a[i][j][l] = v;
+                            flat[l][i * n + j] = v;
+                        }
+                    }
+                }
+                hessenberg(&mut a, n);
+                let got = hessenberg_qr(&mut a, n);
+                for l in 0..LANES {
+                    let mut want = Vec::new();
+                    let ok = crate::linear::small_eig::eigenvalues(&mut flat[l], n, &mut want);
+                    match (&got[l], ok) {
+                        (Some((vals, cnt)), Some(())) => {
+                            assert_eq!(*cnt, n);
+                            for (g, w) in vals[..n].iter().zip(&want) {
+                                assert_eq!(
+                                    g.0.to_bits(),
+                                    w.0.to_bits(),
+                                    "n={n} trial {trial} lane {l}"
+                                );
+                                assert_eq!(
+                                    g.1.to_bits(),
+                                    w.1.to_bits(),
+                                    "n={n} trial {trial} lane {l}"
+                                );
+                            }
+                        }
+                        (None, None) => {}
+                        (g, w) => panic!("n={n} trial {trial} lane {l}: {g:?} vs {w:?}"),
+                    }
+                }
+            }
+        }
+    }
+}
