@@ -38,7 +38,7 @@ const N: usize = 8;
 type V = [f64; LANES];
 const Z: V = [0.0; LANES];
 
-/// Whether [`solve_batch`] takes this problem: the `power` method on a rank-n problem
+/// Whether the 8-lane path takes this problem: the `power` method on a rank-n problem
 /// (n < k rows, evaluated on its rows) with at most N − 1 rows, all of positive weight
 /// (so eigenvalues alone decide the rate, see `System::rates`).
 pub fn eligible(problem: &Problem, settings: &SolveSettings) -> bool {
@@ -292,16 +292,27 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     let mut z = [Z; N];
     z[n] = [1.0; LANES];
     let (mut b_exp, mut z_exp) = ([0i64; LANES], [0i64; LANES]);
+    // B^(2^j) = 2^b_exp · S · pend: S is stored unscaled and its power-of-two scale
+    // `pend` is folded into the next product (two buffers, no separate scaling pass).
+    let mut bufs = [b, [[Z; N]; N]];
+    let mut cur = 0;
+    let mut pend = [1.0; LANES];
     let mut t = iters;
     loop {
         if t & 1 == 1 {
-            apply(&b, &b_exp, &mut z, &mut z_exp);
+            apply(&bufs[cur], &pend, &b_exp, &mut z, &mut z_exp);
         }
         t >>= 1;
         if t == 0 {
             break;
         }
-        let e = square::<AVX512>(&mut b);
+        let (b0, b1) = bufs.split_at_mut(1);
+        let e = if cur == 0 {
+            square::<AVX512>(&b0[0], n, &mut pend, &mut b1[0])
+        } else {
+            square::<AVX512>(&b1[0], n, &mut pend, &mut b0[0])
+        };
+        cur = 1 - cur;
         for l in 0..LANES {
             b_exp[l] = 2 * b_exp[l] + e[l];
         }
@@ -401,18 +412,26 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     }
 }
 
-/// `kernel`'s `apply` per lane: z ← B̂ z, rescaled by a power of two.
+/// z ← B̂ z per lane (B̂ = S · pend), rescaled by a power of two.
 #[inline(always)]
-fn apply(b: &[[V; N]; N], b_exp: &[i64; LANES], z: &mut [V; N], z_exp: &mut [i64; LANES]) {
+fn apply(
+    s: &[[V; N]; N],
+    pend: &V,
+    b_exp: &[i64; LANES],
+    z: &mut [V; N],
+    z_exp: &mut [i64; LANES],
+) {
     let mut nz = [Z; N];
-    for (nzi, bi) in nz.iter_mut().zip(b) {
+    for (nzi, si) in nz.iter_mut().zip(s) {
         let mut acc = Z;
-        for (bij, zj) in bi.iter().zip(z.iter()) {
+        for (sij, zj) in si.iter().zip(z.iter()) {
             for l in 0..LANES {
-                acc[l] = bij[l].mul_add(zj[l], acc[l]);
+                acc[l] = sij[l].mul_add(zj[l], acc[l]);
             }
         }
-        *nzi = acc;
+        for l in 0..LANES {
+            nzi[l] = acc[l] * pend[l];
+        }
     }
     let (inv, e) = scales(&max_abs_lanes(std::slice::from_ref(&nz)));
     for l in 0..LANES {
@@ -426,83 +445,123 @@ fn apply(b: &[[V; N]; N], b_exp: &[i64; LANES], z: &mut [V; N], z_exp: &mut [i64
     *z = nz;
 }
 
-/// B̂ ← B̂² / 2^e per lane, with fused multiply-adds (products summed over k in
-/// order). Entries beyond the system's size are zero and stay zero. Returns e per lane.
+/// One squaring: B̂ = S · pend → out = S² · pend² (fused multiply-adds, products
+/// summed over k in order; scaling by powers of two is exact, so this rounds like
+/// squaring B̂ itself). Returns e per lane with out's largest entry in [2^e, 2^(e+1)),
+/// and sets pend = 2^−e: B̂² = 2^e · out · pend. Where 2^−e is far from 1 (an
+/// all-but-vanishing square) out is scaled at once and pend = 1, so pend² never
+/// leaves the normal range. Entries beyond the system's size are zero and stay zero.
 #[inline(always)]
-fn square<const AVX512: bool>(b: &mut [[V; N]; N]) -> [i64; LANES] {
-    #[cfg(target_arch = "x86_64")]
-    if AVX512 {
-        // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
-        return unsafe { square_avx512(b) };
+fn square<const AVX512: bool>(
+    s: &[[V; N]; N],
+    n: usize,
+    pend: &mut V,
+    out: &mut [[V; N]; N],
+) -> [i64; LANES] {
+    let mut p2 = Z;
+    for l in 0..LANES {
+        p2[l] = pend[l] * pend[l];
     }
-    let mut sq = [[Z; N]; N];
-    let mut mx = Z;
-    for (sq_row, b_row) in sq.iter_mut().zip(b.iter()) {
-        let mut acc = [Z; N];
-        for (bik, b_k) in b_row.iter().zip(b.iter()) {
-            for (s, bkj) in acc.iter_mut().zip(b_k) {
+    #[cfg(target_arch = "x86_64")]
+    let mx = if AVX512 {
+        // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
+        unsafe { square_avx512(s, n, &p2, out) }
+    } else {
+        square_portable(s, n, &p2, out)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let mx = square_portable(s, n, &p2, out);
+    let (inv, e) = scales(&mx);
+    let far: [bool; LANES] = std::array::from_fn(|l| !(PEND_MIN..=PEND_MAX).contains(&inv[l]));
+    if far.iter().any(|f| *f) {
+        for row in out.iter_mut() {
+            for v in row.iter_mut() {
                 for l in 0..LANES {
-                    s[l] = bik[l].mul_add(bkj[l], s[l]);
+                    v[l] = if far[l] { v[l] * inv[l] } else { v[l] };
                 }
             }
         }
-        for v in &acc {
-            for l in 0..LANES {
-                // = f64::max (mx is never NaN), in a form that vectorizes.
-                let a = v[l].abs();
-                mx[l] = if a > mx[l] { a } else { mx[l] };
-            }
-        }
-        *sq_row = acc;
     }
-    let (inv, e) = scales(&mx);
-    for (row, sq_row) in b.iter_mut().zip(&sq) {
-        for (d, s) in row.iter_mut().zip(sq_row) {
-            for l in 0..LANES {
-                d[l] = s[l] * inv[l];
-            }
-        }
+    for l in 0..LANES {
+        pend[l] = if far[l] { 1.0 } else { inv[l] };
     }
     e
 }
 
-/// The squaring with AVX-512 intrinsics: each output row's 8 accumulators stay in
-/// registers (the portable loop above spills them). The same fused operations in the
+/// The range of pending scales kept lazy (see [`square`]): 2^±400.
+const PEND_MIN: f64 = 3.8725919148493183e-121;
+const PEND_MAX: f64 = 2.5822498780869086e120;
+
+/// Row n of S² · p2: S's row n is (0, …, 0, c) (the augmented system's constant), so
+/// it is (0, …, 0, c² · p2), the product the full sum would round to. Returns
+/// |c² · p2| per lane (rows beyond n are zero in both buffers and stay so).
+#[inline(always)]
+fn last_row(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V {
+    let mut mx = Z;
+    for l in 0..LANES {
+        let c = s[n][n][l];
+        out[n][n][l] = c * c * p2[l];
+        mx[l] = out[n][n][l].abs();
+    }
+    mx
+}
+
+/// out = S² · p2 per lane, rows 0..n by fused multiply-adds; returns the largest |entry| per lane (NaNs ignored).
+#[inline(always)]
+fn square_portable(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V {
+    let mut mx = last_row(s, n, p2, out);
+    for (out_row, s_row) in out.iter_mut().zip(s.iter()).take(n) {
+        let mut acc = [Z; N];
+        for (sik, s_k) in s_row.iter().zip(s.iter()) {
+            for (a, skj) in acc.iter_mut().zip(s_k) {
+                for l in 0..LANES {
+                    a[l] = sik[l].mul_add(skj[l], a[l]);
+                }
+            }
+        }
+        for (o, a) in out_row.iter_mut().zip(&acc) {
+            for l in 0..LANES {
+                o[l] = a[l] * p2[l];
+                // = f64::max (mx is never NaN), in a form that vectorizes.
+                let v = o[l].abs();
+                mx[l] = if v > mx[l] { v } else { mx[l] };
+            }
+        }
+    }
+    mx
+}
+
+/// [`square_portable`] with AVX-512 intrinsics: each output row's 8 accumulators stay
+/// in registers (the portable loop spills them). The same fused operations in the
 /// same order, so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-fn square_avx512(b: &mut [[V; N]; N]) -> [i64; LANES] {
+fn square_avx512(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V {
     use std::arch::x86_64::*;
     // SAFETY: a V holds 8 f64.
     let ld = |v: &V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
-    let mut sq = [[_mm512_setzero_pd(); N]; N];
-    let mut mx = _mm512_setzero_pd();
-    for (sq_i, b_i) in sq.iter_mut().zip(b.iter()) {
+    let mut mx = ld(&last_row(s, n, p2, out));
+    let p2 = ld(p2);
+    for (out_i, s_i) in out.iter_mut().zip(s.iter()).take(n) {
         let mut acc = [_mm512_setzero_pd(); N];
-        for (bik, b_k) in b_i.iter().zip(b.iter()) {
-            let bik = ld(bik);
-            for (a, bkj) in acc.iter_mut().zip(b_k) {
-                *a = _mm512_fmadd_pd(bik, ld(bkj), *a);
+        for (sik, s_k) in s_i.iter().zip(s.iter()) {
+            let sik = ld(sik);
+            for (a, skj) in acc.iter_mut().zip(s_k) {
+                *a = _mm512_fmadd_pd(sik, ld(skj), *a);
             }
         }
-        for a in acc {
-            // max(|a|, mx) keeps mx where |a| is NaN, like f64::max.
-            mx = _mm512_max_pd(_mm512_abs_pd(a), mx);
+        for (o, a) in out_i.iter_mut().zip(acc) {
+            let v = _mm512_mul_pd(a, p2);
+            // max(|v|, mx) keeps mx where |v| is NaN, like f64::max.
+            mx = _mm512_max_pd(_mm512_abs_pd(v), mx);
+            // SAFETY: o holds 8 f64.
+            unsafe { _mm512_storeu_pd(o.as_mut_ptr(), v) };
         }
-        *sq_i = acc;
     }
     let mut mxa = Z;
     // SAFETY: mxa holds 8 f64.
     unsafe { _mm512_storeu_pd(mxa.as_mut_ptr(), mx) };
-    let (inv, e) = scales(&mxa);
-    let inv = ld(&inv);
-    for (row, sq_row) in b.iter_mut().zip(&sq) {
-        for (d, s) in row.iter_mut().zip(sq_row) {
-            // SAFETY: d holds 8 f64.
-            unsafe { _mm512_storeu_pd(d.as_mut_ptr(), _mm512_mul_pd(*s, inv)) };
-        }
-    }
-    e
+    mxa
 }
 
 /// `small_eig::hessenberg` per lane (lanes with nothing to reflect keep their values).
@@ -685,7 +744,8 @@ fn hessenberg_qr(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
                 let (hp, hq, hr) = (h[k][km1][l], h[k + 1][km1][l], h[k + 2][km1][l]);
                 let rn = if last[l] { 0.0 } else { hr };
                 let xn = hp.abs() + hq.abs() + rn.abs();
-                let (pd, qd, rd) = (hp / xn, hq / xn, rn / xn);
+                let ix = 1.0 / xn;
+                let (pd, qd, rd) = (hp * ix, hq * ix, rn * ix);
                 let nz = xn != 0.0;
                 let (pn, qn, rn) = if nz { (pd, qd, rd) } else { (hp, hq, rn) };
                 let f = first[l];
@@ -709,8 +769,9 @@ fn hessenberg_qr(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
                 };
                 h[k][km1][l] = if on { hnew } else { hold };
                 let p2 = pp + s;
-                let (xs, ys, zs) = (p2 / s, qq / s, rr / s);
-                let (q2, r2) = (qq / p2, rr / p2);
+                let (is, ip) = (1.0 / s, 1.0 / p2);
+                let (xs, ys, zs) = (p2 * is, qq * is, rr * is);
+                let (q2, r2) = (qq * ip, rr * ip);
                 x[l] = xs;
                 y[l] = ys;
                 zz[l] = zs;
@@ -1069,6 +1130,67 @@ mod tests {
                         (g, w) => panic!("n={n} trial {trial} lane {l}: {g:?} vs {w:?}"),
                     }
                 }
+            }
+        }
+    }
+
+    /// The AVX-512 and portable squarings give the same bits, and out · pend = S² · p2 /
+    /// 2^e with the largest entry in [1, 2), also where the square all but vanishes
+    /// (lanes 6 and 7: pend would leave 2^±400, so out is scaled at once).
+    #[test]
+    fn squaring_builds_agree_and_scale_exactly() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for n in 1..N {
+            let mut sm = [[Z; N]; N];
+            let mut pend = Z;
+            for l in 0..LANES {
+                let tiny = if l >= 6 { 1e-130 } else { 1.0 };
+                for row in sm.iter_mut().take(n) {
+                    for v in row.iter_mut().take(n + 1) {
+                        v[l] = tiny * rng.random_range(-1.0..1.0);
+                    }
+                }
+                sm[n][n][l] = tiny;
+                pend[l] = 2f64.powi(rng.random_range(-3..3));
+            }
+            let run = |wide: bool| {
+                let (mut out, mut p) = ([[Z; N]; N], pend);
+                let e = if wide {
+                    square::<true>(&sm, n, &mut p, &mut out)
+                } else {
+                    square::<false>(&sm, n, &mut p, &mut out)
+                };
+                (out, p, e)
+            };
+            let (out, p, e) = run(false);
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
+                let (o2, p2, e2) = run(true);
+                assert_eq!((p, e), (p2, e2));
+                for i in 0..N {
+                    for j in 0..N {
+                        for l in 0..LANES {
+                            assert_eq!(out[i][j][l].to_bits(), o2[i][j][l].to_bits());
+                        }
+                    }
+                }
+            }
+            for l in 0..LANES {
+                assert_eq!(p[l] == 1.0, l >= 6 || e[l] == 0, "lane {l}: pend {}", p[l]);
+                let mut mx = 0.0f64;
+                for i in 0..N {
+                    for j in 0..N {
+                        let pp = pend[l] * pend[l];
+                        let want: f64 = (0..N).map(|k| sm[i][k][l] * sm[k][j][l]).sum::<f64>() * pp;
+                        let size: f64 = (0..N)
+                            .map(|k| (sm[i][k][l] * sm[k][j][l]).abs())
+                            .sum::<f64>()
+                            * pp;
+                        let got = out[i][j][l] * p[l] * 2f64.powi(e[l] as i32);
+                        assert!((got - want).abs() <= 1e-14 * size, "n={n} lane {l}");
+                        mx = mx.max((out[i][j][l] * p[l]).abs());
+                    }
+                }
+                assert!((1.0..2.0).contains(&mx), "n={n} lane {l}: max {mx}");
             }
         }
     }

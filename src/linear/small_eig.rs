@@ -196,9 +196,12 @@ fn hessenberg_qr(h: &mut [f64], n: usize, out: &mut Vec<(f64, f64)>) -> Option<(
                     };
                     x = p.abs() + q.abs() + r.abs();
                     if x != 0.0 {
-                        p /= x;
-                        q /= x;
-                        r /= x;
+                        // Scaling by a reciprocal (one division, not three): p, q, r
+                        // only fix the reflector's direction.
+                        let ix = 1.0 / x;
+                        p *= ix;
+                        q *= ix;
+                        r *= ix;
                     }
                 }
                 let s = (p * p + q * q + r * r).sqrt().copysign(p);
@@ -211,11 +214,12 @@ fn hessenberg_qr(h: &mut [f64], n: usize, out: &mut Vec<(f64, f64)>) -> Option<(
                         h[idx(k, k - 1)] = -s * x;
                     }
                     p += s;
-                    x = p / s;
-                    y = q / s;
-                    let z = r / s;
-                    q /= p;
-                    r /= p;
+                    let (is, ip) = (1.0 / s, 1.0 / p);
+                    x = p * is;
+                    y = q * is;
+                    let z = r * is;
+                    q *= ip;
+                    r *= ip;
                     for j in k..=nu {
                         let mut pp = h[idx(k, j)] + q * h[idx(k + 1, j)];
                         if k != nu - 1 {
