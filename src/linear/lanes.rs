@@ -1194,4 +1194,32 @@ mod tests {
             }
         }
     }
+
+    /// The baseline build (no AVX, FMA in software) gives the bits of the build this
+    /// CPU runs: a result never depends on the CPU's features.
+    #[test]
+    fn every_build_gives_the_same_bits() {
+        let p = random::random_baird(8, random::FeatureDist::Gaussian, 4)
+            .to_problem()
+            .unwrap();
+        let pts = points();
+        for c in pts.chunks_exact(LANES).take(6) {
+            let alpha: V = std::array::from_fn(|l| c[l].0);
+            let beta: V = std::array::from_fn(|l| c[l].1);
+            let fast = core_dispatch(&p, &alpha, &beta, 1e-3, 50_000);
+            let base = core::<false>(&p, &alpha, &beta, 1e-3, 50_000);
+            for (x, y) in [
+                (fast.ln_vbar, base.ln_vbar),
+                (fast.ln_theta, base.ln_theta),
+                (fast.rate, base.rate),
+                (fast.raw, base.raw),
+                (fast.max_phi, base.max_phi),
+            ] {
+                for l in 0..LANES {
+                    assert_eq!(x[l].to_bits(), y[l].to_bits(), "pixel {:?}", c[l]);
+                }
+            }
+            assert_eq!(fast.rate_ok, base.rate_ok);
+        }
+    }
 }
