@@ -27,8 +27,8 @@
 use super::kernel::pow2_scale;
 use super::problem::Problem;
 use super::solve::{
-    finish, ln_abs, nothing_moves, rates_general, Dropped, Method, PixelResult, SolveSettings,
-    AMBIGUOUS, LN_ZERO, ZERO_TOL,
+    finish, nothing_moves, rates_general, spectrum_rates, Dropped, FloorConsts, Method,
+    PixelResult, SolveSettings, AMBIGUOUS, LN_ZERO, ZERO_TOL,
 };
 
 /// Pixels per batch: one AVX-512 register of f64.
@@ -72,22 +72,21 @@ pub(crate) fn solve_batch(
         (alpha[l], beta[l]) = pts[l.min(pts.len() - 1)];
     }
     let c = core_dispatch(problem, &alpha, &beta, settings.eta, settings.iters);
+    let fc = FloorConsts::new(problem, dropped, settings);
     (0..pts.len())
         .map(|l| {
-            let (rate, raw) = if c.rate_ok[l] {
+            let rates = if c.rate_ok[l] {
                 (c.rate[l], c.raw[l])
             } else {
                 let m = problem.moments.mixture(alpha[l], beta[l]);
                 rates_general(problem, dropped, &m, settings.eta)
             };
             finish(
-                problem,
-                dropped,
+                &fc,
                 settings,
                 c.ln_vbar[l],
                 c.ln_theta[l],
-                rate,
-                raw,
+                rates,
                 c.max_phi[l],
             )
         })
@@ -258,7 +257,8 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
             for l in 0..LANES {
                 k[i][j][l] = d * kg[l];
             }
-            h[i][j] = dot(pi, pj);
+            // H is symmetric, and dot(φ̂ⱼ, φ̂ᵢ) rounds exactly like dot(φ̂ᵢ, φ̂ⱼ).
+            h[i][j] = if j < i { h[j][i] } else { dot(pi, pj) };
         }
         let gt = dot_shared(gi, &problem.theta0);
         for l in 0..LANES {
@@ -386,18 +386,7 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
         };
         let (zero, ambiguous) = (ZERO_TOL * kk[l], AMBIGUOUS * kk[l]);
         // Rank-n systems always have hidden directions with eigenvalue 1: raw ≥ 0.
-        let (mut r, mut w, mut clear) = (f64::NEG_INFINITY, 0.0f64, true);
-        for &(re, im) in &values.0[..values.1] {
-            let lr = ln_abs(eta, re, im);
-            w = w.max(lr);
-            let size = re.hypot(im);
-            if size > zero && size <= ambiguous {
-                clear = false;
-            }
-            if size > zero {
-                r = r.max(lr);
-            }
-        }
+        let (r, w, clear) = spectrum_rates(&values.0[..values.1], eta, zero, ambiguous, 0.0);
         rate_ok[l] = clear;
         rate[l] = nothing_moves(r);
         raw[l] = w;
@@ -542,7 +531,11 @@ fn square_avx512(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V 
     let ld = |v: &V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
     let mut mx = ld(&last_row(s, n, p2, out));
     let p2 = ld(p2);
-    for (out_i, s_i) in out.iter_mut().zip(s.iter()).take(n) {
+    for i in 0..n {
+        // Read S through an opaque reference per row: otherwise all 64 of its vectors
+        // are hoisted out of the row loop, and 40 of them spilled to the stack.
+        let s = std::hint::black_box(s);
+        let (out_i, s_i) = (&mut out[i], &s[i]);
         let mut acc = [_mm512_setzero_pd(); N];
         for (sik, s_k) in s_i.iter().zip(s.iter()) {
             let sik = ld(sik);

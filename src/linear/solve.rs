@@ -443,20 +443,7 @@ impl System {
                     None => return Some((f64::NAN, f64::NAN)),
                 }
             };
-            let mut rate = f64::NEG_INFINITY;
-            let mut raw = hidden;
-            let mut clear = true;
-            for &(re, im) in &values {
-                let lr = ln_abs(eta, re, im);
-                raw = raw.max(lr);
-                let size = re.hypot(im);
-                if size > zero && size <= ambiguous {
-                    clear = false;
-                }
-                if size > zero {
-                    rate = rate.max(lr);
-                }
-            }
+            let (rate, raw, clear) = spectrum_rates(&values, eta, zero, ambiguous, hidden);
             if clear {
                 return Some((nothing_moves(rate), raw));
             }
@@ -600,6 +587,40 @@ fn inverse_iterate<T: faer::traits::ComplexField<Real = f64>>(shifted: Mat<T>) -
             .for_each(|v| *v = mul_real(v, &(1.0 / n)));
     }
     Some(x)
+}
+
+/// The eigenvalue-only rule of `System::rates`: (rate, raw, clear) from the eigenvalues
+/// of K, where rate is the largest ln|1 + ηλ| over |λ| > `zero` (−∞ if none), raw the
+/// largest over all of them and `hidden`, and clear is false when some |λ| lies in
+/// (`zero`, `ambiguous`] (then eigenvectors must decide). ln|1 + ηλ| = ½ ln1p(x) with
+/// x = 2η Re λ + η²|λ|² (as [`ln_abs`]) increases with x, so the maxima are taken over
+/// x and one logarithm is taken per maximum, and |λ| is compared through |λ|².
+pub(crate) fn spectrum_rates(
+    values: &[(f64, f64)],
+    eta: f64,
+    zero: f64,
+    ambiguous: f64,
+    hidden: f64,
+) -> (f64, f64, bool) {
+    let (z2, a2) = (zero * zero, ambiguous * ambiguous);
+    let (mut best, mut raw_x, mut clear) = (f64::NEG_INFINITY, f64::NEG_INFINITY, true);
+    for &(re, im) in values {
+        let m2 = re * re + im * im;
+        let x = 2.0 * eta * re + eta * eta * m2;
+        raw_x = raw_x.max(x);
+        if m2 > z2 {
+            clear &= m2 > a2;
+            best = best.max(x);
+        }
+    }
+    let ln = |x: f64| {
+        if x == f64::NEG_INFINITY {
+            f64::NEG_INFINITY
+        } else {
+            0.5 * x.ln_1p()
+        }
+    };
+    (ln(best), hidden.max(ln(raw_x)), clear)
 }
 
 /// ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
@@ -951,13 +972,11 @@ pub(crate) fn solve_core_scalar(
         .rates(settings.eta, has_hidden_ones || dropped.count > 0, &vis)
         .expect("built with output");
     finish(
-        problem,
-        dropped,
+        &FloorConsts::new(problem, dropped, settings),
         settings,
         ln_vbar,
         ln_theta,
-        rate,
-        raw_rate,
+        (rate, raw_rate),
         sys.max_phi,
     )
 }
@@ -975,25 +994,39 @@ pub(crate) fn rates_general(
         .expect("built with output")
 }
 
-/// A pixel's result from its ln V̄, ln‖θ_T‖, rates and max‖φₑ − m‖ (floor and verdict).
-#[allow(clippy::too_many_arguments)]
+/// The parts of a pixel's floor that depend only on the problem and the settings.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct FloorConsts {
+    /// ln‖θ₀‖, dropped features included.
+    ln_theta0: f64,
+    /// ln ε + ½ ln T.
+    base: f64,
+    dropped_sq: f64,
+}
+
+impl FloorConsts {
+    pub(crate) fn new(problem: &Problem, dropped: &Dropped, settings: &SolveSettings) -> Self {
+        FloorConsts {
+            ln_theta0: ln_norm_with(norm(&problem.theta0).ln(), dropped.theta0_sq),
+            base: f64::EPSILON.ln() + 0.5 * (settings.iters.max(1) as f64).ln(),
+            dropped_sq: dropped.theta0_sq,
+        }
+    }
+}
+
+/// A pixel's result from its ln V̄, ln‖θ_T‖, (rate, raw rate) and max‖φₑ − m‖ (floor
+/// and verdict).
 pub(crate) fn finish(
-    problem: &Problem,
-    dropped: &Dropped,
+    fc: &FloorConsts,
     settings: &SolveSettings,
     ln_vbar: f64,
     ln_theta: f64,
-    rate: f64,
-    raw_rate: f64,
+    (rate, raw_rate): (f64, f64),
     max_phi: f64,
 ) -> PixelResult {
-    let ln_theta = ln_norm_with(ln_theta, dropped.theta0_sq)
-        .max(ln_norm_with(norm(&problem.theta0).ln(), dropped.theta0_sq));
+    let ln_theta = ln_norm_with(ln_theta, fc.dropped_sq).max(fc.ln_theta0);
     let floor = if ln_theta.is_finite() {
-        f64::EPSILON.ln()
-            + 0.5 * (settings.iters.max(1) as f64).ln()
-            + ln_theta
-            + max_phi.max(f64::MIN_POSITIVE).ln()
+        fc.base + ln_theta + max_phi.max(f64::MIN_POSITIVE).ln()
     } else {
         f64::INFINITY
     };
