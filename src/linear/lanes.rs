@@ -1040,6 +1040,47 @@ mod tests {
         }
     }
 
+    /// A lane whose eigenvalue lies in the ambiguous band takes the per-pixel rate.
+    /// Two rows of three features built so that at m = 0 (α = β = 0)
+    /// K = D G Φ̂ᵀ = [[0, 1], [δ, 0]] exactly: eigenvalues ±√δ = ±2·10⁻⁸, between
+    /// ZERO_TOL and AMBIGUOUS (‖K‖ ≈ 1; δ = 4·10⁻¹⁶ is just above the QR's
+    /// deflation threshold ε‖K‖, so it is not rounded to a zero).
+    #[test]
+    fn ambiguous_lanes_take_the_per_pixel_rate() {
+        let (gamma, delta) = (0.5, 4e-16);
+        // φ₁ = e₁, φ₂ = e₂; g = γφ' − φ with g₁ = 2e₂, g₂ = 2δ e₁ + e₃ (d = ½, ½).
+        let phi = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let g = [[0.0, 2.0, 0.0], [2.0 * delta, 0.0, 1.0]];
+        let rows = Rows {
+            weights: vec![0.5, 0.5],
+            phi: Mat::from_fn(2, 3, |i, j| phi[i][j]),
+            next_phi: Mat::from_fn(2, 3, |i, j| (g[i][j] + phi[i][j]) / gamma),
+            reward: vec![0.1, -0.2],
+        };
+        let p = Problem::from_rows("ambiguous", gamma, rows, vec![1.0, -1.0, 0.5]).unwrap();
+        let core = core_dispatch(&p, &Z, &Z, 1e-3, 1000);
+        assert!(
+            !core.rate_ok[0],
+            "the lane should defer to the per-pixel rate"
+        );
+        let (d, s) = (
+            Dropped::default(),
+            SolveSettings {
+                iters: 1000,
+                ..SolveSettings::default()
+            },
+        );
+        let got = solve_batch(&p, &d, &[(0.0, 0.0)], &s)[0];
+        let want = solve_core_scalar(&p, &d, 0.0, 0.0, &s);
+        assert_eq!(
+            got.rate.to_bits(),
+            want.rate.to_bits(),
+            "{got:?} vs {want:?}"
+        );
+        assert_eq!(got.raw_rate.to_bits(), want.raw_rate.to_bits());
+        assert_eq!(got.verdict, want.verdict);
+    }
+
     /// A pixel's result does not depend on its lane or on the other pixels of its batch.
     #[test]
     fn batch_neighbours_do_not_matter() {

@@ -624,7 +624,7 @@ pub(crate) fn spectrum_rates(
 }
 
 /// ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
-pub(crate) fn ln_abs(eta: f64, re: f64, im: f64) -> f64 {
+fn ln_abs(eta: f64, re: f64, im: f64) -> f64 {
     0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p()
 }
 
