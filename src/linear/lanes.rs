@@ -134,22 +134,22 @@ fn sum_init() -> f64 {
     std::iter::empty::<f64>().sum()
 }
 
-/// Lane-wise `solve::dot`: four interleaved partial sums, then the tail.
+/// Lane-wise `solve::dot` of length `len` with products `prod(f, l)`: four
+/// interleaved partial sums, then the tail.
 #[inline(always)]
-fn dot(a: &[V], b: &[V]) -> V {
-    let len = a.len();
+fn dot_by(len: usize, prod: impl Fn(usize, usize) -> f64) -> V {
     let body = len - len % 4;
     let mut tail = [sum_init(); LANES];
     for f in body..len {
-        for l in 0..LANES {
-            tail[l] += a[f][l] * b[f][l];
+        for (l, t) in tail.iter_mut().enumerate() {
+            *t += prod(f, l);
         }
     }
     let mut p = [Z; 4];
     for c in (0..body).step_by(4) {
         for (i, pi) in p.iter_mut().enumerate() {
-            for l in 0..LANES {
-                pi[l] += a[c + i][l] * b[c + i][l];
+            for (l, v) in pi.iter_mut().enumerate() {
+                *v += prod(c + i, l);
             }
         }
     }
@@ -160,30 +160,16 @@ fn dot(a: &[V], b: &[V]) -> V {
     out
 }
 
+/// Lane-wise `solve::dot` of two lane vectors.
+#[inline(always)]
+fn dot(a: &[V], b: &[V]) -> V {
+    dot_by(a.len(), |f, l| a[f][l] * b[f][l])
+}
+
 /// Lane-wise `solve::dot` of a lane vector with a vector shared by all lanes.
 #[inline(always)]
 fn dot_shared(a: &[V], b: &[f64]) -> V {
-    let len = a.len();
-    let body = len - len % 4;
-    let mut tail = [sum_init(); LANES];
-    for f in body..len {
-        for l in 0..LANES {
-            tail[l] += a[f][l] * b[f];
-        }
-    }
-    let mut p = [Z; 4];
-    for c in (0..body).step_by(4) {
-        for (i, pi) in p.iter_mut().enumerate() {
-            for l in 0..LANES {
-                pi[l] += a[c + i][l] * b[c + i];
-            }
-        }
-    }
-    let mut out = Z;
-    for l in 0..LANES {
-        out[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l])) + tail[l];
-    }
-    out
+    dot_by(a.len(), |f, l| a[f][l] * b[f])
 }
 
 /// Per-lane largest |entry| (NaNs ignored, like `f64::max`).
@@ -323,7 +309,7 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     let mut ln_theta = Z;
     let mut vbar = [sum_init(); LANES];
     for i in 0..n {
-        // H x in the order of `System::h_mul` (H is symmetric: h[j][i] = h[i][j]).
+        // H x, column j added after column j − 1.
         let mut hx = Z;
         for j in 0..n {
             for l in 0..LANES {

@@ -263,18 +263,6 @@ impl System {
     fn h_mul(&self, x: &[f64]) -> Vec<f64> {
         let ne = self.h.len() / self.r;
         let mut out = vec![0.0; ne];
-        if self.r <= SMALL_H {
-            // A plain loop in a fixed order (column j added after column j − 1): the
-            // 8-pixel batches of `lanes` repeat it bit for bit.
-            for (i, o) in out.iter_mut().enumerate() {
-                let mut acc = 0.0;
-                for (j, xj) in x.iter().enumerate() {
-                    acc += self.h[j * ne + i] * xj;
-                }
-                *o = acc;
-            }
-            return out;
-        }
         faer::linalg::matmul::matmul(
             faer::MatMut::from_column_major_slice_mut(&mut out, ne, 1),
             Accum::Replace,
@@ -447,23 +435,23 @@ impl System {
             if clear {
                 return Some((nothing_moves(rate), raw));
             }
-            ev = Some(values);
+            ev = Some((values, raw));
         }
         if self.h.is_empty() {
             return None;
         }
         if r > TARGETED_MIN_DIM {
-            let values = match ev {
+            let (values, raw) = match ev {
                 Some(v) => v,
                 None => match eigenvalues_large(self.k_mat().as_ref()) {
-                    Some(e) => e,
+                    Some(e) => {
+                        let raw = spectrum_rates(&e, eta, zero, ambiguous, hidden).1;
+                        (e, raw)
+                    }
                     None => return Some((f64::NAN, f64::NAN)),
                 },
             };
             if let Some(rate) = self.targeted_rate(eta, &values, zero, vis) {
-                let raw = values
-                    .iter()
-                    .fold(hidden, |a, &(re, im)| a.max(ln_abs(eta, re, im)));
                 return Some((nothing_moves(rate), raw));
             }
         }
@@ -674,9 +662,6 @@ pub(crate) fn nothing_moves(rate: f64) -> f64 {
         rate
     }
 }
-
-/// Up to this dimension H x is a plain loop (beyond it, faer's product).
-const SMALL_H: usize = 16;
 
 /// Above this dimension the rate takes eigenvalues plus targeted eigenvectors
 /// ([`System::targeted_rate`]) instead of every eigenvector.
