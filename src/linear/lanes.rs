@@ -35,8 +35,27 @@ use super::solve::{
 pub const LANES: usize = 8;
 /// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
 const N: usize = 8;
-type V = [f64; LANES];
-const Z: V = [0.0; LANES];
+/// One value per lane, aligned to a cache line so that a 512-bit load never splits
+/// two lines (an unaligned 8 × 8 matrix of lanes made every load of the squaring a
+/// split load, halving its speed).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
+struct V([f64; LANES]);
+impl std::ops::Deref for V {
+    type Target = [f64; LANES];
+    #[inline(always)]
+    fn deref(&self) -> &[f64; LANES] {
+        &self.0
+    }
+}
+impl std::ops::DerefMut for V {
+    #[inline(always)]
+    fn deref_mut(&mut self) -> &mut [f64; LANES] {
+        &mut self.0
+    }
+}
+const Z: V = V([0.0; LANES]);
+const ONE: V = V([1.0; LANES]);
 
 /// Whether the 8-lane path takes this problem: the `power` method on a rank-n problem
 /// (n < k rows, evaluated on its rows) with at most N − 1 rows, all of positive weight
@@ -191,7 +210,7 @@ fn max_abs_lanes(rows: &[[V; N]]) -> V {
 /// Per lane, the exact power-of-two rescaling of `kernel::pow2_scale`: (factor, exponent).
 #[inline(always)]
 fn scales(mx: &V) -> (V, [i64; LANES]) {
-    let mut inv = [1.0; LANES];
+    let mut inv = ONE;
     let mut e = [0i64; LANES];
     for l in 0..LANES {
         if let Some((s, x)) = pow2_scale(mx[l]) {
@@ -274,15 +293,15 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
         }
         b[i][n] = u[i];
     }
-    b[n][n] = [1.0; LANES];
+    b[n][n] = ONE;
     let mut z = [Z; N];
-    z[n] = [1.0; LANES];
+    z[n] = ONE;
     let (mut b_exp, mut z_exp) = ([0i64; LANES], [0i64; LANES]);
     // B^(2^j) = 2^b_exp · S · pend: S is stored unscaled and its power-of-two scale
     // `pend` is folded into the next product (two buffers, no separate scaling pass).
     let mut bufs = [b, [[Z; N]; N]];
     let mut cur = 0;
-    let mut pend = [1.0; LANES];
+    let mut pend = ONE;
     let mut t = iters;
     loop {
         if t & 1 == 1 {
@@ -1224,8 +1243,8 @@ mod tests {
             .unwrap();
         let pts = points();
         for c in pts.chunks_exact(LANES).take(6) {
-            let alpha: V = std::array::from_fn(|l| c[l].0);
-            let beta: V = std::array::from_fn(|l| c[l].1);
+            let alpha: V = V(std::array::from_fn(|l| c[l].0));
+            let beta: V = V(std::array::from_fn(|l| c[l].1));
             let fast = core_dispatch(&p, &alpha, &beta, 1e-3, 50_000);
             let base = core::<false>(&p, &alpha, &beta, 1e-3, 50_000);
             for (x, y) in [
