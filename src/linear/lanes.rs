@@ -24,7 +24,6 @@
 //! hardware and in software). Every entry point (grid, single pixel) sends eligible
 //! problems through here, so they all agree. Lanes whose rate needs eigenvectors (an
 //! eigenvalue near 0) or whose QR does not converge take the per-pixel rate.
-use super::kernel::pow2_scale;
 use super::problem::Problem;
 use super::solve::{
     finish, nothing_moves, rates_general, spectrum_rates, Dropped, FloorConsts, Method,
@@ -213,10 +212,15 @@ fn scales(mx: &V) -> (V, [i64; LANES]) {
     let mut inv = ONE;
     let mut e = [0i64; LANES];
     for l in 0..LANES {
-        if let Some((s, x)) = pow2_scale(mx[l]) {
-            inv[l] = s;
-            e[l] = x;
-        }
+        // pow2_scale in unsigned biased exponents and without branches, so that it
+        // vectorizes (the same values): 23 and 2023 are the biased ±1000.
+        let x = mx[l];
+        let biased = (x.to_bits() >> 52) & 0x7ff;
+        let ok = x > 0.0 && biased != 0x7ff;
+        let b = biased.clamp(23, 2023);
+        let s = f64::from_bits((2046 - b) << 52);
+        inv[l] = if ok { s } else { 1.0 };
+        e[l] = if ok { b as i64 - 1023 } else { 0 };
     }
     (inv, e)
 }
@@ -381,7 +385,7 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
         kk[l] = norm_sq[l].sqrt().max(1.0);
     }
     hessenberg(&mut k, n);
-    let ev = hessenberg_qr(&mut k, n);
+    let ev = hessenberg_qr::<AVX512>(&mut k, n);
     let (mut rate, mut raw) = (Z, Z);
     let mut rate_ok = [true; LANES];
     for l in 0..LANES {
@@ -452,18 +456,15 @@ fn square<const AVX512: bool>(
     pend: &mut V,
     out: &mut [[V; N]; N],
 ) -> [i64; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if AVX512 {
+        // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
+        return unsafe { square_avx512(s, n, pend, out) };
+    }
     let mut p2 = Z;
     for l in 0..LANES {
         p2[l] = pend[l] * pend[l];
     }
-    #[cfg(target_arch = "x86_64")]
-    let mx = if AVX512 {
-        // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
-        unsafe { square_avx512(s, n, &p2, out) }
-    } else {
-        square_portable(s, n, &p2, out)
-    };
-    #[cfg(not(target_arch = "x86_64"))]
     let mx = square_portable(s, n, &p2, out);
     let (inv, e) = scales(&mx);
     let far: [bool; LANES] = std::array::from_fn(|l| !(PEND_MIN..=PEND_MAX).contains(&inv[l]));
@@ -525,41 +526,82 @@ fn square_portable(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> 
     mx
 }
 
-/// [`square_portable`] with AVX-512 intrinsics: each output row's 8 accumulators stay
-/// in registers (the portable loop spills them). The same fused operations in the
-/// same order, so the same bits.
+/// [`square`] with AVX-512 intrinsics: the squaring of [`square_portable`] with each
+/// output row's 8 accumulators in registers (the portable loop spills them), then
+/// the rescaling of [`scales`] and the pending-scale update, all in registers. The
+/// same fused operations in the same order, and exact scalings, so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-fn square_avx512(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V {
+fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N]) -> [i64; LANES] {
     use std::arch::x86_64::*;
-    // SAFETY: a V holds 8 f64.
-    let ld = |v: &V| unsafe { _mm512_loadu_pd(v.as_ptr()) };
-    let mut mx = ld(&last_row(s, n, p2, out));
-    let p2 = ld(p2);
+    // SAFETY: a V holds 8 f64 and is 64-byte aligned.
+    let ld = |v: &V| unsafe { _mm512_load_pd(v.as_ptr()) };
+    let st = |v: &mut V, x: __m512d| unsafe { _mm512_store_pd(v.as_mut_ptr(), x) };
+    let zero = _mm512_setzero_pd();
+    let p = ld(pend);
+    let p2 = _mm512_mul_pd(p, p);
+    // Row n: (0, …, 0, c² · p2), see `last_row`.
+    let c = ld(&s[n][n]);
+    let cn = _mm512_mul_pd(_mm512_mul_pd(c, c), p2);
+    st(&mut out[n][n], cn);
+    let mut mx = _mm512_abs_pd(cn);
     for i in 0..n {
         // Read S through an opaque reference per row: otherwise all 64 of its vectors
         // are hoisted out of the row loop, and 40 of them spilled to the stack.
         let s = std::hint::black_box(s);
         let (out_i, s_i) = (&mut out[i], &s[i]);
-        let mut acc = [_mm512_setzero_pd(); N];
+        let mut acc = [zero; N];
         for (sik, s_k) in s_i.iter().zip(s.iter()) {
             let sik = ld(sik);
             for (a, skj) in acc.iter_mut().zip(s_k) {
                 *a = _mm512_fmadd_pd(sik, ld(skj), *a);
             }
         }
-        for (o, a) in out_i.iter_mut().zip(acc) {
+        let mut m = [zero; N];
+        for ((o, a), mj) in out_i.iter_mut().zip(acc).zip(m.iter_mut()) {
             let v = _mm512_mul_pd(a, p2);
-            // max(|v|, mx) keeps mx where |v| is NaN, like f64::max.
-            mx = _mm512_max_pd(_mm512_abs_pd(v), mx);
-            // SAFETY: o holds 8 f64.
-            unsafe { _mm512_storeu_pd(o.as_mut_ptr(), v) };
+            st(o, v);
+            // max(|v|, 0) is 0 where |v| is NaN: the row's maximum below ignores
+            // NaNs, like f64::max, in a tree instead of a chain.
+            *mj = _mm512_max_pd(_mm512_abs_pd(v), zero);
+        }
+        let m4 = [0, 1, 2, 3].map(|j| _mm512_max_pd(m[2 * j], m[2 * j + 1]));
+        let m2 = _mm512_max_pd(_mm512_max_pd(m4[0], m4[1]), _mm512_max_pd(m4[2], m4[3]));
+        mx = _mm512_max_pd(m2, mx);
+    }
+    // `scales` in biased exponents: 23 and 2023 are the biased ±1000.
+    let biased = _mm512_and_si512(
+        _mm512_srli_epi64::<52>(_mm512_castpd_si512(mx)),
+        _mm512_set1_epi64(0x7ff),
+    );
+    let ok = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(mx, zero)
+        & _mm512_cmpneq_epi64_mask(biased, _mm512_set1_epi64(0x7ff));
+    let b = _mm512_min_epu64(
+        _mm512_max_epu64(biased, _mm512_set1_epi64(23)),
+        _mm512_set1_epi64(2023),
+    );
+    let one = _mm512_set1_pd(1.0);
+    let sc = _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_sub_epi64(
+        _mm512_set1_epi64(2046),
+        b,
+    )));
+    let inv = _mm512_mask_blend_pd(ok, one, sc);
+    let e = _mm512_maskz_sub_epi64(ok, b, _mm512_set1_epi64(1023));
+    let far = !(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(inv, _mm512_set1_pd(PEND_MIN))
+        & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(inv, _mm512_set1_pd(PEND_MAX)));
+    if far != 0 {
+        for row in out.iter_mut() {
+            for v in row.iter_mut() {
+                let x = ld(v);
+                st(v, _mm512_mask_mul_pd(x, far, x, inv));
+            }
         }
     }
-    let mut mxa = Z;
-    // SAFETY: mxa holds 8 f64.
-    unsafe { _mm512_storeu_pd(mxa.as_mut_ptr(), mx) };
-    mxa
+    st(pend, _mm512_mask_blend_pd(far, inv, one));
+    let mut ea = [0i64; LANES];
+    // SAFETY: ea holds 8 i64.
+    unsafe { _mm512_storeu_si512(ea.as_mut_ptr().cast(), e) };
+    ea
 }
 
 /// `small_eig::hessenberg` per lane (lanes with nothing to reflect keep their values).
@@ -576,13 +618,13 @@ fn hessenberg(a: &mut [[V; N]; N], n: usize) {
         let mut act = [false; LANES];
         let mut beta = Z;
         let mut vtv = [sum_init(); LANES];
+        for (i, vi) in v.iter_mut().enumerate().take(n).skip(k + 1) {
+            *vi = a[i][k];
+        }
         for l in 0..LANES {
             let norm = nsq[l].sqrt();
             let x0 = a[k + 1][k][l];
             let alpha = if x0 >= 0.0 { -norm } else { norm };
-            for (i, vi) in v.iter_mut().enumerate().take(n).skip(k + 1) {
-                vi[l] = a[i][k][l];
-            }
             v[k + 1][l] -= alpha;
             act[l] = norm != 0.0;
         }
@@ -665,7 +707,7 @@ struct Step {
 /// `small_eig::hessenberg_qr` per lane: the deflation search, shifts and start of each
 /// step are each lane's own (scalar code), the bulge chase runs for all lanes at once.
 #[inline(always)]
-fn hessenberg_qr(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
+fn hessenberg_qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
     let eps = f64::EPSILON;
     let mut out: [LaneEig; LANES] = [([(0.0, 0.0); N], 0); LANES];
     let mut failed = [false; LANES];
@@ -723,6 +765,12 @@ fn hessenberg_qr(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
         let lo = lane(|s| s.lo, 0);
         let ms = lane(|s| s.m, usize::MAX);
         let nus = lane(|s| s.nu, 0);
+        #[cfg(target_arch = "x86_64")]
+        let (negate, row, lo_le): (u8, [u8; N], [u8; N]) = (
+            lane_bits(|l| lo[l] != ms[l]),
+            std::array::from_fn(|j| lane_bits(|l| j <= nus[l])),
+            std::array::from_fn(|i| lane_bits(|l| lo[l] <= i)),
+        );
         for k in kmin..kmax {
             let mut act = [false; LANES];
             let mut last = [false; LANES];
@@ -731,6 +779,21 @@ fn hessenberg_qr(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
                 act[l] = ms[l] <= k && k < nus[l];
                 last[l] = k + 1 == nus[l];
                 first[l] = k == ms[l];
+            }
+            #[cfg(target_arch = "x86_64")]
+            if AVX512 {
+                let near = |i: usize| if i <= k + 3 { u8::MAX } else { 0 };
+                let masks = StepMasks {
+                    act: lane_bits(|l| act[l]),
+                    last: lane_bits(|l| last[l]),
+                    first: lane_bits(|l| first[l]),
+                    negate,
+                    row,
+                    col: std::array::from_fn(|i| lo_le[i] & row[i] & near(i)),
+                };
+                // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
+                unsafe { bulge_step_avx512(h, k, kmax, &masks, &mut p, &mut q, &mut r) };
+                continue;
             }
             let (mut x, mut y, mut zz) = (Z, Z, Z);
             let mut live = [false; LANES];
@@ -844,6 +907,128 @@ fn hessenberg_qr(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
         }
     }
     res
+}
+
+/// The lanes where `f` holds, as bits (bit l for lane l).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn lane_bits(f: impl Fn(usize) -> bool) -> u8 {
+    (0..LANES).fold(0u8, |m, l| m | (u8::from(f(l)) << l))
+}
+
+/// Lane masks (bit l for lane l) of one bulge-chase position k, see [`hessenberg_qr`].
+#[cfg(target_arch = "x86_64")]
+struct StepMasks {
+    act: u8,
+    last: u8,
+    first: u8,
+    /// The first reflector negates h[k][k−1] (the step starts below the active block).
+    negate: u8,
+    /// row[j]: column j is inside the lane's block (j ≤ nu).
+    row: [u8; N],
+    /// col[i]: row i is inside the lane's column update (lo ≤ i ≤ min(nu, k + 3)).
+    col: [u8; N],
+}
+
+/// The bulge chase at position k of [`hessenberg_qr`] (reflector, row update, column
+/// update) in AVX-512 intrinsics: the same operations in the same order, unfused, so
+/// the same bits; blends instead of per-lane branches.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+// j indexes three rows of h at once.
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn bulge_step_avx512(
+    h: &mut [[V; N]; N],
+    k: usize,
+    kmax: usize,
+    m: &StepMasks,
+    p: &mut V,
+    q: &mut V,
+    r: &mut V,
+) {
+    use std::arch::x86_64::*;
+    // SAFETY: a V holds 8 f64 and is 64-byte aligned.
+    let ld = |v: &V| unsafe { _mm512_load_pd(v.as_ptr()) };
+    let st = |v: &mut V, x: __m512d| unsafe { _mm512_store_pd(v.as_mut_ptr(), x) };
+    let zero = _mm512_setzero_pd();
+    let one = _mm512_set1_pd(1.0);
+    let sign = _mm512_set1_epi64(i64::MIN);
+    let neg = |a: __m512d| _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(a), sign));
+    let km1 = k.saturating_sub(1);
+    let (hp, hq, hr) = (ld(&h[k][km1]), ld(&h[k + 1][km1]), ld(&h[k + 2][km1]));
+    let rn = _mm512_mask_blend_pd(m.last, hr, zero);
+    let xn = _mm512_add_pd(
+        _mm512_add_pd(_mm512_abs_pd(hp), _mm512_abs_pd(hq)),
+        _mm512_abs_pd(rn),
+    );
+    let ix = _mm512_div_pd(one, xn);
+    let nz = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(xn, zero);
+    let pn = _mm512_mask_blend_pd(nz, hp, _mm512_mul_pd(hp, ix));
+    let qn = _mm512_mask_blend_pd(nz, hq, _mm512_mul_pd(hq, ix));
+    let rn = _mm512_mask_blend_pd(nz, rn, _mm512_mul_pd(rn, ix));
+    let (p0, q0, r0) = (ld(p), ld(q), ld(r));
+    let pp = _mm512_mask_blend_pd(m.first, pn, p0);
+    let qq = _mm512_mask_blend_pd(m.first, qn, q0);
+    let rr = _mm512_mask_blend_pd(m.first, rn, r0);
+    let xx = _mm512_mask_blend_pd(m.first, xn, zero);
+    let ss = _mm512_add_pd(
+        _mm512_add_pd(_mm512_mul_pd(pp, pp), _mm512_mul_pd(qq, qq)),
+        _mm512_mul_pd(rr, rr),
+    );
+    // copysign(√ss, pp): √ss has its sign bit clear (ss is a sum of squares).
+    let s = _mm512_castsi512_pd(_mm512_or_si512(
+        _mm512_castpd_si512(_mm512_sqrt_pd(ss)),
+        _mm512_and_si512(_mm512_castpd_si512(pp), sign),
+    ));
+    let on = m.act & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(s, zero);
+    let hold = ld(&h[k][km1]);
+    let hfirst = _mm512_mask_blend_pd(m.negate, hold, neg(hold));
+    let hnew = _mm512_mask_blend_pd(m.first, _mm512_mul_pd(neg(s), xx), hfirst);
+    st(&mut h[k][km1], _mm512_mask_blend_pd(on, hold, hnew));
+    let p2 = _mm512_add_pd(pp, s);
+    let (is, ip) = (_mm512_div_pd(one, s), _mm512_div_pd(one, p2));
+    let x = _mm512_mul_pd(p2, is);
+    let y = _mm512_mul_pd(qq, is);
+    let zz = _mm512_mul_pd(rr, is);
+    let q2 = _mm512_mul_pd(qq, ip);
+    let r2 = _mm512_mul_pd(rr, ip);
+    let keep = |old: __m512d, held: __m512d, new: __m512d| {
+        _mm512_mask_blend_pd(on, _mm512_mask_blend_pd(m.act, old, held), new)
+    };
+    let (pv, qv, rv) = (keep(p0, pp, p2), keep(q0, qq, q2), keep(r0, rr, r2));
+    st(p, pv);
+    st(q, qv);
+    st(r, rv);
+    if on == 0 {
+        return;
+    }
+    let three = !m.last;
+    // Row update on rows k..k+2, columns k..=nu (per lane).
+    for j in k..=kmax {
+        let upd = on & m.row[j];
+        let (a0, a1, a2) = (ld(&h[k][j]), ld(&h[k + 1][j]), ld(&h[k + 2][j]));
+        let t = _mm512_add_pd(a0, _mm512_mul_pd(qv, a1));
+        let t = _mm512_mask_blend_pd(three, t, _mm512_add_pd(t, _mm512_mul_pd(rv, a2)));
+        let n2 = _mm512_sub_pd(a2, _mm512_mul_pd(t, zz));
+        let n1 = _mm512_sub_pd(a1, _mm512_mul_pd(t, y));
+        let n0 = _mm512_sub_pd(a0, _mm512_mul_pd(t, x));
+        st(&mut h[k + 2][j], _mm512_mask_blend_pd(upd & three, a2, n2));
+        st(&mut h[k + 1][j], _mm512_mask_blend_pd(upd, a1, n1));
+        st(&mut h[k][j], _mm512_mask_blend_pd(upd, a0, n0));
+    }
+    // Column update on columns k..k+2, rows lo..=min(nu, k + 3) (per lane).
+    for (i, hi) in h.iter_mut().enumerate().take((k + 4).min(kmax + 1)) {
+        let upd = on & m.col[i];
+        let (a0, a1, a2) = (ld(&hi[k]), ld(&hi[k + 1]), ld(&hi[k + 2]));
+        let t = _mm512_add_pd(_mm512_mul_pd(x, a0), _mm512_mul_pd(y, a1));
+        let t = _mm512_mask_blend_pd(three, t, _mm512_add_pd(t, _mm512_mul_pd(zz, a2)));
+        let n2 = _mm512_sub_pd(a2, _mm512_mul_pd(t, rv));
+        let n1 = _mm512_sub_pd(a1, _mm512_mul_pd(t, qv));
+        let n0 = _mm512_sub_pd(a0, t);
+        st(&mut hi[k + 2], _mm512_mask_blend_pd(upd & three, a2, n2));
+        st(&mut hi[k + 1], _mm512_mask_blend_pd(upd, a1, n1));
+        st(&mut hi[k], _mm512_mask_blend_pd(upd, a0, n0));
+    }
 }
 
 /// One lane's bookkeeping between double-shift steps, as in `small_eig::hessenberg_qr`:
@@ -1145,7 +1330,23 @@ mod tests {
                     }
                 }
                 hessenberg(&mut a, n);
-                let got = hessenberg_qr(&mut a, n);
+                let mut wide = a;
+                let got = hessenberg_qr::<false>(&mut a, n);
+                if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
+                {
+                    let fast = hessenberg_qr::<true>(&mut wide, n);
+                    for (f, g) in fast.iter().zip(&got) {
+                        let bits = |e: &Option<LaneEig>| {
+                            e.map(|(v, c)| {
+                                v[..c]
+                                    .iter()
+                                    .map(|x| (x.0.to_bits(), x.1.to_bits()))
+                                    .collect::<Vec<_>>()
+                            })
+                        };
+                        assert_eq!(bits(f), bits(g), "n={n} trial {trial}: AVX-512 chase");
+                    }
+                }
                 for l in 0..LANES {
                     let mut want = Vec::new();
                     let ok = crate::linear::small_eig::eigenvalues(&mut flat[l], n, &mut want);
