@@ -507,12 +507,17 @@ fn square_portable(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> 
     let mut mx = last_row(s, n, p2, out);
     for (out_row, s_row) in out.iter_mut().zip(s.iter()).take(n) {
         let mut acc = [Z; N];
-        for (sik, s_k) in s_row.iter().zip(s.iter()) {
+        for (sik, s_k) in s_row.iter().zip(s.iter()).take(n) {
             for (a, skj) in acc.iter_mut().zip(s_k) {
                 for l in 0..LANES {
                     a[l] = sik[l].mul_add(skj[l], a[l]);
                 }
             }
+        }
+        // Row n of S is (0, …, 0, c) and rows beyond it are zero: of k ≥ n, only
+        // k = n adds anything, and only to column n.
+        for l in 0..LANES {
+            acc[n][l] = s_row[n][l].mul_add(s[n][n][l], acc[n][l]);
         }
         for (o, a) in out_row.iter_mut().zip(&acc) {
             for l in 0..LANES {
@@ -551,10 +556,18 @@ fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N])
         let s = std::hint::black_box(s);
         let (out_i, s_i) = (&mut out[i], &s[i]);
         let mut acc = [zero; N];
-        for (sik, s_k) in s_i.iter().zip(s.iter()) {
+        for (sik, s_k) in s_i.iter().zip(s.iter()).take(n) {
             let sik = ld(sik);
             for (a, skj) in acc.iter_mut().zip(s_k) {
                 *a = _mm512_fmadd_pd(sik, ld(skj), *a);
+            }
+        }
+        // k = n, column n only (see `square_portable`); a select per column keeps
+        // the accumulators in registers.
+        let last = _mm512_fmadd_pd(ld(&s_i[n]), ld(&s[n][n]), acc[n.min(N - 1)]);
+        for (j, a) in acc.iter_mut().enumerate() {
+            if j == n {
+                *a = last;
             }
         }
         let mut m = [zero; N];
