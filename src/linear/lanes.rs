@@ -31,7 +31,7 @@ use super::solve::{
 };
 
 /// Pixels per batch: one AVX-512 register of f64.
-pub const LANES: usize = 8;
+pub const LANES: usize = 16;
 /// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
 const N: usize = 8;
 /// One value per lane, aligned to a cache line so that a 512-bit load never splits
@@ -532,39 +532,37 @@ fn square_portable(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> 
 }
 
 /// [`square`] with AVX-512 intrinsics: the squaring of [`square_portable`] with each
-/// output row's 8 accumulators in registers (the portable loop spills them), then
-/// the rescaling of [`scales`] and the pending-scale update, all in registers. The
-/// same fused operations in the same order, and exact scalings, so the same bits.
+/// output row's accumulators in registers (the portable loop spills them), then the
+/// rescaling of [`scales`] and the pending-scale update, all in registers. The same
+/// fused operations in the same order, and exact scalings, so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N]) -> [i64; LANES] {
     use std::arch::x86_64::*;
-    // SAFETY: a V holds 8 f64 and is 64-byte aligned.
-    let ld = |v: &V| unsafe { _mm512_load_pd(v.as_ptr()) };
-    let st = |v: &mut V, x: __m512d| unsafe { _mm512_store_pd(v.as_mut_ptr(), x) };
-    let zero = _mm512_setzero_pd();
-    let p = ld(pend);
-    let p2 = _mm512_mul_pd(p, p);
+    use wide::W;
+    let zero = W::splat(0.0);
+    let p = W::ld(pend);
+    let p2 = p.mul(p);
     // Row n: (0, …, 0, c² · p2), see `last_row`.
-    let c = ld(&s[n][n]);
-    let cn = _mm512_mul_pd(_mm512_mul_pd(c, c), p2);
-    st(&mut out[n][n], cn);
-    let mut mx = _mm512_abs_pd(cn);
+    let c = W::ld(&s[n][n]);
+    let cn = c.mul(c).mul(p2);
+    cn.st(&mut out[n][n]);
+    let mut mx = cn.abs();
     for i in 0..n {
-        // Read S through an opaque reference per row: otherwise all 64 of its vectors
-        // are hoisted out of the row loop, and 40 of them spilled to the stack.
+        // Read S through an opaque reference per row: otherwise all of its vectors
+        // are hoisted out of the row loop, and most of them spilled to the stack.
         let s = std::hint::black_box(s);
         let (out_i, s_i) = (&mut out[i], &s[i]);
         let mut acc = [zero; N];
         for (sik, s_k) in s_i.iter().zip(s.iter()).take(n) {
-            let sik = ld(sik);
+            let sik = W::ld(sik);
             for (a, skj) in acc.iter_mut().zip(s_k) {
-                *a = _mm512_fmadd_pd(sik, ld(skj), *a);
+                *a = sik.fmadd(W::ld(skj), *a);
             }
         }
         // k = n, column n only (see `square_portable`); a select per column keeps
         // the accumulators in registers.
-        let last = _mm512_fmadd_pd(ld(&s_i[n]), ld(&s[n][n]), acc[n.min(N - 1)]);
+        let last = W::ld(&s_i[n]).fmadd(W::ld(&s[n][n]), acc[n.min(N - 1)]);
         for (j, a) in acc.iter_mut().enumerate() {
             if j == n {
                 *a = last;
@@ -572,49 +570,170 @@ fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N])
         }
         let mut m = [zero; N];
         for ((o, a), mj) in out_i.iter_mut().zip(acc).zip(m.iter_mut()) {
-            let v = _mm512_mul_pd(a, p2);
-            st(o, v);
+            let v = a.mul(p2);
+            v.st(o);
             // max(|v|, 0) is 0 where |v| is NaN: the row's maximum below ignores
             // NaNs, like f64::max, in a tree instead of a chain.
-            *mj = _mm512_max_pd(_mm512_abs_pd(v), zero);
+            *mj = v.abs().max(zero);
         }
-        let m4 = [0, 1, 2, 3].map(|j| _mm512_max_pd(m[2 * j], m[2 * j + 1]));
-        let m2 = _mm512_max_pd(_mm512_max_pd(m4[0], m4[1]), _mm512_max_pd(m4[2], m4[3]));
-        mx = _mm512_max_pd(m2, mx);
+        let m4 = [0, 1, 2, 3].map(|j| m[2 * j].max(m[2 * j + 1]));
+        mx = m4[0].max(m4[1]).max(m4[2].max(m4[3])).max(mx);
     }
-    // `scales` in biased exponents: 23 and 2023 are the biased ±1000.
-    let biased = _mm512_and_si512(
-        _mm512_srli_epi64::<52>(_mm512_castpd_si512(mx)),
-        _mm512_set1_epi64(0x7ff),
-    );
-    let ok = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(mx, zero)
-        & _mm512_cmpneq_epi64_mask(biased, _mm512_set1_epi64(0x7ff));
-    let b = _mm512_min_epu64(
-        _mm512_max_epu64(biased, _mm512_set1_epi64(23)),
-        _mm512_set1_epi64(2023),
-    );
-    let one = _mm512_set1_pd(1.0);
-    let sc = _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_sub_epi64(
-        _mm512_set1_epi64(2046),
-        b,
-    )));
-    let inv = _mm512_mask_blend_pd(ok, one, sc);
-    let e = _mm512_maskz_sub_epi64(ok, b, _mm512_set1_epi64(1023));
-    let far = !(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(inv, _mm512_set1_pd(PEND_MIN))
-        & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(inv, _mm512_set1_pd(PEND_MAX)));
+    let mut inv = zero;
+    let mut ea = [0i64; LANES];
+    let mut far: wide::M = 0;
+    for (h, ((mx, inv), ea)) in mx.0.iter().zip(inv.0.iter_mut()).zip(ea.chunks_exact_mut(8)).enumerate() {
+        // `scales` in biased exponents: 23 and 2023 are the biased ±1000.
+        let mx = *mx;
+        let biased = _mm512_and_si512(
+            _mm512_srli_epi64::<52>(_mm512_castpd_si512(mx)),
+            _mm512_set1_epi64(0x7ff),
+        );
+        let ok = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(mx, _mm512_setzero_pd())
+            & _mm512_cmpneq_epi64_mask(biased, _mm512_set1_epi64(0x7ff));
+        let b = _mm512_min_epu64(
+            _mm512_max_epu64(biased, _mm512_set1_epi64(23)),
+            _mm512_set1_epi64(2023),
+        );
+        let sc = _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_sub_epi64(
+            _mm512_set1_epi64(2046),
+            b,
+        )));
+        *inv = _mm512_mask_blend_pd(ok, _mm512_set1_pd(1.0), sc);
+        let e = _mm512_maskz_sub_epi64(ok, b, _mm512_set1_epi64(1023));
+        // SAFETY: ea holds 8 i64.
+        unsafe { _mm512_storeu_si512(ea.as_mut_ptr().cast(), e) };
+        let near = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(*inv, _mm512_set1_pd(PEND_MIN))
+            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(*inv, _mm512_set1_pd(PEND_MAX));
+        far |= wide::M::from(!near) << (8 * h);
+    }
     if far != 0 {
         for row in out.iter_mut() {
             for v in row.iter_mut() {
-                let x = ld(v);
-                st(v, _mm512_mask_mul_pd(x, far, x, inv));
+                let x = W::ld(v);
+                W::blend(far, x, x.mul(inv)).st(v);
             }
         }
     }
-    st(pend, _mm512_mask_blend_pd(far, inv, one));
-    let mut ea = [0i64; LANES];
-    // SAFETY: ea holds 8 i64.
-    unsafe { _mm512_storeu_si512(ea.as_mut_ptr().cast(), e) };
+    W::blend(far, inv, W::splat(1.0)).st(pend);
     ea
+}
+
+/// Lane vectors as AVX-512 registers: [`LANES`] / 8 of them, so that independent
+/// chains of the latency-bound steps (the QR's reflectors) run side by side.
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use super::{LANES, V};
+    use std::arch::x86_64::*;
+    /// Registers per lane vector.
+    pub const H: usize = LANES / 8;
+    /// A lane mask: bit l for lane l.
+    pub type M = u16;
+    const _: () = assert!(LANES == 8 * H && LANES <= M::BITS as usize);
+
+    /// The lanes of one V in registers. Every method is an intrinsic per register,
+    /// usable only inlined into code compiled for AVX-512F and FMA.
+    #[derive(Clone, Copy)]
+    pub struct W(pub [__m512d; H]);
+
+    #[inline(always)]
+    fn half(m: M, h: usize) -> __mmask8 {
+        (m >> (8 * h)) as __mmask8
+    }
+
+    // SAFETY (every method): callers are compiled for AVX-512F and FMA (see the
+    // type), and a V holds LANES f64 aligned to 64 bytes.
+    impl W {
+        #[inline(always)]
+        pub fn ld(v: &V) -> W {
+            W(std::array::from_fn(|h| unsafe { _mm512_load_pd(v.0.as_ptr().add(8 * h)) }))
+        }
+        #[inline(always)]
+        pub fn st(self, v: &mut V) {
+            for h in 0..H {
+                unsafe { _mm512_store_pd(v.0.as_mut_ptr().add(8 * h), self.0[h]) };
+            }
+        }
+        #[inline(always)]
+        pub fn splat(x: f64) -> W {
+            W([unsafe { _mm512_set1_pd(x) }; H])
+        }
+        #[inline(always)]
+        fn zip(self, o: W, f: impl Fn(__m512d, __m512d) -> __m512d) -> W {
+            W(std::array::from_fn(|h| f(self.0[h], o.0[h])))
+        }
+        #[inline(always)]
+        fn map(self, f: impl Fn(__m512d) -> __m512d) -> W {
+            W(self.0.map(f))
+        }
+        #[inline(always)]
+        pub fn add(self, o: W) -> W {
+            self.zip(o, |a, b| unsafe { _mm512_add_pd(a, b) })
+        }
+        #[inline(always)]
+        pub fn sub(self, o: W) -> W {
+            self.zip(o, |a, b| unsafe { _mm512_sub_pd(a, b) })
+        }
+        #[inline(always)]
+        pub fn mul(self, o: W) -> W {
+            self.zip(o, |a, b| unsafe { _mm512_mul_pd(a, b) })
+        }
+        #[inline(always)]
+        pub fn div(self, o: W) -> W {
+            self.zip(o, |a, b| unsafe { _mm512_div_pd(a, b) })
+        }
+        /// max(self, o) per lane: o where either is NaN.
+        #[inline(always)]
+        pub fn max(self, o: W) -> W {
+            self.zip(o, |a, b| unsafe { _mm512_max_pd(a, b) })
+        }
+        /// self · b + c, rounded once.
+        #[inline(always)]
+        pub fn fmadd(self, b: W, c: W) -> W {
+            W(std::array::from_fn(|h| unsafe { _mm512_fmadd_pd(self.0[h], b.0[h], c.0[h]) }))
+        }
+        #[inline(always)]
+        pub fn sqrt(self) -> W {
+            self.map(|a| unsafe { _mm512_sqrt_pd(a) })
+        }
+        #[inline(always)]
+        pub fn abs(self) -> W {
+            self.map(|a| unsafe { _mm512_abs_pd(a) })
+        }
+        /// −self (the sign bit flipped).
+        #[inline(always)]
+        pub fn neg(self) -> W {
+            self.map(|a| unsafe {
+                _mm512_castsi512_pd(_mm512_xor_si512(
+                    _mm512_castpd_si512(a),
+                    _mm512_set1_epi64(i64::MIN),
+                ))
+            })
+        }
+        /// |self| with the sign of `sign` (self's sign bit must be clear).
+        #[inline(always)]
+        pub fn with_sign_of(self, sign: W) -> W {
+            self.zip(sign, |a, s| unsafe {
+                _mm512_castsi512_pd(_mm512_or_si512(
+                    _mm512_castpd_si512(a),
+                    _mm512_and_si512(_mm512_castpd_si512(s), _mm512_set1_epi64(i64::MIN)),
+                ))
+            })
+        }
+        /// Lane l from `b` where bit l of m is set, else from `a`.
+        #[inline(always)]
+        pub fn blend(m: M, a: W, b: W) -> W {
+            W(std::array::from_fn(|h| unsafe { _mm512_mask_blend_pd(half(m, h), a.0[h], b.0[h]) }))
+        }
+        /// The lanes where self ≠ 0 (NaN included, like `!=`).
+        #[inline(always)]
+        pub fn nonzero(self) -> M {
+            (0..H).fold(0, |m, h| {
+                let z = unsafe { _mm512_setzero_pd() };
+                m | M::from(unsafe { _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(self.0[h], z) }) << (8 * h)
+            })
+        }
+    }
 }
 
 /// `small_eig::hessenberg` per lane (lanes with nothing to reflect keep their values).
@@ -779,7 +898,7 @@ fn hessenberg_qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<L
         let ms = lane(|s| s.m, usize::MAX);
         let nus = lane(|s| s.nu, 0);
         #[cfg(target_arch = "x86_64")]
-        let (negate, row, lo_le): (u8, [u8; N], [u8; N]) = (
+        let (negate, row, lo_le): (wide::M, [wide::M; N], [wide::M; N]) = (
             lane_bits(|l| lo[l] != ms[l]),
             std::array::from_fn(|j| lane_bits(|l| j <= nus[l])),
             std::array::from_fn(|i| lane_bits(|l| lo[l] <= i)),
@@ -795,7 +914,7 @@ fn hessenberg_qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<L
             }
             #[cfg(target_arch = "x86_64")]
             if AVX512 {
-                let near = |i: usize| if i <= k + 3 { u8::MAX } else { 0 };
+                let near = |i: usize| if i <= k + 3 { wide::M::MAX } else { 0 };
                 let masks = StepMasks {
                     act: lane_bits(|l| act[l]),
                     last: lane_bits(|l| last[l]),
@@ -925,22 +1044,22 @@ fn hessenberg_qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<L
 /// The lanes where `f` holds, as bits (bit l for lane l).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn lane_bits(f: impl Fn(usize) -> bool) -> u8 {
-    (0..LANES).fold(0u8, |m, l| m | (u8::from(f(l)) << l))
+fn lane_bits(f: impl Fn(usize) -> bool) -> wide::M {
+    (0..LANES).fold(0, |m, l| m | (wide::M::from(f(l)) << l))
 }
 
 /// Lane masks (bit l for lane l) of one bulge-chase position k, see [`hessenberg_qr`].
 #[cfg(target_arch = "x86_64")]
 struct StepMasks {
-    act: u8,
-    last: u8,
-    first: u8,
+    act: wide::M,
+    last: wide::M,
+    first: wide::M,
     /// The first reflector negates h[k][k−1] (the step starts below the active block).
-    negate: u8,
+    negate: wide::M,
     /// row[j]: column j is inside the lane's block (j ≤ nu).
-    row: [u8; N],
+    row: [wide::M; N],
     /// col[i]: row i is inside the lane's column update (lo ≤ i ≤ min(nu, k + 3)).
-    col: [u8; N],
+    col: [wide::M; N],
 }
 
 /// The bulge chase at position k of [`hessenberg_qr`] (reflector, row update, column
@@ -959,59 +1078,42 @@ fn bulge_step_avx512(
     q: &mut V,
     r: &mut V,
 ) {
-    use std::arch::x86_64::*;
-    // SAFETY: a V holds 8 f64 and is 64-byte aligned.
-    let ld = |v: &V| unsafe { _mm512_load_pd(v.as_ptr()) };
-    let st = |v: &mut V, x: __m512d| unsafe { _mm512_store_pd(v.as_mut_ptr(), x) };
-    let zero = _mm512_setzero_pd();
-    let one = _mm512_set1_pd(1.0);
-    let sign = _mm512_set1_epi64(i64::MIN);
-    let neg = |a: __m512d| _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(a), sign));
+    use wide::W;
+    let zero = W::splat(0.0);
+    let one = W::splat(1.0);
     let km1 = k.saturating_sub(1);
-    let (hp, hq, hr) = (ld(&h[k][km1]), ld(&h[k + 1][km1]), ld(&h[k + 2][km1]));
-    let rn = _mm512_mask_blend_pd(m.last, hr, zero);
-    let xn = _mm512_add_pd(
-        _mm512_add_pd(_mm512_abs_pd(hp), _mm512_abs_pd(hq)),
-        _mm512_abs_pd(rn),
-    );
-    let ix = _mm512_div_pd(one, xn);
-    let nz = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(xn, zero);
-    let pn = _mm512_mask_blend_pd(nz, hp, _mm512_mul_pd(hp, ix));
-    let qn = _mm512_mask_blend_pd(nz, hq, _mm512_mul_pd(hq, ix));
-    let rn = _mm512_mask_blend_pd(nz, rn, _mm512_mul_pd(rn, ix));
-    let (p0, q0, r0) = (ld(p), ld(q), ld(r));
-    let pp = _mm512_mask_blend_pd(m.first, pn, p0);
-    let qq = _mm512_mask_blend_pd(m.first, qn, q0);
-    let rr = _mm512_mask_blend_pd(m.first, rn, r0);
-    let xx = _mm512_mask_blend_pd(m.first, xn, zero);
-    let ss = _mm512_add_pd(
-        _mm512_add_pd(_mm512_mul_pd(pp, pp), _mm512_mul_pd(qq, qq)),
-        _mm512_mul_pd(rr, rr),
-    );
+    let (hp, hq, hr) = (W::ld(&h[k][km1]), W::ld(&h[k + 1][km1]), W::ld(&h[k + 2][km1]));
+    let rn = W::blend(m.last, hr, zero);
+    let xn = hp.abs().add(hq.abs()).add(rn.abs());
+    let ix = one.div(xn);
+    let nz = xn.nonzero();
+    let pn = W::blend(nz, hp, hp.mul(ix));
+    let qn = W::blend(nz, hq, hq.mul(ix));
+    let rn = W::blend(nz, rn, rn.mul(ix));
+    let (p0, q0, r0) = (W::ld(p), W::ld(q), W::ld(r));
+    let pp = W::blend(m.first, pn, p0);
+    let qq = W::blend(m.first, qn, q0);
+    let rr = W::blend(m.first, rn, r0);
+    let xx = W::blend(m.first, xn, zero);
     // copysign(√ss, pp): √ss has its sign bit clear (ss is a sum of squares).
-    let s = _mm512_castsi512_pd(_mm512_or_si512(
-        _mm512_castpd_si512(_mm512_sqrt_pd(ss)),
-        _mm512_and_si512(_mm512_castpd_si512(pp), sign),
-    ));
-    let on = m.act & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(s, zero);
-    let hold = ld(&h[k][km1]);
-    let hfirst = _mm512_mask_blend_pd(m.negate, hold, neg(hold));
-    let hnew = _mm512_mask_blend_pd(m.first, _mm512_mul_pd(neg(s), xx), hfirst);
-    st(&mut h[k][km1], _mm512_mask_blend_pd(on, hold, hnew));
-    let p2 = _mm512_add_pd(pp, s);
-    let (is, ip) = (_mm512_div_pd(one, s), _mm512_div_pd(one, p2));
-    let x = _mm512_mul_pd(p2, is);
-    let y = _mm512_mul_pd(qq, is);
-    let zz = _mm512_mul_pd(rr, is);
-    let q2 = _mm512_mul_pd(qq, ip);
-    let r2 = _mm512_mul_pd(rr, ip);
-    let keep = |old: __m512d, held: __m512d, new: __m512d| {
-        _mm512_mask_blend_pd(on, _mm512_mask_blend_pd(m.act, old, held), new)
-    };
+    let s = pp.mul(pp).add(qq.mul(qq)).add(rr.mul(rr)).sqrt().with_sign_of(pp);
+    let on = m.act & s.nonzero();
+    let hold = W::ld(&h[k][km1]);
+    let hfirst = W::blend(m.negate, hold, hold.neg());
+    let hnew = W::blend(m.first, s.neg().mul(xx), hfirst);
+    W::blend(on, hold, hnew).st(&mut h[k][km1]);
+    let p2 = pp.add(s);
+    let (is, ip) = (one.div(s), one.div(p2));
+    let x = p2.mul(is);
+    let y = qq.mul(is);
+    let zz = rr.mul(is);
+    let q2 = qq.mul(ip);
+    let r2 = rr.mul(ip);
+    let keep = |old: W, held: W, new: W| W::blend(on, W::blend(m.act, old, held), new);
     let (pv, qv, rv) = (keep(p0, pp, p2), keep(q0, qq, q2), keep(r0, rr, r2));
-    st(p, pv);
-    st(q, qv);
-    st(r, rv);
+    pv.st(p);
+    qv.st(q);
+    rv.st(r);
     if on == 0 {
         return;
     }
@@ -1019,28 +1121,28 @@ fn bulge_step_avx512(
     // Row update on rows k..k+2, columns k..=nu (per lane).
     for j in k..=kmax {
         let upd = on & m.row[j];
-        let (a0, a1, a2) = (ld(&h[k][j]), ld(&h[k + 1][j]), ld(&h[k + 2][j]));
-        let t = _mm512_add_pd(a0, _mm512_mul_pd(qv, a1));
-        let t = _mm512_mask_blend_pd(three, t, _mm512_add_pd(t, _mm512_mul_pd(rv, a2)));
-        let n2 = _mm512_sub_pd(a2, _mm512_mul_pd(t, zz));
-        let n1 = _mm512_sub_pd(a1, _mm512_mul_pd(t, y));
-        let n0 = _mm512_sub_pd(a0, _mm512_mul_pd(t, x));
-        st(&mut h[k + 2][j], _mm512_mask_blend_pd(upd & three, a2, n2));
-        st(&mut h[k + 1][j], _mm512_mask_blend_pd(upd, a1, n1));
-        st(&mut h[k][j], _mm512_mask_blend_pd(upd, a0, n0));
+        let (a0, a1, a2) = (W::ld(&h[k][j]), W::ld(&h[k + 1][j]), W::ld(&h[k + 2][j]));
+        let t = a0.add(qv.mul(a1));
+        let t = W::blend(three, t, t.add(rv.mul(a2)));
+        let n2 = a2.sub(t.mul(zz));
+        let n1 = a1.sub(t.mul(y));
+        let n0 = a0.sub(t.mul(x));
+        W::blend(upd & three, a2, n2).st(&mut h[k + 2][j]);
+        W::blend(upd, a1, n1).st(&mut h[k + 1][j]);
+        W::blend(upd, a0, n0).st(&mut h[k][j]);
     }
     // Column update on columns k..k+2, rows lo..=min(nu, k + 3) (per lane).
     for (i, hi) in h.iter_mut().enumerate().take((k + 4).min(kmax + 1)) {
         let upd = on & m.col[i];
-        let (a0, a1, a2) = (ld(&hi[k]), ld(&hi[k + 1]), ld(&hi[k + 2]));
-        let t = _mm512_add_pd(_mm512_mul_pd(x, a0), _mm512_mul_pd(y, a1));
-        let t = _mm512_mask_blend_pd(three, t, _mm512_add_pd(t, _mm512_mul_pd(zz, a2)));
-        let n2 = _mm512_sub_pd(a2, _mm512_mul_pd(t, rv));
-        let n1 = _mm512_sub_pd(a1, _mm512_mul_pd(t, qv));
-        let n0 = _mm512_sub_pd(a0, t);
-        st(&mut hi[k + 2], _mm512_mask_blend_pd(upd & three, a2, n2));
-        st(&mut hi[k + 1], _mm512_mask_blend_pd(upd, a1, n1));
-        st(&mut hi[k], _mm512_mask_blend_pd(upd, a0, n0));
+        let (a0, a1, a2) = (W::ld(&hi[k]), W::ld(&hi[k + 1]), W::ld(&hi[k + 2]));
+        let t = x.mul(a0).add(y.mul(a1));
+        let t = W::blend(three, t, t.add(zz.mul(a2)));
+        let n2 = a2.sub(t.mul(rv));
+        let n1 = a1.sub(t.mul(qv));
+        let n0 = a0.sub(t);
+        W::blend(upd & three, a2, n2).st(&mut hi[k + 2]);
+        W::blend(upd, a1, n1).st(&mut hi[k + 1]);
+        W::blend(upd, a0, n0).st(&mut hi[k]);
     }
 }
 
