@@ -233,14 +233,17 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     let mo = &problem.moments;
 
     // ---- System::new, rank-n form ----
-    let mut m = vec![Z; kf];
+    // m, Φ̂ and G in this thread's scratch (every entry is written before it is read).
+    let mut scratch = SCRATCH.take();
+    scratch.resize(scratch.len().max(kf + 2 * n * kf), Z);
+    let (m, rest) = scratch.split_at_mut(kf);
+    let (ph, g) = rest.split_at_mut(n * kf);
+    let g = &mut g[..n * kf];
     for (j, mj) in m.iter_mut().enumerate() {
         for l in 0..LANES {
             mj[l] = alpha[l] * mo.mu[j] + beta[l] * mo.mu_next[j];
         }
     }
-    let mut ph = vec![Z; n * kf];
-    let mut g = vec![Z; n * kf];
     for i in 0..n {
         for j in 0..kf {
             let (p, q) = (rows.phi[(i, j)], rows.next_phi[(i, j)]);
@@ -384,15 +387,18 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     for l in 0..LANES {
         kk[l] = norm_sq[l].sqrt().max(1.0);
     }
+    SCRATCH.set(scratch);
     hessenberg(&mut k, n);
-    let ev = hessenberg_qr::<AVX512>(&mut k, n);
+    let mut ev: [LaneEig; LANES] = [([(0.0, 0.0); N], 0); LANES];
+    let failed = hessenberg_qr::<AVX512>(&mut k, n, &mut ev);
     let (mut rate, mut raw) = (Z, Z);
     let mut rate_ok = [true; LANES];
     for l in 0..LANES {
-        let Some(values) = &ev[l] else {
+        let values = &ev[l];
+        if failed[l] {
             rate_ok[l] = false;
             continue;
-        };
+        }
         let (zero, ambiguous) = (ZERO_TOL * kk[l], AMBIGUOUS * kk[l]);
         // Rank-n systems always have hidden directions with eigenvalue 1: raw ≥ 0.
         let (r, w, clear) = spectrum_rates(&values.0[..values.1], eta, zero, ambiguous, 0.0);
@@ -822,6 +828,12 @@ fn hessenberg(a: &mut [[V; N]; N], n: usize) {
     }
 }
 
+thread_local! {
+    /// Room for m, Φ̂ and G of [`core`], kept per thread (three allocations per batch
+    /// otherwise).
+    static SCRATCH: std::cell::Cell<Vec<V>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
 /// Eigenvalues of one lane: up to N values and their count.
 type LaneEig = ([(f64, f64); N], usize);
 
@@ -838,10 +850,17 @@ struct Step {
 
 /// `small_eig::hessenberg_qr` per lane: the deflation search, shifts and start of each
 /// step are each lane's own (scalar code), the bulge chase runs for all lanes at once.
+/// Each lane's eigenvalues go to `out`; returns the lanes whose QR failed.
 #[inline(always)]
-fn hessenberg_qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
+fn hessenberg_qr<const AVX512: bool>(
+    h: &mut [[V; N]; N],
+    n: usize,
+    out: &mut [LaneEig; LANES],
+) -> [bool; LANES] {
     let eps = f64::EPSILON;
-    let mut out: [LaneEig; LANES] = [([(0.0, 0.0); N], 0); LANES];
+    for o in out.iter_mut() {
+        o.1 = 0;
+    }
     let mut failed = [false; LANES];
     let mut anorm = [sum_init(); LANES];
     for (i, hi) in h.iter().enumerate().take(n) {
@@ -1032,13 +1051,7 @@ fn hessenberg_qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<L
             }
         }
     }
-    let mut res: [Option<LaneEig>; LANES] = [None; LANES];
-    for l in 0..LANES {
-        if !failed[l] {
-            res[l] = Some(out[l]);
-        }
-    }
-    res
+    failed
 }
 
 /// The lanes where `f` holds, as bits (bit l for lane l).
@@ -1408,6 +1421,13 @@ mod tests {
         }
     }
 
+    /// Each lane's eigenvalues from [`hessenberg_qr`], None where its QR failed.
+    fn qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
+        let mut out = [([(0.0, 0.0); N], 0); LANES];
+        let failed = hessenberg_qr::<AVX512>(h, n, &mut out);
+        std::array::from_fn(|l| (!failed[l]).then_some(out[l]))
+    }
+
     /// The lockstep QR gives each lane exactly the eigenvalues of `small_eig`, on
     /// matrices whose lanes deflate at different times (random, triangular, with
     /// repeated and zero eigenvalues, complex pairs).
@@ -1446,10 +1466,10 @@ mod tests {
                 }
                 hessenberg(&mut a, n);
                 let mut wide = a;
-                let got = hessenberg_qr::<false>(&mut a, n);
+                let got = qr::<false>(&mut a, n);
                 if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
                 {
-                    let fast = hessenberg_qr::<true>(&mut wide, n);
+                    let fast = qr::<true>(&mut wide, n);
                     for (f, g) in fast.iter().zip(&got) {
                         let bits = |e: &Option<LaneEig>| {
                             e.map(|(v, c)| {
