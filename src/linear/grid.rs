@@ -163,7 +163,7 @@ impl Grid {
     ) -> GridResult {
         let na = self.alpha.len();
         let done = AtomicUsize::new(0);
-        // Work items of 64 pixels (eight SIMD batches of `lanes`): each pixel's result
+        // Work items of 128 pixels (eight SIMD batches of `lanes`): each pixel's result
         // depends only on (problem, α, β), never on the batch or thread it lands in.
         const CHUNK: usize = 8 * crate::linear::lanes::LANES;
         let total = self.len();

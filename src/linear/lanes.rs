@@ -1,4 +1,4 @@
-//! Eight pixels at a time: the whole solve of a small rank-n problem (Baird's
+//! Sixteen pixels at a time: the whole solve of a small rank-n problem (Baird's
 //! counterexample, its random-feature variants, tabular MDP files with at most 7
 //! rows), vectorized across pixels instead of within one.
 //!
@@ -6,10 +6,18 @@
 //! SIMD register, yet every step (building K = D G Φ̂ᵀ, the squarings of the augmented
 //! matrix, the Hessenberg reduction and Francis QR for the rate) does the same
 //! operations on every pixel of the grid. So values are stored with the pixel
-//! innermost, `[f64; 8]` per matrix entry, and each loop body works on eight pixels
-//! at once. The QR iteration is data dependent (shifts, deflation, iteration counts):
-//! each lane keeps its own state, the bookkeeping is done lane by lane, and the
-//! O(n²) bulge chase runs in lockstep, every update masked to the lanes it belongs to.
+//! innermost, `[f64; 16]` per matrix entry (two AVX-512 registers: the QR and the
+//! Hessenberg reduction are chains of dependent divisions and square roots, and two
+//! independent chains side by side nearly halve their cost per pixel), and each loop
+//! body works on sixteen pixels at once. The QR iteration is data dependent (shifts,
+//! deflation, iteration counts): each lane keeps its own state, the bookkeeping is
+//! done lane by lane, and the O(n²) bulge chase runs in lockstep, every update
+//! blended into the lanes it belongs to.
+//!
+//! The squaring, its rescaling and the bulge chase are written in AVX-512 intrinsics
+//! (`wide::W`) for CPUs that have it: the compiler scalarized the per-lane branches
+//! and exponent arithmetic of the portable forms. Both forms do the same operations
+//! in the same order and give the same bits (tested).
 //!
 //! What each lane computes:
 //! - K, u, H, v₀ exactly as `System::new` does (same operations, same order), and the
@@ -30,13 +38,13 @@ use super::solve::{
     PixelResult, SolveSettings, AMBIGUOUS, LN_ZERO, ZERO_TOL,
 };
 
-/// Pixels per batch: one AVX-512 register of f64.
+/// Pixels per batch: two AVX-512 registers of f64.
 pub const LANES: usize = 16;
 /// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
 const N: usize = 8;
 /// One value per lane, aligned to a cache line so that a 512-bit load never splits
-/// two lines (an unaligned 8 × 8 matrix of lanes made every load of the squaring a
-/// split load, halving its speed).
+/// two lines (unaligned lane matrices made the loads of the squaring split loads:
+/// the whole solve ran about 10 % slower).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(64))]
 struct V([f64; LANES]);
@@ -82,7 +90,7 @@ pub(crate) fn solve_batch(
 ) -> Vec<PixelResult> {
     assert!(
         !pts.is_empty() && pts.len() <= LANES && eligible(problem, settings),
-        "solve_batch: 1..=8 pixels of an eligible problem"
+        "solve_batch: 1..=LANES pixels of an eligible problem"
     );
     let (mut alpha, mut beta) = (Z, Z);
     for l in 0..LANES {
@@ -588,7 +596,12 @@ fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N])
     let mut inv = zero;
     let mut ea = [0i64; LANES];
     let mut far: wide::M = 0;
-    for (h, ((mx, inv), ea)) in mx.0.iter().zip(inv.0.iter_mut()).zip(ea.chunks_exact_mut(8)).enumerate() {
+    for (h, ((mx, inv), ea)) in
+        mx.0.iter()
+            .zip(inv.0.iter_mut())
+            .zip(ea.chunks_exact_mut(8))
+            .enumerate()
+    {
         // `scales` in biased exponents: 23 and 2023 are the biased ±1000.
         let mx = *mx;
         let biased = _mm512_and_si512(
@@ -652,7 +665,9 @@ mod wide {
     impl W {
         #[inline(always)]
         pub fn ld(v: &V) -> W {
-            W(std::array::from_fn(|h| unsafe { _mm512_load_pd(v.0.as_ptr().add(8 * h)) }))
+            W(std::array::from_fn(|h| unsafe {
+                _mm512_load_pd(v.0.as_ptr().add(8 * h))
+            }))
         }
         #[inline(always)]
         pub fn st(self, v: &mut V) {
@@ -696,7 +711,9 @@ mod wide {
         /// self · b + c, rounded once.
         #[inline(always)]
         pub fn fmadd(self, b: W, c: W) -> W {
-            W(std::array::from_fn(|h| unsafe { _mm512_fmadd_pd(self.0[h], b.0[h], c.0[h]) }))
+            W(std::array::from_fn(|h| unsafe {
+                _mm512_fmadd_pd(self.0[h], b.0[h], c.0[h])
+            }))
         }
         #[inline(always)]
         pub fn sqrt(self) -> W {
@@ -729,7 +746,9 @@ mod wide {
         /// Lane l from `b` where bit l of m is set, else from `a`.
         #[inline(always)]
         pub fn blend(m: M, a: W, b: W) -> W {
-            W(std::array::from_fn(|h| unsafe { _mm512_mask_blend_pd(half(m, h), a.0[h], b.0[h]) }))
+            W(std::array::from_fn(|h| unsafe {
+                _mm512_mask_blend_pd(half(m, h), a.0[h], b.0[h])
+            }))
         }
         /// The lanes where self ≠ 0 (NaN included, like `!=`).
         #[inline(always)]
@@ -1095,7 +1114,11 @@ fn bulge_step_avx512(
     let zero = W::splat(0.0);
     let one = W::splat(1.0);
     let km1 = k.saturating_sub(1);
-    let (hp, hq, hr) = (W::ld(&h[k][km1]), W::ld(&h[k + 1][km1]), W::ld(&h[k + 2][km1]));
+    let (hp, hq, hr) = (
+        W::ld(&h[k][km1]),
+        W::ld(&h[k + 1][km1]),
+        W::ld(&h[k + 2][km1]),
+    );
     let rn = W::blend(m.last, hr, zero);
     let xn = hp.abs().add(hq.abs()).add(rn.abs());
     let ix = one.div(xn);
@@ -1109,7 +1132,12 @@ fn bulge_step_avx512(
     let rr = W::blend(m.first, rn, r0);
     let xx = W::blend(m.first, xn, zero);
     // copysign(√ss, pp): √ss has its sign bit clear (ss is a sum of squares).
-    let s = pp.mul(pp).add(qq.mul(qq)).add(rr.mul(rr)).sqrt().with_sign_of(pp);
+    let s = pp
+        .mul(pp)
+        .add(qq.mul(qq))
+        .add(rr.mul(rr))
+        .sqrt()
+        .with_sign_of(pp);
     let on = m.act & s.nonzero();
     let hold = W::ld(&h[k][km1]);
     let hfirst = W::blend(m.negate, hold, hold.neg());

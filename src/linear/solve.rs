@@ -885,7 +885,7 @@ impl<'a> Prepared<'a> {
         solve_core(&self.problem, &self.dropped, alpha, beta, settings)
     }
 
-    /// Solve several pixels (α, β): small rank-n problems eight at a time
+    /// Solve several pixels (α, β): small rank-n problems sixteen at a time
     /// ([`super::lanes`]), others one by one. The same results as [`Prepared::solve`]
     /// on each, bit for bit (lanes never mix).
     pub fn solve_many(&self, pts: &[(f64, f64)], settings: &SolveSettings) -> Vec<PixelResult> {
