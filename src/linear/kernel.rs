@@ -28,14 +28,20 @@ fn max_abs(x: &[f64]) -> f64 {
 
 /// The power of two nearest below 1/mx, as (2^-e, e): scaling by it is exact, so the
 /// rescaling adds no rounding, and the log-scale is an integer count of factors 2.
+/// e is clamped to ±1000; where mx is 0, infinite or NaN there is nothing to scale
+/// by, and it is (1, 0). Written without branches (unsigned biased exponents, 23 and
+/// 2023 being the biased ±1000), so that a loop of it over lanes vectorizes.
 #[inline(always)]
-pub(crate) fn pow2_scale(mx: f64) -> Option<(f64, i64)> {
-    if !(mx > 0.0 && mx.is_finite()) {
-        return None;
+pub(crate) fn pow2_scale(mx: f64) -> (f64, i64) {
+    let biased = (mx.to_bits() >> 52) & 0x7ff; // mx = 1.f · 2^(biased − 1023) (normal)
+    let ok = mx > 0.0 && biased != 0x7ff;
+    let b = biased.clamp(23, 2023);
+    let inv = f64::from_bits((2046 - b) << 52);
+    if ok {
+        (inv, b as i64 - 1023)
+    } else {
+        (1.0, 0)
     }
-    let e = ((mx.to_bits() >> 52) & 0x7ff) as i64 - 1023; // mx = 1.f · 2^e (normal)
-    let e = e.clamp(-1000, 1000);
-    Some((f64::from_bits(((1023 - e) as u64) << 52), e))
 }
 
 /// z ← B̂ z rescaled by a power of two, with z's exponent updated:
@@ -50,11 +56,9 @@ fn apply<const N: usize>(b: &[[f64; N]; N], b_exp: i64, z: &mut [f64; N], z_exp:
         }
         nz[i] = acc;
     }
-    *z_exp += b_exp;
-    if let Some((inv, e)) = pow2_scale(max_abs(&nz)) {
-        nz.iter_mut().for_each(|v| *v *= inv);
-        *z_exp += e;
-    }
+    let (inv, e) = pow2_scale(max_abs(&nz));
+    nz.iter_mut().for_each(|v| *v *= inv);
+    *z_exp += b_exp + e;
     *z = nz;
 }
 
@@ -102,11 +106,8 @@ fn square_rescaled<const N: usize>(b: &mut [[f64; N]; N]) -> i64 {
             }
         }
     }
-    let mut e = 0;
-    if let Some((inv, ex)) = pow2_scale(max_abs(sq.as_flattened())) {
-        sq.iter_mut().flatten().for_each(|v| *v *= inv);
-        e = ex;
-    }
+    let (inv, e) = pow2_scale(max_abs(sq.as_flattened()));
+    sq.iter_mut().flatten().for_each(|v| *v *= inv);
     *b = sq;
     e
 }
@@ -152,10 +153,8 @@ fn square8_avx512(b: &mut [[f64; 8]; 8]) -> i64 {
         mx = _mm512_mask_max_epu64(mx, ordered, mx, bits);
     }
     let mx = f64::from_bits(_mm512_reduce_max_epu64(mx));
-    let (s, e) = match pow2_scale(mx) {
-        Some((inv, e)) => (_mm512_set1_pd(inv), e),
-        None => (_mm512_set1_pd(1.0), 0),
-    };
+    let (inv, e) = pow2_scale(mx);
+    let s = _mm512_set1_pd(inv);
     for (row, r) in b.iter_mut().zip(sq) {
         // SAFETY: row holds 8 f64.
         unsafe { _mm512_storeu_pd(row.as_mut_ptr(), _mm512_mul_pd(r, s)) };

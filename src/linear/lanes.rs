@@ -32,6 +32,7 @@
 //! hardware and in software). Every entry point (grid, single pixel) sends eligible
 //! problems through here, so they all agree. Lanes whose rate needs eigenvectors (an
 //! eigenvalue near 0) or whose QR does not converge take the per-pixel rate.
+use super::kernel::pow2_scale;
 use super::problem::Problem;
 use super::solve::{
     finish, nothing_moves, rates_general, spectrum_rates, Dropped, FloorConsts, Method,
@@ -214,21 +215,13 @@ fn max_abs_lanes(rows: &[[V; N]]) -> V {
     mx
 }
 
-/// Per lane, the exact power-of-two rescaling of `kernel::pow2_scale`: (factor, exponent).
+/// Per lane, the exact power-of-two rescaling of [`pow2_scale`]: (factor, exponent).
 #[inline(always)]
 fn scales(mx: &V) -> (V, [i64; LANES]) {
     let mut inv = ONE;
     let mut e = [0i64; LANES];
     for l in 0..LANES {
-        // pow2_scale in unsigned biased exponents and without branches, so that it
-        // vectorizes (the same values): 23 and 2023 are the biased ±1000.
-        let x = mx[l];
-        let biased = (x.to_bits() >> 52) & 0x7ff;
-        let ok = x > 0.0 && biased != 0x7ff;
-        let b = biased.clamp(23, 2023);
-        let s = f64::from_bits((2046 - b) << 52);
-        inv[l] = if ok { s } else { 1.0 };
-        e[l] = if ok { b as i64 - 1023 } else { 0 };
+        (inv[l], e[l]) = pow2_scale(mx[l]);
     }
     (inv, e)
 }
@@ -602,7 +595,7 @@ fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N])
             .zip(ea.chunks_exact_mut(8))
             .enumerate()
     {
-        // `scales` in biased exponents: 23 and 2023 are the biased ±1000.
+        // `pow2_scale` in registers: 23 and 2023 are the biased ±1000.
         let mx = *mx;
         let biased = _mm512_and_si512(
             _mm512_srli_epi64::<52>(_mm512_castpd_si512(mx)),
