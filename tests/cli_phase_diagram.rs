@@ -5,9 +5,8 @@ use std::path::Path;
 use assert_cmd::Command;
 use predicates::prelude::*;
 
-fn crossnorm() -> Command {
-    Command::cargo_bin("crossnorm").unwrap()
-}
+mod common;
+use common::{crossnorm, summary};
 
 fn small_grid(cmd: &mut Command) -> &mut Command {
     cmd.args(["--alpha=-1:2:7", "--beta=-1:2:5", "--iters", "2000"])
@@ -38,8 +37,7 @@ fn writes_every_format_file() {
     assert_eq!(grid.shape(), &[5, 7], "rows β, columns α");
     let rate: ndarray::Array2<f64> = ndarray_npy::read_npy(out.join("rate.npy")).unwrap();
     assert_eq!(rate.shape(), &[5, 7]);
-    let s: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let s = summary(&out);
     for key in [
         "problem",
         "alpha",
@@ -290,7 +288,6 @@ fn export_mdp_round_trips() {
     )
     .assert()
     .success();
-    let s: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let s = summary(&out);
     assert_eq!(s["features"], 5);
 }

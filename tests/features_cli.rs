@@ -4,7 +4,9 @@
 //! output directory.
 use std::path::Path;
 
-use assert_cmd::Command;
+mod common;
+use common::{crossnorm, Train};
+
 use crossnorm::linear::{Moments, Rows};
 use crossnorm::nn::Mlp;
 use crossnorm::rl::agent::{actor_config, critic_config};
@@ -16,10 +18,6 @@ use crossnorm::rl::presets;
 use faer::{Mat, Par};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn crossnorm() -> Command {
-    Command::cargo_bin("crossnorm").unwrap()
-}
 
 /// A buffer of `n` random transitions (obs 3, action 2), with some terminals.
 fn random_buffer(n: usize, seed: u64) -> ReplayBuffer {
@@ -217,31 +215,10 @@ fn non_finite_features_are_an_error_naming_the_source() {
 
 /// A short TD3 PointMass run with its buffer exported.
 fn train_run(dir: &Path) {
-    crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--preset",
-            "td3",
-            "--env",
-            "PointMass-v0",
-            "--steps",
-            "1500",
-            "--actor-hidden",
-            "16,16",
-        ])
-        .args([
-            "--critic-hidden",
-            "24,24",
-            "--start-steps",
-            "200",
-            "--eval-every",
-            "1500",
-            "--eval-episodes",
-            "1",
-        ])
-        .args(["--checkpoint-every", "500", "--save-buffer", "--out"])
-        .arg(dir)
+    Train::new("td3", "PointMass-v0", 1500, dir)
+        .hidden("16,16", "24,24")
+        .schedule(200, 1500, 1)
+        .args(&["--checkpoint-every", "500", "--save-buffer"])
         .assert()
         .success();
 }

@@ -3,39 +3,14 @@
 //! runs are deterministic by seed; bad input fails with exit 2 and writes nothing.
 use std::path::Path;
 
-use assert_cmd::Command;
-
-fn crossnorm() -> Command {
-    Command::cargo_bin("crossnorm").unwrap()
-}
+mod common;
+use common::{crossnorm, Train};
 
 fn record_buffer(dir: &Path) {
-    crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--preset",
-            "ddpg",
-            "--env",
-            "PointMass-v0",
-            "--steps",
-            "600",
-            "--actor-hidden",
-            "16,16",
-        ])
-        .args([
-            "--critic-hidden",
-            "16,16",
-            "--start-steps",
-            "600",
-            "--eval-every",
-            "600",
-            "--eval-episodes",
-            "1",
-            "--save-buffer",
-            "--out",
-        ])
-        .arg(dir)
+    Train::new("ddpg", "PointMass-v0", 600, dir)
+        .hidden("16,16", "16,16")
+        .schedule(600, 600, 1)
+        .args(&["--save-buffer"])
         .assert()
         .success();
 }

@@ -2,41 +2,17 @@
 //! from a MuJoCo env (Hopper-v5 through gymnasium; needs `--features python`).
 #![cfg(feature = "python")]
 
-use assert_cmd::Command;
-
-fn crossnorm() -> Command {
-    Command::cargo_bin("crossnorm").unwrap()
-}
+mod common;
+use common::{crossnorm, Train};
 
 #[test]
 fn fixed_buffer_study_and_features_on_a_mujoco_buffer() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--preset",
-            "ddpg",
-            "--env",
-            "Hopper-v5",
-            "--steps",
-            "1500",
-            "--actor-hidden",
-            "32,32",
-        ])
-        .args([
-            "--critic-hidden",
-            "32,32",
-            "--start-steps",
-            "500",
-            "--eval-every",
-            "1500",
-            "--eval-episodes",
-            "1",
-        ])
-        .args(["--checkpoint-every", "200", "--save-buffer", "--out"])
-        .arg(&run)
+    Train::new("ddpg", "Hopper-v5", 1500, &run)
+        .hidden("32,32", "32,32")
+        .schedule(500, 1500, 1)
+        .args(&["--checkpoint-every", "200", "--save-buffer"])
         .assert()
         .success();
     let out = tmp.path().join("fb");

@@ -2,29 +2,10 @@
 //! gymnasium[mujoco]): an end-to-end MuJoCo run, TD3 learning Pendulum-v1, the
 //! discrete-action-space error, and a non-finite observation mid-run.
 #![cfg(feature = "python")]
-use std::path::Path;
 use std::time::Instant;
 
-use assert_cmd::Command;
-
-fn crossnorm() -> Command {
-    Command::cargo_bin("crossnorm").unwrap()
-}
-
-fn evaluations(dir: &Path) -> Vec<(usize, f64, f64)> {
-    let text = std::fs::read_to_string(dir.join("evaluations.csv")).unwrap();
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[0].parse().unwrap(),
-                f[1].parse().unwrap(),
-                f[2].parse().unwrap(),
-            )
-        })
-        .collect()
-}
+mod common;
+use common::{crossnorm, evaluations, Train};
 
 /// A few thousand steps of Hopper-v5 with the paper's TD3 CrossNorm preset at full size:
 /// every evaluation, log value and stored transition is finite, and the buffer export
@@ -33,28 +14,16 @@ fn evaluations(dir: &Path) -> Vec<(usize, f64, f64)> {
 fn hopper_end_to_end_is_finite() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("hopper");
-    crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--preset",
-            "td3-crossnorm",
-            "--env",
-            "Hopper-v5",
-            "--steps",
-            "2000",
+    Train::new("td3-crossnorm", "Hopper-v5", 2000, &out)
+        .args(&[
             "--eval-every",
             "1000",
             "--eval-episodes",
             "2",
             "--log-every",
             "500",
-            "--save-buffer",
-            "--seed",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
         ])
+        .args(&["--save-buffer", "--seed", "1"])
         .assert()
         .success();
     let evals = evaluations(&out);
@@ -96,31 +65,10 @@ fn td3_learns_pendulum() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("pendulum");
     let t = Instant::now();
-    crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--preset",
-            "td3",
-            "--env",
-            "Pendulum-v1",
-            "--steps",
-            "10000",
-            "--start-steps",
-            "1000",
-            "--actor-hidden",
-            "64,64",
-            "--critic-hidden",
-            "64,64",
-            "--eval-every",
-            "2000",
-            "--eval-episodes",
-            "10",
-            "--seed",
-            "0",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+    Train::new("td3", "Pendulum-v1", 10000, &out)
+        .hidden("64,64", "64,64")
+        .schedule(1000, 2000, 10)
+        .args(&["--seed", "0"])
         .assert()
         .success();
     eprintln!("td3_learns_pendulum: {:.1} s", t.elapsed().as_secs_f64());
@@ -146,31 +94,10 @@ fn td3_learns_pendulum() {
 fn sac_learns_pendulum() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("pendulum-sac");
-    crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--preset",
-            "sac",
-            "--env",
-            "Pendulum-v1",
-            "--steps",
-            "10000",
-            "--start-steps",
-            "1000",
-            "--actor-hidden",
-            "64,64",
-            "--critic-hidden",
-            "64,64",
-            "--eval-every",
-            "2000",
-            "--eval-episodes",
-            "10",
-            "--seed",
-            "0",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+    Train::new("sac", "Pendulum-v1", 10000, &out)
+        .hidden("64,64", "64,64")
+        .schedule(1000, 2000, 10)
+        .args(&["--seed", "0"])
         .assert()
         .success();
     let last = evaluations(&out).last().unwrap().1;
@@ -183,19 +110,8 @@ fn sac_learns_pendulum() {
 #[test]
 fn discrete_action_space_is_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    let out = crossnorm()
-        .args([
-            "train",
-            "--quiet",
-            "--preset",
-            "td3",
-            "--env",
-            "CartPole-v1",
-            "--steps",
-            "10",
-            "--out",
-            dir.path().join("r").to_str().unwrap(),
-        ])
+    let out = Train::new("td3", "CartPole-v1", 10, &dir.path().join("r"))
+        .command()
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));

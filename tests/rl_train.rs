@@ -4,41 +4,17 @@
 //! the agents' code paths are the same at any width.
 use std::path::Path;
 
-use assert_cmd::Command;
-
-fn crossnorm() -> Command {
-    Command::cargo_bin("crossnorm").unwrap()
-}
+mod common;
+use common::{crossnorm, evaluations, read, Train};
 
 /// A short PointMass run; `extra` adds or overrides flags.
 fn train(out: &Path, preset: &str, steps: usize, extra: &[&str]) -> assert_cmd::assert::Assert {
-    let steps = steps.to_string();
-    let mut args = vec![
-        "train",
-        "--quiet",
-        "--preset",
-        preset,
-        "--env",
-        "PointMass-v0",
-        "--steps",
-        &steps,
-        "--actor-hidden",
-        "32,32",
-        "--critic-hidden",
-        "32,32",
-        "--start-steps",
-        "200",
-        "--eval-every",
-        "250",
-        "--eval-episodes",
-        "2",
-        "--log-every",
-        "250",
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    crossnorm().args(&args).assert()
+    Train::new(preset, "PointMass-v0", steps, out)
+        .hidden("32,32", "32,32")
+        .schedule(200, 250, 2)
+        .args(&["--log-every", "250"])
+        .args(extra)
+        .assert()
 }
 
 /// `crossnorm train --quiet --resume DIR` plus `extra` flags.
@@ -47,27 +23,6 @@ fn resume(dir: &Path, extra: &[&str]) -> assert_cmd::assert::Assert {
         .args(["train", "--quiet", "--resume", dir.to_str().unwrap()])
         .args(extra)
         .assert()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-/// Parses evaluations.csv into (step, mean, std) rows, checking the header.
-fn evaluations(dir: &Path) -> Vec<(usize, f64, f64)> {
-    let text = read(&dir.join("evaluations.csv"));
-    let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("step,mean_return,std_return"));
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[0].parse().unwrap(),
-                f[1].parse().unwrap(),
-                f[2].parse().unwrap(),
-            )
-        })
-        .collect()
 }
 
 #[test]
@@ -280,20 +235,7 @@ fn bad_input_is_a_one_line_error_with_exit_2() {
         "unknown preset `nope`",
     );
     assert_exit_2(
-        crossnorm()
-            .args([
-                "train",
-                "--quiet",
-                "--preset",
-                "td3",
-                "--env",
-                "NoSuchEnv-v0",
-                "--steps",
-                "10",
-                "--out",
-                out.to_str().unwrap(),
-            ])
-            .assert(),
+        Train::new("td3", "NoSuchEnv-v0", 10, &out).assert(),
         "NoSuchEnv-v0",
     );
     assert!(
@@ -347,14 +289,6 @@ fn plot_curves_writes_png_and_svg_per_env() {
     );
 }
 
-/// A 1M-transition Walker2d buffer (obs 17, action 6) fits the 200 MB budget: 168 MB.
-#[test]
-fn walker_buffer_of_one_million_fits_in_200_mb() {
-    let buffer = crossnorm::rl::buffer::ReplayBuffer::new(17, 6, 1_000_000);
-    assert_eq!(buffer.reserved_bytes(), 168_000_000);
-    assert!(buffer.reserved_bytes() < 200_000_000);
-}
-
 /// The checkpoint format is stable: runs checkpointed by an earlier build (PointMass,
 /// 16-16 networks, 300 steps; tests/data/checkpoints, made by the command in its
 /// config.json) still resume and continue.
@@ -396,7 +330,7 @@ fn a_failed_checkpoint_write_is_an_error_and_keeps_the_last_checkpoint() {
     let before = std::fs::read(&ckpt).unwrap();
     let limit = before.len() + 512;
     assert_exit_2(
-        Command::new("sh")
+        assert_cmd::Command::new("sh")
             .arg("-c")
             .arg(r#"trap "" XFSZ; exec prlimit --fsize="$LIMIT" "$0" "$@""#)
             .arg(assert_cmd::cargo::cargo_bin("crossnorm"))

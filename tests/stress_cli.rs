@@ -1,16 +1,10 @@
 //! End-to-end tests of `crossnorm stress` (the real binary, fresh temporary directories).
 use std::path::Path;
 
-use assert_cmd::Command;
 use serde_json::Value;
 
-fn crossnorm() -> Command {
-    Command::cargo_bin("crossnorm").unwrap()
-}
-
-fn summary(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
+mod common;
+use common::{crossnorm, summary};
 
 /// The summary without what legitimately differs between runs (wall-clock timing).
 fn comparable(mut s: Value) -> Value {
