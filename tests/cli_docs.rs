@@ -150,7 +150,11 @@ fn cli_reference_lists_every_subcommand_and_flag() {
         let own: BTreeSet<String> = if path.is_empty() {
             h.flags.clone()
         } else {
-            h.flags.iter().filter(|f| *f != "--threads").cloned().collect()
+            h.flags
+                .iter()
+                .filter(|f| *f != "--threads")
+                .cloned()
+                .collect()
         };
         if !path.is_empty() && own.is_empty() && !h.subcommands.is_empty() {
             continue;
@@ -161,10 +165,14 @@ fn cli_reference_lists_every_subcommand_and_flag() {
         };
         let listed = table_flags(text);
         for f in own.difference(&listed) {
-            problems.push(format!("`crossnorm {name}`: flag {f} missing from its table"));
+            problems.push(format!(
+                "`crossnorm {name}`: flag {f} missing from its table"
+            ));
         }
         for f in listed.difference(&own) {
-            problems.push(format!("`crossnorm {name}`: the table lists {f}, which the command lacks"));
+            problems.push(format!(
+                "`crossnorm {name}`: the table lists {f}, which the command lacks"
+            ));
         }
     }
     let known: BTreeSet<String> = commands.iter().map(|(p, _)| p.join(" ")).collect();
