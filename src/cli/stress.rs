@@ -7,7 +7,7 @@ use clap::{Args as ClapArgs, Subcommand};
 
 use crate::linear::random::FeatureDist;
 use crate::stress::{
-    families::{Family, FeatureKind},
+    families::{Family, FeatureKind, MdpSettings},
     run, search,
     sweep::{parse_points, parse_shard, shard_range, SweepConfig, DEFAULT_POINTS},
 };
@@ -139,15 +139,17 @@ impl SweepArgs {
         let points = parse_points(&self.points, self.line).map_err(anyhow::Error::msg)?;
         let config = SweepConfig {
             families,
-            states: self.states.expect("required"),
-            actions: self.actions,
-            features: self.features.expect("required"),
-            feature_kind: self.feature_kind,
-            feature_dist: self.feature_dist,
-            gamma: self.gamma,
-            reach: self.reach,
-            mix: self.mix,
-            concentration: self.concentration,
+            mdp: MdpSettings {
+                states: self.states.expect("required"),
+                actions: self.actions,
+                features: self.features.expect("required"),
+                feature_kind: self.feature_kind,
+                feature_dist: self.feature_dist,
+                gamma: self.gamma,
+                reach: self.reach,
+                mix: self.mix,
+                concentration: self.concentration,
+            },
             count,
             seed: self.seed,
             eta: self.eta,
@@ -165,7 +167,9 @@ impl SweepArgs {
 pub fn run(args: Args) -> Result<()> {
     match args.command {
         Some(StressCommand::Merge(m)) => {
-            let summary = run::merge(&m.dirs, &m.out)?;
+            let merged = run::merge(&m.dirs, &m.out)?;
+            draw(&m.out, &merged)?;
+            let summary = merged.summary;
             print!("{}", crate::stress::summary::table(&summary));
             eprintln!(
                 "merged {} outputs ({} MDPs) into {}",
@@ -203,7 +207,9 @@ fn sweep(args: SweepArgs) -> Result<()> {
         return Ok(());
     }
     let range = shard.map_or((0, config.count), |s| shard_range(config.count, s));
-    let summary = run::run_sweep(&config, args.shard.clone(), range, &out)?;
+    let swept = run::run_sweep(&config, args.shard.clone(), range, &out)?;
+    draw(&out, &swept)?;
+    let summary = swept.summary;
     print!("{}", crate::stress::summary::table(&summary));
     eprintln!(
         "{} MDPs in {:.2} s ({:.0} MDPs/s, {} threads), {} counterexample files; wrote {}",
@@ -215,4 +221,9 @@ fn sweep(args: SweepArgs) -> Result<()> {
         out.display()
     );
     Ok(())
+}
+
+/// DIR/stress.png: divergence per point and family, and the histogram of growth rates.
+fn draw(out: &std::path::Path, result: &run::SweepOutput) -> Result<()> {
+    crate::plot::stress::write_figure(&out.join("stress.png"), &result.summary, &result.rates)
 }

@@ -26,11 +26,11 @@ where
                 "crossnorm stress — {} MDPs per family{}: n = {}, A = {}, k = {} ({:?} features, {})",
                 summary.families.first().map_or(0, |f| f.mdps),
                 if summary.complete { "" } else { " (partial)" },
-                c.states,
-                c.actions,
-                c.features,
-                c.feature_kind,
-                c.feature_dist.name()
+                c.mdp.states,
+                c.mdp.actions,
+                c.mdp.features,
+                c.mdp.feature_kind,
+                c.mdp.feature_dist.name()
             ),
             (16, 8),
             ("sans-serif", 19).into_font().color(&BLACK),
@@ -38,7 +38,7 @@ where
         .map_err(draw_err)?;
     header
         .draw(&Text::new(
-            format!("expected TD(0) with features recentered by m = α E[φ] + β E[φ'];  γ = {}, η = {}, seed {}", c.gamma, c.eta, c.seed),
+            format!("expected TD(0) with features recentered by m = α E[φ] + β E[φ'];  γ = {}, η = {}, seed {}", c.mdp.gamma, c.eta, c.seed),
             (16, 32),
             ("sans-serif", 13).into_font().color(&BLACK.mix(0.7)),
         ))

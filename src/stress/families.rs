@@ -62,10 +62,11 @@ pub enum FeatureKind {
     StateAction,
 }
 
-/// Everything that defines a family's distribution over MDPs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FamilySpec {
-    pub family: Family,
+/// The settings a family draws its MDPs with, besides the family itself: sizes, the
+/// feature law, the discount and the knobs of particular families. A sweep holds one
+/// for all its families ([`crate::stress::sweep::SweepConfig`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MdpSettings {
     pub states: usize,
     pub actions: usize,
     pub features: usize,
@@ -81,40 +82,51 @@ pub struct FamilySpec {
     pub concentration: f64,
 }
 
+/// Everything that defines a family's distribution over MDPs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FamilySpec {
+    pub family: Family,
+    #[serde(flatten)]
+    pub mdp: MdpSettings,
+}
+
 impl FamilySpec {
     /// Check the sizes; the error names the flag and the value.
     pub fn validate(&self) -> Result<(), String> {
-        if self.states == 0 {
+        if self.mdp.states == 0 {
             return Err("--states: value 0 is invalid, expected at least 1 state".into());
         }
-        if self.features == 0 {
+        if self.mdp.features == 0 {
             return Err("--features: value 0 is invalid, expected at least 1 feature".into());
         }
-        if self.actions == 0 {
+        if self.mdp.actions == 0 {
             return Err("--actions: value 0 is invalid, expected at least 1 action".into());
         }
         if self.family == Family::Star {
-            if self.actions != 2 {
-                return Err(format!("--actions: value {} is invalid for family star, which has exactly 2 actions (dashed, solid)", self.actions));
+            if self.mdp.actions != 2 {
+                return Err(format!("--actions: value {} is invalid for family star, which has exactly 2 actions (dashed, solid)", self.mdp.actions));
             }
-            if self.states < 2 {
-                return Err(format!("--states: value {} is invalid for family star, expected at least 2 (spokes and a hub)", self.states));
+            if self.mdp.states < 2 {
+                return Err(format!("--states: value {} is invalid for family star, expected at least 2 (spokes and a hub)", self.mdp.states));
             }
         }
-        if self.family == Family::Sparse && self.reach == 0 {
+        if self.family == Family::Sparse && self.mdp.reach == 0 {
             return Err("--reach: value 0 is invalid, expected at least 1 reachable state".into());
         }
-        if !(0.0..=1.0).contains(&self.mix) {
-            return Err(format!("--mix: value {} is outside [0, 1]", self.mix));
+        if !(0.0..=1.0).contains(&self.mdp.mix) {
+            return Err(format!("--mix: value {} is outside [0, 1]", self.mdp.mix));
         }
-        if !(self.concentration.is_finite() && self.concentration > 0.0) {
+        if !(self.mdp.concentration.is_finite() && self.mdp.concentration > 0.0) {
             return Err(format!(
                 "--concentration: value {} is invalid, expected a finite number > 0",
-                self.concentration
+                self.mdp.concentration
             ));
         }
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return Err(format!("--gamma: value {} is outside [0, 1]", self.gamma));
+        if !(0.0..=1.0).contains(&self.mdp.gamma) {
+            return Err(format!(
+                "--gamma: value {} is outside [0, 1]",
+                self.mdp.gamma
+            ));
         }
         Ok(())
     }
@@ -126,14 +138,14 @@ impl FamilySpec {
         m.name = format!(
             "stress-{}-n{}-a{}-k{}-{}-{}-root{}-i{}",
             self.family.name(),
-            self.states,
-            self.actions,
-            self.features,
-            match self.feature_kind {
+            self.mdp.states,
+            self.mdp.actions,
+            self.mdp.features,
+            match self.mdp.feature_kind {
                 FeatureKind::State => "s",
                 FeatureKind::StateAction => "sa",
             },
-            self.feature_dist.name(),
+            self.mdp.feature_dist.name(),
             root,
             index
         );
@@ -143,11 +155,11 @@ impl FamilySpec {
     /// An MDP from an explicit seed (no name beyond the family's).
     pub fn generate_seeded(&self, seed: u64) -> MdpFile {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (n, na, k) = (self.states, self.actions, self.features);
+        let (n, na, k) = (self.mdp.states, self.mdp.actions, self.mdp.features);
         let rng = &mut rng;
         let (transitions, target, behaviour, dist) = match self.family {
             Family::Dense | Family::NearOnPolicy => {
-                let c = self.concentration;
+                let c = self.mdp.concentration;
                 let p: Vec<Vec<Vec<f64>>> = (0..n)
                     .map(|_| (0..na).map(|_| dirichlet(n, c, rng)).collect())
                     .collect();
@@ -157,7 +169,7 @@ impl FamilySpec {
                 if self.family == Family::Dense {
                     (p, pi, mu0, d0)
                 } else {
-                    let eps = self.mix;
+                    let eps = self.mdp.mix;
                     let d_pi = stationary(&chain(&p, &pi));
                     let mu = pi.iter().zip(&mu0).map(|(a, b)| mix(a, b, eps)).collect();
                     let d = mix(&d_pi, &d0, eps);
@@ -165,7 +177,7 @@ impl FamilySpec {
                 }
             }
             Family::Sparse => {
-                let reach = self.reach.min(n);
+                let reach = self.mdp.reach.min(n);
                 let mut order: Vec<usize> = (0..n).collect();
                 let p = (0..n)
                     .map(|_| {
@@ -176,7 +188,7 @@ impl FamilySpec {
                                     let j = rng.random_range(i..n);
                                     order.swap(i, j);
                                 }
-                                let w = dirichlet(reach, self.concentration, rng);
+                                let w = dirichlet(reach, self.mdp.concentration, rng);
                                 let mut row = vec![0.0; n];
                                 for (i, wi) in w.into_iter().enumerate() {
                                     row[order[i]] = wi;
@@ -188,7 +200,7 @@ impl FamilySpec {
                     .collect();
                 let pi = (0..n).map(|_| dirichlet1(na, rng)).collect();
                 let mu = (0..n).map(|_| dirichlet1(na, rng)).collect();
-                (p, pi, mu, dirichlet(n, self.concentration, rng))
+                (p, pi, mu, dirichlet(n, self.mdp.concentration, rng))
             }
             Family::Star => {
                 let spokes = n - 1;
@@ -204,13 +216,13 @@ impl FamilySpec {
                 (p, pi, mu, vec![1.0 / n as f64; n])
             }
         };
-        let (state_features, state_action_features) = match self.feature_kind {
-            FeatureKind::State => (Some(self.feature_dist.sample(n, k, rng)), None),
+        let (state_features, state_action_features) = match self.mdp.feature_kind {
+            FeatureKind::State => (Some(self.mdp.feature_dist.sample(n, k, rng)), None),
             FeatureKind::StateAction => (
                 None,
                 Some(
                     (0..n)
-                        .map(|_| self.feature_dist.sample(na, k, rng))
+                        .map(|_| self.mdp.feature_dist.sample(na, k, rng))
                         .collect::<Vec<_>>(),
                 ),
             ),
@@ -225,7 +237,7 @@ impl FamilySpec {
         let theta0 = (0..k).map(|_| StandardNormal.sample(rng)).collect();
         MdpFile {
             name: format!("stress-{}", self.family.name()),
-            gamma: self.gamma,
+            gamma: self.mdp.gamma,
             states: n,
             actions: na,
             transitions,
@@ -326,15 +338,17 @@ mod tests {
     fn spec(family: Family, kind: FeatureKind, n: usize, k: usize) -> FamilySpec {
         FamilySpec {
             family,
-            states: n,
-            actions: if family == Family::Star { 2 } else { 3 },
-            features: k,
-            feature_kind: kind,
-            feature_dist: FeatureDist::Relu,
-            gamma: 0.99,
-            reach: 2,
-            mix: 0.01,
-            concentration: 0.3,
+            mdp: MdpSettings {
+                states: n,
+                actions: if family == Family::Star { 2 } else { 3 },
+                features: k,
+                feature_kind: kind,
+                feature_dist: FeatureDist::Relu,
+                gamma: 0.99,
+                reach: 2,
+                mix: 0.01,
+                concentration: 0.3,
+            },
         }
     }
 
@@ -416,11 +430,9 @@ mod tests {
     fn near_on_policy_is_stable_and_dense_is_not() {
         let settings = SolveSettings::default();
         let frac = |family: Family| {
-            let s = FamilySpec {
-                feature_dist: FeatureDist::Gaussian,
-                actions: 2,
-                ..spec(family, FeatureKind::State, 7, 8)
-            };
+            let mut s = spec(family, FeatureKind::State, 7, 8);
+            s.mdp.feature_dist = FeatureDist::Gaussian;
+            s.mdp.actions = 2;
             let diverging = (0..400)
                 .filter(|&i| {
                     growth_rate(&s.generate(5, i).to_problem().unwrap(), 0.0, 0.0, &settings).2
@@ -437,10 +449,8 @@ mod tests {
     /// At ε = 0 the near-on-policy family is on-policy: d is the target's stationary distribution.
     #[test]
     fn near_on_policy_at_zero_mix_is_stationary() {
-        let s = FamilySpec {
-            mix: 0.0,
-            ..spec(Family::NearOnPolicy, FeatureKind::State, 6, 3)
-        };
+        let mut s = spec(Family::NearOnPolicy, FeatureKind::State, 6, 3);
+        s.mdp.mix = 0.0;
         let m = s.generate(1, 0);
         let d = m.state_distribution.clone().unwrap();
         let p = chain(&m.transitions, &m.target_policy);

@@ -91,14 +91,14 @@ fn save_counterexamples(
              reach {}, mix {}; root seed {}, MDP index {}. Diverges at η = {}: {}. \
              Draw it: crossnorm phase-diagram --problem THIS_FILE --eta {}",
             family.name(),
-            config.states,
-            config.actions,
-            config.features,
-            config.feature_kind,
-            config.feature_dist.name(),
-            config.concentration,
-            config.reach,
-            config.mix,
+            config.mdp.states,
+            config.mdp.actions,
+            config.mdp.features,
+            config.mdp.feature_kind,
+            config.mdp.feature_dist.name(),
+            config.mdp.concentration,
+            config.mdp.reach,
+            config.mdp.mix,
             config.seed,
             index,
             config.eta,
@@ -160,13 +160,22 @@ fn rates_npy(rows: usize, cols: usize, rates: &[f64]) -> Vec<u8> {
     crate::io::npy_f64_2d(rows, cols, rates)
 }
 
-/// Run the sweep over MDPs `range` of every family into `out`; returns the final summary.
+/// What a sweep or a merge produced: the summary as written to summary.json, and the
+/// growth rates of every family (row-major, one row per MDP, one column per point) for
+/// the caller to draw.
+pub struct SweepOutput {
+    pub summary: Summary,
+    pub rates: Vec<(Family, Vec<f64>)>,
+}
+
+/// Run the sweep over MDPs `range` of every family into `out`: rates-FAMILY.npy,
+/// counterexamples/ and summary.json (rewritten after every chunk).
 pub fn run_sweep(
     config: &SweepConfig,
     shard: Option<String>,
     range: (u64, u64),
     out: &Path,
-) -> Result<Summary> {
+) -> Result<SweepOutput> {
     let out = crate::io::create_out_dir(out)?;
     let chunks_dir = out.join("rates-chunks");
     let cx_dir = out.join("counterexamples");
@@ -241,14 +250,12 @@ pub fn run_sweep(
         )?;
     }
     let summary = write_partial(config, &shard, range, &runs, planned, timing(done), &out)?;
-    crate::plot::stress::write_figure(&out.join("stress.png"), &summary, &family_rates(&runs))?;
     std::fs::remove_dir_all(&chunks_dir)
         .with_context(|| format!("{}: cannot remove", chunks_dir.display()))?;
-    Ok(summary)
-}
-
-fn family_rates(runs: &[FamilyRun]) -> Vec<(Family, Vec<f64>)> {
-    runs.iter().map(|r| (r.family, r.rates.clone())).collect()
+    Ok(SweepOutput {
+        summary,
+        rates: runs.into_iter().map(|r| (r.family, r.rates)).collect(),
+    })
 }
 
 /// Write counterexamples/index.json and summary.json for what is done so far.
@@ -320,8 +327,9 @@ fn read_rates(dir: &Path, family: Family, rows: u64, np: usize) -> Result<Vec<f6
     Ok(arr.iter().copied().collect())
 }
 
-/// Merge complete outputs of the same settings over disjoint index ranges into `out`.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
+/// Merge complete outputs of the same settings over disjoint index ranges into `out`
+/// (rates, counterexamples, and summary.json last).
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
     if dirs.is_empty() {
         bail!("stress merge: no input directories given, expected DIR...");
     }
@@ -430,7 +438,9 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
     };
     let planned = (range.1 - range.0) * config.families.len() as u64;
     let summary = build_summary(&config, None, range, &stats, planned, timing);
-    crate::plot::stress::write_figure(&out.join("stress.png"), &summary, &rates_all)?;
     crate::io::write_json(&out.join("summary.json"), &summary)?;
-    Ok(summary)
+    Ok(SweepOutput {
+        summary,
+        rates: rates_all,
+    })
 }

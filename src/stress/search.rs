@@ -219,7 +219,7 @@ pub fn run_search(
             let mut accepted = 0;
             for _ in 0..steps {
                 let mut cand = best.clone();
-                perturb(&mut cand, config.feature_dist, &mut rng);
+                perturb(&mut cand, config.mdp.feature_dist, &mut rng);
                 let r = rate_of(&cand);
                 if r > best_rate {
                     best = cand;
@@ -252,11 +252,11 @@ pub fn run_search(
                  of family {} (n = {}, A = {}, k = {}, {:?} features, {}, seed {}) to maximize the growth rate at {} \
                  (α = {}, β = {}): {:.3e} → {:.3e} per update at η = {}. Draw it: crossnorm phase-diagram --problem THIS_FILE",
                 family.name(),
-                config.states,
-                config.actions,
-                config.features,
-                config.feature_kind,
-                config.feature_dist.name(),
+                config.mdp.states,
+                config.mdp.actions,
+                config.mdp.features,
+                config.mdp.feature_kind,
+                config.mdp.feature_dist.name(),
                 config.seed,
                 point.name,
                 point.alpha,

@@ -186,12 +186,12 @@ pub fn table(summary: &Summary) -> String {
     let c = &summary.config;
     let mut s = format!(
         "stress: n = {}, A = {}, k = {} ({:?} features, {}), γ = {}, η = {}, seed {}; {} of {} MDPs{}\n",
-        c.states,
-        c.actions,
-        c.features,
-        c.feature_kind,
-        c.feature_dist.name(),
-        c.gamma,
+        c.mdp.states,
+        c.mdp.actions,
+        c.mdp.features,
+        c.mdp.feature_kind,
+        c.mdp.feature_dist.name(),
+        c.mdp.gamma,
         c.eta,
         c.seed,
         summary.mdps_covered,

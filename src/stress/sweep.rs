@@ -8,8 +8,8 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::families::{Family, FamilySpec, FeatureKind};
-use crate::linear::{growth_rate, random::FeatureDist, Problem, SolveSettings};
+use super::families::{Family, FamilySpec, MdpSettings};
+use crate::linear::{growth_rate, Problem, SolveSettings};
 
 /// One recentering point `m = α E[φ] + β E[φ']`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -95,15 +95,10 @@ pub fn parse_points(list: &str, line: usize) -> Result<Vec<Point>, String> {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepConfig {
     pub families: Vec<Family>,
-    pub states: usize,
-    pub actions: usize,
-    pub features: usize,
-    pub feature_kind: FeatureKind,
-    pub feature_dist: FeatureDist,
-    pub gamma: f64,
-    pub reach: usize,
-    pub mix: f64,
-    pub concentration: f64,
+    /// The settings every family draws with; flattened, so summary.json lists them
+    /// beside `families`.
+    #[serde(flatten)]
+    pub mdp: MdpSettings,
     /// MDPs per family.
     pub count: u64,
     pub seed: u64,
@@ -118,15 +113,7 @@ impl SweepConfig {
     pub fn spec(&self, family: Family) -> FamilySpec {
         FamilySpec {
             family,
-            states: self.states,
-            actions: self.actions,
-            features: self.features,
-            feature_kind: self.feature_kind,
-            feature_dist: self.feature_dist,
-            gamma: self.gamma,
-            reach: self.reach,
-            mix: self.mix,
-            concentration: self.concentration,
+            mdp: self.mdp,
         }
     }
 
