@@ -5,8 +5,8 @@
 # over seeds. Usage: experiments/fig5.sh [RUN_DIR] [UPDATES] [SEEDS] [OUT_DIR]
 #   RUN_DIR from experiments/walker-buffer.sh (default out/walker-buffer-1M, the paper's
 #   1M buffer, made with `experiments/walker-buffer.sh out/walker-buffer-1M 1000000` if
-#   absent, ≈ 1 h 55 min here; a RUN_DIR ending in -100k or -20k is made at that size);
-#   defaults 20 000 updates and 3 seeds per variant (≈ 11 min here on the 1M buffer).
+#   absent, about 2 h on two cores; a RUN_DIR ending in -100k or -20k is made at that size);
+#   defaults 20 000 updates and 3 seeds per variant (about 11 min on two cores on the 1M buffer).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run=${1:-out/walker-buffer-1M}; updates=${2:-20000}; seeds=${3:-3}; out=${4:-out/fig5}

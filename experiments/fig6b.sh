@@ -4,8 +4,8 @@
 # trained on Walker2d, over its replay buffer, rewards 0, θ₀ = the critic's output layer.
 # Usage: experiments/fig6b.sh [RUN_DIR] [GRID] [OUT_DIR] [VMAX]
 #   defaults: out/walker-buffer-1M (the paper's 1M-step buffer, made with
-#   experiments/walker-buffer.sh if absent: ≈ 1 h 55 min here), the paper's 101×101 grid
-#   (≈ 1–2 min per diagram here, features ≈ 10 s), out/fig6b, and the default colour
+#   experiments/walker-buffer.sh if absent: about 2 h on two cores), the paper's 101×101 grid
+#   (1–2 min per diagram on two cores, features about 10 s), out/fig6b, and the default colour
 #   scale; VMAX caps the trained diagram's colour bar (the committed figure: 1).
 #   The 20k-step version: experiments/fig6b.sh out/walker-buffer-20k 101 out/fig6b-20k
 set -euo pipefail

@@ -4,7 +4,7 @@
 # buffer exported as .npy (RUN/buffer) and the networks in RUN/checkpoint.bin.
 # Usage: experiments/walker-buffer.sh [OUT_DIR] [STEPS] [SEED]
 #   default out/walker-buffer, 1 000 000 steps (the paper's 1M buffer), seed 0.
-#   Measured here: 20k steps 2 min 51 s, 100k 14 min 28 s, 1M 1 h 53 min.
+#   On two cores: 20k steps take about 3 min, 100k about 15 min, 1M about 2 h.
 # The checkpoint is written at the first episode end after every CKPT steps, so the
 # critic is at most CKPT steps older than the buffer's last transition.
 set -euo pipefail

@@ -17,8 +17,8 @@ fn settings(method: Method, eta: f64, iters: u64) -> SolveSettings {
     }
 }
 
-/// Sutton & Barto §11.2: A = Φᵀ D (γ P_π − I) Φ has eigenvalues −0.5714 (×5), 0,
-/// +0.02218, +0.23925 (../shared/reference/facts.md).
+/// Baird's counterexample (Sutton & Barto, 2nd ed., §11.2): A = Φᵀ D (γ P_π − I) Φ
+/// has eigenvalues −0.5714 (×5), 0, +0.02218, +0.23925.
 #[test]
 fn baird_unnormalized_eigenvalues_match_published() {
     let p = baird::problem();
@@ -301,7 +301,7 @@ fn rank_n_form_equals_full_form() {
     }
 }
 
-/// Figure 6 claims (facts.md): (0,0) diverges; along β = 1 − α policy evaluation
+/// The CrossNorm paper's Figure 6 claims (Section 4): (0,0) diverges; along β = 1 − α policy evaluation
 /// converges for all β > 0; (1, 0) lies very close to the strongly divergent region.
 #[test]
 fn baird_figure6_claims_hold() {

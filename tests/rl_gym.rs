@@ -56,10 +56,9 @@ fn hopper_end_to_end_is_finite() {
 /// ≈ −1400 ± 300, a policy that swings the pendulum up and holds it ≈ −150 ± 100
 /// (start states vary). With 64-64 networks and batch 100 (paper-era TD3 otherwise) the
 /// swing-up appears between 4000 and 8000 steps; at 10 000 steps seeds 0–4 scored
-/// −121 … −271 here (seed 0: −186 already at 8000). The threshold −500 sits far from
+/// −121 … −271 (seed 0: −186 already at 8000). The threshold −500 sits far from
 /// both clusters: a policy that does not swing up scores below ≈ −900, and it leaves
 /// more than 200 of margin below the worst learned seed.
-/// Time here (2 shared, loaded cores): ≈ 6 s for the run.
 #[test]
 fn td3_learns_pendulum() {
     let dir = tempfile::tempdir().unwrap();
@@ -87,9 +86,8 @@ fn td3_learns_pendulum() {
 
 /// SAC (automatic entropy tuning; its actor gradient is derived by hand through the
 /// tanh-Gaussian reparameterization) learns Pendulum-v1 too: same setting as the TD3
-/// test; seeds 0–2 scored −190, −193, −217 at 10 000 steps here (−1200 … −1400 before
+/// test; seeds 0–2 scored −190, −193, −217 at 10 000 steps (−1200 … −1400 before
 /// the swing-up, which appears between 6000 and 8000 steps). Threshold −500 as for TD3.
-/// ≈ 12 s here.
 #[test]
 fn sac_learns_pendulum() {
     let dir = tempfile::tempdir().unwrap();

@@ -1,5 +1,5 @@
-//! `crossnorm bench`: throughput benchmarks, each beside its peer script in
-//! ../shared/peers, measured in the same invocation, with the ratio.
+//! `crossnorm bench`: throughput benchmarks, each beside its peer script (`--peer`),
+//! measured in the same invocation, with the ratio.
 //! Absolute times on shared machines are noisy; the ratio is what to compare.
 use std::path::{Path, PathBuf};
 use std::process::Command as Process;
@@ -18,11 +18,11 @@ pub struct Args {
 
 #[derive(Subcommand, Debug, Clone)]
 pub enum Which {
-    /// Baird 201×201 at T = 50 000 against ../shared/peers/phase_numpy_power.py, and a
+    /// Baird 201×201 at T = 50 000 against the NumPy peer phase_numpy_power.py, and a
     /// 64-feature random-baird grid.
     Phase(PhaseArgs),
     /// TD3 gradient updates/s (256-256, batch 256, synthetic Walker2d-sized data)
-    /// against ../shared/peers/td3_torch.py, plus the CrossNorm / CrossRenorm presets.
+    /// against the PyTorch peer td3_torch.py, plus the CrossNorm / CrossRenorm presets.
     Update(super::bench_update::UpdateArgs),
     /// Environment steps/s through crossnorm's Env trait (gymnasium through pyo3, or
     /// the built-in PointMass-v0), fixed action, resets included. No peer.

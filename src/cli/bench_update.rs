@@ -1,6 +1,6 @@
 //! `crossnorm bench update`: gradient updates per second on synthetic Walker2d-sized
 //! data (obs 17, action 6, 100 000 random transitions), with the network sizes of
-//! ../shared/peers/td3_torch.py (256-256, batch 256, Adam 3e-4), beside that peer run
+//! the PyTorch peer td3_torch.py (256-256, batch 256, Adam 3e-4), beside that peer run
 //! in the same invocation.
 use std::path::PathBuf;
 use std::time::Instant;

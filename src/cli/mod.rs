@@ -29,7 +29,7 @@ pub struct Cli {
 pub enum Command {
     /// ln V̄ heatmap of expected TD(0) over an (α, β) grid of recentering mixtures.
     PhaseDiagram(phase_diagram::Args),
-    /// Throughput benchmarks beside the peer scripts in ../shared/peers.
+    /// Throughput benchmarks beside NumPy and PyTorch peer scripts, with the ratio.
     Bench(bench::Args),
     /// Write a built-in problem (baird, random-baird) as an MDP file.
     ExportMdp(export_mdp::Args),

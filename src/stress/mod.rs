@@ -1,4 +1,4 @@
-//! Random-MDP stress sweeps (issue 3): how often does each recentering point (α, β)
+//! Random-MDP stress sweeps: how often does each recentering point (α, β)
 //! diverge on seeded families of random off-policy evaluation problems, and which MDPs
 //! make a normalized point diverge?
 //!

@@ -1,7 +1,7 @@
 """Generates the PyTorch reference values checked by tests/nn_golden.rs.
 
 Run from the repository root with any Python that has torch:
-    /work/peervenv/bin/python tests/data/golden/gen_golden.py
+    python tests/data/golden/gen_golden.py
 Everything is float64, so the Rust f64 layers must agree to ~1e-12. Matrices are
 written row-major as nested lists (rows = samples).
 """
