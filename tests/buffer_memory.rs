@@ -80,6 +80,7 @@ fn walker_buffer_of_one_million_transitions_fits_in_200_mb() {
     let after_fill = live() - before;
     let peak = peak() - before;
     assert_eq!(buffer.len(), capacity);
+    eprintln!("heap: {after_new} bytes after new, {after_fill} when full, peak {peak}");
 
     // What the rows need at the least: obs, next obs, action, reward and the done flag
     // as f32 each. Less than this measured would mean the counter missed the buffer.
