@@ -80,7 +80,6 @@ fn walker_buffer_of_one_million_transitions_fits_in_200_mb() {
     let after_fill = live() - before;
     let peak = peak() - before;
     assert_eq!(buffer.len(), capacity);
-    eprintln!("heap: {after_new} bytes after new, {after_fill} when full, peak {peak}");
 
     // What the rows need at the least: obs, next obs, action, reward and the done flag
     // as f32 each. Less than this measured would mean the counter missed the buffer.
@@ -99,10 +98,14 @@ fn walker_buffer_of_one_million_transitions_fits_in_200_mb() {
         "filling to capacity allocated {} bytes beyond what `new` reserved",
         after_fill as isize - after_new as isize
     );
+    // Measured across the drop alone: the harness's output capture may allocate on
+    // this thread after the assertions above.
+    let before_drop = live();
     drop(buffer);
     assert_eq!(
-        live(),
-        before,
+        before_drop - live(),
+        after_fill,
         "the buffer's memory is all returned on drop"
     );
+    eprintln!("heap: {after_new} bytes after new, {after_fill} when full, peak {peak}");
 }
