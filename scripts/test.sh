@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# The whole test suite on a fresh machine: the Python side (gymnasium[mujoco], numpy)
-# into .venv with pip, then every Rust test, the MuJoCo ones included.
+# The whole test suite on a fresh machine: the Python side (gymnasium[mujoco], numpy,
+# pytest, matplotlib) into .venv with pip, then every Rust test, the MuJoCo ones included,
+# then the Python package (python/, built by maturin through pip) and its pytest suite,
+# which compares it with the CLI binary cargo has just built.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .venv/bin/python ]; then
@@ -8,3 +10,5 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
 cargo test --release --features python "$@"
+.venv/bin/pip install --quiet --disable-pip-version-check ./python
+.venv/bin/python -m pytest -q tests/python

@@ -1,0 +1,160 @@
+"""Type stubs of the compiled part of crossnorm (crossnorm._crossnorm)."""
+from os import PathLike
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ArrayLike = npt.ArrayLike
+Axis = Union[str, npt.ArrayLike]
+Path = Union[str, PathLike]
+
+class Problem:
+    """A policy-evaluation problem in reduced form: rows with weights d (sum 1), features
+    phi (n x k), expected next features next_phi (n x k), rewards (n), discount gamma and
+    start vector theta0 (k). Validated as the CLI validates a problem.json; a bad array
+    raises ValueError naming the field and the value."""
+
+    def __init__(
+        self,
+        *,
+        weights: ArrayLike,
+        phi: ArrayLike,
+        next_phi: ArrayLike,
+        reward: ArrayLike,
+        theta0: ArrayLike,
+        gamma: float = 0.99,
+        name: str = "custom",
+    ) -> None: ...
+    @staticmethod
+    def from_mdp(path: Path) -> "Problem":
+        """A tabular MDP file (the format of mdps/*.json)."""
+    @staticmethod
+    def load(path: Path) -> "Problem":
+        """A problem.json (or an MDP file), as the CLI's --problem FILE reads it."""
+    def save(self, path: Path) -> None:
+        """Write problem.json atomically; load() reads back the same doubles."""
+    def moments(self) -> Dict[str, Any]:
+        """mu, mu_next, C, X, b (arrays) and rbar (float)."""
+    @property
+    def name(self) -> str: ...
+    @property
+    def gamma(self) -> float: ...
+    @property
+    def k(self) -> int: ...
+    @property
+    def n(self) -> Optional[int]: ...
+    @property
+    def theta0(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def weights(self) -> Optional[npt.NDArray[np.float64]]: ...
+    @property
+    def phi(self) -> Optional[npt.NDArray[np.float64]]: ...
+    @property
+    def next_phi(self) -> Optional[npt.NDArray[np.float64]]: ...
+    @property
+    def reward(self) -> Optional[npt.NDArray[np.float64]]: ...
+    @property
+    def eval_phi(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def eval_weights(self) -> npt.NDArray[np.float64]: ...
+
+class PhaseDiagram:
+    """Arrays of shape [len(beta), len(alpha)] (rows beta ascending, columns alpha
+    ascending, as the CLI's grid.npy) and the CLI's summary."""
+
+    alpha: npt.NDArray[np.float64]
+    beta: npt.NDArray[np.float64]
+    ln_v: npt.NDArray[np.float64]
+    rate: npt.NDArray[np.float64]
+    raw_rate: npt.NDArray[np.float64]
+    pixel_floor: npt.NDArray[np.float64]
+    verdict: npt.NDArray[np.int8]
+    floor: float
+    summary: Dict[str, Any]
+    problem: Problem
+
+class PointResult:
+    alpha: float
+    beta: float
+    ln_v: float
+    rate: float
+    raw_rate: float
+    floor: float
+    verdict: str
+    theta: Optional[npt.NDArray[np.float64]]
+
+class StressResult:
+    rates: Dict[str, npt.NDArray[np.float64]]
+    points: List[str]
+    point_values: npt.NDArray[np.float64]
+    summary: Dict[str, Any]
+
+def baird() -> Problem:
+    """Baird's counterexample: 7 states, 8 features, gamma 0.99."""
+
+def random_baird(k: int = 8, dist: str = "gaussian", seed: int = 0) -> Problem:
+    """Baird's MDP with k seeded random features per state (uniform, gaussian or relu)."""
+
+def phase_diagram(
+    problem: Problem,
+    alpha: Optional[Axis] = None,
+    beta: Optional[Axis] = None,
+    *,
+    iters: Optional[int] = None,
+    eta: Optional[float] = None,
+    gamma: Optional[float] = None,
+    method: Optional[str] = None,
+    threads: Optional[int] = None,
+    vmax: Optional[float] = None,
+    out: Optional[Path] = None,
+) -> PhaseDiagram:
+    """ln V-bar of expected TD(0) over an (alpha, beta) grid; None means the CLI's default
+    (alpha = beta = "-1:2:201", iters 50 000, eta 1e-3, the problem's gamma, "power",
+    all cores). With out, the CLI's files are written there too."""
+
+def solve(
+    problem: Problem,
+    alpha: float,
+    beta: float,
+    iters: Optional[int] = None,
+    *,
+    eta: Optional[float] = None,
+    gamma: Optional[float] = None,
+    method: Optional[str] = None,
+    theta: bool = False,
+) -> PointResult:
+    """One (alpha, beta) point: ln V-bar, rate, floor, verdict and (theta=True) theta_T."""
+
+def growth_rate(
+    problem: Problem,
+    alpha: float,
+    beta: float,
+    *,
+    eta: Optional[float] = None,
+    gamma: Optional[float] = None,
+) -> Tuple[float, float, str]:
+    """(rate, raw_rate, verdict) at one point, without the T-step solve."""
+
+def stress(
+    family: Union[str, Sequence[str]],
+    states: int,
+    features: int,
+    count: int,
+    *,
+    actions: Optional[int] = None,
+    seed: Optional[int] = None,
+    points: Optional[Union[str, Iterable[Tuple[float, float]]]] = None,
+    line: Optional[int] = None,
+    feature_kind: Optional[str] = None,
+    feature_dist: Optional[str] = None,
+    concentration: Optional[float] = None,
+    reach: Optional[int] = None,
+    mix: Optional[float] = None,
+    eta: Optional[float] = None,
+    gamma: Optional[float] = None,
+    threads: Optional[int] = None,
+) -> StressResult:
+    """Random-MDP stress sweep: per-family growth rates [count, points] and the summary."""

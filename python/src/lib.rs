@@ -1,0 +1,1183 @@
+//! `crossnorm._crossnorm`: the linear toolkit of crossnorm as a Python extension module.
+//!
+//! Every entry point calls the library functions the CLI calls (Problem → Grid →
+//! `Prepared::solve_prepared`; `growth_rate`; the stress sweep's `run_range`), so arrays
+//! equal the CLI's `grid.npy` / `rate.npy` / `rates-FAMILY.npy` bit for bit. The solver
+//! runs with the GIL released, in chunks of grid rows (or MDPs) with a signal check
+//! between chunks, so Ctrl-C interrupts a long grid; each pixel's value depends only on
+//! (problem, α, β), never on the chunk it lands in.
+//!
+//! Scalar options are parsed by the CLI's own clap `Args` (so defaults and error
+//! messages are the CLI's); problem arrays are validated by `Problem::from_rows`.
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::{Parser, ValueEnum};
+use numpy::ndarray::{Array1, Array2, Ix1, Ix2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyOSError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyList, PyString};
+use serde_json::{json, Value};
+
+use crossnorm::cli::phase_diagram::Args as PhaseArgs;
+use crossnorm::cli::stress::SweepArgs;
+use crossnorm::linear::load::{load_file, load_mdp, LoadError, ProblemSpec};
+use crossnorm::linear::random::FeatureDist;
+use crossnorm::linear::solve::iterate_theta;
+use crossnorm::linear::{
+    Axis, Grid, GridResult, Method, PixelResult, Prepared, Problem, ProblemError, Rows,
+    SolveSettings, Verdict,
+};
+use crossnorm::stress::families::Family;
+use crossnorm::stress::summary::{family_stats, Summary, Timing, KIND};
+use crossnorm::stress::sweep::{run_range, SweepConfig};
+
+/// The crossnorm crate's version (this crate's version is kept equal to it).
+const CROSSNORM_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Each solver chunk aims at this many seconds between two signal checks: long enough
+/// that the barrier at a chunk's end (at most one 128-pixel work item idle per thread)
+/// costs under 1 %, short enough that Ctrl-C answers at once.
+const CHUNK_SECONDS: f64 = 0.1;
+
+// ---------------------------------------------------------------------------------
+// Errors
+
+fn value_error(msg: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(msg.to_string())
+}
+
+fn problem_error(e: ProblemError) -> PyErr {
+    value_error(e)
+}
+
+fn load_error(e: LoadError) -> PyErr {
+    match e {
+        LoadError::Read { .. } => PyOSError::new_err(e.to_string()),
+        _ => value_error(e),
+    }
+}
+
+/// An anyhow error as the CLI prints it (the cause chain on one line).
+fn chain(e: &anyhow::Error) -> String {
+    e.chain()
+        .map(|c| c.to_string())
+        .collect::<Vec<_>>()
+        .join(": ")
+}
+
+/// A clap parse error as one line, without clap's "error: " prefix and usage hints.
+fn clap_error(e: clap::Error) -> PyErr {
+    let text = e.to_string();
+    let line = text.lines().next().unwrap_or("invalid option");
+    value_error(line.strip_prefix("error: ").unwrap_or(line))
+}
+
+// ---------------------------------------------------------------------------------
+// Arrays in and out
+
+/// `numpy.asarray(obj, dtype=float64)`: lists, tuples and arrays of any real dtype.
+fn as_f64<'py>(
+    py: Python<'py>,
+    field: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let np = py.import("numpy")?;
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("dtype", np.getattr("float64")?)?;
+    let arr = np
+        .call_method("asarray", (obj,), Some(&kwargs))
+        .map_err(|e| {
+            value_error(format!(
+                "field \"{field}\": not an array of real numbers ({e})"
+            ))
+        })?;
+    Ok(arr.cast_into::<PyArrayDyn<f64>>()?)
+}
+
+fn shape_str(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
+fn vec1(py: Python<'_>, field: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    let arr = as_f64(py, field, obj)?;
+    let ro = arr.readonly();
+    let view = ro.as_array();
+    if view.ndim() != 1 {
+        return Err(value_error(format!(
+            "field \"{field}\": has shape {}, expected a 1-D array",
+            shape_str(view.shape())
+        )));
+    }
+    let v = view.into_dimensionality::<Ix1>().expect("checked 1-D");
+    Ok(v.iter().copied().collect())
+}
+
+fn mat2(py: Python<'_>, field: &str, obj: &Bound<'_, PyAny>) -> PyResult<faer::Mat<f64>> {
+    let arr = as_f64(py, field, obj)?;
+    let ro = arr.readonly();
+    let view = ro.as_array();
+    if view.ndim() != 2 {
+        return Err(value_error(format!(
+            "field \"{field}\": has shape {}, expected a 2-D array (rows × features)",
+            shape_str(view.shape())
+        )));
+    }
+    let v = view.into_dimensionality::<Ix2>().expect("checked 2-D");
+    Ok(faer::Mat::from_fn(v.nrows(), v.ncols(), |i, j| v[[i, j]]))
+}
+
+fn mat_to_py<'py>(py: Python<'py>, m: &faer::Mat<f64>) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+fn vec_to_py<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
+    Array1::from(v.to_vec()).into_pyarray(py)
+}
+
+/// Row-major `rows × cols` values as a 2-D array, taking ownership (no copy).
+fn grid_to_py<T: numpy::Element>(
+    py: Python<'_>,
+    rows: usize,
+    cols: usize,
+    v: Vec<T>,
+) -> Bound<'_, PyArray2<T>> {
+    Array2::from_shape_vec((rows, cols), v)
+        .expect("one value per pixel")
+        .into_pyarray(py)
+}
+
+/// A JSON value (a summary) as Python objects: dict, list, str, int, float, bool, None.
+fn json_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match v {
+        Value::Null => py.None().into_bound(py),
+        Value::Bool(b) => PyBool::new(py, *b).to_owned().into_any(),
+        Value::Number(n) => {
+            if let Some(i) = n.as_i64() {
+                i.into_pyobject(py)?.into_any()
+            } else if let Some(u) = n.as_u64() {
+                u.into_pyobject(py)?.into_any()
+            } else {
+                PyFloat::new(py, n.as_f64().expect("a JSON number")).into_any()
+            }
+        }
+        Value::String(s) => PyString::new(py, s).into_any(),
+        Value::Array(a) => {
+            let list = PyList::empty(py);
+            for x in a {
+                list.append(json_to_py(py, x)?)?;
+            }
+            list.into_any()
+        }
+        Value::Object(o) => {
+            let d = PyDict::new(py);
+            for (k, x) in o {
+                d.set_item(k, json_to_py(py, x)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+fn verdict_name(v: Verdict) -> &'static str {
+    match v {
+        Verdict::Converges => "converges",
+        Verdict::Diverges => "diverges",
+        Verdict::Marginal => "marginal",
+    }
+}
+
+/// −1 converges, 0 marginal, +1 diverges: the sign of the growth rate beyond the
+/// marginal tolerance.
+fn verdict_code(v: Verdict) -> i8 {
+    match v {
+        Verdict::Converges => -1,
+        Verdict::Marginal => 0,
+        Verdict::Diverges => 1,
+    }
+}
+
+// ---------------------------------------------------------------------------------
+// Problem
+
+/// A policy-evaluation problem in reduced form (rows dᵢ, φᵢ, φ'ᵢ, rᵢ; γ; θ₀), with its
+/// moments μ, μ', C, X, b, r̄ computed once.
+///
+/// ``Problem(weights=d, phi=Phi, next_phi=Phi_next, reward=r, theta0=theta0, gamma=0.99)``
+/// builds one from arrays (shapes n, n×k, n×k, n, k), validated as the CLI validates a
+/// problem.json: ValueError names the field and the bad value. ``Problem.from_mdp(path)``,
+/// ``Problem.load(path)``, ``crossnorm.baird()`` and ``crossnorm.random_baird(k, dist, seed)``
+/// are the other sources.
+#[pyclass(name = "Problem", module = "crossnorm", frozen)]
+pub struct PyProblem {
+    inner: Problem,
+}
+
+#[pymethods]
+impl PyProblem {
+    #[new]
+    #[pyo3(signature = (*, weights, phi, next_phi, reward, theta0, gamma = 0.99, name = "custom"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        weights: &Bound<'_, PyAny>,
+        phi: &Bound<'_, PyAny>,
+        next_phi: &Bound<'_, PyAny>,
+        reward: &Bound<'_, PyAny>,
+        theta0: &Bound<'_, PyAny>,
+        gamma: f64,
+        name: &str,
+    ) -> PyResult<Self> {
+        let rows = Rows {
+            weights: vec1(py, "weights", weights)?,
+            phi: mat2(py, "phi", phi)?,
+            next_phi: mat2(py, "next_phi", next_phi)?,
+            reward: vec1(py, "reward", reward)?,
+        };
+        let theta0 = vec1(py, "theta0", theta0)?;
+        let inner = Problem::from_rows(name, gamma, rows, theta0).map_err(problem_error)?;
+        Ok(PyProblem { inner })
+    }
+
+    /// A tabular MDP file (the format of mdps/*.json), reduced as the CLI reduces it.
+    #[staticmethod]
+    fn from_mdp(path: PathBuf) -> PyResult<Self> {
+        let mdp = load_mdp(&path).map_err(load_error)?;
+        let inner = mdp.to_problem().map_err(|cause| {
+            load_error(LoadError::Invalid {
+                path: path.clone(),
+                cause,
+            })
+        })?;
+        Ok(PyProblem { inner })
+    }
+
+    /// A problem.json (rows, or moments and evaluation rows) or an MDP file, as the CLI's
+    /// ``--problem FILE`` reads it.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(PyProblem {
+            inner: load_file(&path).map_err(load_error)?,
+        })
+    }
+
+    /// Write the problem as problem.json (atomically: a temporary name, then rename).
+    /// ``Problem.load`` reads back the very same doubles.
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        crossnorm::io::write_json(&path, &self.inner.to_json())
+            .map_err(|e| PyOSError::new_err(chain(&e)))
+    }
+
+    /// The moments as a dict of arrays: ``mu`` (μ = Σ dᵢφᵢ), ``mu_next`` (μ' = Σ dᵢφ'ᵢ),
+    /// ``C`` (Σ dᵢφᵢφᵢᵀ), ``X`` (Σ dᵢφᵢφ'ᵢᵀ), ``b`` (Σ dᵢrᵢφᵢ) and ``rbar`` (r̄ = Σ dᵢrᵢ).
+    fn moments<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let m = &self.inner.moments;
+        let d = PyDict::new(py);
+        d.set_item("mu", vec_to_py(py, &m.mu))?;
+        d.set_item("mu_next", vec_to_py(py, &m.mu_next))?;
+        d.set_item("C", mat_to_py(py, &m.c))?;
+        d.set_item("X", mat_to_py(py, &m.x))?;
+        d.set_item("b", vec_to_py(py, &m.b))?;
+        d.set_item("rbar", m.rbar)?;
+        Ok(d)
+    }
+
+    #[getter]
+    fn name(&self) -> &str {
+        &self.inner.name
+    }
+    /// Discount γ.
+    #[getter]
+    fn gamma(&self) -> f64 {
+        self.inner.gamma
+    }
+    /// Number of features k.
+    #[getter]
+    fn k(&self) -> usize {
+        self.inner.k()
+    }
+    /// Number of rows n (None for a buffer-sized problem stored as moments).
+    #[getter]
+    fn n(&self) -> Option<usize> {
+        self.inner.rows.as_ref().map(|r| r.phi.nrows())
+    }
+    #[getter]
+    fn theta0<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vec_to_py(py, &self.inner.theta0)
+    }
+    #[getter]
+    fn weights<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner.rows.as_ref().map(|r| vec_to_py(py, &r.weights))
+    }
+    #[getter]
+    fn phi<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        self.inner.rows.as_ref().map(|r| mat_to_py(py, &r.phi))
+    }
+    #[getter]
+    fn next_phi<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        self.inner.rows.as_ref().map(|r| mat_to_py(py, &r.next_phi))
+    }
+    #[getter]
+    fn reward<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner.rows.as_ref().map(|r| vec_to_py(py, &r.reward))
+    }
+    /// Rows predictions are evaluated on (V̄ is their weighted mean |V|).
+    #[getter]
+    fn eval_phi<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        mat_to_py(py, &self.inner.eval_phi)
+    }
+    #[getter]
+    fn eval_weights<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vec_to_py(py, &self.inner.eval_weights)
+    }
+
+    fn __repr__(&self) -> String {
+        let p = &self.inner;
+        match &p.rows {
+            Some(r) => format!(
+                "Problem(name={:?}, n={}, k={}, gamma={})",
+                p.name,
+                r.phi.nrows(),
+                p.k(),
+                p.gamma
+            ),
+            None => format!(
+                "Problem(name={:?}, moments, eval rows={}, k={}, gamma={})",
+                p.name,
+                p.eval_phi.nrows(),
+                p.k(),
+                p.gamma
+            ),
+        }
+    }
+}
+
+/// Baird's counterexample (Sutton & Barto §11.2): 7 states, 8 features, γ = 0.99.
+#[pyfunction]
+fn baird() -> PyProblem {
+    PyProblem {
+        inner: crossnorm::linear::baird::problem(),
+    }
+}
+
+fn parse_enum<T: ValueEnum>(param: &str, s: &str) -> PyResult<T> {
+    T::from_str(s, false).map_err(|_| {
+        let names: Vec<String> = T::value_variants()
+            .iter()
+            .filter_map(|v| v.to_possible_value().map(|p| p.get_name().to_string()))
+            .collect();
+        value_error(format!(
+            "{param}: {s:?} is invalid, expected one of {}",
+            names.join(", ")
+        ))
+    })
+}
+
+/// Baird's MDP with k seeded random features per state (the paper's Fig. 6(c)), as the
+/// CLI's ``--problem random-baird --features K --feature-dist DIST --seed SEED``.
+/// ``dist``: ``uniform`` U[0, 1), ``gaussian`` N(0, 1) or ``relu`` max(0, N(0, 1)).
+#[pyfunction]
+#[pyo3(signature = (k = 8, dist = "gaussian", seed = 0))]
+fn random_baird(k: usize, dist: &str, seed: u64) -> PyResult<PyProblem> {
+    if k == 0 {
+        return Err(value_error(
+            "--features: value 0 is invalid, expected a positive number of features",
+        ));
+    }
+    let spec = ProblemSpec::RandomBaird {
+        features: k,
+        dist: parse_enum::<FeatureDist>("dist", dist)?,
+        seed,
+    };
+    Ok(PyProblem {
+        inner: spec.build().map_err(load_error)?,
+    })
+}
+
+// ---------------------------------------------------------------------------------
+// Settings, through the CLI's own argument parser
+
+#[derive(Parser)]
+#[command(no_binary_name = true)]
+struct PhaseFlags {
+    #[command(flatten)]
+    args: PhaseArgs,
+}
+
+#[derive(Parser)]
+#[command(no_binary_name = true)]
+struct StressFlags {
+    #[command(flatten)]
+    sweep: SweepArgs,
+}
+
+/// A float as a flag value: Rust's shortest round-trip form, parsed back to the same bits.
+fn flag_f64(v: f64) -> String {
+    format!("{v}")
+}
+
+/// The CLI's phase-diagram arguments for the given options (None: the CLI's default).
+/// Flags go as `--flag=value`, so a negative value is a value, not a flag.
+fn phase_args(
+    iters: Option<i64>,
+    eta: Option<f64>,
+    gamma: Option<f64>,
+    method: Option<&str>,
+    vmax: Option<f64>,
+    out: Option<&PathBuf>,
+) -> PyResult<PhaseArgs> {
+    let mut argv: Vec<String> = Vec::new();
+    if let Some(i) = iters {
+        argv.push(format!("--iters={i}"));
+    }
+    if let Some(e) = eta {
+        argv.push(format!("--eta={}", flag_f64(e)));
+    }
+    if let Some(g) = gamma {
+        argv.push(format!("--gamma={}", flag_f64(g)));
+    }
+    if let Some(m) = method {
+        parse_enum::<Method>("method", m)?;
+        argv.push(format!("--method={m}"));
+    }
+    if let Some(v) = vmax {
+        argv.push(format!("--vmax={}", flag_f64(v)));
+    }
+    // --out is required by the CLI; without `out` nothing is written, so any path will do.
+    argv.push(format!(
+        "--out={}",
+        out.map_or_else(|| ".".into(), |p| p.to_string_lossy().into_owned())
+    ));
+    Ok(PhaseFlags::try_parse_from(argv).map_err(clap_error)?.args)
+}
+
+/// An axis: a "LO:HI:COUNT" string (the CLI's form), or a 1-D array of finite, strictly
+/// ascending values (rows β ascending, columns α ascending, as in grid.npy).
+fn axis_values(
+    py: Python<'_>,
+    param: &str,
+    obj: Option<&Bound<'_, PyAny>>,
+    cli_default: &str,
+) -> PyResult<Vec<f64>> {
+    let flag = format!("--{param}");
+    let from_str = |s: &str| {
+        Axis::parse(&flag, s)
+            .map(|a| a.values())
+            .map_err(value_error)
+    };
+    let Some(obj) = obj else {
+        return from_str(cli_default);
+    };
+    if let Ok(s) = obj.cast::<PyString>() {
+        return from_str(&s.to_cow()?);
+    }
+    let v = vec1(py, param, obj).map_err(|e| {
+        value_error(
+            e.to_string()
+                .replace(&format!("field \"{param}\""), param)
+                .replace("ValueError: ", ""),
+        )
+    })?;
+    if v.is_empty() {
+        return Err(value_error(format!(
+            "{param}: is empty, expected at least one value"
+        )));
+    }
+    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        return Err(value_error(format!(
+            "{param}[{i}]: value {x} is not finite, expected finite values"
+        )));
+    }
+    if let Some(i) = (1..v.len()).find(|&i| v[i] <= v[i - 1]) {
+        return Err(value_error(format!(
+            "{param}[{i}]: value {} is not above {param}[{}] = {}, expected strictly ascending values",
+            v[i],
+            i - 1,
+            v[i - 1]
+        )));
+    }
+    Ok(v)
+}
+
+fn thread_pool(threads: Option<usize>) -> PyResult<Option<rayon::ThreadPool>> {
+    match threads {
+        None => Ok(None),
+        Some(0) => Err(value_error(
+            "--threads: value 0 is invalid, expected a positive integer",
+        )),
+        Some(t) => rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .map(Some)
+            .map_err(|e| PyOSError::new_err(format!("--threads {t}: {e}"))),
+    }
+}
+
+fn in_pool<R: Send>(pool: Option<&rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
+    }
+}
+
+/// Next chunk length from the last one's length and time: aim at [`CHUNK_SECONDS`],
+/// growing at most 16× at a time.
+fn next_chunk(len: usize, seconds: f64, cap: usize) -> usize {
+    let scaled = (len as f64 * CHUNK_SECONDS / seconds.max(1e-6)) as usize;
+    scaled.clamp(1, len.saturating_mul(16)).min(cap.max(1))
+}
+
+/// Solve the grid (β rows × α columns) without the GIL, a chunk of rows at a time with a
+/// signal check between chunks. The same pixels as one `Grid::solve_prepared` call.
+fn solve_grid(
+    py: Python<'_>,
+    prepared: &Prepared,
+    settings: &SolveSettings,
+    alpha: &[f64],
+    beta: &[f64],
+    pool: Option<&rayon::ThreadPool>,
+) -> PyResult<Vec<PixelResult>> {
+    let nb = beta.len();
+    let mut pixels = Vec::with_capacity(alpha.len() * nb);
+    // One row first: its time sizes the next chunk, so a slow problem answers Ctrl-C
+    // after one row and a fast one is done in a few chunks.
+    let (mut row, mut rows) = (0, 1);
+    while row < nb {
+        let hi = (row + rows).min(nb);
+        let sub = Grid {
+            alpha: alpha.to_vec(),
+            beta: beta[row..hi].to_vec(),
+        };
+        let t = Instant::now();
+        let r = py.detach(|| in_pool(pool, || sub.solve_prepared(prepared, settings, &|_| {})));
+        let seconds = t.elapsed().as_secs_f64();
+        pixels.extend(r.pixels);
+        py.check_signals()?;
+        rows = next_chunk(hi - row, seconds, nb - hi);
+        row = hi;
+    }
+    Ok(pixels)
+}
+
+// ---------------------------------------------------------------------------------
+// Phase diagram
+
+/// The result of :func:`phase_diagram`: arrays of shape [len(beta), len(alpha)] (rows β
+/// ascending, columns α ascending, as grid.npy) and the summary the CLI writes.
+#[pyclass(name = "PhaseDiagram", module = "crossnorm", frozen)]
+pub struct PyPhaseDiagram {
+    /// α values (columns).
+    #[pyo3(get)]
+    alpha: Py<PyArray1<f64>>,
+    /// β values (rows).
+    #[pyo3(get)]
+    beta: Py<PyArray1<f64>>,
+    /// ln V̄ after T updates (the CLI's grid.npy).
+    #[pyo3(get)]
+    ln_v: Py<PyArray2<f64>>,
+    /// Asymptotic ln-growth per update of the prediction-visible spectrum (rate.npy).
+    #[pyo3(get)]
+    rate: Py<PyArray2<f64>>,
+    /// ln ρ(I + ηÂ), every direction counted.
+    #[pyo3(get)]
+    raw_rate: Py<PyArray2<f64>>,
+    /// Per-pixel floating-point floor: ln V̄ below it is noise.
+    #[pyo3(get)]
+    pixel_floor: Py<PyArray2<f64>>,
+    /// int8: −1 converges, 0 marginal, +1 diverges.
+    #[pyo3(get)]
+    verdict: Py<PyArray2<i8>>,
+    /// The grid's floor (the summary's ``floor``).
+    #[pyo3(get)]
+    floor: f64,
+    /// The CLI's summary.json as a dict.
+    #[pyo3(get)]
+    summary: Py<PyDict>,
+    /// The problem solved (γ overridden if ``gamma`` was given).
+    #[pyo3(get)]
+    problem: Py<PyProblem>,
+}
+
+#[pymethods]
+impl PyPhaseDiagram {
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        let s = self.summary.bind(py);
+        let get = |k: &str| -> PyResult<String> {
+            Ok(match s.get_item(k)? {
+                Some(v) => v.str()?.to_string(),
+                None => "?".into(),
+            })
+        };
+        Ok(format!(
+            "PhaseDiagram(problem={:?}, {}×{} pixels, converging={}, diverging={}, marginal={}, floor={:.1})",
+            get("problem")?,
+            self.beta.bind(py).len(),
+            self.alpha.bind(py).len(),
+            get("converging")?,
+            get("diverging")?,
+            get("marginal")?,
+            self.floor
+        ))
+    }
+}
+
+/// ln V̄ at θ₀ without recentering: where the CLI anchors the colour bar (+30).
+fn start_ln_vbar(problem: &Problem) -> f64 {
+    let v: f64 = (0..problem.eval_phi.nrows())
+        .map(|e| {
+            let dot: f64 = (0..problem.k())
+                .map(|j| problem.eval_phi[(e, j)] * problem.theta0[j])
+                .sum();
+            problem.eval_weights[e] * dot.abs()
+        })
+        .sum();
+    v.max(f64::MIN_POSITIVE).ln()
+}
+
+/// The CLI's summary.json for a solved grid (the same keys and values; `threads` is
+/// the pool that solved it).
+fn phase_summary(
+    problem: &Problem,
+    prepared: &Prepared,
+    settings: &SolveSettings,
+    result: &GridResult,
+    solve_seconds: f64,
+    threads: usize,
+) -> Value {
+    let points: Vec<_> = [
+        ("none", 0.0, 0.0),
+        ("crossnorm", 0.5, 0.5),
+        ("crossrenorm", 0.99, 0.01),
+        ("alpha1", 1.0, 0.0),
+    ]
+    .iter()
+    .map(|&(name, a, b)| {
+        let p = prepared.solve(a, b, settings);
+        json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
+               "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
+    })
+    .collect();
+    json!({
+        "problem": problem.name,
+        "features": problem.k(),
+        "inert_features": result.inert_features,
+        "rows": problem.rows.as_ref().map(|r| r.phi.nrows()),
+        "alpha": result.alpha,
+        "beta": result.beta,
+        "iters": settings.iters,
+        "eta": settings.eta,
+        "gamma": problem.gamma,
+        "method": settings.method,
+        "solve_seconds": solve_seconds,
+        "floor": result.floor(),
+        "below_floor": result.below_floor(),
+        "threads": threads,
+        "converging": result.count(Verdict::Converges),
+        "diverging": result.count(Verdict::Diverges),
+        "marginal": result.count(Verdict::Marginal),
+        "marginal_tol": settings.marginal_tol,
+        "points": points,
+        "crossnorm_version": CROSSNORM_VERSION,
+    })
+}
+
+/// The CLI's output directory: grid.npy, rate.npy, problem.json, heatmap.png/.svg and
+/// summary.json last (each written to a temporary name and renamed).
+fn write_outputs(
+    out: &std::path::Path,
+    problem: &Problem,
+    settings: &SolveSettings,
+    result: &GridResult,
+    summary: &Value,
+    vmax: Option<f64>,
+) -> anyhow::Result<()> {
+    let out = crossnorm::io::create_out_dir(out)?;
+    let (nb, na) = (result.beta.len(), result.alpha.len());
+    crossnorm::io::write_atomic(
+        &out.join("grid.npy"),
+        &crossnorm::io::npy_f64_2d(nb, na, &result.ln_vbar()),
+    )?;
+    crossnorm::io::write_atomic(
+        &out.join("rate.npy"),
+        &crossnorm::io::npy_f64_2d(nb, na, &result.rate()),
+    )?;
+    crossnorm::io::write_json(&out.join("problem.json"), &problem.to_json())?;
+    crossnorm::plot::heatmap::write_heatmaps(
+        &out,
+        result,
+        &crossnorm::plot::heatmap::HeatmapLabels {
+            title: &format!(
+                "{} — ln V̄ after T = {} updates, η = {}",
+                problem.name, settings.iters, settings.eta
+            ),
+            subtitle: &format!(
+                "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
+                problem.gamma,
+                problem.k(),
+                match settings.method {
+                    Method::Power => "power",
+                    Method::Iterate => "iterate",
+                }
+            ),
+            vmax: Some(vmax.unwrap_or_else(|| start_ln_vbar(problem) + 30.0)),
+        },
+    )?;
+    crossnorm::io::write_json(&out.join("summary.json"), summary)?;
+    Ok(())
+}
+
+/// ln V̄ of expected TD(0) over an (α, β) grid of recentering mixtures m = α μ + β μ'.
+///
+/// alpha, beta: 1-D arrays (finite, strictly ascending) or "LO:HI:COUNT" strings
+/// (default "-1:2:201", like the CLI). iters (T, default 50 000), eta (η, default
+/// 1e-3), gamma (default: the problem's own), method ("power" or "iterate"), threads
+/// (default: all cores; results do not depend on it), vmax and out are the CLI's options:
+/// with ``out`` the CLI's files (grid.npy, rate.npy, problem.json, heatmap.png/.svg,
+/// summary.json) are written there too. The GIL is released while solving; Ctrl-C
+/// interrupts (KeyboardInterrupt). Arrays equal the CLI's bit for bit.
+#[pyfunction]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, method = None, threads = None, vmax = None, out = None))]
+#[allow(clippy::too_many_arguments)]
+fn phase_diagram(
+    py: Python<'_>,
+    problem: &Bound<'_, PyProblem>,
+    alpha: Option<&Bound<'_, PyAny>>,
+    beta: Option<&Bound<'_, PyAny>>,
+    iters: Option<i64>,
+    eta: Option<f64>,
+    gamma: Option<f64>,
+    method: Option<&str>,
+    threads: Option<usize>,
+    vmax: Option<f64>,
+    out: Option<PathBuf>,
+) -> PyResult<PyPhaseDiagram> {
+    // Validate everything before solving or touching `out`, as the CLI does.
+    let args = phase_args(iters, eta, gamma, method, vmax, out.as_ref())?;
+    if let Some(dir) = &out {
+        crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
+    }
+    let alpha = axis_values(py, "alpha", alpha, &args.alpha)?;
+    let beta = axis_values(py, "beta", beta, &args.beta)?;
+    let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
+    let pool = thread_pool(threads)?;
+    let mut solved = problem.get().inner.clone();
+    if let Some(g) = args.gamma {
+        // The CLI's --gamma override (cli::phase_diagram::load_problem).
+        if !(0.0..=1.0).contains(&g) {
+            return Err(value_error(format!("--gamma: value {g} is outside [0, 1]")));
+        }
+        solved.gamma = g;
+    }
+
+    let t0 = Instant::now();
+    let prepared = py.detach(|| Prepared::new(&solved));
+    let pixels = solve_grid(py, &prepared, &settings, &alpha, &beta, pool.as_ref())?;
+    let solve_seconds = t0.elapsed().as_secs_f64();
+    let result = GridResult {
+        alpha,
+        beta,
+        pixels,
+        inert_features: prepared.dropped(),
+    };
+    let threads_used = pool
+        .as_ref()
+        .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
+    let summary = py.detach(|| {
+        phase_summary(
+            &solved,
+            &prepared,
+            &settings,
+            &result,
+            solve_seconds,
+            threads_used,
+        )
+    });
+    if let Some(dir) = &out {
+        py.detach(|| write_outputs(dir, &solved, &settings, &result, &summary, args.vmax))
+            .map_err(|e| PyOSError::new_err(chain(&e)))?;
+    }
+
+    let (nb, na) = (result.beta.len(), result.alpha.len());
+    let px = &result.pixels;
+    let grid_f = |f: fn(&PixelResult) -> f64| grid_to_py(py, nb, na, px.iter().map(f).collect());
+    let ln_v = grid_f(|p| p.ln_vbar).unbind();
+    let rate = grid_f(|p| p.rate).unbind();
+    let raw_rate = grid_f(|p| p.raw_rate).unbind();
+    let pixel_floor = grid_f(|p| p.floor).unbind();
+    let verdict = grid_to_py(
+        py,
+        nb,
+        na,
+        px.iter().map(|p| verdict_code(p.verdict)).collect(),
+    )
+    .unbind();
+    let floor = result.floor();
+    let summary = json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind();
+    Ok(PyPhaseDiagram {
+        alpha: vec_to_py(py, &result.alpha).unbind(),
+        beta: vec_to_py(py, &result.beta).unbind(),
+        ln_v,
+        rate,
+        raw_rate,
+        pixel_floor,
+        verdict,
+        floor,
+        summary,
+        problem: Py::new(py, PyProblem { inner: solved })?,
+    })
+}
+
+// ---------------------------------------------------------------------------------
+// One point
+
+/// The result of :func:`solve` at one (α, β).
+#[pyclass(name = "PointResult", module = "crossnorm", frozen, get_all)]
+pub struct PyPointResult {
+    alpha: f64,
+    beta: f64,
+    /// ln V̄ after T updates (as the grid's pixel).
+    ln_v: f64,
+    /// Growth rate per update of the prediction-visible spectrum.
+    rate: f64,
+    /// ln ρ(I + ηÂ), every direction counted.
+    raw_rate: f64,
+    /// ln V̄ below this is floating-point noise.
+    floor: f64,
+    /// "converges", "diverges" or "marginal".
+    verdict: &'static str,
+    /// θ_T of the literal loop θ ← θ + η(Âθ + b̂) over all k features (None unless
+    /// asked for; inf/nan where it overflows).
+    theta: Option<Py<PyArray1<f64>>>,
+}
+
+#[pymethods]
+impl PyPointResult {
+    fn __repr__(&self) -> String {
+        format!(
+            "PointResult(alpha={}, beta={}, ln_v={}, rate={:e}, verdict={:?})",
+            self.alpha, self.beta, self.ln_v, self.rate, self.verdict
+        )
+    }
+}
+
+/// Solve one (α, β) point: ln V̄ after T updates, growth rate, floor and verdict (the
+/// same numbers as that grid pixel), and with ``theta=True`` θ_T from the literal loop
+/// of T updates.
+#[pyfunction]
+#[pyo3(signature = (problem, alpha, beta, iters = None, *, eta = None, gamma = None, method = None, theta = false))]
+#[allow(clippy::too_many_arguments)]
+fn solve(
+    py: Python<'_>,
+    problem: &Bound<'_, PyProblem>,
+    alpha: f64,
+    beta: f64,
+    iters: Option<i64>,
+    eta: Option<f64>,
+    gamma: Option<f64>,
+    method: Option<&str>,
+    theta: bool,
+) -> PyResult<PyPointResult> {
+    let args = phase_args(iters, eta, gamma, method, None, None)?;
+    let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
+    check_point(alpha, beta)?;
+    let solved = with_gamma(&problem.get().inner, args.gamma)?;
+    let (p, th) = py.detach(|| {
+        let p = Prepared::new(&solved).solve(alpha, beta, &settings);
+        let th = theta.then(|| iterate_theta(&solved, alpha, beta, settings.eta, settings.iters).0);
+        (p, th)
+    });
+    Ok(PyPointResult {
+        alpha,
+        beta,
+        ln_v: p.ln_vbar,
+        rate: p.rate,
+        raw_rate: p.raw_rate,
+        floor: p.floor,
+        verdict: verdict_name(p.verdict),
+        theta: th.map(|t| vec_to_py(py, &t).unbind()),
+    })
+}
+
+fn check_point(alpha: f64, beta: f64) -> PyResult<()> {
+    for (name, v) in [("alpha", alpha), ("beta", beta)] {
+        if !v.is_finite() {
+            return Err(value_error(format!(
+                "{name}: value {v} is not finite, expected a finite number"
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn with_gamma(problem: &Problem, gamma: Option<f64>) -> PyResult<std::borrow::Cow<'_, Problem>> {
+    match gamma {
+        None => Ok(std::borrow::Cow::Borrowed(problem)),
+        Some(g) if !(0.0..=1.0).contains(&g) => {
+            Err(value_error(format!("--gamma: value {g} is outside [0, 1]")))
+        }
+        Some(g) => {
+            let mut p = problem.clone();
+            p.gamma = g;
+            Ok(std::borrow::Cow::Owned(p))
+        }
+    }
+}
+
+/// The growth rate alone at one (α, β), without the T-step solve (what stress sweeps
+/// compute per MDP and point): ``(rate, raw_rate, verdict)``.
+#[pyfunction]
+#[pyo3(signature = (problem, alpha, beta, *, eta = None, gamma = None))]
+fn growth_rate(
+    py: Python<'_>,
+    problem: &Bound<'_, PyProblem>,
+    alpha: f64,
+    beta: f64,
+    eta: Option<f64>,
+    gamma: Option<f64>,
+) -> PyResult<(f64, f64, &'static str)> {
+    let args = phase_args(None, eta, gamma, None, None, None)?;
+    let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
+    check_point(alpha, beta)?;
+    let solved = with_gamma(&problem.get().inner, args.gamma)?;
+    let (rate, raw, v) =
+        py.detach(|| crossnorm::linear::growth_rate(&solved, alpha, beta, &settings));
+    Ok((rate, raw, verdict_name(v)))
+}
+
+// ---------------------------------------------------------------------------------
+// Stress sweeps
+
+/// The result of :func:`stress`.
+#[pyclass(name = "StressResult", module = "crossnorm", frozen, get_all)]
+pub struct PyStressResult {
+    /// family name → growth rates, shape [count, len(points)] (the CLI's rates-FAMILY.npy).
+    rates: Py<PyDict>,
+    /// Point names, the columns of each rates array.
+    points: Py<PyList>,
+    /// (α, β) of each point, shape [len(points), 2].
+    point_values: Py<PyArray2<f64>>,
+    /// The CLI's summary.json as a dict.
+    summary: Py<PyDict>,
+}
+
+#[pymethods]
+impl PyStressResult {
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        let fams: Vec<String> = self
+            .rates
+            .bind(py)
+            .keys()
+            .iter()
+            .map(|k| k.to_string())
+            .collect();
+        Ok(format!(
+            "StressResult(families=[{}], points={})",
+            fams.join(", "),
+            self.points.bind(py).len()
+        ))
+    }
+}
+
+fn flag_list(obj: &Bound<'_, PyAny>, join_pairs: bool) -> PyResult<String> {
+    if let Ok(s) = obj.cast::<PyString>() {
+        return Ok(s.to_cow()?.into_owned());
+    }
+    let mut parts = Vec::new();
+    for item in obj.try_iter()? {
+        let item = item?;
+        if join_pairs {
+            let (a, b): (f64, f64) = item.extract()?;
+            parts.push(format!("{}:{}", flag_f64(a), flag_f64(b)));
+        } else {
+            parts.push(item.extract::<String>()?);
+        }
+    }
+    Ok(parts.join(","))
+}
+
+/// Random-MDP stress sweep: growth rates of ``count`` MDPs per family at each point, as
+/// ``crossnorm stress`` computes them (same seeds, same rates bit for bit), and the
+/// summary the CLI writes. Options are the CLI's flags (None: the CLI's default):
+/// family ("dense", "sparse", "star", "near-on-policy", a comma-separated string or a
+/// list), states, features, count, actions, seed, points ("α:β,α:β" or a list of (α, β)
+/// pairs; (0, 0) is always included), line, feature_kind, feature_dist, concentration,
+/// reach, mix, eta, gamma, threads. No files are written. Ctrl-C interrupts.
+#[pyfunction]
+#[pyo3(signature = (family, states, features, count, *, actions = None, seed = None, points = None, line = None, feature_kind = None, feature_dist = None, concentration = None, reach = None, mix = None, eta = None, gamma = None, threads = None))]
+#[allow(clippy::too_many_arguments)]
+fn stress(
+    py: Python<'_>,
+    family: &Bound<'_, PyAny>,
+    states: i64,
+    features: i64,
+    count: i64,
+    actions: Option<i64>,
+    seed: Option<u64>,
+    points: Option<&Bound<'_, PyAny>>,
+    line: Option<i64>,
+    feature_kind: Option<&str>,
+    feature_dist: Option<&str>,
+    concentration: Option<f64>,
+    reach: Option<i64>,
+    mix: Option<f64>,
+    eta: Option<f64>,
+    gamma: Option<f64>,
+    threads: Option<usize>,
+) -> PyResult<PyStressResult> {
+    // `--flag=value`, so negative values are values, not flags.
+    let mut argv: Vec<String> = vec![
+        format!("--family={}", flag_list(family, false)?),
+        format!("--states={states}"),
+        format!("--features={features}"),
+        format!("--count={count}"),
+        // Required by the CLI; nothing is written.
+        "--out=.".into(),
+    ];
+    let mut opt = |flag: &str, v: Option<String>| {
+        if let Some(v) = v {
+            argv.push(format!("--{flag}={v}"));
+        }
+    };
+    opt("actions", actions.map(|v| v.to_string()));
+    opt("seed", seed.map(|v| v.to_string()));
+    opt("points", points.map(|p| flag_list(p, true)).transpose()?);
+    opt("line", line.map(|v| v.to_string()));
+    opt("feature-kind", feature_kind.map(str::to_string));
+    opt("feature-dist", feature_dist.map(str::to_string));
+    opt("concentration", concentration.map(flag_f64));
+    opt("reach", reach.map(|v| v.to_string()));
+    opt("mix", mix.map(flag_f64));
+    opt("eta", eta.map(flag_f64));
+    opt("gamma", gamma.map(flag_f64));
+    let flags = StressFlags::try_parse_from(argv).map_err(clap_error)?;
+    let config = flags.sweep.config().map_err(|e| value_error(chain(&e)))?;
+    let pool = thread_pool(threads)?;
+
+    let t0 = Instant::now();
+    let mut per_family: Vec<(Family, Vec<f64>)> = Vec::new();
+    for &fam in &config.families {
+        let rates = sweep_family(py, &config, fam, pool.as_ref())?;
+        per_family.push((fam, rates));
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    let threads_used = pool
+        .as_ref()
+        .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
+    let summary = stress_summary(&config, &per_family, seconds, threads_used);
+
+    let np = config.points.len();
+    let rates = PyDict::new(py);
+    for (fam, r) in per_family {
+        let rows = r.len() / np;
+        rates.set_item(fam.name(), grid_to_py(py, rows, np, r))?;
+    }
+    let names = PyList::new(py, config.points.iter().map(|p| p.name.clone()))?;
+    let values = Array2::from_shape_fn((np, 2), |(i, j)| {
+        let p = &config.points[i];
+        if j == 0 {
+            p.alpha
+        } else {
+            p.beta
+        }
+    })
+    .into_pyarray(py);
+    let summary = serde_json::to_value(&summary).map_err(value_error)?;
+    Ok(PyStressResult {
+        rates: rates.unbind(),
+        points: names.unbind(),
+        point_values: values.unbind(),
+        summary: json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind(),
+    })
+}
+
+/// Rates of MDPs 0..count of one family (row-major MDP × point), without the GIL, in
+/// chunks of MDPs with a signal check between them. MDP i's rates depend only on
+/// (seed, i), so chunking changes nothing.
+fn sweep_family(
+    py: Python<'_>,
+    config: &SweepConfig,
+    family: Family,
+    pool: Option<&rayon::ThreadPool>,
+) -> PyResult<Vec<f64>> {
+    let mut rates = Vec::with_capacity(config.count as usize * config.points.len());
+    let (mut at, mut len) = (0u64, 64u64);
+    while at < config.count {
+        let hi = (at + len).min(config.count);
+        let t = Instant::now();
+        let r = py.detach(|| in_pool(pool, || run_range(config, family, at, hi)));
+        let seconds = t.elapsed().as_secs_f64();
+        rates.extend(r);
+        py.check_signals()?;
+        len = next_chunk((hi - at) as usize, seconds, (config.count - hi) as usize) as u64;
+        at = hi;
+    }
+    Ok(rates)
+}
+
+/// The CLI's stress summary.json for a whole (unsharded) sweep; no counterexample files
+/// are saved from Python, so `counterexamples_saved` is 0 (the counts are in `families`).
+fn stress_summary(
+    config: &SweepConfig,
+    per_family: &[(Family, Vec<f64>)],
+    seconds: f64,
+    threads: usize,
+) -> Summary {
+    let families: Vec<_> = per_family
+        .iter()
+        .map(|(f, r)| family_stats(config, *f, 0, r))
+        .collect();
+    let covered: u64 = families.iter().map(|f| f.mdps).sum();
+    let planned = config.count * config.families.len() as u64;
+    Summary {
+        kind: KIND.into(),
+        config: config.clone(),
+        shard: None,
+        index_range: [0, config.count],
+        mdps_covered: covered,
+        mdps_planned: planned,
+        complete: covered == planned,
+        families,
+        counterexamples_saved: 0,
+        timing: Timing {
+            seconds,
+            mdps_per_second: if seconds > 0.0 {
+                covered as f64 / seconds
+            } else {
+                0.0
+            },
+            threads,
+        },
+        crossnorm_version: CROSSNORM_VERSION.into(),
+    }
+}
+
+// ---------------------------------------------------------------------------------
+
+#[pymodule]
+fn _crossnorm(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // One level of parallelism, as the CLI: rayon over pixels, faer inside sequential.
+    faer::set_global_parallelism(faer::Par::Seq);
+    m.add("__version__", CROSSNORM_VERSION)?;
+    m.add_class::<PyProblem>()?;
+    m.add_class::<PyPhaseDiagram>()?;
+    m.add_class::<PyPointResult>()?;
+    m.add_class::<PyStressResult>()?;
+    m.add_function(wrap_pyfunction!(baird, m)?)?;
+    m.add_function(wrap_pyfunction!(random_baird, m)?)?;
+    m.add_function(wrap_pyfunction!(phase_diagram, m)?)?;
+    m.add_function(wrap_pyfunction!(solve, m)?)?;
+    m.add_function(wrap_pyfunction!(growth_rate, m)?)?;
+    m.add_function(wrap_pyfunction!(stress, m)?)?;
+    Ok(())
+}
