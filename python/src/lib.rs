@@ -655,19 +655,24 @@ fn phase_summary(
     solve_seconds: f64,
     threads: usize,
 ) -> Value {
-    let points: Vec<_> = [
+    const NAMED: [(&str, f64, f64); 4] = [
         ("none", 0.0, 0.0),
         ("crossnorm", 0.5, 0.5),
         ("crossrenorm", 0.99, 0.01),
         ("alpha1", 1.0, 0.0),
-    ]
-    .iter()
-    .map(|&(name, a, b)| {
-        let p = prepared.solve(a, b, settings);
-        json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
-               "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
-    })
-    .collect();
+    ];
+    // One batch for the four points (the same bits as four `Prepared::solve` calls, as
+    // the CLI makes: lanes never mix), a quarter of the cost where SIMD lanes apply.
+    let pts: Vec<(f64, f64)> = NAMED.iter().map(|&(_, a, b)| (a, b)).collect();
+    let solved = prepared.solve_many(&pts, settings);
+    let points: Vec<_> = NAMED
+        .iter()
+        .zip(&solved)
+        .map(|(&(name, a, b), p)| {
+            json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
+                   "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
+        })
+        .collect();
     json!({
         "problem": problem.name,
         "features": problem.k(),
@@ -809,19 +814,27 @@ fn phase_diagram(
     }
 
     let (nb, na) = (result.beta.len(), result.alpha.len());
-    let px = &result.pixels;
-    let grid_f = |f: fn(&PixelResult) -> f64| grid_to_py(py, nb, na, px.iter().map(f).collect());
-    let ln_v = grid_f(|p| p.ln_vbar).unbind();
-    let rate = grid_f(|p| p.rate).unbind();
-    let raw_rate = grid_f(|p| p.raw_rate).unbind();
-    let pixel_floor = grid_f(|p| p.floor).unbind();
-    let verdict = grid_to_py(
-        py,
-        nb,
-        na,
-        px.iter().map(|p| verdict_code(p.verdict)).collect(),
-    )
-    .unbind();
+    // One pass over the pixels into the five arrays, which NumPy then takes over.
+    let n = result.pixels.len();
+    let (mut ln_v, mut rate, mut raw_rate, mut pixel_floor, mut verdict) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
+    for p in &result.pixels {
+        ln_v.push(p.ln_vbar);
+        rate.push(p.rate);
+        raw_rate.push(p.raw_rate);
+        pixel_floor.push(p.floor);
+        verdict.push(verdict_code(p.verdict));
+    }
+    let ln_v = grid_to_py(py, nb, na, ln_v).unbind();
+    let rate = grid_to_py(py, nb, na, rate).unbind();
+    let raw_rate = grid_to_py(py, nb, na, raw_rate).unbind();
+    let pixel_floor = grid_to_py(py, nb, na, pixel_floor).unbind();
+    let verdict = grid_to_py(py, nb, na, verdict).unbind();
     let floor = result.floor();
     let summary = json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind();
     Ok(PyPhaseDiagram {
