@@ -10,5 +10,6 @@ pub mod io;
 pub mod linear;
 pub mod nn;
 pub mod plot;
+pub mod report;
 pub mod rl;
 pub mod stress;

@@ -9,6 +9,7 @@ pub mod fixed_buffer;
 pub mod phase_diagram;
 pub mod plot;
 pub mod presets;
+pub mod report;
 pub mod stress;
 pub mod train;
 
@@ -37,10 +38,12 @@ pub enum Command {
     Stress(stress::Args),
     /// Train DDPG / TD3 / SAC with a normalized critic (a preset of the paper's Table 1).
     Train(train::Args),
-    /// List the training presets with every value.
+    /// The training presets: a Table 1-style list, or every field of one.
     Presets(presets::Args),
     /// Figures of training runs (learning curves).
     Plot(plot::Args),
+    /// Statistics of training runs: final return and AUC with IQM and bootstrap intervals.
+    Report(report::Args),
     /// A trained critic's last-layer features over a replay buffer, as a problem.json.
     Features(features::Args),
     /// DDPG without target networks on a fixed buffer: ln mean |Q| per critic norm (Fig. 5).
@@ -67,6 +70,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Presets(args) => presets::run(args),
         Command::Plot(args) => plot::run(args),
+        Command::Report(args) => report::run(args),
         Command::Features(args) => features::run(args),
         Command::FixedBuffer(args) => fixed_buffer::run(args),
     }

@@ -1,42 +1,124 @@
-//! `crossnorm presets`: the named presets with every value.
+//! `crossnorm presets`: a compact table of the presets (the columns of the paper's
+//! Table 1 plus network widths), or every resolved field of one preset.
 use anyhow::Result;
 use clap::Args as ClapArgs;
 
-use crate::rl::presets::{self, PRESETS};
+use crate::rl::presets::{self, Config, CriticNorm, PRESETS};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
-    /// Only this preset.
+    /// Only this preset, with every field.
     pub name: Option<String>,
-    /// Print JSON (one object per preset) instead of the table.
+    /// Resolve the values for this env (Humanoid's learning rate, the start steps).
+    #[arg(long)]
+    pub env: Option<String>,
+    /// Print JSON, an object of preset name → every field, instead of the table.
     #[arg(long)]
     pub json: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    if let Some(name) = &args.name {
-        presets::preset(name)?;
-    }
-    let chosen = PRESETS
-        .iter()
-        .filter(|p| args.name.as_deref().is_none_or(|n| n == p.name));
-    let mut json = serde_json::Map::new();
-    for p in chosen {
+    let chosen: Vec<&presets::Preset> = match &args.name {
+        Some(name) => vec![presets::find(name)?],
+        None => PRESETS.iter().collect(),
+    };
+    let resolved = |p: &presets::Preset| -> Config {
         let c = (p.build)();
-        if args.json {
-            json.insert(p.name.into(), serde_json::to_value(&c)?);
-            continue;
+        match &args.env {
+            Some(env) => {
+                let start = c.start_steps_for(env);
+                let mut c = c.for_env(env);
+                c.start_steps = Some(start);
+                c
+            }
+            None => c,
         }
-        println!("{}  — {}", p.name, p.source);
-        let value = serde_json::to_value(&c)?;
-        for (k, v) in value.as_object().expect("struct") {
+    };
+    if args.json {
+        let mut json = serde_json::Map::new();
+        for p in &chosen {
+            json.insert(p.name.into(), serde_json::to_value(resolved(p))?);
+        }
+        println!("{}", serde_json::to_string_pretty(&json)?);
+        return Ok(());
+    }
+    if args.name.is_some() {
+        let p = chosen[0];
+        println!("{} (Fig. {}) — {}", p.name, figures(p.figures), p.source);
+        if let Some(env) = &args.env {
+            println!("    resolved for {env}");
+        }
+        let value = serde_json::to_value(resolved(p))?;
+        for (k, v) in value.as_object().expect("a struct serializes to an object") {
             if k != "preset" {
                 println!("    {k:<18} {v}");
             }
         }
+        return Ok(());
     }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&json)?);
+    println!(
+        "{:<24} {:<7} {:<5} {:<20} {:<5} {:<11} {:<6} {:<11} {:<8} {:<8} {:<8}",
+        "preset",
+        "fig",
+        "algo",
+        "critic norm",
+        "α",
+        "lr a/c",
+        "τ",
+        "batch",
+        "optim",
+        "actor",
+        "critic"
+    );
+    for p in chosen {
+        let c = resolved(p);
+        println!(
+            "{:<24} {:<7} {:<5} {:<20} {:<5} {:<11} {:<6} {:<11} {:<8} {:<8} {:<8}",
+            p.name,
+            figures(p.figures),
+            json_name(&c.algo),
+            json_name(&c.critic_norm),
+            alpha(&c),
+            format!("{:e}/{:e}", c.actor_lr, c.critic_lr),
+            if c.target_networks {
+                format!("{:e}", c.tau)
+            } else {
+                "no TN".into()
+            },
+            match c.stats_batch {
+                Some(m) => format!("{} ({m})", c.batch_size),
+                None => c.batch_size.to_string(),
+            },
+            json_name(&c.optimizer),
+            widths(&c.actor_hidden),
+            widths(&c.critic_hidden),
+        );
     }
     Ok(())
+}
+
+/// The value's name as config.json writes it.
+fn json_name<T: serde::Serialize>(v: &T) -> String {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => s,
+        other => format!("{other:?}"),
+    }
+}
+
+/// α where it means something (the concatenated-pass norms), else "–" as in Table 1.
+fn alpha(c: &Config) -> String {
+    match c.critic_norm {
+        CriticNorm::CrossNorm | CriticNorm::CrossRenorm | CriticNorm::CrossNormMeanOnly => {
+            c.cross_alpha.to_string()
+        }
+        _ => "–".into(),
+    }
+}
+
+fn figures(f: &[u32]) -> String {
+    f.iter().map(u32::to_string).collect::<Vec<_>>().join(",")
+}
+
+fn widths(w: &[usize]) -> String {
+    w.iter().map(usize::to_string).collect::<Vec<_>>().join("-")
 }

@@ -2,7 +2,7 @@
 //! the files of a run directory).
 use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 
 use crate::rl::presets::{self, Algo, Config, CriticNorm, OptimizerKind};
@@ -166,7 +166,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     if let Some(dir) = &args.resume {
         let expect = match &args.preset {
-            Some(p) => Some(args.overrides.apply(presets::preset(p)?)),
+            Some(p) => Some(args.overrides.apply(presets::resolve(p, &run_env(dir)?)?)),
             None => None,
         };
         let outcome = train::resume(dir, args.steps, expect.as_ref(), &options)?;
@@ -188,7 +188,8 @@ pub fn run(args: Args) -> Result<()> {
     if args.checkpoint_every == 0 || args.log_every == 0 {
         bail!("--checkpoint-every and --log-every: expected positive integers");
     }
-    let config = args.overrides.apply(presets::preset(preset)?);
+    // Per-env values first (Humanoid's learning rate), so that explicit flags win.
+    let config = args.overrides.apply(presets::resolve(preset, env)?);
     config.validate()?;
     let run = RunConfig {
         env: env.clone(),
@@ -203,6 +204,20 @@ pub fn run(args: Args) -> Result<()> {
     let outcome = train::start(run, out, &options)?;
     report(&outcome, out);
     Ok(())
+}
+
+/// The env of the run in `dir`, from its config.json (to resolve `--preset` for the
+/// comparison with the checkpoint).
+fn run_env(dir: &std::path::Path) -> Result<String> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("{}: cannot read (is it a run directory?)", path.display()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    match value["env"].as_str() {
+        Some(env) => Ok(env.to_owned()),
+        None => bail!("{}: field `env` missing or not a string", path.display()),
+    }
 }
 
 fn report(outcome: &train::Outcome, dir: &std::path::Path) {

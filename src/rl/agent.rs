@@ -149,6 +149,16 @@ pub fn critic_config(config: &Config, input: usize) -> MlpConfig {
         ),
         CriticNorm::CrossNorm => (Some(cross(config.cross_alpha, None)), true),
         CriticNorm::CrossRenorm => (Some(cross(config.cross_alpha, Some(renorm))), true),
+        CriticNorm::CrossNormMeanOnly => (
+            Some(Norm::CrossNorm(CrossNormConfig {
+                alpha: config.cross_alpha,
+                eps: config.norm_eps,
+                momentum: config.norm_momentum,
+                mean_only: true,
+                ..CrossNormConfig::default()
+            })),
+            true,
+        ),
         CriticNorm::BatchRenorm => (Some(cross(0.5, Some(renorm))), true),
     };
     MlpConfig {
@@ -189,7 +199,9 @@ impl Critics {
         let kind = match config.critic_norm {
             CriticNorm::None | CriticNorm::LayerNorm => PassKind::RowWise,
             CriticNorm::BatchNorm | CriticNorm::BatchRenorm => PassKind::Separate,
-            CriticNorm::CrossNorm | CriticNorm::CrossRenorm => PassKind::Concatenated,
+            CriticNorm::CrossNorm | CriticNorm::CrossRenorm | CriticNorm::CrossNormMeanOnly => {
+                PassKind::Concatenated
+            }
         };
         let targets = config.target_networks.then(|| nets.clone());
         Self {

@@ -25,7 +25,7 @@ use super::buffer::{Batch, ReplayBuffer};
 use super::features::eval_indices;
 use super::presets::{self, Config, CriticNorm};
 use super::train::stream;
-use crate::nn::{CrossNorm, CrossNormConfig, Mlp, Module};
+use crate::nn::Mlp;
 
 /// The critic normalization of one arm of the study.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, clap::ValueEnum)]
@@ -51,10 +51,10 @@ impl Variant {
     /// `ddpg-no-tn` with this critic normalization.
     pub fn config(self) -> Config {
         let mut c = presets::preset("ddpg-no-tn").expect("the preset exists");
-        c.critic_norm = if self == Variant::None {
-            CriticNorm::None
-        } else {
-            CriticNorm::CrossNorm
+        c.critic_norm = match self {
+            Variant::None => CriticNorm::None,
+            Variant::Crossnorm => CriticNorm::CrossNorm,
+            Variant::CrossnormMeanOnly => CriticNorm::CrossNormMeanOnly,
         };
         c.cross_alpha = 0.5;
         c
@@ -100,19 +100,6 @@ pub struct RunLog {
     pub seconds: f64,
 }
 
-/// Replace every CrossNorm layer of `net` by a mean-only one (same α, eps, momentum).
-fn make_mean_only(net: &mut Mlp<f32>) {
-    for layer in net.layers_mut() {
-        if let Module::CrossNorm(cn) = layer {
-            let config = CrossNormConfig {
-                mean_only: true,
-                ..*cn.config()
-            };
-            *cn = CrossNorm::new(cn.running_mean().len(), config);
-        }
-    }
-}
-
 /// ln mean |Q| of `critic` over the rows `sa`.
 fn ln_mean_abs_q(critic: &Mlp<f32>, sa: faer::MatRef<'_, f32>) -> f64 {
     let q = critic.forward_eval(sa);
@@ -139,14 +126,6 @@ pub fn run_one(
     }
     let (o, a) = (buffer.obs_dim(), buffer.action_dim());
     let mut agent = Agent::new(&config, o, a, &mut stream(seed, 0));
-    let Agent::Ddpg(ddpg) = &mut agent else {
-        unreachable!("ddpg-no-tn is DDPG")
-    };
-    if variant == Variant::CrossnormMeanOnly {
-        for net in &mut ddpg.core.critics.nets {
-            make_mean_only(net);
-        }
-    }
     let idx = eval_indices(buffer.len(), options.eval_rows, options.eval_seed);
     let (obs, act) = (buffer.obs(), buffer.actions());
     let s = rows_to_mat(

@@ -1,38 +1,41 @@
 //! Every setting of a training run in one struct ([`Config`]), and the named presets:
-//! one per row of Table 1 of Bhatt et al. (2019), plus the configurations of its
-//! Figures 4, 7 and 8.
+//! one per row of Table 1 of Bhatt et al. (2019, arXiv 1902.05605, appendix), plus the
+//! configurations of its Figures 7 and 8 (from their captions).
 //!
-//! # Sources, and what is not verified
+//! # Sources
 //!
-//! * **Paper-era Fujimoto code** (TD3.py / OurDDPG.py as of the TD3 paper, 2018;
-//!   `shared/reference/facts.md`): actor and critic 400-300 ReLU, actor output tanh,
-//!   Adam 1e-3 for both, batch 100, γ 0.99, τ 0.005, exploration noise N(0, 0.1),
-//!   target policy noise 0.2 clipped at 0.5, policy delay 2 (TD3), evaluation every
-//!   5000 steps over 10 noise-free episodes on an env seeded seed + 100.
-//!   OurDDPG = DDPG with Fujimoto's changes: one critic on cat(s, a) from the first
-//!   layer, 400-300, no L2, batch 100, Adam 1e-3 for both networks.
-//! * **Table 1 of the CrossNorm paper** (learning rate, τ, batch, optimizer, α per row):
-//!   the table itself could not be re-read while writing this file (no copy of the
-//!   paper's tables was reachable); the values below are the task brief's recollection
-//!   of it, which agrees with the paper's text: the `-no-tn` rows drop the target
-//!   networks (τ = 1: the target is the current network), the CrossNorm rows use
-//!   α = ½ and no target networks (the paper's main claim is that CrossNorm removes the
-//!   need for them), CrossRenorm uses α = 0.99 with batch renormalization.
-//!   Every value marked *unverified* should be checked against the PDF (arXiv
-//!   1902.05605v2, Table 1) before quoting results as a reproduction.
-//! * **SAC** (Haarnoja et al. 2018, "applications" version): 256-256, Adam 3e-4 for
-//!   actor, critics and temperature, batch 256, τ 0.005, automatic entropy tuning with
-//!   target entropy −|A|.
-//! * **Random start steps**: 1000 for Walker2d/Hopper (and every other env), 10 000 for
-//!   HalfCheetah/Ant (task brief; the paper-era TD3 code used 1000 for Hopper/Walker
-//!   and 10 000 for HalfCheetah/Ant in its run scripts).
-//! * **Batch renormalization** (CrossRenorm): r_max 3, d_max 5 and the momentum/eps of
-//!   CrossQ (facts.md) — *unverified* for the 2019 paper, which does not state them in
-//!   the text that was available; renorm starts after [`Config::renorm_start`] updates.
+//! * **Table 1** gives, per row, the figure, learning rate (actor and critic), τ (or no
+//!   target networks), batch size, optimizer and α. Every preset below sets exactly
+//!   those values; its [`Preset::source`] names the row.
+//! * **"The remaining hyperparameters were the same as in Fujimoto et al. (2018)"**
+//!   (Table 1 caption): the paper-era TD3.py / OurDDPG.py: actor and critic 400-300
+//!   ReLU, actor output tanh, γ 0.99, exploration noise N(0, 0.1), target policy noise
+//!   0.2 clipped at 0.5, policy delay 2 (TD3; 1 for OurDDPG), evaluation every 5000
+//!   steps over 10 noise-free episodes on an env seeded seed + 100.
+//! * **Appendix text**: CrossNorm at α = ½ is PyTorch BatchNorm over the concatenated
+//!   batch with momentum 1 (running statistics = the last joint batch's); CrossRenorm
+//!   is α = 0.99 with renormalization switched on after 5000 optimization steps;
+//!   random exploration for 1000 steps on Walker and Hopper, 10 000 on HalfCheetah and
+//!   Ant ([`Config::start_steps_for`]); Humanoid (A.1) uses learning rate 5·10⁻⁴ for
+//!   actor and critic in every configuration ([`Config::for_env`]).
+//! * **SAC** (Haarnoja et al. 2018): 256-256, automatic entropy tuning towards −|A|,
+//!   temperature learning rate 3·10⁻⁴; learning rate and batch from Table 1.
+//!
+//! # Where the paper says nothing (the choices made here)
+//!
+//! * BatchNorm (separate passes) and LayerNorm: PyTorch defaults (eps 10⁻⁵, momentum
+//!   0.1; the paper used PyTorch's layers).
+//! * CrossRenorm and batch renormalization: eps 10⁻³, momentum 0.01, r_max 3, d_max 5
+//!   (CrossQ / sb3-contrib `BatchRenorm`; the paper's custom layer is not published).
+//! * Figs. 7 and 8 (batch renormalization on separate passes, no target networks): the
+//!   settings of the CrossNorm row of the same algorithm (TD3: 1e-3, batch 256; DDPG:
+//!   1e-4, batch 100; RMSprop, which the appendix found better without target networks).
+//! * SAC's temperature learning rate (Table 1's "LR" is actor and critic): 3·10⁻⁴.
+//! * RMSprop: PyTorch's defaults (smoothing 0.99, eps 10⁻⁸, no momentum).
 //!
 //! A preset is a complete [`Config`]; every field can be overridden from the command
-//! line (`crossnorm train --preset td3 --batch-size 256 ...`), and `config.json` of a
-//! run records the resolved values.
+//! line (`crossnorm train --preset td3 --batch-size 100 ...`), and `config.json` of a
+//! run records the resolved values (per env: [`Config::for_env`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -56,17 +59,27 @@ pub enum CriticNorm {
     /// BatchNorm on the input and after every hidden activation; (s, a) and
     /// (s′, a′) go through separate passes, each normalized by its own statistics
     /// (the naive application the paper shows to fail).
+    #[value(alias = "batchnorm")]
     BatchNorm,
     /// LayerNorm after every hidden activation (not on the input).
+    #[value(alias = "layernorm")]
     LayerNorm,
     /// CrossNorm (paper Alg. 1) on the input and after every hidden activation, one
     /// concatenated pass over [(s, a); (s′, a′)].
+    #[value(alias = "crossnorm")]
     CrossNorm,
     /// CrossNorm with batch renormalization (Ioffe 2017).
+    #[value(alias = "crossrenorm")]
     CrossRenorm,
+    /// CrossNorm that only re-centers (x − μ_α, no division by σ): the mean-only
+    /// variant of the paper's Fig. 5, one concatenated pass like `crossnorm`.
+    #[serde(rename = "crossnorm-mean-only")]
+    #[value(alias = "crossnorm-mean-only")]
+    CrossNormMeanOnly,
     /// Batch renormalization with separate passes, like `batchnorm` (implemented as the
     /// CrossNorm layer at α = ½ applied to each batch alone, which is exactly batch
     /// renormalization of that batch; the batch size must be even).
+    #[value(alias = "batchrenorm")]
     BatchRenorm,
 }
 
@@ -78,7 +91,8 @@ pub enum OptimizerKind {
     Rmsprop,
 }
 
-/// Every setting of a run. The defaults ([`Config::default`]) are paper-era TD3.
+/// Every setting of a run. The defaults ([`Config::default`]) are paper-era TD3 with
+/// Table 1's Fig. 3 batch of 256 (the `td3` preset).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Config {
     /// The preset this was resolved from (informational; checkpoints compare it).
@@ -149,7 +163,7 @@ impl Default for Config {
             actor_lr: 1e-3,
             critic_lr: 1e-3,
             optimizer: OptimizerKind::Adam,
-            batch_size: 100,
+            batch_size: 256,
             gamma: 0.99,
             tau: 0.005,
             target_networks: true,
@@ -158,7 +172,7 @@ impl Default for Config {
             stats_batch: None,
             norm_eps: 1e-5,
             norm_momentum: 0.1,
-            renorm_start: 100_000,
+            renorm_start: 5000,
             renorm_r_max: 3.0,
             renorm_d_max: 5.0,
             exploration_noise: 0.1,
@@ -175,6 +189,9 @@ impl Default for Config {
         }
     }
 }
+
+/// Learning rate of actor and critic on Humanoid (paper appendix A.1).
+pub const HUMANOID_LR: f64 = 5e-4;
 
 /// Why a [`Config`] cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -201,11 +218,24 @@ impl Config {
         })
     }
 
+    /// This config as it runs on `env_id`: Humanoid (paper appendix A.1) trains actor
+    /// and critic with learning rate 5·10⁻⁴ in every configuration. Apply it to a preset
+    /// before the command-line overrides, so that an explicit `--actor-lr` still wins;
+    /// the start steps are resolved separately ([`Config::start_steps_for`]) into the
+    /// run's `start_steps`.
+    pub fn for_env(mut self, env_id: &str) -> Self {
+        if env_id.starts_with("Humanoid") {
+            self.actor_lr = HUMANOID_LR;
+            self.critic_lr = HUMANOID_LR;
+        }
+        self
+    }
+
     /// Whether the critic runs one concatenated pass over [(s, a); (s′, a′)].
     pub fn cross(&self) -> bool {
         matches!(
             self.critic_norm,
-            CriticNorm::CrossNorm | CriticNorm::CrossRenorm
+            CriticNorm::CrossNorm | CriticNorm::CrossRenorm | CriticNorm::CrossNormMeanOnly
         )
     }
 
@@ -255,7 +285,7 @@ impl Config {
                 return bad(
                     "stats_batch",
                     m.to_string(),
-                    "unset unless critic_norm is crossnorm or crossrenorm",
+                    "unset unless critic_norm is crossnorm, crossrenorm or crossnorm-mean-only",
                 );
             }
         }
@@ -332,18 +362,22 @@ impl Config {
     }
 }
 
-/// One named preset: its name, what it reproduces, and the settings.
+/// One named preset: its name, the figures it appears in (Table 1's "Fig." column, or
+/// the caption it comes from), where its values come from, and the settings.
 pub struct Preset {
     pub name: &'static str,
+    pub figures: &'static [u32],
     pub source: &'static str,
     pub build: fn() -> Config,
 }
 
+/// OurDDPG.py (paper era, Table 1's DDPG rows): one critic on cat(s, a), the actor
+/// updated every step, no target policy smoothing, Adam 1e-3, batch 100.
 fn ddpg() -> Config {
-    // OurDDPG.py (paper era): one critic, actor updated every step, no target smoothing.
     Config {
         preset: "ddpg".into(),
         algo: Algo::Ddpg,
+        batch_size: 100,
         policy_delay: 1,
         policy_noise: 0.0,
         noise_clip: 0.0,
@@ -351,18 +385,21 @@ fn ddpg() -> Config {
     }
 }
 
+/// TD3.py (paper era) with Table 1's Fig. 3 TD3 row: Adam 1e-3, τ 5e-3, batch 256.
 fn td3() -> Config {
     Config::default()
 }
 
+/// Table 1's SAC row: learning rate 1e-3, τ 5e-3, batch 256, Adam; the rest from
+/// Haarnoja et al. (2018): 256-256, automatic entropy tuning.
 fn sac() -> Config {
     Config {
         preset: "sac".into(),
         algo: Algo::Sac,
         actor_hidden: vec![256, 256],
         critic_hidden: vec![256, 256],
-        actor_lr: 3e-4,
-        critic_lr: 3e-4,
+        actor_lr: 1e-3,
+        critic_lr: 1e-3,
         batch_size: 256,
         policy_delay: 1,
         policy_noise: 0.0,
@@ -378,36 +415,85 @@ fn with(name: &str, base: fn() -> Config, f: impl FnOnce(&mut Config)) -> Config
     c
 }
 
-fn crossrenorm(c: &mut Config) {
-    c.critic_norm = CriticNorm::CrossRenorm;
-    c.cross_alpha = 0.99;
+/// No target networks, RMSprop: every normalized row of Table 1 without target networks.
+fn no_tn_rmsprop(c: &mut Config) {
     c.target_networks = false;
-    // CrossQ's BatchRenorm settings (facts.md); unverified for the 2019 paper.
-    c.norm_eps = 1e-3;
-    c.norm_momentum = 0.01;
+    c.optimizer = OptimizerKind::Rmsprop;
 }
 
-/// All presets, in Table 1 order, then the figure configurations.
+/// CrossNorm at α = ½: PyTorch BatchNorm on the concatenated batch, momentum 1.
+fn crossnorm(c: &mut Config) {
+    no_tn_rmsprop(c);
+    c.critic_norm = CriticNorm::CrossNorm;
+    c.cross_alpha = 0.5;
+    c.norm_momentum = 1.0;
+}
+
+/// CrossRenorm: α = 0.99, renormalization after 5000 updates (the paper's text); eps,
+/// momentum, r_max and d_max are CrossQ's (the paper does not state them).
+fn crossrenorm(c: &mut Config) {
+    no_tn_rmsprop(c);
+    c.critic_norm = CriticNorm::CrossRenorm;
+    c.cross_alpha = 0.99;
+    c.renorm_start = 5000;
+    c.norm_eps = 1e-3;
+    c.norm_momentum = 0.01;
+    c.renorm_r_max = 3.0;
+    c.renorm_d_max = 5.0;
+}
+
+/// Batch renormalization on separate passes (Figs. 7 and 8), with CrossRenorm's
+/// renormalization settings.
+fn batchrenorm(c: &mut Config) {
+    crossrenorm(c);
+    c.critic_norm = CriticNorm::BatchRenorm;
+    c.cross_alpha = 0.5;
+}
+
+/// All presets, in Table 1 order (its Fig. 4 TD3 CrossRenorm row is `td3-crossrenorm`,
+/// the same settings as the Fig. 3 row), then the figure configurations.
 pub const PRESETS: &[Preset] = &[
-    Preset { name: "ddpg", source: "Table 1: DDPG (OurDDPG, paper-era Fujimoto code)", build: ddpg },
+    Preset {
+        name: "ddpg",
+        figures: &[1, 2],
+        source: "Table 1 rows DDPG (Figs. 1 and 2): 1e-3, τ 5e-3, batch 100, Adam",
+        build: ddpg,
+    },
     Preset {
         name: "ddpg-layernorm",
-        source: "Table 1: DDPG + LayerNorm critic, target networks",
-        build: || with("ddpg-layernorm", ddpg, |c| c.critic_norm = CriticNorm::LayerNorm),
+        figures: &[1],
+        source: "Table 1 row DDPG with LayerNorm (Fig. 1): 1e-3, τ 5e-3, batch 100, Adam",
+        build: || {
+            with("ddpg-layernorm", ddpg, |c| {
+                c.critic_norm = CriticNorm::LayerNorm
+            })
+        },
     },
     Preset {
         name: "ddpg-batchnorm",
-        source: "Table 1: DDPG + BatchNorm critic (separate passes), target networks",
-        build: || with("ddpg-batchnorm", ddpg, |c| c.critic_norm = CriticNorm::BatchNorm),
+        figures: &[1],
+        source: "Table 1 row DDPG with BatchNorm (Fig. 1): 1e-4, τ 5e-3, batch 100, RMSprop; \
+                 separate training-mode passes for Q(s, a) and Q(s′, π(s′)) (Section 2.3)",
+        build: || {
+            with("ddpg-batchnorm", ddpg, |c| {
+                c.critic_norm = CriticNorm::BatchNorm;
+                c.actor_lr = 1e-4;
+                c.critic_lr = 1e-4;
+                c.optimizer = OptimizerKind::Rmsprop;
+            })
+        },
     },
     Preset {
         name: "ddpg-no-tn",
-        source: "Table 1: DDPG without target networks (τ = 1)",
+        figures: &[2],
+        source: "Table 1 row DDPG w/o TN (Fig. 2): 1e-3, no target networks, batch 100, Adam",
         build: || with("ddpg-no-tn", ddpg, |c| c.target_networks = false),
     },
     Preset {
         name: "ddpg-no-tn-layernorm",
-        source: "Table 1: DDPG without target networks, LayerNorm critic",
+        figures: &[2],
+        source: "Table 1 row DDPG w/o TN w/ LayerNorm (Fig. 2): 1e-3, no target networks, \
+                 batch 100, Adam",
         build: || {
             with("ddpg-no-tn-layernorm", ddpg, |c| {
                 c.target_networks = false;
@@ -417,18 +503,29 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "ddpg-crossnorm",
-        source: "Table 1: DDPG CrossNorm, α = ½, no target networks (unverified: τ)",
+        // Fig. 8 compares batch renormalization against it.
+        figures: &[2, 8],
+        source: "Table 1 row DDPG CrossNorm (Fig. 2): 1e-4, no target networks, batch 100, \
+                 RMSprop, α = ½ (BatchNorm on the joint batch, momentum 1: appendix)",
         build: || {
             with("ddpg-crossnorm", ddpg, |c| {
-                c.target_networks = false;
-                c.critic_norm = CriticNorm::CrossNorm;
+                crossnorm(c);
+                c.actor_lr = 1e-4;
+                c.critic_lr = 1e-4;
             })
         },
     },
-    Preset { name: "td3", source: "Table 1: TD3 (paper-era Fujimoto code)", build: || with("td3", td3, |_| {}) },
+    Preset {
+        name: "td3",
+        figures: &[3],
+        source: "Table 1 row TD3 (Fig. 3): 1e-3, τ 5e-3, batch 256, Adam",
+        build: || with("td3", td3, |_| {}),
+    },
     Preset {
         name: "td3-no-tn-layernorm",
-        source: "Table 1: TD3 without target networks, LayerNorm critic",
+        figures: &[3],
+        source: "Table 1 row TD3 w/o TN w/ LayerNorm (Fig. 3): 1e-3, no target networks, \
+                 batch 256, Adam",
         build: || {
             with("td3-no-tn-layernorm", td3, |c| {
                 c.target_networks = false;
@@ -438,61 +535,50 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "td3-crossnorm",
-        source: "Table 1: TD3 CrossNorm, α = ½, no target networks",
-        build: || {
-            with("td3-crossnorm", td3, |c| {
-                c.target_networks = false;
-                c.critic_norm = CriticNorm::CrossNorm;
-            })
-        },
+        figures: &[3],
+        source: "Table 1 row TD3 CrossNorm (Fig. 3): 1e-3, no target networks, batch 256, \
+                 RMSprop, α = ½ (momentum 1: appendix)",
+        build: || with("td3-crossnorm", td3, crossnorm),
     },
     Preset {
         name: "td3-crossnorm-2048",
-        source: "Table 1: TD3 CrossNorm 2048: statistics from a 2048-transition pass, trains on 256 (unverified: batch)",
+        figures: &[3],
+        source: "Table 1 row TD3 CrossNorm 2048 (Fig. 3): as TD3 CrossNorm, the normalization \
+                 statistics from a forward pass over 2048 transitions, training on 256",
         build: || {
             with("td3-crossnorm-2048", td3, |c| {
-                c.target_networks = false;
-                c.critic_norm = CriticNorm::CrossNorm;
-                c.batch_size = 256;
+                crossnorm(c);
                 c.stats_batch = Some(2048);
             })
         },
     },
     Preset {
         name: "td3-crossrenorm",
-        source: "Table 1: TD3 CrossRenorm, α = 0.99, batch renormalization, no target networks",
+        // Fig. 7 compares α = 0.99 (this) with α = 1 and batch renormalization.
+        figures: &[3, 4, 7],
+        source: "Table 1 rows TD3 CrossRenorm (Figs. 3 and 4): 1e-3, no target networks, \
+                 batch 256, RMSprop, α = 0.99, renormalization after 5000 updates (appendix)",
         build: || with("td3-crossrenorm", td3, crossrenorm),
     },
-    Preset { name: "sac", source: "Table 1: SAC (256-256, Adam 3e-4, batch 256, automatic entropy tuning)", build: || with("sac", sac, |_| {}) },
     Preset {
         name: "td3-fig4",
-        source: "Fig. 4: TD3 baseline of the CrossNorm comparison — unverified; assumed to be current \
-                 Fujimoto TD3.py (256-256, Adam 3e-4, batch 256)",
-        build: || {
-            with("td3-fig4", td3, |c| {
-                c.actor_hidden = vec![256, 256];
-                c.critic_hidden = vec![256, 256];
-                c.actor_lr = 3e-4;
-                c.critic_lr = 3e-4;
-                c.batch_size = 256;
-            })
-        },
+        figures: &[4],
+        source: "Table 1 row TD3 (Fig. 4): 1e-3, τ 5e-3, batch 100, Adam (the rest as `td3`)",
+        build: || with("td3-fig4", td3, |c| c.batch_size = 100),
     },
     Preset {
-        name: "ddpg-batchrenorm-no-tn",
-        source: "Fig. 8: DDPG without target networks, batch renormalization on separate passes \
-                 (eps/momentum/r_max/d_max as CrossRenorm: unverified)",
-        build: || {
-            with("ddpg-batchrenorm-no-tn", ddpg, |c| {
-                crossrenorm(c);
-                c.critic_norm = CriticNorm::BatchRenorm;
-                c.cross_alpha = 0.5;
-            })
-        },
+        name: "sac",
+        figures: &[4],
+        source: "Table 1 row SAC (Fig. 4): 1e-3, τ 5e-3, batch 256, Adam. Follows the table, \
+                 not Haarnoja's 3e-4 that the Fig. 4 caption's \"original hyperparameters\" \
+                 suggest: the table is the paper's per-row statement of what was run",
+        build: || with("sac", sac, |_| {}),
     },
     Preset {
         name: "td3-crossrenorm-alpha1",
-        source: "Fig. 7: TD3 CrossRenorm with α = 1 (recentering by the replay mean only)",
+        figures: &[7],
+        source: "Fig. 7 caption: TD3 CrossRenorm with α = 1.0 (recentering by the replay \
+                 half only), the rest as `td3-crossrenorm`",
         build: || {
             with("td3-crossrenorm-alpha1", td3, |c| {
                 crossrenorm(c);
@@ -500,7 +586,37 @@ pub const PRESETS: &[Preset] = &[
             })
         },
     },
+    Preset {
+        name: "td3-batchrenorm-no-tn",
+        figures: &[7],
+        source: "Fig. 7 caption: TD3 with batch renormalization on separate passes, without \
+                 target networks; not in Table 1: settings of `td3-crossrenorm`",
+        build: || with("td3-batchrenorm-no-tn", td3, batchrenorm),
+    },
+    Preset {
+        name: "ddpg-batchrenorm-no-tn",
+        figures: &[8],
+        source: "Fig. 8 caption: DDPG with batch renormalization on separate passes, without \
+                 target networks; not in Table 1: settings of `ddpg-crossnorm` (1e-4, batch \
+                 100, RMSprop) with CrossRenorm's renormalization",
+        build: || {
+            with("ddpg-batchrenorm-no-tn", ddpg, |c| {
+                batchrenorm(c);
+                c.actor_lr = 1e-4;
+                c.critic_lr = 1e-4;
+            })
+        },
+    },
 ];
+
+/// The presets of figure `fig`, in [`PRESETS`] order.
+pub fn figure_presets(fig: u32) -> Vec<&'static str> {
+    PRESETS
+        .iter()
+        .filter(|p| p.figures.contains(&fig))
+        .map(|p| p.name)
+        .collect()
+}
 
 /// Preset names, in order.
 pub fn names() -> Vec<&'static str> {
@@ -509,11 +625,20 @@ pub fn names() -> Vec<&'static str> {
 
 /// The preset called `name`.
 pub fn preset(name: &str) -> Result<Config, ConfigError> {
+    find(name).map(|p| (p.build)())
+}
+
+/// The [`Preset`] called `name`.
+pub fn find(name: &str) -> Result<&'static Preset, ConfigError> {
     PRESETS
         .iter()
         .find(|p| p.name == name)
-        .map(|p| (p.build)())
         .ok_or_else(|| ConfigError::UnknownPreset(name.into()))
+}
+
+/// The preset called `name` as it runs on `env_id` ([`Config::for_env`]).
+pub fn resolve(name: &str, env_id: &str) -> Result<Config, ConfigError> {
+    preset(name).map(|c| c.for_env(env_id))
 }
 
 #[cfg(test)]
@@ -546,5 +671,21 @@ mod tests {
             preset("td3-crossnorm-2048").unwrap().stats_batch,
             Some(2048)
         );
+    }
+
+    #[test]
+    fn humanoid_trains_at_5e_4_and_other_envs_keep_the_table() {
+        for p in PRESETS {
+            let h = resolve(p.name, "Humanoid-v5").unwrap();
+            assert_eq!((h.actor_lr, h.critic_lr), (5e-4, 5e-4), "{}", p.name);
+            assert_eq!(resolve(p.name, "Walker2d-v5").unwrap(), (p.build)());
+        }
+    }
+
+    #[test]
+    fn every_figure_has_presets() {
+        for fig in [1, 2, 3, 4, 7, 8] {
+            assert!(figure_presets(fig).len() >= 2, "Fig. {fig}");
+        }
     }
 }

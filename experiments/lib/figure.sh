@@ -1,0 +1,100 @@
+# Shared driver of experiments/fig{1,2,3,4,7,8}.sh (sourced, not run): trains every
+# (env, preset, seed) of one figure, one single-threaded run per core in parallel,
+# then draws the learning curves (`crossnorm plot curves`) and the statistics
+# (`crossnorm report`).
+#
+# The sourcing script sets:  figure (name), presets (array), reference (preset that
+# normalizes the across-env IQM), pairs (array of A:B for the probability of improvement).
+#
+# Knobs (environment variables):
+#   STEPS=1000000   env steps per run
+#   SEEDS=10        seeds 0..SEEDS-1
+#   ENVS="HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5"
+#   JOBS=$(nproc)   runs in parallel
+#   RESULTS=experiments/results   runs go to RESULTS/FIGURE/ENV/PRESET/sK/
+#   FIG_OUT=figures/FIGURE        curves-ENV.png/.svg, report.{csv,md,json}, intervals.png/.svg
+#   REPS=10000      bootstrap resamples of the report
+#   TRAIN_ARGS=""   extra `crossnorm train` flags for new runs (e.g. smaller networks)
+#   CROSSNORM=...   the binary (default: built here with --features python)
+#
+# Re-running continues: a run directory with a `finished` marker (the step count it
+# reached) of at least STEPS is skipped; one with a checkpoint is resumed
+# (`train --resume`, which reproduces the uninterrupted run); anything else starts
+# afresh. A failed run is reported at the end (its train.out holds the error) and
+# the figure is not drawn.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/../.."
+
+STEPS=${STEPS:-1000000}
+SEEDS=${SEEDS:-10}
+ENVS=${ENVS:-"HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5"}
+JOBS=${JOBS:-$(nproc)}
+RESULTS=${RESULTS:-experiments/results}
+FIG_OUT=${FIG_OUT:-figures/$figure}
+REPS=${REPS:-10000}
+TRAIN_ARGS=${TRAIN_ARGS:-}
+for knob in STEPS SEEDS JOBS REPS; do
+  if ! [[ ${!knob} =~ ^[1-9][0-9]*$ ]]; then
+    echo "$figure: $knob=${!knob}: expected a positive integer" >&2
+    exit 2
+  fi
+done
+if [ -z "${CROSSNORM:-}" ]; then
+  cargo build --release --quiet --features python
+  CROSSNORM=target/release/crossnorm
+fi
+export CROSSNORM STEPS TRAIN_ARGS
+# One thread per run: the parallelism is across runs.
+export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
+
+# One (env, preset, seed): skip, resume or start; prints what it did.
+run_one() {
+  local env=$1 preset=$2 seed=$3 dir=$4
+  if [ -f "$dir/finished" ] && [ "$(cat "$dir/finished")" -ge "$STEPS" ]; then
+    echo "skip    $dir (finished at $(cat "$dir/finished") steps)"
+    return 0
+  fi
+  mkdir -p "$dir"
+  local how
+  if [ -f "$dir/checkpoint.bin" ]; then
+    how=resume
+    rm -f "$dir/finished"
+    "$CROSSNORM" --threads 1 train --quiet --resume "$dir" --steps "$STEPS" >"$dir/train.out" 2>&1 || {
+      echo "FAILED  $dir (resume; see $dir/train.out)"; return 1; }
+  else
+    how=start
+    rm -f "$dir/finished"
+    # shellcheck disable=SC2086  # TRAIN_ARGS is a list of flags
+    "$CROSSNORM" --threads 1 train --quiet --preset "$preset" --env "$env" --steps "$STEPS" \
+      --seed "$seed" --out "$dir" $TRAIN_ARGS >"$dir/train.out" 2>&1 || {
+      echo "FAILED  $dir (start; see $dir/train.out)"; return 1; }
+  fi
+  echo "$STEPS" >"$dir/finished.tmp" && mv "$dir/finished.tmp" "$dir/finished"
+  echo "$how   $dir"
+}
+export -f run_one
+
+dirs=()
+jobs=()
+for env in $ENVS; do
+  for preset in "${presets[@]}"; do
+    for ((seed = 0; seed < SEEDS; seed++)); do
+      dir="$RESULTS/$figure/$env/$preset/s$seed"
+      dirs+=("$dir")
+      jobs+=("$env $preset $seed $dir")
+    done
+  done
+done
+echo "$figure: ${#jobs[@]} runs (${presets[*]}) on $ENVS, $SEEDS seeds, $STEPS steps, $JOBS in parallel"
+status=0
+printf '%s\n' "${jobs[@]}" | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _ || status=$?
+if [ "$status" -ne 0 ]; then
+  echo "$figure: some runs failed (above); rerun this script to continue them" >&2
+  exit 1
+fi
+
+mkdir -p "$FIG_OUT"
+"$CROSSNORM" plot curves "${dirs[@]}" --out "$FIG_OUT"
+report_args=(--out "$FIG_OUT" --reps "$REPS" --at-step "$STEPS" --reference "$reference")
+for p in "${pairs[@]}"; do report_args+=(--pair "$p"); done
+"$CROSSNORM" report "${dirs[@]}" "${report_args[@]}"
