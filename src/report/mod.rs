@@ -227,10 +227,16 @@ pub fn build(runs: &[Run], options: Options) -> Result<Report> {
             .or_default()
             .push(s);
     }
+    // Runs in seed order within each group, so the bootstrap's resamples (drawn by
+    // position) do not depend on the order of the inputs.
+    for presets in groups.values_mut() {
+        for rs in presets.values_mut() {
+            rs.sort_by_key(|r| r.seed);
+        }
+    }
     for (env, presets) in &groups {
         for ((_, preset), rs) in presets {
-            let mut seeds: Vec<u64> = rs.iter().map(|r| r.seed).collect();
-            seeds.sort_unstable();
+            let seeds: Vec<u64> = rs.iter().map(|r| r.seed).collect();
             if let Some(w) = seeds.windows(2).find(|w| w[0] == w[1]) {
                 bail!(
                     "preset {preset} on {env}: seed {} appears twice (the same run given twice?)",

@@ -116,6 +116,7 @@ def write_runs():
 
 
 def read_runs():
+    # Seed order within each (env, preset): the order the report resamples by position.
     runs = {}
     for (env, preset), n in SEEDS.items():
         for seed in range(n):

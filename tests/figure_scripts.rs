@@ -1,0 +1,152 @@
+//! The figure scripts (experiments/fig*.sh) end to end on the pure-Rust toy env with a
+//! few hundred steps: every (env, preset, seed) trained in parallel into
+//! RESULTS/FIGURE/ENV/PRESET/sK/, the curves and the report drawn; a second call skips
+//! every finished run; a run interrupted after its last checkpoint is resumed and ends
+//! where the uninterrupted run did.
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Runs `experiments/NAME` with the toy-env knobs and `steps`.
+fn figure(name: &str, root: &Path, steps: &str) -> Output {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments")
+        .join(name);
+    let out = Command::new("bash")
+        .arg(&script)
+        .env("CROSSNORM", env!("CARGO_BIN_EXE_crossnorm"))
+        .env("STEPS", steps)
+        .env("SEEDS", "2")
+        .env("ENVS", "PointMass-v0")
+        .env("JOBS", "2")
+        .env("REPS", "2000")
+        .env("RESULTS", root.join("results"))
+        .env("FIG_OUT", root.join("figures"))
+        .env(
+            "TRAIN_ARGS",
+            "--actor-hidden 16,16 --critic-hidden 16,16 --batch-size 32 --start-steps 100 \
+             --eval-every 200 --eval-episodes 1 --log-every 200 --checkpoint-every 200",
+        )
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{name}: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn fig1_script_trains_resumes_skips_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let first = String::from_utf8(figure("fig1.sh", root, "600").stdout).unwrap();
+    let presets = ["ddpg", "ddpg-layernorm", "ddpg-batchnorm"];
+    let run_dir =
+        |p: &str, s: u32| -> PathBuf { root.join(format!("results/fig1/PointMass-v0/{p}/s{s}")) };
+    for p in presets {
+        for s in 0..2 {
+            let d = run_dir(p, s);
+            assert!(
+                first.contains(&format!("start   {}", d.display())),
+                "{first}"
+            );
+            let config: serde_json::Value =
+                serde_json::from_str(&read(&d.join("config.json"))).unwrap();
+            assert_eq!(config["config"]["preset"], p);
+            assert_eq!(config["seed"], s);
+            let evals = read(&d.join("evaluations.csv"));
+            assert_eq!(evals.lines().last().unwrap().split(',').next(), Some("600"));
+            assert_eq!(read(&d.join("finished")).trim(), "600");
+        }
+    }
+    let figs = root.join("figures");
+    for f in [
+        "curves-PointMass-v0.png",
+        "curves-PointMass-v0.svg",
+        "report.csv",
+        "report.md",
+        "intervals.png",
+        "intervals.svg",
+    ] {
+        assert!(figs.join(f).is_file(), "{f} missing");
+    }
+    let csv = read(&figs.join("report.csv"));
+    // 3 presets × 1 env × 2 metrics.
+    assert_eq!(csv.lines().count(), 1 + 6, "{csv}");
+    assert!(
+        csv.contains("ddpg-batchnorm,PointMass-v0,final,2,"),
+        "{csv}"
+    );
+    assert!(read(&figs.join("report.md")).contains("| ddpg-layernorm | ddpg | final |"));
+
+    // Second call: nothing retrained.
+    let logs: Vec<String> = presets
+        .iter()
+        .map(|p| read(&run_dir(p, 0).join("log.csv")))
+        .collect();
+    let second = String::from_utf8(figure("fig1.sh", root, "600").stdout).unwrap();
+    assert_eq!(second.matches("skip    ").count(), 6, "{second}");
+    assert!(
+        !second.contains("start   ") && !second.contains("resume  "),
+        "{second}"
+    );
+    for (p, log) in presets.iter().zip(&logs) {
+        assert_eq!(&read(&run_dir(p, 0).join("log.csv")), log, "{p} retrained");
+    }
+
+    // A run interrupted after its last checkpoint (no `finished` marker) is resumed from
+    // it and ends with the evaluations of the uninterrupted run.
+    let d = run_dir("ddpg-layernorm", 1);
+    let before = read(&d.join("evaluations.csv"));
+    std::fs::remove_file(d.join("finished")).unwrap();
+    let third = String::from_utf8(figure("fig1.sh", root, "600").stdout).unwrap();
+    assert!(
+        third.contains(&format!("resume   {}", d.display())),
+        "{third}"
+    );
+    assert_eq!(third.matches("skip    ").count(), 5, "{third}");
+    assert_eq!(read(&d.join("evaluations.csv")), before);
+}
+
+/// Every figure script names presets that exist, and the figure column of
+/// `crossnorm presets` agrees with the scripts.
+#[test]
+fn every_figure_script_lists_the_presets_of_its_figure() {
+    let out = Command::new(env!("CARGO_BIN_EXE_crossnorm"))
+        .arg("presets")
+        .output()
+        .unwrap();
+    let table = String::from_utf8(out.stdout).unwrap();
+    for fig in ["1", "2", "3", "4", "7", "8"] {
+        let script =
+            read(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("experiments/fig{fig}.sh")));
+        let line = script
+            .lines()
+            .find(|l| l.starts_with("presets=("))
+            .unwrap_or_else(|| panic!("fig{fig}.sh: no presets=( line"));
+        let mut listed: Vec<&str> = line
+            .trim_start_matches("presets=(")
+            .trim_end_matches(')')
+            .split_whitespace()
+            .collect();
+        listed.sort_unstable();
+        let mut want: Vec<&str> = table
+            .lines()
+            .skip(1)
+            .filter(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .is_some_and(|f| f.split(',').any(|x| x == fig))
+            })
+            .map(|l| l.split_whitespace().next().unwrap())
+            .collect();
+        want.sort_unstable();
+        assert_eq!(listed, want, "fig{fig}.sh");
+    }
+}
