@@ -35,6 +35,11 @@ fn random_buffer(n: usize, seed: u64) -> ReplayBuffer {
 fn nets(norm: &str) -> (Mlp<f32>, Mlp<f32>) {
     let mut config = presets::preset(norm).unwrap();
     config.critic_hidden = vec![16, 12];
+    // Running statistics that mix the pass below with the initial ones (PyTorch's 0.1),
+    // so the features stay O(1) as the tolerances below assume; the CrossNorm presets'
+    // momentum 1 would take them from the 64-row pass alone, whose small variances
+    // blow the buffer's features up.
+    config.norm_momentum = 0.1;
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let actor = Mlp::new(&actor_config(3, &[8], 2, true), &mut rng);
     let mut critic = Mlp::new(&critic_config(&config, 5), &mut rng);

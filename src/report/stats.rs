@@ -123,8 +123,8 @@ mod tests {
 
     #[test]
     fn iqm_cuts_a_quarter_at_each_end() {
-        // n = 8: cut 2 and 2, mean of the middle four.
-        assert_eq!(iqm(&[8.0, 1.0, 7.0, 2.0, 6.0, 3.0, 5.0, 100.0]), 5.5);
+        // n = 8: cut 2 and 2, mean of the middle four (3, 5, 6, 7).
+        assert_eq!(iqm(&[8.0, 1.0, 7.0, 2.0, 6.0, 3.0, 5.0, 100.0]), 5.25);
         // n = 3: nothing cut.
         assert_eq!(iqm(&[1.0, 2.0, 6.0]), 3.0);
         // n = 5: cut 1 and 1.
