@@ -7,11 +7,13 @@
 #   On two cores: 20k steps take about 3 min, 100k about 15 min, 1M about 2 h.
 # The checkpoint is written at the first episode end after every CKPT steps, so the
 # critic is at most CKPT steps older than the buffer's last transition.
+# The preset is `td3-fig4` (Table 1's Fig. 4 TD3 row: batch 100), the setting the committed
+# Fig. 5 and Fig. 6(b) figures were trained with; `td3` is the Fig. 3 row, batch 256.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/walker-buffer}; steps=${2:-1000000}; seed=${3:-0}
 ckpt=$(( steps / 10 < 10000 ? steps / 10 : 10000 ))
 cargo build --release --quiet --features python
-target/release/crossnorm train --preset td3 --critic-hidden 256,256 --actor-hidden 256,256 \
+target/release/crossnorm train --preset td3-fig4 --critic-hidden 256,256 --actor-hidden 256,256 \
   --env Walker2d-v5 --steps "$steps" --seed "$seed" --checkpoint-every "$ckpt" \
   --eval-every $(( steps / 5 )) --save-buffer --quiet --out "$out"
