@@ -158,19 +158,15 @@ pub fn run(args: Args) -> Result<()> {
     crate::io::write_json(&out.join("problem.json"), &problem.to_json())?;
 
     // The paper's named points, solved directly (whether or not they lie on the grid).
-    let points: Vec<_> = [
-        ("none", 0.0, 0.0),
-        ("crossnorm", 0.5, 0.5),
-        ("crossrenorm", 0.99, 0.01),
-        ("alpha1", 1.0, 0.0),
-    ]
-    .iter()
-    .map(|&(name, a, b)| {
-        let p = prepared.solve(a, b, &settings);
-        json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
+    let points: Vec<_> = crate::linear::points::PAPER_POINTS
+        .iter()
+        .map(|pt| {
+            let (name, a, b) = (pt.name, pt.alpha, pt.beta);
+            let p = prepared.solve(a, b, &settings);
+            json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
                    "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
-    })
-    .collect();
+        })
+        .collect();
     let summary = json!({
         "problem": problem.name,
         "features": problem.k(),

@@ -9,7 +9,7 @@ use crate::linear::random::FeatureDist;
 use crate::stress::{
     families::{Family, FeatureKind, MdpSettings},
     run, search,
-    sweep::{parse_points, parse_shard, shard_range, SweepConfig, DEFAULT_POINTS},
+    sweep::{parse_points, parse_shard, shard_range, SweepConfig},
 };
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -58,7 +58,7 @@ pub struct SweepArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Points α:β,α:β,... ((0, 0), the baseline, is always included).
-    #[arg(long, default_value = DEFAULT_POINTS, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = crate::linear::points::points_arg(), allow_hyphen_values = true)]
     pub points: String,
     /// Also test K points on the line α + β = 1 (α = i/(K−1)); 0 for none.
     #[arg(long, default_value_t = 0)]

@@ -165,7 +165,7 @@ impl Grid {
         let done = AtomicUsize::new(0);
         // Work items of 128 pixels (eight SIMD batches of `lanes`): each pixel's result
         // depends only on (problem, α, β), never on the batch or thread it lands in.
-        const CHUNK: usize = 8 * crate::linear::lanes::LANES;
+        const CHUNK: usize = 8 * crate::linear::solve::BATCH;
         let total = self.len();
         let chunks: Vec<Vec<PixelResult>> = (0..total.div_ceil(CHUNK))
             .into_par_iter()

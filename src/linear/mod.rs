@@ -1,18 +1,16 @@
 //! The linear half: expected TD(0) semi-gradient dynamic programming with
-//! mean-recentered linear features (design.md, "The math of the linear half").
+//! mean-recentered linear features (see [`solve`] for the math).
 //!
 //! Every source (Baird, random-feature Baird, an MDP file, a critic's features)
 //! only builds a [`Problem`]; [`solve`] and [`grid`] never know where it came from.
 
 pub mod baird;
 pub mod grid;
-pub mod kernel;
-pub mod lanes;
 pub mod load;
 pub mod mdp;
+pub mod points;
 pub mod problem;
 pub mod random;
-pub mod small_eig;
 pub mod solve;
 
 pub use grid::{Axis, Grid, GridResult};

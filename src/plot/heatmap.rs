@@ -159,10 +159,11 @@ where
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1)));
     }
     let inside = |a: f64, b: f64| a >= xa && a <= xb && b >= ya && b <= yb;
-    if inside(0.0, 0.0) {
+    use crate::linear::points::{CROSSNORM, CROSSRENORM, NONE};
+    if inside(NONE.alpha, NONE.beta) {
         chart
             .draw_series(std::iter::once(Cross::new(
-                (0.0, 0.0),
+                (NONE.alpha, NONE.beta),
                 9,
                 RED.stroke_width(3),
             )))
@@ -170,10 +171,10 @@ where
             .label("(0, 0): no normalization")
             .legend(|(x, y)| Cross::new((x + 10, y), 6, RED.stroke_width(3)));
     }
-    if inside(0.5, 0.5) {
+    if inside(CROSSNORM.alpha, CROSSNORM.beta) {
         chart
             .draw_series(std::iter::once(Circle::new(
-                (0.5, 0.5),
+                (CROSSNORM.alpha, CROSSNORM.beta),
                 6,
                 WHITE.stroke_width(2),
             )))
@@ -181,10 +182,10 @@ where
             .label("(½, ½): CrossNorm")
             .legend(|(x, y)| Circle::new((x + 10, y), 5, WHITE.stroke_width(2)));
     }
-    if inside(0.99, 0.01) {
+    if inside(CROSSRENORM.alpha, CROSSRENORM.beta) {
         chart
             .draw_series(std::iter::once(TriangleMarker::new(
-                (0.99, 0.01),
+                (CROSSRENORM.alpha, CROSSRENORM.beta),
                 7,
                 MAGENTA.filled(),
             )))

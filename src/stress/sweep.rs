@@ -9,6 +9,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::families::{Family, FamilySpec, MdpSettings};
+use crate::linear::points::point_name;
 use crate::linear::{growth_rate, Problem, SolveSettings};
 
 /// One recentering point `m = α E[φ] + β E[φ']`.
@@ -33,19 +34,6 @@ impl Point {
         self.alpha == 0.0 && self.beta == 0.0
     }
 }
-
-/// The paper's names for its points, `a:b` otherwise.
-pub fn point_name(alpha: f64, beta: f64) -> String {
-    match (alpha, beta) {
-        (a, b) if a == 0.0 && b == 0.0 => "none".into(),
-        (a, b) if a == 0.5 && b == 0.5 => "crossnorm".into(),
-        (a, b) if a == 0.99 && b == 0.01 => "crossrenorm".into(),
-        (a, b) => format!("{a}:{b}"),
-    }
-}
-
-/// The default points: none, CrossNorm, CrossRenorm, (1, 0), (0, 1).
-pub const DEFAULT_POINTS: &str = "0:0,0.5:0.5,0.99:0.01,1:0,0:1";
 
 /// Parse `a:b,a:b,...`; add `line` points on α + β = 1 (α = i/(line−1)), drop exact
 /// duplicates, and put (0, 0) first (added when absent: it is the baseline).

@@ -9,7 +9,7 @@
 
 /// Eigenvalues (re, im) of the row-major n × n matrix `a`; `a` is overwritten.
 /// Returns `None` if the QR iteration does not converge (60 sweeps per eigenvalue).
-pub fn eigenvalues(a: &mut [f64], n: usize, out: &mut Vec<(f64, f64)>) -> Option<()> {
+pub(super) fn eigenvalues(a: &mut [f64], n: usize, out: &mut Vec<(f64, f64)>) -> Option<()> {
     assert_eq!(a.len(), n * n, "eigenvalues: a must be n × n");
     out.clear();
     hessenberg(a, n);

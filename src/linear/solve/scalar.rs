@@ -1,108 +1,22 @@
-//! Solving one pixel: ln V̄ after T expected TD(0) updates, the growth rate and a verdict.
+//! One pixel at a time, for any problem: the reference path.
 //!
-//! For a recentering m the expected semi-gradient update is
-//!
-//! ```text
-//! θ ← θ + η (Â θ + b̂),     V(row) = θᵀ(φ − m),     V̄ = Σₑ wₑ |V(e)|
-//! ```
-//!
-//! * [`Method::Iterate`] runs that loop literally: the reference.
-//! * [`Method::Power`] computes the same θ_T from the augmented matrix
-//!   `[[I + ηK, u], [0, 1]]` raised to T by repeated squaring, rescaling every product
-//!   and keeping its log-scale, so a divergent pixel gives a finite ln V̄.
-//!
-//! **The rank-n form.** θ only ever moves inside span{φ̂ᵢ}: Âθ + b̂ = Σᵢ dᵢ φ̂ᵢ δᵢ(θ) with
-//! δᵢ(θ) = rᵢ + (γφ̂'ᵢ − φ̂ᵢ)ᵀθ. Writing θ_t = θ₀ + Φ̂ᵀ c_t (c₀ = 0, c ∈ ℝⁿ) gives
-//!
-//! ```text
-//! c ← c + η (D G Φ̂ᵀ c + D (r + G θ₀)),     G = γ Φ̂' − Φ̂  (n × k)
-//! ```
-//!
-//! an n-dimensional system with the same nonzero spectrum as Â (the nonzero eigenvalues
-//! of F·DG and DG·F agree). When a tabular problem has fewer rows than features (a
-//! 7-state Baird variant with 64 random features) the solver works with n + 1 instead
-//! of k + 1 dimensions — the same θ_T, hundreds of times cheaper.
-//!
-//! **Growth rate.** The asymptotic ln-growth per update is max ln|1 + ηλ| over the
-//! eigenvalues λ of K (= Â, or DGΦ̂ᵀ in the rank-n form) whose eigenvectors predictions
-//! can see (‖H v‖ > [`VISIBLE_TOL`]·‖H‖‖v‖, H the map from system state to V).
-//! Eigenvalue-1 directions (λ = 0) hold their component fixed and do not decide the
-//! verdict; invisible ones (Baird: 8 features, 7 states; recentering adds more) never
-//! reach V. So the raw spectral radius of I + ηÂ is exactly 1 at α = β = ½ on Baird,
-//! yet the rate is negative and V̄ → 0.
-//!
-//! **Floor.** Rounding in θ (size ‖θ‖) accumulates like a random walk over T updates,
-//! so below ln(ε √T ‖θ‖ max‖φ̂ₑ‖) the two methods disagree and ln V̄ is noise.
+//! A pixel's linear system ([`System`]) is built in the full form (K = Â, state θ) or,
+//! when a problem has fewer rows than features, in the rank-n form (K = D G Φ̂ᵀ, state
+//! c with θ = θ₀ + Φ̂ᵀ c); see the parent module for the math. `power` raises the
+//! augmented matrix to T (the fixed-size kernel of `fixed` up to 32 × 32, faer
+//! products above), `rates` applies the rule of [`super::rate`] to K's spectrum, with
+//! eigenvectors only where eigenvalues alone cannot decide.
+mod fixed;
+
 use faer::{Accum, Mat, MatRef, Par};
-use serde::{Deserialize, Serialize};
 
-use super::{kernel, problem::Problem, small_eig};
-
-/// Relative size of ‖Hv‖ under which an eigenvector counts as invisible to predictions.
-pub const VISIBLE_TOL: f64 = 1e-8;
-/// |λ| ≤ ZERO_TOL·max(1, ‖K‖_F) counts as an eigenvalue-1 direction of I + ηK.
-pub const ZERO_TOL: f64 = 1e-11;
-/// Eigenvalues with ZERO_TOL·s < |λ| ≤ AMBIGUOUS·s (s = max(1, ‖K‖_F)) may be a zero
-/// that rounding moved (a defective zero eigenvalue is computed as ≈ √ε s): for them the
-/// eigenvalue-only shortcut is not trusted and eigenvectors decide visibility.
-pub const AMBIGUOUS: f64 = 3e-8;
-/// ln V̄ of an exactly-zero prediction: ln of the smallest positive normal double.
-pub const LN_ZERO: f64 = -708.3964185322641;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// Repeated squaring of the augmented matrix with log-scaling (finite for divergent pixels).
-    Power,
-    /// The literal loop of T updates (the reference; divergent pixels overflow to inf).
-    Iterate,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Verdict {
-    Converges,
-    Diverges,
-    Marginal,
-}
-
-/// Solver settings; defaults are the paper's (η = 10⁻³, T = 50 000, power).
-#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
-pub struct SolveSettings {
-    pub eta: f64,
-    pub iters: u64,
-    pub method: Method,
-    /// |rate| ≤ this (per update) is `marginal`: numerically indistinguishable from 0.
-    /// Rates are ln|1 + ηλ| from eigenvalues accurate to about ε‖Â‖, so 10⁻¹² is
-    /// far above noise, yet far below real slow modes (off the line α + β = 1, Baird
-    /// has modes at −3·10⁻¹⁰ per update: they do converge, over ~10¹⁰ updates).
-    pub marginal_tol: f64,
-}
-
-impl Default for SolveSettings {
-    fn default() -> Self {
-        SolveSettings {
-            eta: 1e-3,
-            iters: 50_000,
-            method: Method::Power,
-            marginal_tol: 1e-12,
-        }
-    }
-}
-
-/// What one (α, β) pixel gives.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PixelResult {
-    /// ln V̄ after T updates (finite for `power`; may be +inf for `iterate`).
-    pub ln_vbar: f64,
-    /// Asymptotic ln-growth per update of the prediction-visible spectrum.
-    pub rate: f64,
-    /// ln ρ(I + ηÂ), all directions counted (for comparison with `rate`).
-    pub raw_rate: f64,
-    /// ln V̄ below this is floating-point noise.
-    pub floor: f64,
-    pub verdict: Verdict,
-}
+use super::super::problem::Problem;
+use super::arith::{dot, norm};
+use super::qr;
+use super::rate::{
+    eigenvalue_rates, ln_growth, raw_rate_floor, visible_rate, zero_band, DroppedFeatures,
+    Measured, LN_ZERO, VISIBLE_TOL,
+};
 
 /// The linear system of one pixel: state x ∈ ℝʳ, x ← (I + ηK) x + u, V = H x + v₀.
 /// Matrices are flat row-major: pixels are small and many, so allocation and
@@ -137,30 +51,6 @@ fn centered(phi: MatRef<f64>, m: &[f64]) -> Vec<f64> {
         out.extend((0..k).map(|j| phi[(i, j)] - m[j]));
     }
     out
-}
-
-/// Σ aᵢbᵢ in four interleaved partial sums (so it vectorizes; a fixed order, so every
-/// CPU gives the same bits).
-#[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    let mut l = [0.0f64; 4];
-    for (x, y) in ca.zip(cb) {
-        for i in 0..4 {
-            l[i] += x[i] * y[i];
-        }
-    }
-    ((l[0] + l[1]) + (l[2] + l[3])) + tail
-}
-
-fn norm(x: &[f64]) -> f64 {
-    x.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
 fn max_row_norm(a: &[f64], cols: usize) -> f64 {
@@ -331,9 +221,9 @@ impl System {
             .copied()
             .chain(std::iter::once(1.0))
             .collect();
-        if n1 <= kernel::MAX_FIXED {
+        if n1 <= fixed::MAX_FIXED {
             let mut z = vec![0.0; n1];
-            let z_scale = kernel::power_small(&b, n1, &z0, iters, &mut z);
+            let z_scale = fixed::power(&b, n1, &z0, iters, &mut z);
             return self.evaluate(problem, &z[..r], z[r], z_scale);
         }
         let mut sq = vec![0.0; n1 * n1];
@@ -410,20 +300,15 @@ impl System {
     /// None: eigenvectors are needed but the system was built without its output map.
     fn rates(&self, eta: f64, has_hidden_ones: bool, vis: &Visibility) -> Option<(f64, f64)> {
         let r = self.dim();
-        let scale = norm(&self.k).max(1.0);
-        let zero = ZERO_TOL * scale;
-        let ambiguous = AMBIGUOUS * scale;
-        let hidden = if has_hidden_ones {
-            0.0
-        } else {
-            f64::NEG_INFINITY
-        };
+        let band = zero_band(norm(&self.k));
+        let zero = band.0;
+        let raw_floor = raw_rate_floor(has_hidden_ones);
         let mut ev = None;
         if vis.eigenvalues_suffice {
             let mut flat = self.k.clone();
             let mut small = Vec::with_capacity(r);
             // Beyond ~64, faer's blocked solver wins over the unblocked one.
-            let values = if r <= 64 && small_eig::eigenvalues(&mut flat, r, &mut small).is_some() {
+            let values = if r <= 64 && qr::eigenvalues(&mut flat, r, &mut small).is_some() {
                 small
             } else {
                 match eigenvalues_large(self.k_mat().as_ref()) {
@@ -431,9 +316,9 @@ impl System {
                     None => return Some((f64::NAN, f64::NAN)),
                 }
             };
-            let (rate, raw, clear) = spectrum_rates(&values, eta, zero, ambiguous, hidden);
+            let (rate, raw, clear) = eigenvalue_rates(&values, eta, band, raw_floor);
             if clear {
-                return Some((nothing_moves(rate), raw));
+                return Some((rate, raw));
             }
             ev = Some((values, raw));
         }
@@ -445,14 +330,14 @@ impl System {
                 Some(v) => v,
                 None => match eigenvalues_large(self.k_mat().as_ref()) {
                     Some(e) => {
-                        let raw = spectrum_rates(&e, eta, zero, ambiguous, hidden).1;
+                        let raw = eigenvalue_rates(&e, eta, band, raw_floor).1;
                         (e, raw)
                     }
                     None => return Some((f64::NAN, f64::NAN)),
                 },
             };
             if let Some(rate) = self.targeted_rate(eta, &values, zero, vis) {
-                return Some((nothing_moves(rate), raw));
+                return Some((visible_rate(rate), raw));
             }
         }
         let Ok(evd) = self.k_mat().eigen() else {
@@ -461,16 +346,16 @@ impl System {
         let (u, s) = (evd.U(), evd.S());
         let visible = self.visible_eigenvectors(u, vis.gram.as_ref());
         let mut rate = f64::NEG_INFINITY;
-        let mut raw = hidden;
+        let mut raw = raw_floor;
         for c in 0..r {
             let lam = s[c];
-            let lr = ln_abs(eta, lam.re, lam.im);
+            let lr = ln_growth(eta, lam.re, lam.im);
             raw = raw.max(lr);
             if lam.re.hypot(lam.im) > zero && visible[c] {
                 rate = rate.max(lr);
             }
         }
-        Some((nothing_moves(rate), raw))
+        Some((visible_rate(rate), raw))
     }
 
     /// The rate from eigenvalues alone plus one eigenvector per candidate: candidates
@@ -491,7 +376,7 @@ impl System {
         let mut cand: Vec<(f64, f64, f64)> = values
             .iter()
             .filter(|&&(re, im)| re.hypot(im) > zero && im >= 0.0)
-            .map(|&(re, im)| (ln_abs(eta, re, im), re, im))
+            .map(|&(re, im)| (ln_growth(eta, re, im), re, im))
             .collect();
         cand.sort_by(|a, b| b.0.total_cmp(&a.0));
         let trace = vis
@@ -577,45 +462,6 @@ fn inverse_iterate<T: faer::traits::ComplexField<Real = f64>>(shifted: Mat<T>) -
     Some(x)
 }
 
-/// The eigenvalue-only rule of `System::rates`: (rate, raw, clear) from the eigenvalues
-/// of K, where rate is the largest ln|1 + ηλ| over |λ| > `zero` (−∞ if none), raw the
-/// largest over all of them and `hidden`, and clear is false when some |λ| lies in
-/// (`zero`, `ambiguous`] (then eigenvectors must decide). ln|1 + ηλ| = ½ ln1p(x) with
-/// x = 2η Re λ + η²|λ|² (as [`ln_abs`]) increases with x, so the maxima are taken over
-/// x and one logarithm is taken per maximum, and |λ| is compared through |λ|².
-pub(crate) fn spectrum_rates(
-    values: &[(f64, f64)],
-    eta: f64,
-    zero: f64,
-    ambiguous: f64,
-    hidden: f64,
-) -> (f64, f64, bool) {
-    let (z2, a2) = (zero * zero, ambiguous * ambiguous);
-    let (mut best, mut raw_x, mut clear) = (f64::NEG_INFINITY, f64::NEG_INFINITY, true);
-    for &(re, im) in values {
-        let m2 = re * re + im * im;
-        let x = 2.0 * eta * re + eta * eta * m2;
-        raw_x = raw_x.max(x);
-        if m2 > z2 {
-            clear &= m2 > a2;
-            best = best.max(x);
-        }
-    }
-    let ln = |x: f64| {
-        if x == f64::NEG_INFINITY {
-            f64::NEG_INFINITY
-        } else {
-            0.5 * x.ln_1p()
-        }
-    };
-    (ln(best), hidden.max(ln(raw_x)), clear)
-}
-
-/// ln|1 + ηλ| = ½ ln1p(2η Re λ + η²|λ|²): accurate although ηλ ≪ 1.
-fn ln_abs(eta: f64, re: f64, im: f64) -> f64 {
-    0.5 * (2.0 * eta * re + eta * eta * (re * re + im * im)).ln_1p()
-}
-
 /// Eigenvalues (re, im) of a large dense matrix: faer's blocked Hessenberg + multishift
 /// QR, with fewer shifts (10) and a smaller deflation window (16) than faer's
 /// LAPACK-style defaults (32 and n/log₂n at n = 150–589), which on the 218 × 218 Walker2d
@@ -652,15 +498,6 @@ fn eigenvalues_large(a: MatRef<f64>) -> Option<Vec<(f64, f64)>> {
     )
     .ok()?;
     Some((0..n).map(|i| (s_re[i], s_im[i])).collect())
-}
-
-/// Nothing visible moves: predictions stay where θ₀ put them.
-pub(crate) fn nothing_moves(rate: f64) -> f64 {
-    if rate == f64::NEG_INFINITY {
-        0.0
-    } else {
-        rate
-    }
 }
 
 /// Above this dimension the rate takes eigenvalues plus targeted eigenvectors
@@ -828,237 +665,94 @@ pub fn iterate_theta(
     (theta, vbar)
 }
 
-/// Solve one (α, β) pixel.
-pub fn solve_pixel(
+/// One pixel by `power`: ln V̄ after T updates, ln‖θ_T‖, the rates and max‖φₑ − m‖.
+pub(super) fn power_pixel(
     problem: &Problem,
+    dropped: &DroppedFeatures,
     alpha: f64,
     beta: f64,
-    settings: &SolveSettings,
-) -> PixelResult {
-    solve_core(problem, &Dropped::default(), alpha, beta, settings)
-}
-
-/// What a reduced problem keeps of the features it dropped.
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct Dropped {
-    pub(crate) count: usize,
-    /// ‖θ₀‖² over the dropped features (they stay at θ₀ and count in ‖θ‖ for the floor).
-    pub(crate) theta0_sq: f64,
-}
-
-/// A problem prepared for many pixels: its inert features
-/// ([`Problem::inert_features`], e.g. ReLU units that never fire on a buffer) are
-/// dropped once. Each pixel's ln V̄, rate and verdict are those of the full problem
-/// (inert directions have λ = 0 and are invisible); `raw_rate` counts their
-/// eigenvalue 1 and the floor their share of ‖θ‖. On a 20k-step Walker2d critic 39 of
-/// 257 features are inert: the pixel cost falls with k³, and the evaluation Gram
-/// matrix, singular with them, becomes definite, so eigenvalues alone decide the rate.
-pub struct Prepared<'a> {
-    problem: std::borrow::Cow<'a, Problem>,
-    dropped: Dropped,
-}
-
-impl<'a> Prepared<'a> {
-    pub fn new(problem: &'a Problem) -> Prepared<'a> {
-        let drop = problem.inert_features();
-        if drop.is_empty() {
-            return Prepared {
-                problem: std::borrow::Cow::Borrowed(problem),
-                dropped: Dropped::default(),
-            };
-        }
-        Prepared {
-            problem: std::borrow::Cow::Owned(problem.without_features(&drop)),
-            dropped: Dropped {
-                count: drop.len(),
-                theta0_sq: drop.iter().map(|&j| problem.theta0[j].powi(2)).sum(),
-            },
-        }
-    }
-
-    /// How many inert features were dropped.
-    pub fn dropped(&self) -> usize {
-        self.dropped.count
-    }
-
-    pub fn solve(&self, alpha: f64, beta: f64, settings: &SolveSettings) -> PixelResult {
-        solve_core(&self.problem, &self.dropped, alpha, beta, settings)
-    }
-
-    /// Solve several pixels (α, β): small rank-n problems sixteen at a time
-    /// ([`super::lanes`]), others one by one. The same results as [`Prepared::solve`]
-    /// on each, bit for bit (lanes never mix).
-    pub fn solve_many(&self, pts: &[(f64, f64)], settings: &SolveSettings) -> Vec<PixelResult> {
-        if super::lanes::eligible(&self.problem, settings) {
-            pts.chunks(super::lanes::LANES)
-                .flat_map(|c| super::lanes::solve_batch(&self.problem, &self.dropped, c, settings))
-                .collect()
-        } else {
-            pts.iter()
-                .map(|&(a, b)| self.solve(a, b, settings))
-                .collect()
-        }
-    }
-}
-
-/// ½ ln(e^(2a) + s): the log-norm of a vector of log-norm a extended by entries of
-/// squared norm s.
-fn ln_norm_with(a: f64, s: f64) -> f64 {
-    if s <= 0.0 {
-        return a;
-    }
-    let (x, y) = (2.0 * a, s.ln());
-    let (hi, lo) = if x > y { (x, y) } else { (y, x) };
-    0.5 * (hi + (lo - hi).exp().ln_1p())
-}
-
-fn solve_core(
-    problem: &Problem,
-    dropped: &Dropped,
-    alpha: f64,
-    beta: f64,
-    settings: &SolveSettings,
-) -> PixelResult {
-    if super::lanes::eligible(problem, settings) {
-        return super::lanes::solve_batch(problem, dropped, &[(alpha, beta)], settings)[0];
-    }
-    solve_core_scalar(problem, dropped, alpha, beta, settings)
-}
-
-/// One pixel by the per-pixel path (the reference [`super::lanes`] is tested against).
-pub(crate) fn solve_core_scalar(
-    problem: &Problem,
-    dropped: &Dropped,
-    alpha: f64,
-    beta: f64,
-    settings: &SolveSettings,
-) -> PixelResult {
-    let m = problem.moments.mixture(alpha, beta);
-    let sys = System::new(problem, &m, settings.eta, true);
-    let (ln_vbar, ln_theta) = match settings.method {
-        Method::Power => sys.power(problem, settings.eta, settings.iters),
-        Method::Iterate => {
-            let (theta, vbar) = iterate_theta(problem, alpha, beta, settings.eta, settings.iters);
-            let ln = if vbar.is_finite() {
-                if vbar > 0.0 {
-                    vbar.ln()
-                } else {
-                    LN_ZERO
-                }
-            } else {
-                f64::INFINITY
-            };
-            (ln, norm(&theta).ln())
-        }
-    };
-    let has_hidden_ones = sys.lift.is_some();
-    let vis = visibility(problem, &m);
-    let (rate, raw_rate) = sys
-        .rates(settings.eta, has_hidden_ones || dropped.count > 0, &vis)
-        .expect("built with output");
-    finish(
-        &FloorConsts::new(problem, dropped, settings),
-        settings,
-        ln_vbar,
-        ln_theta,
-        (rate, raw_rate),
-        sys.max_phi,
-    )
-}
-
-/// (rate, raw_rate) of one pixel by the general path (eigenvectors where needed).
-pub(crate) fn rates_general(
-    problem: &Problem,
-    dropped: &Dropped,
-    m: &[f64],
     eta: f64,
-) -> (f64, f64) {
-    let sys = System::new(problem, m, eta, true);
-    let vis = visibility(problem, m);
-    sys.rates(eta, sys.lift.is_some() || dropped.count > 0, &vis)
-        .expect("built with output")
+    iters: u64,
+) -> Measured {
+    let m = problem.moments.mixture(alpha, beta);
+    let sys = System::new(problem, &m, eta, true);
+    let (ln_vbar, ln_theta) = sys.power(problem, eta, iters);
+    sys.measured(problem, dropped, &m, eta, ln_vbar, ln_theta)
 }
 
-/// The parts of a pixel's floor that depend only on the problem and the settings.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct FloorConsts {
-    /// ln‖θ₀‖, dropped features included.
-    ln_theta0: f64,
-    /// ln ε + ½ ln T.
-    base: f64,
-    dropped_sq: f64,
-}
-
-impl FloorConsts {
-    pub(crate) fn new(problem: &Problem, dropped: &Dropped, settings: &SolveSettings) -> Self {
-        FloorConsts {
-            ln_theta0: ln_norm_with(norm(&problem.theta0).ln(), dropped.theta0_sq),
-            base: f64::EPSILON.ln() + 0.5 * (settings.iters.max(1) as f64).ln(),
-            dropped_sq: dropped.theta0_sq,
+/// One pixel by `iterate` (the literal loop of [`iterate_theta`]).
+pub(super) fn iterate_pixel(
+    problem: &Problem,
+    dropped: &DroppedFeatures,
+    alpha: f64,
+    beta: f64,
+    eta: f64,
+    iters: u64,
+) -> Measured {
+    let m = problem.moments.mixture(alpha, beta);
+    let sys = System::new(problem, &m, eta, true);
+    let (theta, vbar) = iterate_theta(problem, alpha, beta, eta, iters);
+    let ln_vbar = if vbar.is_finite() {
+        if vbar > 0.0 {
+            vbar.ln()
+        } else {
+            LN_ZERO
         }
-    }
-}
-
-/// A pixel's result from its ln V̄, ln‖θ_T‖, (rate, raw rate) and max‖φₑ − m‖ (floor
-/// and verdict).
-pub(crate) fn finish(
-    fc: &FloorConsts,
-    settings: &SolveSettings,
-    ln_vbar: f64,
-    ln_theta: f64,
-    (rate, raw_rate): (f64, f64),
-    max_phi: f64,
-) -> PixelResult {
-    let ln_theta = ln_norm_with(ln_theta, fc.dropped_sq).max(fc.ln_theta0);
-    let floor = if ln_theta.is_finite() {
-        fc.base + ln_theta + max_phi.max(f64::MIN_POSITIVE).ln()
     } else {
         f64::INFINITY
     };
-    let verdict = verdict_of(rate, settings.marginal_tol);
-    PixelResult {
-        ln_vbar,
-        rate,
-        raw_rate,
-        floor,
-        verdict,
+    sys.measured(problem, dropped, &m, eta, ln_vbar, norm(&theta).ln())
+}
+
+/// (rate, raw_rate) of one pixel, eigenvectors where needed (`has_dropped`: the
+/// problem was reduced, so eigenvalue-1 directions exist beyond K's).
+pub(super) fn rates(problem: &Problem, has_dropped: bool, m: &[f64], eta: f64) -> (f64, f64) {
+    let sys = System::new(problem, m, eta, true);
+    let vis = visibility(problem, m);
+    sys.rates(eta, sys.lift.is_some() || has_dropped, &vis)
+        .expect("built with output")
+}
+
+/// (rate, raw_rate) of one pixel, building the output map H only if eigenvalues alone
+/// do not decide.
+pub(super) fn growth_rate(problem: &Problem, m: &[f64], eta: f64) -> (f64, f64) {
+    let vis = visibility(problem, m);
+    let sys = System::new(problem, m, eta, false);
+    match sys.rates(eta, sys.lift.is_some(), &vis) {
+        Some(r) => r,
+        None => System::new(problem, m, eta, true)
+            .rates(eta, sys.lift.is_some(), &vis)
+            .expect("built with output"),
     }
 }
 
-/// The growth rate alone (no T-step solve): (rate, raw_rate) as in [`PixelResult`],
-/// and its verdict. This is what stress sweeps call per MDP and point.
-pub fn growth_rate(
-    problem: &Problem,
-    alpha: f64,
-    beta: f64,
-    settings: &SolveSettings,
-) -> (f64, f64, Verdict) {
-    let m = problem.moments.mixture(alpha, beta);
-    let vis = visibility(problem, &m);
-    let sys = System::new(problem, &m, settings.eta, false);
-    let (rate, raw) = match sys.rates(settings.eta, sys.lift.is_some(), &vis) {
-        Some(r) => r,
-        None => System::new(problem, &m, settings.eta, true)
-            .rates(settings.eta, sys.lift.is_some(), &vis)
-            .expect("built with output"),
-    };
-    (rate, raw, verdict_of(rate, settings.marginal_tol))
-}
-
-/// converges if rate < −tol, diverges if rate > tol (or NaN), marginal otherwise.
-pub fn verdict_of(rate: f64, tol: f64) -> Verdict {
-    if rate.is_nan() || rate > tol {
-        Verdict::Diverges
-    } else if rate < -tol {
-        Verdict::Converges
-    } else {
-        Verdict::Marginal
+impl System {
+    fn measured(
+        &self,
+        problem: &Problem,
+        dropped: &DroppedFeatures,
+        m: &[f64],
+        eta: f64,
+        ln_vbar: f64,
+        ln_theta: f64,
+    ) -> Measured {
+        let vis = visibility(problem, m);
+        let rates = self
+            .rates(eta, self.lift.is_some() || dropped.count > 0, &vis)
+            .expect("built with output");
+        Measured {
+            ln_vbar,
+            ln_theta,
+            rates,
+            max_phi: self.max_phi,
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::linear::solve::rate::{AMBIGUOUS, ZERO_TOL};
     use crate::linear::{Moments, Rows};
     use rand::{Rng, SeedableRng};
 
@@ -1135,7 +829,7 @@ mod tests {
                 let (mut want, mut want_raw) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
                 for (c, &seen) in visible.iter().enumerate() {
                     let lam = evd.S()[c];
-                    let lr = ln_abs(eta, lam.re, lam.im);
+                    let lr = ln_growth(eta, lam.re, lam.im);
                     want_raw = want_raw.max(lr);
                     if seen && lam.re.hypot(lam.im) > zero {
                         want = want.max(lr);
@@ -1169,7 +863,7 @@ mod tests {
         let got = assert_targeted_matches_every_eigenvector(&p, eta);
         let (rate0, raw0) = got[0];
         let lam0 = (0.99 * 3.0 - 1.0) * 5.0 / 300.0;
-        assert!((raw0 - ln_abs(eta, lam0, 0.0)).abs() < 1e-12, "{raw0}");
+        assert!((raw0 - ln_growth(eta, lam0, 0.0)).abs() < 1e-12, "{raw0}");
         assert!(
             rate0 < raw0 - 1e-5,
             "{rate0} vs raw {raw0}: e₀ must not set the rate"
@@ -1186,8 +880,7 @@ mod tests {
         let p = hidden_mode_problem((1.0 + 6e-8) / 0.99, false, 0.3);
         let got = assert_targeted_matches_every_eigenvector(&p, eta);
         let lam0 = 1e-9;
-        let zero_band = (ZERO_TOL, AMBIGUOUS);
-        assert!(zero_band.0 < lam0 && lam0 < zero_band.1);
+        assert!(ZERO_TOL < lam0 && lam0 < AMBIGUOUS);
         assert!(got[0].0 < 0.0, "m = 0: {:?}", got[0]);
         // The near-zero e₀ eigenvalue leads (it sets the raw radius) but is skipped.
         assert!(

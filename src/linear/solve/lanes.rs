@@ -15,7 +15,7 @@
 //! blended into the lanes it belongs to.
 //!
 //! The squaring, its rescaling and the bulge chase are written in AVX-512 intrinsics
-//! (`wide::W`) for CPUs that have it: the compiler scalarized the per-lane branches
+//! (`avx512::LaneRegs`) for CPUs that have it: the compiler scalarized the per-lane branches
 //! and exponent arithmetic of the portable forms. Both forms do the same operations
 //! in the same order and give the same bits (tested).
 //!
@@ -32,114 +32,99 @@
 //! hardware and in software). Every entry point (grid, single pixel) sends eligible
 //! problems through here, so they all agree. Lanes whose rate needs eigenvectors (an
 //! eigenvalue near 0) or whose QR does not converge take the per-pixel rate.
-use super::kernel::pow2_scale;
-use super::problem::Problem;
-use super::solve::{
-    finish, nothing_moves, rates_general, spectrum_rates, Dropped, FloorConsts, Method,
-    PixelResult, SolveSettings, AMBIGUOUS, LN_ZERO, ZERO_TOL,
-};
+/// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
+use super::super::problem::Problem;
+use super::arith::sum_init;
+use super::rate::{eigenvalue_rates, raw_rate_floor, zero_band, LN_ZERO};
+#[cfg(target_arch = "x86_64")]
+use super::simd::{avx512, lane_bits};
+use super::simd::{dot, dot_shared, max_abs_lanes, scales, LaneVec, LANES, ONE, ZERO};
 
-/// Pixels per batch: two AVX-512 registers of f64.
-pub const LANES: usize = 16;
 /// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
 const N: usize = 8;
-/// One value per lane, aligned to a cache line so that a 512-bit load never splits
-/// two lines (unaligned lane matrices made the loads of the squaring split loads:
-/// the whole solve ran about 10 % slower).
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[repr(C, align(64))]
-struct V([f64; LANES]);
-impl std::ops::Deref for V {
-    type Target = [f64; LANES];
-    #[inline(always)]
-    fn deref(&self) -> &[f64; LANES] {
-        &self.0
-    }
-}
-impl std::ops::DerefMut for V {
-    #[inline(always)]
-    fn deref_mut(&mut self) -> &mut [f64; LANES] {
-        &mut self.0
-    }
-}
-const Z: V = V([0.0; LANES]);
-const ONE: V = V([1.0; LANES]);
 
-/// Whether the 8-lane path takes this problem: the `power` method on a rank-n problem
+/// Whether the lanes take this problem (with the `power` method): a rank-n problem
 /// (n < k rows, evaluated on its rows) with at most N − 1 rows, all of positive weight
-/// (so eigenvalues alone decide the rate, see `System::rates`).
-pub fn eligible(problem: &Problem, settings: &SolveSettings) -> bool {
+/// (so eigenvalues alone decide the rate, as in the scalar path's `rates`).
+pub(super) fn fits(problem: &Problem) -> bool {
     let Some(rows) = &problem.rows else {
         return false;
     };
     let n = rows.phi.nrows();
-    settings.method == Method::Power
-        && n >= 1
+    n >= 1
         && n < problem.k()
         && n < N
         && problem.eval_weights.len() == n
         && rows.weights.iter().all(|w| *w > 0.0)
 }
 
-/// Solve up to [`LANES`] pixels (α, β) of an [`eligible`] problem; the same results,
-/// bit for bit, as solving each alone.
-pub(crate) fn solve_batch(
+/// What the lanes measure of one pixel (see [`super::rate::Measured`]).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct LaneResult {
+    pub ln_vbar: f64,
+    pub ln_theta: f64,
+    pub max_phi: f64,
+    /// (rate, raw rate); None where the rate needs eigenvectors (an eigenvalue in the
+    /// ambiguous band) or the QR did not converge: the caller takes the scalar rate.
+    pub rates: Option<(f64, f64)>,
+}
+
+/// Measure up to [`LANES`] pixels (α, β) of a problem that [`fits`], by T squarings
+/// with step η. A pixel's result does not depend on the others in `pts`.
+pub(super) fn measure(
     problem: &Problem,
-    dropped: &Dropped,
     pts: &[(f64, f64)],
-    settings: &SolveSettings,
-) -> Vec<PixelResult> {
+    eta: f64,
+    iters: u64,
+) -> Vec<LaneResult> {
     assert!(
-        !pts.is_empty() && pts.len() <= LANES && eligible(problem, settings),
-        "solve_batch: 1..=LANES pixels of an eligible problem"
+        !pts.is_empty() && pts.len() <= LANES && fits(problem),
+        "lanes::measure: 1..=LANES pixels of a problem that fits"
     );
-    let (mut alpha, mut beta) = (Z, Z);
+    let (mut alpha, mut beta) = (ZERO, ZERO);
     for l in 0..LANES {
         // Spare lanes repeat the last pixel: lanes never mix, so any values do.
         (alpha[l], beta[l]) = pts[l.min(pts.len() - 1)];
     }
-    let c = core_dispatch(problem, &alpha, &beta, settings.eta, settings.iters);
-    let fc = FloorConsts::new(problem, dropped, settings);
+    let c = measure_best_build(problem, &alpha, &beta, eta, iters);
     (0..pts.len())
-        .map(|l| {
-            let rates = if c.rate_ok[l] {
-                (c.rate[l], c.raw[l])
-            } else {
-                let m = problem.moments.mixture(alpha[l], beta[l]);
-                rates_general(problem, dropped, &m, settings.eta)
-            };
-            finish(
-                &fc,
-                settings,
-                c.ln_vbar[l],
-                c.ln_theta[l],
-                rates,
-                c.max_phi[l],
-            )
+        .map(|l| LaneResult {
+            ln_vbar: c.ln_vbar[l],
+            ln_theta: c.ln_theta[l],
+            max_phi: c.max_phi[l],
+            rates: c.rate_ok[l].then_some((c.rate[l], c.raw[l])),
         })
         .collect()
 }
 
-struct Core {
-    ln_vbar: V,
-    ln_theta: V,
-    max_phi: V,
-    rate: V,
-    raw: V,
-    /// false: the rate needs the per-pixel path (ambiguous eigenvalue or no QR convergence).
+/// A batch's measurements, lane by lane.
+struct BatchMeasure {
+    ln_vbar: LaneVec,
+    ln_theta: LaneVec,
+    max_phi: LaneVec,
+    rate: LaneVec,
+    raw: LaneVec,
+    /// false: the rate needs the scalar path (ambiguous eigenvalue or no QR convergence).
     rate_ok: [bool; LANES],
 }
 
-fn core_dispatch(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
+/// [`measure_lanes`] compiled for the best instruction set this CPU has.
+fn measure_best_build(
+    problem: &Problem,
+    alpha: &LaneVec,
+    beta: &LaneVec,
+    eta: f64,
+    iters: u64,
+) -> BatchMeasure {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,fma")]
-        fn avx512(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
-            core::<true>(problem, alpha, beta, eta, iters)
+        fn avx512(p: &Problem, a: &LaneVec, b: &LaneVec, eta: f64, iters: u64) -> BatchMeasure {
+            measure_lanes::<true>(p, a, b, eta, iters)
         }
         #[target_feature(enable = "avx2,fma")]
-        fn avx2(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
-            core::<false>(problem, alpha, beta, eta, iters)
+        fn avx2(p: &Problem, a: &LaneVec, b: &LaneVec, eta: f64, iters: u64) -> BatchMeasure {
+            measure_lanes::<false>(p, a, b, eta, iters)
         }
         let fma = std::is_x86_feature_detected!("fma");
         if fma && std::is_x86_feature_detected!("avx512f") {
@@ -151,84 +136,18 @@ fn core_dispatch(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -
             return unsafe { avx2(problem, alpha, beta, eta, iters) };
         }
     }
-    core::<false>(problem, alpha, beta, eta, iters)
-}
-
-/// The value of an empty `f64` sum: `Iterator::sum` folds from it, so lane sums that
-/// start from it round exactly like the per-pixel code's `.sum()`.
-#[inline(always)]
-fn sum_init() -> f64 {
-    std::iter::empty::<f64>().sum()
-}
-
-/// Lane-wise `solve::dot` of length `len` with products `prod(f, l)`: four
-/// interleaved partial sums, then the tail.
-#[inline(always)]
-fn dot_by(len: usize, prod: impl Fn(usize, usize) -> f64) -> V {
-    let body = len - len % 4;
-    let mut tail = [sum_init(); LANES];
-    for f in body..len {
-        for (l, t) in tail.iter_mut().enumerate() {
-            *t += prod(f, l);
-        }
-    }
-    let mut p = [Z; 4];
-    for c in (0..body).step_by(4) {
-        for (i, pi) in p.iter_mut().enumerate() {
-            for (l, v) in pi.iter_mut().enumerate() {
-                *v += prod(c + i, l);
-            }
-        }
-    }
-    let mut out = Z;
-    for l in 0..LANES {
-        out[l] = ((p[0][l] + p[1][l]) + (p[2][l] + p[3][l])) + tail[l];
-    }
-    out
-}
-
-/// Lane-wise `solve::dot` of two lane vectors.
-#[inline(always)]
-fn dot(a: &[V], b: &[V]) -> V {
-    dot_by(a.len(), |f, l| a[f][l] * b[f][l])
-}
-
-/// Lane-wise `solve::dot` of a lane vector with a vector shared by all lanes.
-#[inline(always)]
-fn dot_shared(a: &[V], b: &[f64]) -> V {
-    dot_by(a.len(), |f, l| a[f][l] * b[f])
-}
-
-/// Per-lane largest |entry| (NaNs ignored, like `f64::max`).
-#[inline(always)]
-fn max_abs_lanes(rows: &[[V; N]]) -> V {
-    let mut mx = Z;
-    for row in rows {
-        for v in row {
-            for l in 0..LANES {
-                // = f64::max here (mx is never NaN), in a form that vectorizes.
-                let a = v[l].abs();
-                mx[l] = if a > mx[l] { a } else { mx[l] };
-            }
-        }
-    }
-    mx
-}
-
-/// Per lane, the exact power-of-two rescaling of [`pow2_scale`]: (factor, exponent).
-#[inline(always)]
-fn scales(mx: &V) -> (V, [i64; LANES]) {
-    let mut inv = ONE;
-    let mut e = [0i64; LANES];
-    for l in 0..LANES {
-        (inv[l], e[l]) = pow2_scale(mx[l]);
-    }
-    (inv, e)
+    measure_lanes::<false>(problem, alpha, beta, eta, iters)
 }
 
 /// `AVX512`: compiled for CPUs with AVX-512F and FMA (hand-written squaring).
 #[inline(always)]
-fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, iters: u64) -> Core {
+fn measure_lanes<const AVX512: bool>(
+    problem: &Problem,
+    alpha: &LaneVec,
+    beta: &LaneVec,
+    eta: f64,
+    iters: u64,
+) -> BatchMeasure {
     let rows = problem.rows.as_ref().expect("eligible: a row problem");
     let (n, kf, gamma) = (rows.phi.nrows(), problem.k(), problem.gamma);
     let mo = &problem.moments;
@@ -236,7 +155,7 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     // ---- System::new, rank-n form ----
     // m, Φ̂ and G in this thread's scratch (every entry is written before it is read).
     let mut scratch = SCRATCH.take();
-    scratch.resize(scratch.len().max(kf + 2 * n * kf), Z);
+    scratch.resize(scratch.len().max(kf + 2 * n * kf), ZERO);
     let (m, rest) = scratch.split_at_mut(kf);
     let (ph, g) = rest.split_at_mut(n * kf);
     let g = &mut g[..n * kf];
@@ -255,11 +174,11 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
             }
         }
     }
-    let mut k = [[Z; N]; N];
-    let mut h = [[Z; N]; N];
-    let mut u = [Z; N];
-    let mut v0 = [Z; N];
-    let mut max_phi = Z;
+    let mut k = [[ZERO; N]; N];
+    let mut h = [[ZERO; N]; N];
+    let mut u = [ZERO; N];
+    let mut v0 = [ZERO; N];
+    let mut max_phi = ZERO;
     for i in 0..n {
         let gi = &g[i * kf..(i + 1) * kf];
         let pi = &ph[i * kf..(i + 1) * kf];
@@ -291,7 +210,7 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     }
 
     // ---- System::power: B = [[I + ηK, u], [0, 1]] applied T times to [0; 1] ----
-    let mut b = [[Z; N]; N];
+    let mut b = [[ZERO; N]; N];
     for i in 0..n {
         for j in 0..n {
             let one = if i == j { 1.0 } else { 0.0 };
@@ -302,12 +221,12 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
         b[i][n] = u[i];
     }
     b[n][n] = ONE;
-    let mut z = [Z; N];
+    let mut z = [ZERO; N];
     z[n] = ONE;
     let (mut b_exp, mut z_exp) = ([0i64; LANES], [0i64; LANES]);
     // B^(2^j) = 2^b_exp · S · pend: S is stored unscaled and its power-of-two scale
     // `pend` is folded into the next product (two buffers, no separate scaling pass).
-    let mut bufs = [b, [[Z; N]; N]];
+    let mut bufs = [b, [[ZERO; N]; N]];
     let mut cur = 0;
     let mut pend = ONE;
     let mut t = iters;
@@ -332,12 +251,12 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     }
 
     // ---- System::evaluate ----
-    let mut ln_vbar = Z;
-    let mut ln_theta = Z;
+    let mut ln_vbar = ZERO;
+    let mut ln_theta = ZERO;
     let mut vbar = [sum_init(); LANES];
     for i in 0..n {
         // H x, column j added after column j − 1.
-        let mut hx = Z;
+        let mut hx = ZERO;
         for j in 0..n {
             for l in 0..LANES {
                 hx[l] += h[j][i][l] * z[j][l];
@@ -350,7 +269,7 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     }
     let mut theta_sq = [sum_init(); LANES];
     for f in 0..kf {
-        let mut th = Z;
+        let mut th = ZERO;
         for l in 0..LANES {
             th[l] = z[n][l] * problem.theta0[f];
         }
@@ -376,7 +295,7 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
     }
 
     // ---- System::rates: eigenvalues of K ----
-    let mut kk = Z;
+    let mut k_norm = ZERO;
     let mut norm_sq = [sum_init(); LANES];
     for ki in k.iter().take(n) {
         for kij in ki.iter().take(n) {
@@ -386,13 +305,13 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
         }
     }
     for l in 0..LANES {
-        kk[l] = norm_sq[l].sqrt().max(1.0);
+        k_norm[l] = norm_sq[l].sqrt();
     }
     SCRATCH.set(scratch);
     hessenberg(&mut k, n);
     let mut ev: [LaneEig; LANES] = [([(0.0, 0.0); N], 0); LANES];
     let failed = hessenberg_qr::<AVX512>(&mut k, n, &mut ev);
-    let (mut rate, mut raw) = (Z, Z);
+    let (mut rate, mut raw) = (ZERO, ZERO);
     let mut rate_ok = [true; LANES];
     for l in 0..LANES {
         let values = &ev[l];
@@ -400,14 +319,18 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
             rate_ok[l] = false;
             continue;
         }
-        let (zero, ambiguous) = (ZERO_TOL * kk[l], AMBIGUOUS * kk[l]);
         // Rank-n systems always have hidden directions with eigenvalue 1: raw ≥ 0.
-        let (r, w, clear) = spectrum_rates(&values.0[..values.1], eta, zero, ambiguous, 0.0);
+        let (r, w, clear) = eigenvalue_rates(
+            &values.0[..values.1],
+            eta,
+            zero_band(k_norm[l]),
+            raw_rate_floor(true),
+        );
         rate_ok[l] = clear;
-        rate[l] = nothing_moves(r);
+        rate[l] = r;
         raw[l] = w;
     }
-    Core {
+    BatchMeasure {
         ln_vbar,
         ln_theta,
         max_phi,
@@ -420,15 +343,15 @@ fn core<const AVX512: bool>(problem: &Problem, alpha: &V, beta: &V, eta: f64, it
 /// z ← B̂ z per lane (B̂ = S · pend), rescaled by a power of two.
 #[inline(always)]
 fn apply(
-    s: &[[V; N]; N],
-    pend: &V,
+    s: &[[LaneVec; N]; N],
+    pend: &LaneVec,
     b_exp: &[i64; LANES],
-    z: &mut [V; N],
+    z: &mut [LaneVec; N],
     z_exp: &mut [i64; LANES],
 ) {
-    let mut nz = [Z; N];
+    let mut nz = [ZERO; N];
     for (nzi, si) in nz.iter_mut().zip(s) {
-        let mut acc = Z;
+        let mut acc = ZERO;
         for (sij, zj) in si.iter().zip(z.iter()) {
             for l in 0..LANES {
                 acc[l] = sij[l].mul_add(zj[l], acc[l]);
@@ -458,17 +381,17 @@ fn apply(
 /// leaves the normal range. Entries beyond the system's size are zero and stay zero.
 #[inline(always)]
 fn square<const AVX512: bool>(
-    s: &[[V; N]; N],
+    s: &[[LaneVec; N]; N],
     n: usize,
-    pend: &mut V,
-    out: &mut [[V; N]; N],
+    pend: &mut LaneVec,
+    out: &mut [[LaneVec; N]; N],
 ) -> [i64; LANES] {
     #[cfg(target_arch = "x86_64")]
     if AVX512 {
         // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
         return unsafe { square_avx512(s, n, pend, out) };
     }
-    let mut p2 = Z;
+    let mut p2 = ZERO;
     for l in 0..LANES {
         p2[l] = pend[l] * pend[l];
     }
@@ -498,8 +421,8 @@ const PEND_MAX: f64 = 2.5822498780869086e120;
 /// it is (0, …, 0, c² · p2), the product the full sum would round to. Returns
 /// |c² · p2| per lane (rows beyond n are zero in both buffers and stay so).
 #[inline(always)]
-fn last_row(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V {
-    let mut mx = Z;
+fn last_row(s: &[[LaneVec; N]; N], n: usize, p2: &LaneVec, out: &mut [[LaneVec; N]; N]) -> LaneVec {
+    let mut mx = ZERO;
     for l in 0..LANES {
         let c = s[n][n][l];
         out[n][n][l] = c * c * p2[l];
@@ -510,10 +433,15 @@ fn last_row(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V {
 
 /// out = S² · p2 per lane, rows 0..n by fused multiply-adds; returns the largest |entry| per lane (NaNs ignored).
 #[inline(always)]
-fn square_portable(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> V {
+fn square_portable(
+    s: &[[LaneVec; N]; N],
+    n: usize,
+    p2: &LaneVec,
+    out: &mut [[LaneVec; N]; N],
+) -> LaneVec {
     let mut mx = last_row(s, n, p2, out);
     for (out_row, s_row) in out.iter_mut().zip(s.iter()).take(n) {
-        let mut acc = [Z; N];
+        let mut acc = [ZERO; N];
         for (sik, s_k) in s_row.iter().zip(s.iter()).take(n) {
             for (a, skj) in acc.iter_mut().zip(s_k) {
                 for l in 0..LANES {
@@ -544,14 +472,19 @@ fn square_portable(s: &[[V; N]; N], n: usize, p2: &V, out: &mut [[V; N]; N]) -> 
 /// fused operations in the same order, and exact scalings, so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N]) -> [i64; LANES] {
+fn square_avx512(
+    s: &[[LaneVec; N]; N],
+    n: usize,
+    pend: &mut LaneVec,
+    out: &mut [[LaneVec; N]; N],
+) -> [i64; LANES] {
+    use avx512::LaneRegs;
     use std::arch::x86_64::*;
-    use wide::W;
-    let zero = W::splat(0.0);
-    let p = W::ld(pend);
+    let zero = LaneRegs::splat(0.0);
+    let p = LaneRegs::ld(pend);
     let p2 = p.mul(p);
     // Row n: (0, …, 0, c² · p2), see `last_row`.
-    let c = W::ld(&s[n][n]);
+    let c = LaneRegs::ld(&s[n][n]);
     let cn = c.mul(c).mul(p2);
     cn.st(&mut out[n][n]);
     let mut mx = cn.abs();
@@ -562,14 +495,14 @@ fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N])
         let (out_i, s_i) = (&mut out[i], &s[i]);
         let mut acc = [zero; N];
         for (sik, s_k) in s_i.iter().zip(s.iter()).take(n) {
-            let sik = W::ld(sik);
+            let sik = LaneRegs::ld(sik);
             for (a, skj) in acc.iter_mut().zip(s_k) {
-                *a = sik.fmadd(W::ld(skj), *a);
+                *a = sik.fmadd(LaneRegs::ld(skj), *a);
             }
         }
         // k = n, column n only (see `square_portable`); a select per column keeps
         // the accumulators in registers.
-        let last = W::ld(&s_i[n]).fmadd(W::ld(&s[n][n]), acc[n.min(N - 1)]);
+        let last = LaneRegs::ld(&s_i[n]).fmadd(LaneRegs::ld(&s[n][n]), acc[n.min(N - 1)]);
         for (j, a) in acc.iter_mut().enumerate() {
             if j == n {
                 *a = last;
@@ -588,7 +521,7 @@ fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N])
     }
     let mut inv = zero;
     let mut ea = [0i64; LANES];
-    let mut far: wide::M = 0;
+    let mut far: avx512::LaneMask = 0;
     for (h, ((mx, inv), ea)) in
         mx.0.iter()
             .zip(inv.0.iter_mut())
@@ -617,146 +550,23 @@ fn square_avx512(s: &[[V; N]; N], n: usize, pend: &mut V, out: &mut [[V; N]; N])
         unsafe { _mm512_storeu_si512(ea.as_mut_ptr().cast(), e) };
         let near = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(*inv, _mm512_set1_pd(PEND_MIN))
             & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(*inv, _mm512_set1_pd(PEND_MAX));
-        far |= wide::M::from(!near) << (8 * h);
+        far |= avx512::LaneMask::from(!near) << (8 * h);
     }
     if far != 0 {
         for row in out.iter_mut() {
             for v in row.iter_mut() {
-                let x = W::ld(v);
-                W::blend(far, x, x.mul(inv)).st(v);
+                let x = LaneRegs::ld(v);
+                LaneRegs::blend(far, x, x.mul(inv)).st(v);
             }
         }
     }
-    W::blend(far, inv, W::splat(1.0)).st(pend);
+    LaneRegs::blend(far, inv, LaneRegs::splat(1.0)).st(pend);
     ea
-}
-
-/// Lane vectors as AVX-512 registers: [`LANES`] / 8 of them, so that independent
-/// chains of the latency-bound steps (the QR's reflectors) run side by side.
-#[cfg(target_arch = "x86_64")]
-mod wide {
-    use super::{LANES, V};
-    use std::arch::x86_64::*;
-    /// Registers per lane vector.
-    pub const H: usize = LANES / 8;
-    /// A lane mask: bit l for lane l.
-    pub type M = u16;
-    const _: () = assert!(LANES == 8 * H && LANES <= M::BITS as usize);
-
-    /// The lanes of one V in registers. Every method is an intrinsic per register,
-    /// usable only inlined into code compiled for AVX-512F and FMA.
-    #[derive(Clone, Copy)]
-    pub struct W(pub [__m512d; H]);
-
-    #[inline(always)]
-    fn half(m: M, h: usize) -> __mmask8 {
-        (m >> (8 * h)) as __mmask8
-    }
-
-    // SAFETY (every method): callers are compiled for AVX-512F and FMA (see the
-    // type), and a V holds LANES f64 aligned to 64 bytes.
-    impl W {
-        #[inline(always)]
-        pub fn ld(v: &V) -> W {
-            W(std::array::from_fn(|h| unsafe {
-                _mm512_load_pd(v.0.as_ptr().add(8 * h))
-            }))
-        }
-        #[inline(always)]
-        pub fn st(self, v: &mut V) {
-            for h in 0..H {
-                unsafe { _mm512_store_pd(v.0.as_mut_ptr().add(8 * h), self.0[h]) };
-            }
-        }
-        #[inline(always)]
-        pub fn splat(x: f64) -> W {
-            W([unsafe { _mm512_set1_pd(x) }; H])
-        }
-        #[inline(always)]
-        fn zip(self, o: W, f: impl Fn(__m512d, __m512d) -> __m512d) -> W {
-            W(std::array::from_fn(|h| f(self.0[h], o.0[h])))
-        }
-        #[inline(always)]
-        fn map(self, f: impl Fn(__m512d) -> __m512d) -> W {
-            W(self.0.map(f))
-        }
-        #[inline(always)]
-        pub fn add(self, o: W) -> W {
-            self.zip(o, |a, b| unsafe { _mm512_add_pd(a, b) })
-        }
-        #[inline(always)]
-        pub fn sub(self, o: W) -> W {
-            self.zip(o, |a, b| unsafe { _mm512_sub_pd(a, b) })
-        }
-        #[inline(always)]
-        pub fn mul(self, o: W) -> W {
-            self.zip(o, |a, b| unsafe { _mm512_mul_pd(a, b) })
-        }
-        #[inline(always)]
-        pub fn div(self, o: W) -> W {
-            self.zip(o, |a, b| unsafe { _mm512_div_pd(a, b) })
-        }
-        /// max(self, o) per lane: o where either is NaN.
-        #[inline(always)]
-        pub fn max(self, o: W) -> W {
-            self.zip(o, |a, b| unsafe { _mm512_max_pd(a, b) })
-        }
-        /// self · b + c, rounded once.
-        #[inline(always)]
-        pub fn fmadd(self, b: W, c: W) -> W {
-            W(std::array::from_fn(|h| unsafe {
-                _mm512_fmadd_pd(self.0[h], b.0[h], c.0[h])
-            }))
-        }
-        #[inline(always)]
-        pub fn sqrt(self) -> W {
-            self.map(|a| unsafe { _mm512_sqrt_pd(a) })
-        }
-        #[inline(always)]
-        pub fn abs(self) -> W {
-            self.map(|a| unsafe { _mm512_abs_pd(a) })
-        }
-        /// −self (the sign bit flipped).
-        #[inline(always)]
-        pub fn neg(self) -> W {
-            self.map(|a| unsafe {
-                _mm512_castsi512_pd(_mm512_xor_si512(
-                    _mm512_castpd_si512(a),
-                    _mm512_set1_epi64(i64::MIN),
-                ))
-            })
-        }
-        /// |self| with the sign of `sign` (self's sign bit must be clear).
-        #[inline(always)]
-        pub fn with_sign_of(self, sign: W) -> W {
-            self.zip(sign, |a, s| unsafe {
-                _mm512_castsi512_pd(_mm512_or_si512(
-                    _mm512_castpd_si512(a),
-                    _mm512_and_si512(_mm512_castpd_si512(s), _mm512_set1_epi64(i64::MIN)),
-                ))
-            })
-        }
-        /// Lane l from `b` where bit l of m is set, else from `a`.
-        #[inline(always)]
-        pub fn blend(m: M, a: W, b: W) -> W {
-            W(std::array::from_fn(|h| unsafe {
-                _mm512_mask_blend_pd(half(m, h), a.0[h], b.0[h])
-            }))
-        }
-        /// The lanes where self ≠ 0 (NaN included, like `!=`).
-        #[inline(always)]
-        pub fn nonzero(self) -> M {
-            (0..H).fold(0, |m, h| {
-                let z = unsafe { _mm512_setzero_pd() };
-                m | M::from(unsafe { _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(self.0[h], z) }) << (8 * h)
-            })
-        }
-    }
 }
 
 /// `small_eig::hessenberg` per lane (lanes with nothing to reflect keep their values).
 #[inline(always)]
-fn hessenberg(a: &mut [[V; N]; N], n: usize) {
+fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
     for k in 0..n.saturating_sub(2) {
         let mut nsq = [sum_init(); LANES];
         for ai in a.iter().take(n).skip(k + 1) {
@@ -764,9 +574,9 @@ fn hessenberg(a: &mut [[V; N]; N], n: usize) {
                 nsq[l] += ai[k][l].powi(2);
             }
         }
-        let mut v = [Z; N];
+        let mut v = [ZERO; N];
         let mut act = [false; LANES];
-        let mut beta = Z;
+        let mut beta = ZERO;
         let mut vtv = [sum_init(); LANES];
         for (i, vi) in v.iter_mut().enumerate().take(n).skip(k + 1) {
             *vi = a[i][k];
@@ -791,7 +601,7 @@ fn hessenberg(a: &mut [[V; N]; N], n: usize) {
             continue;
         }
         // A ← (I − β v vᵀ) A.
-        let mut w = [Z; N];
+        let mut w = [ZERO; N];
         for (vi, ai) in v.iter().zip(a.iter()).take(n).skip(k + 1) {
             for (wj, aij) in w.iter_mut().zip(ai).take(n) {
                 for l in 0..LANES {
@@ -843,7 +653,7 @@ fn hessenberg(a: &mut [[V; N]; N], n: usize) {
 thread_local! {
     /// Room for m, Φ̂ and G of [`core`], kept per thread (three allocations per batch
     /// otherwise).
-    static SCRATCH: std::cell::Cell<Vec<V>> = const { std::cell::Cell::new(Vec::new()) };
+    static SCRATCH: std::cell::Cell<Vec<LaneVec>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// Eigenvalues of one lane: up to N values and their count.
@@ -865,7 +675,7 @@ struct Step {
 /// Each lane's eigenvalues go to `out`; returns the lanes whose QR failed.
 #[inline(always)]
 fn hessenberg_qr<const AVX512: bool>(
-    h: &mut [[V; N]; N],
+    h: &mut [[LaneVec; N]; N],
     n: usize,
     out: &mut [LaneEig; LANES],
 ) -> [bool; LANES] {
@@ -883,7 +693,7 @@ fn hessenberg_qr<const AVX512: bool>(
         }
     }
     let mut nn = [n as isize - 1; LANES];
-    let mut t = Z;
+    let mut t = ZERO;
     let mut its = [0u32; LANES];
     loop {
         let mut steps: [Option<Step>; LANES] = [None; LANES];
@@ -908,9 +718,9 @@ fn hessenberg_qr<const AVX512: bool>(
         if kmin == usize::MAX {
             break;
         }
-        let mut p = Z;
-        let mut q = Z;
-        let mut r = Z;
+        let mut p = ZERO;
+        let mut q = ZERO;
+        let mut r = ZERO;
         for l in 0..LANES {
             if let Some(s) = steps[l] {
                 (p[l], q[l], r[l]) = (s.p, s.q, s.r);
@@ -929,7 +739,11 @@ fn hessenberg_qr<const AVX512: bool>(
         let ms = lane(|s| s.m, usize::MAX);
         let nus = lane(|s| s.nu, 0);
         #[cfg(target_arch = "x86_64")]
-        let (negate, row, lo_le): (wide::M, [wide::M; N], [wide::M; N]) = (
+        let (negate, row, lo_le): (
+            avx512::LaneMask,
+            [avx512::LaneMask; N],
+            [avx512::LaneMask; N],
+        ) = (
             lane_bits(|l| lo[l] != ms[l]),
             std::array::from_fn(|j| lane_bits(|l| j <= nus[l])),
             std::array::from_fn(|i| lane_bits(|l| lo[l] <= i)),
@@ -945,7 +759,7 @@ fn hessenberg_qr<const AVX512: bool>(
             }
             #[cfg(target_arch = "x86_64")]
             if AVX512 {
-                let near = |i: usize| if i <= k + 3 { wide::M::MAX } else { 0 };
+                let near = |i: usize| if i <= k + 3 { avx512::LaneMask::MAX } else { 0 };
                 let masks = StepMasks {
                     act: lane_bits(|l| act[l]),
                     last: lane_bits(|l| last[l]),
@@ -958,7 +772,7 @@ fn hessenberg_qr<const AVX512: bool>(
                 unsafe { bulge_step_avx512(h, k, kmax, &masks, &mut p, &mut q, &mut r) };
                 continue;
             }
-            let (mut x, mut y, mut zz) = (Z, Z, Z);
+            let (mut x, mut y, mut zz) = (ZERO, ZERO, ZERO);
             let mut live = [false; LANES];
             // The reflector of each lane, branch-free so that it vectorizes: every
             // lane computes both the first-step and the later-step form, and keeps
@@ -1066,25 +880,18 @@ fn hessenberg_qr<const AVX512: bool>(
     failed
 }
 
-/// The lanes where `f` holds, as bits (bit l for lane l).
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn lane_bits(f: impl Fn(usize) -> bool) -> wide::M {
-    (0..LANES).fold(0, |m, l| m | (wide::M::from(f(l)) << l))
-}
-
 /// Lane masks (bit l for lane l) of one bulge-chase position k, see [`hessenberg_qr`].
 #[cfg(target_arch = "x86_64")]
 struct StepMasks {
-    act: wide::M,
-    last: wide::M,
-    first: wide::M,
+    act: avx512::LaneMask,
+    last: avx512::LaneMask,
+    first: avx512::LaneMask,
     /// The first reflector negates h[k][k−1] (the step starts below the active block).
-    negate: wide::M,
+    negate: avx512::LaneMask,
     /// row[j]: column j is inside the lane's block (j ≤ nu).
-    row: [wide::M; N],
+    row: [avx512::LaneMask; N],
     /// col[i]: row i is inside the lane's column update (lo ≤ i ≤ min(nu, k + 3)).
-    col: [wide::M; N],
+    col: [avx512::LaneMask; N],
 }
 
 /// The bulge chase at position k of [`hessenberg_qr`] (reflector, row update, column
@@ -1095,35 +902,35 @@ struct StepMasks {
 // j indexes three rows of h at once.
 #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 fn bulge_step_avx512(
-    h: &mut [[V; N]; N],
+    h: &mut [[LaneVec; N]; N],
     k: usize,
     kmax: usize,
     m: &StepMasks,
-    p: &mut V,
-    q: &mut V,
-    r: &mut V,
+    p: &mut LaneVec,
+    q: &mut LaneVec,
+    r: &mut LaneVec,
 ) {
-    use wide::W;
-    let zero = W::splat(0.0);
-    let one = W::splat(1.0);
+    use avx512::LaneRegs;
+    let zero = LaneRegs::splat(0.0);
+    let one = LaneRegs::splat(1.0);
     let km1 = k.saturating_sub(1);
     let (hp, hq, hr) = (
-        W::ld(&h[k][km1]),
-        W::ld(&h[k + 1][km1]),
-        W::ld(&h[k + 2][km1]),
+        LaneRegs::ld(&h[k][km1]),
+        LaneRegs::ld(&h[k + 1][km1]),
+        LaneRegs::ld(&h[k + 2][km1]),
     );
-    let rn = W::blend(m.last, hr, zero);
+    let rn = LaneRegs::blend(m.last, hr, zero);
     let xn = hp.abs().add(hq.abs()).add(rn.abs());
     let ix = one.div(xn);
     let nz = xn.nonzero();
-    let pn = W::blend(nz, hp, hp.mul(ix));
-    let qn = W::blend(nz, hq, hq.mul(ix));
-    let rn = W::blend(nz, rn, rn.mul(ix));
-    let (p0, q0, r0) = (W::ld(p), W::ld(q), W::ld(r));
-    let pp = W::blend(m.first, pn, p0);
-    let qq = W::blend(m.first, qn, q0);
-    let rr = W::blend(m.first, rn, r0);
-    let xx = W::blend(m.first, xn, zero);
+    let pn = LaneRegs::blend(nz, hp, hp.mul(ix));
+    let qn = LaneRegs::blend(nz, hq, hq.mul(ix));
+    let rn = LaneRegs::blend(nz, rn, rn.mul(ix));
+    let (p0, q0, r0) = (LaneRegs::ld(p), LaneRegs::ld(q), LaneRegs::ld(r));
+    let pp = LaneRegs::blend(m.first, pn, p0);
+    let qq = LaneRegs::blend(m.first, qn, q0);
+    let rr = LaneRegs::blend(m.first, rn, r0);
+    let xx = LaneRegs::blend(m.first, xn, zero);
     // copysign(√ss, pp): √ss has its sign bit clear (ss is a sum of squares).
     let s = pp
         .mul(pp)
@@ -1132,10 +939,10 @@ fn bulge_step_avx512(
         .sqrt()
         .with_sign_of(pp);
     let on = m.act & s.nonzero();
-    let hold = W::ld(&h[k][km1]);
-    let hfirst = W::blend(m.negate, hold, hold.neg());
-    let hnew = W::blend(m.first, s.neg().mul(xx), hfirst);
-    W::blend(on, hold, hnew).st(&mut h[k][km1]);
+    let hold = LaneRegs::ld(&h[k][km1]);
+    let hfirst = LaneRegs::blend(m.negate, hold, hold.neg());
+    let hnew = LaneRegs::blend(m.first, s.neg().mul(xx), hfirst);
+    LaneRegs::blend(on, hold, hnew).st(&mut h[k][km1]);
     let p2 = pp.add(s);
     let (is, ip) = (one.div(s), one.div(p2));
     let x = p2.mul(is);
@@ -1143,7 +950,9 @@ fn bulge_step_avx512(
     let zz = rr.mul(is);
     let q2 = qq.mul(ip);
     let r2 = rr.mul(ip);
-    let keep = |old: W, held: W, new: W| W::blend(on, W::blend(m.act, old, held), new);
+    let keep = |old: LaneRegs, held: LaneRegs, new: LaneRegs| {
+        LaneRegs::blend(on, LaneRegs::blend(m.act, old, held), new)
+    };
     let (pv, qv, rv) = (keep(p0, pp, p2), keep(q0, qq, q2), keep(r0, rr, r2));
     pv.st(p);
     qv.st(q);
@@ -1155,28 +964,36 @@ fn bulge_step_avx512(
     // Row update on rows k..k+2, columns k..=nu (per lane).
     for j in k..=kmax {
         let upd = on & m.row[j];
-        let (a0, a1, a2) = (W::ld(&h[k][j]), W::ld(&h[k + 1][j]), W::ld(&h[k + 2][j]));
+        let (a0, a1, a2) = (
+            LaneRegs::ld(&h[k][j]),
+            LaneRegs::ld(&h[k + 1][j]),
+            LaneRegs::ld(&h[k + 2][j]),
+        );
         let t = a0.add(qv.mul(a1));
-        let t = W::blend(three, t, t.add(rv.mul(a2)));
+        let t = LaneRegs::blend(three, t, t.add(rv.mul(a2)));
         let n2 = a2.sub(t.mul(zz));
         let n1 = a1.sub(t.mul(y));
         let n0 = a0.sub(t.mul(x));
-        W::blend(upd & three, a2, n2).st(&mut h[k + 2][j]);
-        W::blend(upd, a1, n1).st(&mut h[k + 1][j]);
-        W::blend(upd, a0, n0).st(&mut h[k][j]);
+        LaneRegs::blend(upd & three, a2, n2).st(&mut h[k + 2][j]);
+        LaneRegs::blend(upd, a1, n1).st(&mut h[k + 1][j]);
+        LaneRegs::blend(upd, a0, n0).st(&mut h[k][j]);
     }
     // Column update on columns k..k+2, rows lo..=min(nu, k + 3) (per lane).
     for (i, hi) in h.iter_mut().enumerate().take((k + 4).min(kmax + 1)) {
         let upd = on & m.col[i];
-        let (a0, a1, a2) = (W::ld(&hi[k]), W::ld(&hi[k + 1]), W::ld(&hi[k + 2]));
+        let (a0, a1, a2) = (
+            LaneRegs::ld(&hi[k]),
+            LaneRegs::ld(&hi[k + 1]),
+            LaneRegs::ld(&hi[k + 2]),
+        );
         let t = x.mul(a0).add(y.mul(a1));
-        let t = W::blend(three, t, t.add(zz.mul(a2)));
+        let t = LaneRegs::blend(three, t, t.add(zz.mul(a2)));
         let n2 = a2.sub(t.mul(rv));
         let n1 = a1.sub(t.mul(qv));
         let n0 = a0.sub(t);
-        W::blend(upd & three, a2, n2).st(&mut hi[k + 2]);
-        W::blend(upd, a1, n1).st(&mut hi[k + 1]);
-        W::blend(upd, a0, n0).st(&mut hi[k]);
+        LaneRegs::blend(upd & three, a2, n2).st(&mut hi[k + 2]);
+        LaneRegs::blend(upd, a1, n1).st(&mut hi[k + 1]);
+        LaneRegs::blend(upd, a0, n0).st(&mut hi[k]);
     }
 }
 
@@ -1186,7 +1003,7 @@ fn bulge_step_avx512(
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn next_step(
-    h: &mut [[V; N]; N],
+    h: &mut [[LaneVec; N]; N],
     l: usize,
     anorm: f64,
     eps: f64,
@@ -1292,45 +1109,15 @@ fn next_step(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
-    use crate::linear::problem::Rows;
-    use crate::linear::solve::solve_core_scalar;
-    use crate::linear::{baird, random};
-    use faer::Mat;
+    use crate::linear::random;
+    use crate::linear::solve::qr;
+    use crate::linear::solve::simd::avx512_kernels_testable;
     use rand::{Rng, SeedableRng};
 
-    /// A random tabular problem with n rows of k > n features, non-zero rewards and θ₀.
-    fn random_rows(n: usize, k: usize, seed: u64) -> Problem {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let w: Vec<f64> = (0..n).map(|_| rng.random_range(0.2..1.0)).collect();
-        let s: f64 = w.iter().sum();
-        let rows = Rows {
-            weights: w.iter().map(|x| x / s).collect(),
-            phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..2.0)),
-            next_phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..2.0)),
-            reward: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
-        };
-        let theta0 = (0..k).map(|_| rng.random_range(-2.0..2.0)).collect();
-        Problem::from_rows(format!("rows-{n}x{k}"), 0.9, rows, theta0).unwrap()
-    }
-
-    fn problems() -> Vec<Problem> {
-        let mut ps = vec![baird::problem()];
-        for (k, dist, seed) in [
-            (8, random::FeatureDist::Uniform, 1),
-            (12, random::FeatureDist::Gaussian, 2),
-            (64, random::FeatureDist::Gaussian, 1),
-        ] {
-            ps.push(random::random_baird(k, dist, seed).to_problem().unwrap());
-        }
-        for n in 1..=7 {
-            ps.push(random_rows(n, n + 1 + n % 3, 40 + n as u64));
-        }
-        ps
-    }
-
-    fn points() -> Vec<(f64, f64)> {
+    /// (α, β) over [−1, 2]² and the named points.
+    pub(in crate::linear::solve) fn points() -> Vec<(f64, f64)> {
         let axis: Vec<f64> = (0..11).map(|i| -1.0 + 0.3 * i as f64).collect();
         let mut pts: Vec<(f64, f64)> = axis
             .iter()
@@ -1340,124 +1127,23 @@ mod tests {
         pts
     }
 
-    /// Rates, raw rates and verdicts are those of the per-pixel path bit for bit; ln V̄
-    /// and the floor agree to rounding (an absolute error in V̄ within 10 floors) wherever
-    /// ln V̄ is above the floor, and pixels below it stay near it.
-    #[test]
-    fn lanes_match_the_per_pixel_path() {
-        let dropped = Dropped::default();
-        for p in problems() {
-            for iters in [1u64, 7, 1000, 50_000] {
-                let settings = SolveSettings {
-                    iters,
-                    ..SolveSettings::default()
-                };
-                assert!(eligible(&p, &settings), "{}", p.name);
-                let pts = points();
-                let got: Vec<PixelResult> = pts
-                    .chunks(LANES)
-                    .flat_map(|c| solve_batch(&p, &dropped, c, &settings))
-                    .collect();
-                for (&(a, b), g) in pts.iter().zip(&got) {
-                    let w = solve_core_scalar(&p, &dropped, a, b, &settings);
-                    let at = format!("{} T={iters} (α, β) = ({a}, {b}): {g:?} vs {w:?}", p.name);
-                    assert_eq!(g.rate.to_bits(), w.rate.to_bits(), "{at}");
-                    assert_eq!(g.raw_rate.to_bits(), w.raw_rate.to_bits(), "{at}");
-                    assert_eq!(g.verdict, w.verdict, "{at}");
-                    assert!((g.floor - w.floor).abs() < 1e-9, "{at}");
-                    if w.ln_vbar > w.floor + 1.0 {
-                        // Rounding differences are absolute errors in V̄ of the size of
-                        // the floor e^floor: relative to V̄, e^(floor − ln V̄).
-                        let tol =
-                            1e-9 * w.ln_vbar.abs().max(1.0) + 10.0 * (w.floor - w.ln_vbar).exp();
-                        assert!((g.ln_vbar - w.ln_vbar).abs() < tol, "{at}");
-                    } else {
-                        assert!(g.ln_vbar < g.floor + 2.0, "{at}");
-                    }
-                }
-            }
-        }
-    }
-
-    /// A lane whose eigenvalue lies in the ambiguous band takes the per-pixel rate.
-    /// Two rows of three features built so that at m = 0 (α = β = 0)
-    /// K = D G Φ̂ᵀ = [[0, 1], [δ, 0]] exactly: eigenvalues ±√δ = ±2·10⁻⁸, between
-    /// ZERO_TOL and AMBIGUOUS (‖K‖ ≈ 1; δ = 4·10⁻¹⁶ is just above the QR's
-    /// deflation threshold ε‖K‖, so it is not rounded to a zero).
-    #[test]
-    fn ambiguous_lanes_take_the_per_pixel_rate() {
-        let (gamma, delta) = (0.5, 4e-16);
-        // φ₁ = e₁, φ₂ = e₂; g = γφ' − φ with g₁ = 2e₂, g₂ = 2δ e₁ + e₃ (d = ½, ½).
-        let phi = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
-        let g = [[0.0, 2.0, 0.0], [2.0 * delta, 0.0, 1.0]];
-        let rows = Rows {
-            weights: vec![0.5, 0.5],
-            phi: Mat::from_fn(2, 3, |i, j| phi[i][j]),
-            next_phi: Mat::from_fn(2, 3, |i, j| (g[i][j] + phi[i][j]) / gamma),
-            reward: vec![0.1, -0.2],
-        };
-        let p = Problem::from_rows("ambiguous", gamma, rows, vec![1.0, -1.0, 0.5]).unwrap();
-        let core = core_dispatch(&p, &Z, &Z, 1e-3, 1000);
-        assert!(
-            !core.rate_ok[0],
-            "the lane should defer to the per-pixel rate"
-        );
-        let (d, s) = (
-            Dropped::default(),
-            SolveSettings {
-                iters: 1000,
-                ..SolveSettings::default()
-            },
-        );
-        let got = solve_batch(&p, &d, &[(0.0, 0.0)], &s)[0];
-        let want = solve_core_scalar(&p, &d, 0.0, 0.0, &s);
-        assert_eq!(
-            got.rate.to_bits(),
-            want.rate.to_bits(),
-            "{got:?} vs {want:?}"
-        );
-        assert_eq!(got.raw_rate.to_bits(), want.raw_rate.to_bits());
-        assert_eq!(got.verdict, want.verdict);
-    }
-
-    /// A pixel's result does not depend on its lane or on the other pixels of its batch.
-    #[test]
-    fn batch_neighbours_do_not_matter() {
-        let p = baird::problem();
-        let (d, s) = (Dropped::default(), SolveSettings::default());
-        let pts = points();
-        for (i, &pt) in pts.iter().enumerate().take(40) {
-            let alone = solve_batch(&p, &d, &[pt], &s)[0];
-            let mut batch: Vec<(f64, f64)> = pts[i + 1..i + 8].to_vec();
-            batch.insert(i % 8, pt);
-            let among = solve_batch(&p, &d, &batch, &s)[i % 8];
-            for (x, y) in [
-                (alone.ln_vbar, among.ln_vbar),
-                (alone.rate, among.rate),
-                (alone.raw_rate, among.raw_rate),
-                (alone.floor, among.floor),
-            ] {
-                assert_eq!(x.to_bits(), y.to_bits(), "pixel {pt:?}");
-            }
-        }
-    }
-
     /// Each lane's eigenvalues from [`hessenberg_qr`], None where its QR failed.
-    fn qr<const AVX512: bool>(h: &mut [[V; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
+    fn qr<const AVX512: bool>(h: &mut [[LaneVec; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
         let mut out = [([(0.0, 0.0); N], 0); LANES];
         let failed = hessenberg_qr::<AVX512>(h, n, &mut out);
         std::array::from_fn(|l| (!failed[l]).then_some(out[l]))
     }
 
-    /// The lockstep QR gives each lane exactly the eigenvalues of `small_eig`, on
+    /// The lockstep QR gives each lane exactly the eigenvalues of `qr::eigenvalues`, on
     /// matrices whose lanes deflate at different times (random, triangular, with
     /// repeated and zero eigenvalues, complex pairs).
     #[test]
-    fn lockstep_qr_equals_small_eig() {
+    fn lockstep_qr_equals_the_scalar_qr() {
+        let avx512 = avx512_kernels_testable("lockstep_qr_equals_the_scalar_qr");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for n in 1..N {
             for trial in 0..30 {
-                let mut a = [[Z; N]; N];
+                let mut a = [[ZERO; N]; N];
                 let mut flat = vec![vec![0.0; n * n]; LANES];
                 for l in 0..LANES {
                     let kind = (trial + l) % 5;
@@ -1488,8 +1174,7 @@ mod tests {
                 hessenberg(&mut a, n);
                 let mut wide = a;
                 let got = qr::<false>(&mut a, n);
-                if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
-                {
+                if avx512 {
                     let fast = qr::<true>(&mut wide, n);
                     for (f, g) in fast.iter().zip(&got) {
                         let bits = |e: &Option<LaneEig>| {
@@ -1505,7 +1190,7 @@ mod tests {
                 }
                 for l in 0..LANES {
                     let mut want = Vec::new();
-                    let ok = crate::linear::small_eig::eigenvalues(&mut flat[l], n, &mut want);
+                    let ok = qr::eigenvalues(&mut flat[l], n, &mut want);
                     match (&got[l], ok) {
                         (Some((vals, cnt)), Some(())) => {
                             assert_eq!(*cnt, n);
@@ -1535,10 +1220,11 @@ mod tests {
     /// (lanes 6 and 7: pend would leave 2^±400, so out is scaled at once).
     #[test]
     fn squaring_builds_agree_and_scale_exactly() {
+        let avx512 = avx512_kernels_testable("squaring_builds_agree_and_scale_exactly");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         for n in 1..N {
-            let mut sm = [[Z; N]; N];
-            let mut pend = Z;
+            let mut sm = [[ZERO; N]; N];
+            let mut pend = ZERO;
             for l in 0..LANES {
                 let tiny = if l >= 6 { 1e-130 } else { 1.0 };
                 for row in sm.iter_mut().take(n) {
@@ -1550,7 +1236,7 @@ mod tests {
                 pend[l] = 2f64.powi(rng.random_range(-3..3));
             }
             let run = |wide: bool| {
-                let (mut out, mut p) = ([[Z; N]; N], pend);
+                let (mut out, mut p) = ([[ZERO; N]; N], pend);
                 let e = if wide {
                     square::<true>(&sm, n, &mut p, &mut out)
                 } else {
@@ -1559,7 +1245,7 @@ mod tests {
                 (out, p, e)
             };
             let (out, p, e) = run(false);
-            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
+            if avx512 {
                 let (o2, p2, e2) = run(true);
                 assert_eq!((p, e), (p2, e2));
                 for i in 0..N {
@@ -1595,15 +1281,17 @@ mod tests {
     /// CPU runs: a result never depends on the CPU's features.
     #[test]
     fn every_build_gives_the_same_bits() {
+        // Without AVX-512 this compares the AVX2 build (or the baseline) instead.
+        avx512_kernels_testable("every_build_gives_the_same_bits");
         let p = random::random_baird(8, random::FeatureDist::Gaussian, 4)
             .to_problem()
             .unwrap();
         let pts = points();
         for c in pts.chunks_exact(LANES).take(6) {
-            let alpha: V = V(std::array::from_fn(|l| c[l].0));
-            let beta: V = V(std::array::from_fn(|l| c[l].1));
-            let fast = core_dispatch(&p, &alpha, &beta, 1e-3, 50_000);
-            let base = core::<false>(&p, &alpha, &beta, 1e-3, 50_000);
+            let alpha: LaneVec = LaneVec(std::array::from_fn(|l| c[l].0));
+            let beta: LaneVec = LaneVec(std::array::from_fn(|l| c[l].1));
+            let fast = measure_best_build(&p, &alpha, &beta, 1e-3, 50_000);
+            let base = measure_lanes::<false>(&p, &alpha, &beta, 1e-3, 50_000);
             for (x, y) in [
                 (fast.ln_vbar, base.ln_vbar),
                 (fast.ln_theta, base.ln_theta),

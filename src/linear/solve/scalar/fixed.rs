@@ -1,4 +1,4 @@
-//! The power kernel: B^T z by repeated squaring with log-scaling, for small B.
+//! The fixed-size power kernel: B^T z by repeated squaring with log-scaling, for small B.
 //!
 //! A pixel's augmented matrix is (r+1) × (r+1) with r ≈ 7–16 for tabular problems, so
 //! it is padded with zeros to a compile-time size N (a block diag(B, 0) squares to
@@ -8,6 +8,8 @@
 //! that keeps B's rows in registers. No fused multiply-add is used and every build sums
 //! in the same order, so all builds round identically and a result never depends on
 //! the CPU's features (tested).
+
+use super::super::arith::pow2_scale;
 
 /// Largest |x| over a slice, with independent lanes so it vectorizes.
 #[inline(always)]
@@ -24,24 +26,6 @@ fn max_abs(x: &[f64]) -> f64 {
         lanes[0].max(lanes[1]).max(lanes[2].max(lanes[3])),
         |a, v| a.max(v.abs()),
     )
-}
-
-/// The power of two nearest below 1/mx, as (2^-e, e): scaling by it is exact, so the
-/// rescaling adds no rounding, and the log-scale is an integer count of factors 2.
-/// e is clamped to ±1000; where mx is 0, infinite or NaN there is nothing to scale
-/// by, and it is (1, 0). Written without branches (unsigned biased exponents, 23 and
-/// 2023 being the biased ±1000), so that a loop of it over lanes vectorizes.
-#[inline(always)]
-pub(crate) fn pow2_scale(mx: f64) -> (f64, i64) {
-    let biased = (mx.to_bits() >> 52) & 0x7ff; // mx = 1.f · 2^(biased − 1023) (normal)
-    let ok = mx > 0.0 && biased != 0x7ff;
-    let b = biased.clamp(23, 2023);
-    let inv = f64::from_bits((2046 - b) << 52);
-    if ok {
-        (inv, b as i64 - 1023)
-    } else {
-        (1.0, 0)
-    }
 }
 
 /// z ← B̂ z rescaled by a power of two, with z's exponent updated:
@@ -216,10 +200,10 @@ fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut
 
 /// B^iters z for a row-major n × n `b` with n ≤ [`MAX_FIXED`]: writes the rescaled
 /// vector to `out` and returns its log-scale (B^iters z = e^scale · out).
-pub fn power_small(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
+pub(super) fn power(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
     assert!(
         n <= MAX_FIXED && b.len() == n * n && z.len() == n && out.len() == n,
-        "power_small: bad sizes"
+        "fixed::power: bad sizes"
     );
     match n {
         0..=4 => power_n::<4>(b, n, z, iters, out),
@@ -232,7 +216,7 @@ pub fn power_small(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) 
 }
 
 /// Largest matrix the fixed-size kernel takes.
-pub const MAX_FIXED: usize = 32;
+pub(super) const MAX_FIXED: usize = 32;
 
 #[cfg(test)]
 mod tests {
@@ -242,6 +226,10 @@ mod tests {
     /// Every build of the kernel gives the same bits as the portable code.
     #[test]
     fn simd_kernels_match_portable_bit_for_bit() {
+        // Without AVX-512 this compares the AVX2 build (or the baseline) instead.
+        crate::linear::solve::simd::avx512_kernels_testable(
+            "simd_kernels_match_portable_bit_for_bit",
+        );
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for case in 0..240 {
             // n ≤ 8 takes the 8 × 8 kernels, up to 24 the padded N = 12, 16, 24 builds.
@@ -260,7 +248,7 @@ mod tests {
             for iters in [0u64, 1, 2, 3, 50, 777, 50_000, 1 << 40] {
                 let (want, ws) = power_impl::<32>(&b, n, &z, iters);
                 let mut got = vec![0.0; n];
-                let gs = power_small(&b, n, &z, iters, &mut got);
+                let gs = power(&b, n, &z, iters, &mut got);
                 assert_eq!(gs.to_bits(), ws.to_bits(), "n={n} T={iters}");
                 for i in 0..n {
                     assert_eq!(got[i].to_bits(), want[i].to_bits(), "n={n} T={iters} i={i}");
