@@ -35,6 +35,7 @@
 /// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
 use super::super::problem::Problem;
 use super::arith::sum_init;
+use super::qr::{Entries, QrState, Step};
 use super::rate::{eigenvalue_rates, raw_rate_floor, zero_band, LN_ZERO};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{avx512, lane_bits};
@@ -309,19 +310,17 @@ fn measure_lanes<const AVX512: bool>(
     }
     SCRATCH.set(scratch);
     hessenberg(&mut k, n);
-    let mut ev: [LaneEig; LANES] = [([(0.0, 0.0); N], 0); LANES];
-    let failed = hessenberg_qr::<AVX512>(&mut k, n, &mut ev);
+    let qr = hessenberg_qr::<AVX512>(&mut k, n);
     let (mut rate, mut raw) = (ZERO, ZERO);
     let mut rate_ok = [true; LANES];
-    for l in 0..LANES {
-        let values = &ev[l];
-        if failed[l] {
+    for (l, st) in qr.iter().enumerate() {
+        if st.failed {
             rate_ok[l] = false;
             continue;
         }
         // Rank-n systems always have hidden directions with eigenvalue 1: raw ≥ 0.
         let (r, w, clear) = eigenvalue_rates(
-            &values.0[..values.1],
+            &st.values[..st.count],
             eta,
             zero_band(k_norm[l]),
             raw_rate_floor(true),
@@ -656,59 +655,34 @@ thread_local! {
     static SCRATCH: std::cell::Cell<Vec<LaneVec>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
-/// Eigenvalues of one lane: up to N values and their count.
-type LaneEig = ([(f64, f64); N], usize);
-
-/// Where a lane's next double-shift step runs and how it starts.
-#[derive(Clone, Copy, Default)]
-struct Step {
-    lo: usize,
-    m: usize,
-    nu: usize,
-    p: f64,
-    q: f64,
-    r: f64,
+/// One lane of a batch of matrices, as the QR bookkeeping sees it.
+struct Lane<'a> {
+    h: &'a mut [[LaneVec; N]; N],
+    l: usize,
 }
 
-/// `small_eig::hessenberg_qr` per lane: the deflation search, shifts and start of each
-/// step are each lane's own (scalar code), the bulge chase runs for all lanes at once.
-/// Each lane's eigenvalues go to `out`; returns the lanes whose QR failed.
+impl Entries for Lane<'_> {
+    #[inline(always)]
+    fn at(&self, i: usize, j: usize) -> f64 {
+        self.h[i][j][self.l]
+    }
+    #[inline(always)]
+    fn set(&mut self, i: usize, j: usize, v: f64) {
+        self.h[i][j][self.l] = v;
+    }
+}
+
+/// The QR of every lane: the bookkeeping of [`QrState::next_step`] is each lane's own
+/// (scalar code), the bulge chase runs for all lanes at once. Each lane's
+/// eigenvalues and whether its QR failed are in its state.
 #[inline(always)]
-fn hessenberg_qr<const AVX512: bool>(
-    h: &mut [[LaneVec; N]; N],
-    n: usize,
-    out: &mut [LaneEig; LANES],
-) -> [bool; LANES] {
-    let eps = f64::EPSILON;
-    for o in out.iter_mut() {
-        o.1 = 0;
-    }
-    let mut failed = [false; LANES];
-    let mut anorm = [sum_init(); LANES];
-    for (i, hi) in h.iter().enumerate().take(n) {
-        for hij in hi.iter().take(n).skip(i.saturating_sub(1)) {
-            for l in 0..LANES {
-                anorm[l] += hij[l].abs();
-            }
-        }
-    }
-    let mut nn = [n as isize - 1; LANES];
-    let mut t = ZERO;
-    let mut its = [0u32; LANES];
+fn hessenberg_qr<const AVX512: bool>(h: &mut [[LaneVec; N]; N], n: usize) -> [QrState<N>; LANES] {
+    let mut st: [QrState<N>; LANES] =
+        std::array::from_fn(|l| QrState::new(&Lane { h: &mut *h, l }, n));
     loop {
         let mut steps: [Option<Step>; LANES] = [None; LANES];
         for l in 0..LANES {
-            steps[l] = next_step(
-                h,
-                l,
-                anorm[l],
-                eps,
-                &mut nn[l],
-                &mut its[l],
-                &mut t[l],
-                &mut out[l],
-                &mut failed[l],
-            );
+            steps[l] = st[l].next_step(&mut Lane { h: &mut *h, l });
         }
         let (mut kmin, mut kmax) = (usize::MAX, 0);
         for s in steps.iter().flatten() {
@@ -877,7 +851,7 @@ fn hessenberg_qr<const AVX512: bool>(
             }
         }
     }
-    failed
+    st
 }
 
 /// Lane masks (bit l for lane l) of one bulge-chase position k, see [`hessenberg_qr`].
@@ -997,117 +971,6 @@ fn bulge_step_avx512(
     }
 }
 
-/// One lane's bookkeeping between double-shift steps, as in `small_eig::hessenberg_qr`:
-/// deflate what has converged (recording eigenvalues), then set up the next step.
-/// None: the lane is done (or failed).
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn next_step(
-    h: &mut [[LaneVec; N]; N],
-    l: usize,
-    anorm: f64,
-    eps: f64,
-    nn: &mut isize,
-    its: &mut u32,
-    t: &mut f64,
-    out: &mut LaneEig,
-    failed: &mut bool,
-) -> Option<Step> {
-    let push = |out: &mut LaneEig, v: (f64, f64)| {
-        out.0[out.1] = v;
-        out.1 += 1;
-    };
-    while *nn >= 0 && !*failed {
-        let nu = *nn as usize;
-        let mut lo = nu;
-        while lo >= 1 {
-            let mut s = h[lo - 1][lo - 1][l].abs() + h[lo][lo][l].abs();
-            if s == 0.0 {
-                s = anorm;
-            }
-            if h[lo][lo - 1][l].abs() <= eps * s {
-                h[lo][lo - 1][l] = 0.0;
-                break;
-            }
-            lo -= 1;
-        }
-        let mut x = h[nu][nu][l];
-        if lo == nu {
-            push(out, (x + *t, 0.0));
-            *nn -= 1;
-            *its = 0;
-            continue;
-        }
-        let mut y = h[nu - 1][nu - 1][l];
-        let mut w = h[nu][nu - 1][l] * h[nu - 1][nu][l];
-        if lo == nu - 1 {
-            let p = 0.5 * (y - x);
-            let q = p * p + w;
-            let z = q.abs().sqrt();
-            x += *t;
-            if q >= 0.0 {
-                let z = p + z.copysign(p);
-                let e1 = x + z;
-                let e2 = if z != 0.0 { x - w / z } else { e1 };
-                push(out, (e1, 0.0));
-                push(out, (e2, 0.0));
-            } else {
-                push(out, (x + p, z));
-                push(out, (x + p, -z));
-            }
-            *nn -= 2;
-            *its = 0;
-            continue;
-        }
-        if *its == 60 {
-            *failed = true;
-            return None;
-        }
-        if *its == 10 || *its == 20 || *its == 40 {
-            *t += x;
-            for (i, hi) in h.iter_mut().enumerate().take(nu + 1) {
-                hi[i][l] -= x;
-            }
-            let s = h[nu][nu - 1][l].abs() + h[nu - 1][nu - 2][l].abs();
-            x = 0.75 * s;
-            y = x;
-            w = -0.4375 * s * s;
-        }
-        *its += 1;
-        let (mut p, mut q, mut r);
-        let mut m = nu - 2;
-        loop {
-            let z = h[m][m][l];
-            let rr = x - z;
-            let ss = y - z;
-            p = (rr * ss - w) / h[m + 1][m][l] + h[m][m + 1][l];
-            q = h[m + 1][m + 1][l] - z - rr - ss;
-            r = h[m + 2][m + 1][l];
-            let s = p.abs() + q.abs() + r.abs();
-            p /= s;
-            q /= s;
-            r /= s;
-            if m == lo {
-                break;
-            }
-            let u = h[m][m - 1][l].abs() * (q.abs() + r.abs());
-            let v = p.abs() * (h[m - 1][m - 1][l].abs() + z.abs() + h[m + 1][m + 1][l].abs());
-            if u <= eps * v {
-                break;
-            }
-            m -= 1;
-        }
-        for i in m + 2..=nu {
-            h[i][i - 2][l] = 0.0;
-            if i != m + 2 {
-                h[i][i - 3][l] = 0.0;
-            }
-        }
-        return Some(Step { lo, m, nu, p, q, r });
-    }
-    None
-}
-
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
@@ -1127,11 +990,16 @@ pub(super) mod tests {
         pts
     }
 
+    /// Eigenvalues of one lane: up to N values and their count.
+    type LaneEig = ([(f64, f64); N], usize);
+
     /// Each lane's eigenvalues from [`hessenberg_qr`], None where its QR failed.
-    fn qr<const AVX512: bool>(h: &mut [[LaneVec; N]; N], n: usize) -> [Option<LaneEig>; LANES] {
-        let mut out = [([(0.0, 0.0); N], 0); LANES];
-        let failed = hessenberg_qr::<AVX512>(h, n, &mut out);
-        std::array::from_fn(|l| (!failed[l]).then_some(out[l]))
+    fn lane_qr<const AVX512: bool>(
+        h: &mut [[LaneVec; N]; N],
+        n: usize,
+    ) -> [Option<LaneEig>; LANES] {
+        let st = hessenberg_qr::<AVX512>(h, n);
+        std::array::from_fn(|l| (!st[l].failed).then_some((st[l].values, st[l].count)))
     }
 
     /// The lockstep QR gives each lane exactly the eigenvalues of `qr::eigenvalues`, on
@@ -1173,9 +1041,9 @@ pub(super) mod tests {
                 }
                 hessenberg(&mut a, n);
                 let mut wide = a;
-                let got = qr::<false>(&mut a, n);
+                let got = lane_qr::<false>(&mut a, n);
                 if avx512 {
-                    let fast = qr::<true>(&mut wide, n);
+                    let fast = lane_qr::<true>(&mut wide, n);
                     for (f, g) in fast.iter().zip(&got) {
                         let bits = |e: &Option<LaneEig>| {
                             e.map(|(v, c)| {

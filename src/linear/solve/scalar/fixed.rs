@@ -4,8 +4,7 @@
 //! it is padded with zeros to a compile-time size N (a block diag(B, 0) squares to
 //! diag(B², 0)) and held in stack arrays the compiler unrolls and vectorizes. On
 //! x86-64 the same code is compiled again for AVX2 and for AVX-512 and chosen at run
-//! time, and the 8 × 8 case (Baird's rank-n system) has an explicit AVX-512 kernel
-//! that keeps B's rows in registers. No fused multiply-add is used and every build sums
+//! time. No fused multiply-add is used and every build sums
 //! in the same order, so all builds round identically and a result never depends on
 //! the CPU's features (tested).
 
@@ -46,17 +45,10 @@ fn apply<const N: usize>(b: &[[f64; N]; N], b_exp: i64, z: &mut [f64; N], z_exp:
     *z = nz;
 }
 
+/// B^iters z padded to N × N, as (ẑ, ln-scale) with B^iters z = e^scale · ẑ.
 /// z = 2^z_exp · ẑ, B = 2^b_exp · B̂: scales are kept as exact powers of two.
-/// `square` replaces B̂ by its square rescaled by a power of two and returns that
-/// power's exponent; the driver around it is shared by every build.
 #[inline(always)]
-fn power_with<const N: usize>(
-    b_in: &[f64],
-    n: usize,
-    z_in: &[f64],
-    iters: u64,
-    mut square: impl FnMut(&mut [[f64; N]; N]) -> i64,
-) -> ([f64; N], f64) {
+fn power_impl<const N: usize>(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) -> ([f64; N], f64) {
     // The exponents are integers: 2^i64 covers any T (ln 2 · 2^63 is far beyond need).
     let mut b = [[0.0f64; N]; N];
     for i in 0..n {
@@ -74,12 +66,12 @@ fn power_with<const N: usize>(
         if t == 0 {
             break;
         }
-        b_exp = 2 * b_exp + square(&mut b);
+        b_exp = 2 * b_exp + square_rescaled(&mut b);
     }
     (z, z_exp as f64 * std::f64::consts::LN_2)
 }
 
-/// The portable squaring step: B̂ ← B̂² / 2^e, products summed over k from 0.0.
+/// The squaring step: B̂ ← B̂² / 2^e, products summed over k from 0.0.
 #[inline(always)]
 fn square_rescaled<const N: usize>(b: &mut [[f64; N]; N]) -> i64 {
     let mut sq = [[0.0f64; N]; N];
@@ -94,62 +86,6 @@ fn square_rescaled<const N: usize>(b: &mut [[f64; N]; N]) -> i64 {
     sq.iter_mut().flatten().for_each(|v| *v *= inv);
     *b = sq;
     e
-}
-
-#[inline(always)]
-fn power_impl<const N: usize>(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) -> ([f64; N], f64) {
-    power_with::<N>(b_in, n, z_in, iters, square_rescaled::<N>)
-}
-
-/// The 8 × 8 squaring step with AVX-512: a squaring is 64 broadcast-multiplies and 64
-/// adds. Same operations in the same order as [`square_rescaled`] (products summed
-/// over k from 0.0, no FMA; NaN-ignoring max), so the result is bit-identical to the
-/// portable code (tested).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn square8_avx512(b: &mut [[f64; 8]; 8]) -> i64 {
-    use std::arch::x86_64::*;
-    // B in memory, row-major: each product's coefficient is a broadcast load
-    // (vmulpd m64{1to8}), its row a register.
-    let mut rows = [_mm512_setzero_pd(); 8];
-    for k in 0..8 {
-        // SAFETY: b[k] holds 8 f64.
-        rows[k] = unsafe { _mm512_loadu_pd(b[k].as_ptr()) };
-    }
-    let mut sq = [_mm512_setzero_pd(); 8];
-    for i in 0..8 {
-        let mut acc = _mm512_setzero_pd();
-        for k in 0..8 {
-            // A volatile read keeps the coefficient a memory broadcast (the compiler
-            // otherwise extracts it from `rows` with shuffles, which is slower).
-            // SAFETY: a valid reference.
-            let c = _mm512_set1_pd(unsafe { std::ptr::read_volatile(&b[i][k]) });
-            acc = _mm512_add_pd(acc, _mm512_mul_pd(c, rows[k]));
-        }
-        sq[i] = acc;
-    }
-    // Largest |entry|, NaNs ignored (like f64::max): |x| as bits orders like |x|.
-    let abs_mask = _mm512_set1_epi64(0x7fff_ffff_ffff_ffff);
-    let mut mx = _mm512_setzero_si512();
-    for r in sq {
-        let bits = _mm512_and_si512(_mm512_castpd_si512(r), abs_mask);
-        let ordered = _mm512_cmp_pd_mask::<_CMP_ORD_Q>(r, r);
-        mx = _mm512_mask_max_epu64(mx, ordered, mx, bits);
-    }
-    let mx = f64::from_bits(_mm512_reduce_max_epu64(mx));
-    let (inv, e) = pow2_scale(mx);
-    let s = _mm512_set1_pd(inv);
-    for (row, r) in b.iter_mut().zip(sq) {
-        // SAFETY: row holds 8 f64.
-        unsafe { _mm512_storeu_pd(row.as_mut_ptr(), _mm512_mul_pd(r, s)) };
-    }
-    e
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn power8_avx512(b_in: &[f64], n: usize, z_in: &[f64], iters: u64) -> ([f64; 8], f64) {
-    power_with::<8>(b_in, n, z_in, iters, |b| square8_avx512(b))
 }
 
 fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
@@ -175,14 +111,7 @@ fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut
         }
         if std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F, checked just above.
-            let (zz, s) = if N == 8 {
-                let (z8, s) = unsafe { power8_avx512(b, n, z, iters) };
-                let mut zz = [0.0; N];
-                zz[..8].copy_from_slice(&z8);
-                (zz, s)
-            } else {
-                unsafe { avx512::<N>(b, n, z, iters) }
-            };
+            let (zz, s) = unsafe { avx512::<N>(b, n, z, iters) };
             out.copy_from_slice(&zz[..n]);
             return s;
         }
