@@ -9,6 +9,11 @@ if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
 .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
+# On a CPU with AVX-512 the SIMD parity tests must compare the AVX-512 kernels with the
+# portable code; without this they would skip (and report it) rather than fail.
+if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then
+  export CROSSNORM_REQUIRE_SIMD_TESTS=1
+fi
 cargo test --release --features python "$@"
 .venv/bin/pip install --quiet --disable-pip-version-check ./python
 .venv/bin/python -m pytest -q tests/python

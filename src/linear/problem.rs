@@ -498,7 +498,7 @@ impl Problem {
         }
     }
 
-    /// The reduced problem as `problem.json` (design.md "Formats").
+    /// The reduced problem as `problem.json` (the format `--problem` reads back).
     pub fn to_json(&self) -> ProblemFile {
         let mat = |m: &Mat<f64>| -> Vec<Vec<f64>> {
             (0..m.nrows())

@@ -20,19 +20,21 @@
 //! in the same order and give the same bits (tested).
 //!
 //! What each lane computes:
-//! - K, u, H, v₀ exactly as `System::new` does (same operations, same order), and the
-//!   eigenvalues of K exactly as `small_eig::eigenvalues` does, so rates, raw rates
-//!   and verdicts are bit for bit those of the per-pixel code (tested);
-//! - the power B^T z with fused multiply-adds (half the operations of the per-pixel
-//!   kernel), so ln V̄ agrees with the per-pixel code to rounding (tested), not bit
-//!   for bit.
+//! - K, u, H, v₀ exactly as the scalar path's `System::new` does (same operations,
+//!   same order, through `arith` and its lane-wise forms in `simd`), and the eigenvalues
+//!   of K exactly as `qr::eigenvalues` does (the same Householder steps, the same QR
+//!   bookkeeping `qr::QrState`, the same bulge-chase arithmetic), so rates, raw rates
+//!   and verdicts are bit for bit those of the scalar path (tested);
+//! - the power B^T z with fused multiply-adds (half the operations of the scalar
+//!   path's fixed-size kernel), so ln V̄ agrees with the scalar path to rounding
+//!   (tested), not bit for bit.
 //!
 //! Lanes never mix: a pixel's result depends only on (problem, α, β), not on the batch
 //! it lands in, the thread count or the CPU (a fused multiply-add rounds the same in
-//! hardware and in software). Every entry point (grid, single pixel) sends eligible
-//! problems through here, so they all agree. Lanes whose rate needs eigenvectors (an
-//! eigenvalue near 0) or whose QR does not converge take the per-pixel rate.
-/// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
+//! hardware and in software). Every entry point (grid, single pixel) sends problems
+//! that fit through here, so they all agree. Lanes whose rate needs eigenvectors (an
+//! eigenvalue near 0) or whose QR does not converge are handed back without a rate:
+//! the dispatcher takes the scalar path's.
 use super::super::problem::Problem;
 use super::arith::sum_init;
 use super::qr::{Entries, QrState, Step};
@@ -149,7 +151,7 @@ fn measure_lanes<const AVX512: bool>(
     eta: f64,
     iters: u64,
 ) -> BatchMeasure {
-    let rows = problem.rows.as_ref().expect("eligible: a row problem");
+    let rows = problem.rows.as_ref().expect("fits: a row problem");
     let (n, kf, gamma) = (rows.phi.nrows(), problem.k(), problem.gamma);
     let mo = &problem.moments;
 
@@ -563,7 +565,7 @@ fn square_avx512(
     ea
 }
 
-/// `small_eig::hessenberg` per lane (lanes with nothing to reflect keep their values).
+/// `qr::eigenvalues`' Householder reduction per lane (lanes with nothing to reflect keep their values).
 #[inline(always)]
 fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
     for k in 0..n.saturating_sub(2) {

@@ -54,19 +54,10 @@ use super::problem::Problem;
 use rate::{DroppedFeatures, Measured, Rule};
 
 pub use rate::{verdict_of, PixelResult, Verdict, AMBIGUOUS, LN_ZERO, VISIBLE_TOL, ZERO_TOL};
-pub use scalar::iterate_theta;
+pub use scalar::{iterate_theta, Method};
 
 /// Pixels the batched path solves at once; grid work items are multiples of it.
 pub const BATCH: usize = simd::LANES;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// Repeated squaring of the augmented matrix with log-scaling (finite for divergent pixels).
-    Power,
-    /// The literal loop of T updates (the reference; divergent pixels overflow to inf).
-    Iterate,
-}
 
 /// Solver settings; defaults are the paper's (η = 10⁻³, T = 50 000, power).
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
@@ -188,13 +179,9 @@ impl<'a> Prepared<'a> {
                 })
                 .collect()
         } else {
-            let (eta, iters) = (settings.eta, settings.iters);
-            let pixel = match settings.method {
-                Method::Power => scalar::power_pixel,
-                Method::Iterate => scalar::iterate_pixel,
-            };
+            let (eta, iters, method) = (settings.eta, settings.iters, settings.method);
             pts.iter()
-                .map(|&(a, b)| rule.result(pixel(p, &self.dropped, a, b, eta, iters)))
+                .map(|&pt| rule.result(scalar::pixel(p, &self.dropped, pt, eta, iters, method)))
                 .collect()
         }
     }
@@ -222,7 +209,7 @@ mod tests {
     fn scalar_pixel(p: &Problem, a: f64, b: f64, s: &SolveSettings) -> PixelResult {
         let d = DroppedFeatures::default();
         let rule = Rule::new(arith::norm(&p.theta0), &d, s.iters, s.marginal_tol);
-        rule.result(scalar::power_pixel(p, &d, a, b, s.eta, s.iters))
+        rule.result(scalar::pixel(p, &d, (a, b), s.eta, s.iters, Method::Power))
     }
 
     /// A random tabular problem with n rows of k > n features, non-zero rewards and θ₀.

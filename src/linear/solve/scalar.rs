@@ -9,6 +9,7 @@
 mod fixed;
 
 use faer::{Accum, Mat, MatRef, Par};
+use serde::{Deserialize, Serialize};
 
 use super::super::problem::Problem;
 use super::arith::{dot, norm};
@@ -665,43 +666,53 @@ pub fn iterate_theta(
     (theta, vbar)
 }
 
-/// One pixel by `power`: ln V̄ after T updates, ln‖θ_T‖, the rates and max‖φₑ − m‖.
-pub(super) fn power_pixel(
-    problem: &Problem,
-    dropped: &DroppedFeatures,
-    alpha: f64,
-    beta: f64,
-    eta: f64,
-    iters: u64,
-) -> Measured {
-    let m = problem.moments.mixture(alpha, beta);
-    let sys = System::new(problem, &m, eta, true);
-    let (ln_vbar, ln_theta) = sys.power(problem, eta, iters);
-    sys.measured(problem, dropped, &m, eta, ln_vbar, ln_theta)
+/// How the T updates are taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Repeated squaring of the augmented matrix with log-scaling (finite for divergent pixels).
+    Power,
+    /// The literal loop of T updates (the reference; divergent pixels overflow to inf).
+    Iterate,
 }
 
-/// One pixel by `iterate` (the literal loop of [`iterate_theta`]).
-pub(super) fn iterate_pixel(
+/// One pixel: ln V̄ after T updates by `method`, ln‖θ_T‖, the rates and max‖φₑ − m‖.
+pub(super) fn pixel(
     problem: &Problem,
     dropped: &DroppedFeatures,
-    alpha: f64,
-    beta: f64,
+    (alpha, beta): (f64, f64),
     eta: f64,
     iters: u64,
+    method: Method,
 ) -> Measured {
     let m = problem.moments.mixture(alpha, beta);
     let sys = System::new(problem, &m, eta, true);
-    let (theta, vbar) = iterate_theta(problem, alpha, beta, eta, iters);
-    let ln_vbar = if vbar.is_finite() {
-        if vbar > 0.0 {
-            vbar.ln()
-        } else {
-            LN_ZERO
+    let (ln_vbar, ln_theta) = match method {
+        Method::Power => sys.power(problem, eta, iters),
+        Method::Iterate => {
+            let (theta, vbar) = iterate_theta(problem, alpha, beta, eta, iters);
+            let ln_vbar = if vbar.is_finite() {
+                if vbar > 0.0 {
+                    vbar.ln()
+                } else {
+                    LN_ZERO
+                }
+            } else {
+                f64::INFINITY
+            };
+            (ln_vbar, norm(&theta).ln())
         }
-    } else {
-        f64::INFINITY
     };
-    sys.measured(problem, dropped, &m, eta, ln_vbar, norm(&theta).ln())
+    let vis = visibility(problem, &m);
+    let rates = sys
+        .rates(eta, sys.lift.is_some() || dropped.count > 0, &vis)
+        .expect("built with output");
+    Measured {
+        ln_vbar,
+        ln_theta,
+        rates,
+        max_phi: sys.max_phi,
+    }
 }
 
 /// (rate, raw_rate) of one pixel, eigenvectors where needed (`has_dropped`: the
@@ -723,29 +734,6 @@ pub(super) fn growth_rate(problem: &Problem, m: &[f64], eta: f64) -> (f64, f64) 
         None => System::new(problem, m, eta, true)
             .rates(eta, sys.lift.is_some(), &vis)
             .expect("built with output"),
-    }
-}
-
-impl System {
-    fn measured(
-        &self,
-        problem: &Problem,
-        dropped: &DroppedFeatures,
-        m: &[f64],
-        eta: f64,
-        ln_vbar: f64,
-        ln_theta: f64,
-    ) -> Measured {
-        let vis = visibility(problem, m);
-        let rates = self
-            .rates(eta, self.lift.is_some() || dropped.count > 0, &vis)
-            .expect("built with output");
-        Measured {
-            ln_vbar,
-            ln_theta,
-            rates,
-            max_phi: self.max_phi,
-        }
     }
 }
 
