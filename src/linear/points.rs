@@ -15,36 +15,22 @@ pub struct NamedPoint {
     pub beta: f64,
 }
 
+impl NamedPoint {
+    const fn new(name: &'static str, alpha: f64, beta: f64) -> NamedPoint {
+        NamedPoint { name, alpha, beta }
+    }
+}
+
 /// (0, 0): no normalization, the baseline every other point is compared with.
-pub const NONE: NamedPoint = NamedPoint {
-    name: "none",
-    alpha: 0.0,
-    beta: 0.0,
-};
+pub const NONE: NamedPoint = NamedPoint::new("none", 0.0, 0.0);
 /// (½, ½): CrossNorm.
-pub const CROSSNORM: NamedPoint = NamedPoint {
-    name: "crossnorm",
-    alpha: 0.5,
-    beta: 0.5,
-};
+pub const CROSSNORM: NamedPoint = NamedPoint::new("crossnorm", 0.5, 0.5);
 /// (0.99, 0.01): CrossRenorm's recentering.
-pub const CROSSRENORM: NamedPoint = NamedPoint {
-    name: "crossrenorm",
-    alpha: 0.99,
-    beta: 0.01,
-};
+pub const CROSSRENORM: NamedPoint = NamedPoint::new("crossrenorm", 0.99, 0.01);
 /// (1, 0): the current-state mean alone (batch normalization's recentering).
-pub const CURRENT_MEAN: NamedPoint = NamedPoint {
-    name: "1:0",
-    alpha: 1.0,
-    beta: 0.0,
-};
+pub const CURRENT_MEAN: NamedPoint = NamedPoint::new("1:0", 1.0, 0.0);
 /// (0, 1): the next-state mean alone.
-pub const NEXT_MEAN: NamedPoint = NamedPoint {
-    name: "0:1",
-    alpha: 0.0,
-    beta: 1.0,
-};
+pub const NEXT_MEAN: NamedPoint = NamedPoint::new("0:1", 0.0, 1.0);
 
 /// Every named point, in the order summaries list them.
 pub const PAPER_POINTS: [NamedPoint; 5] = [NONE, CROSSNORM, CROSSRENORM, CURRENT_MEAN, NEXT_MEAN];

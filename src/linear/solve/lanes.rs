@@ -89,7 +89,13 @@ pub(super) fn measure(
         // Spare lanes repeat the last pixel: lanes never mix, so any values do.
         (alpha[l], beta[l]) = pts[l.min(pts.len() - 1)];
     }
-    let c = measure_best_build(problem, &alpha, &beta, eta, iters);
+    let c = measure_best_build(&Batch {
+        problem,
+        alpha,
+        beta,
+        eta,
+        iters,
+    });
     (0..pts.len())
         .map(|l| LaneResult {
             ln_vbar: c.ln_vbar[l],
@@ -111,46 +117,50 @@ struct BatchMeasure {
     rate_ok: [bool; LANES],
 }
 
-/// [`measure_lanes`] compiled for the best instruction set this CPU has.
-fn measure_best_build(
-    problem: &Problem,
-    alpha: &LaneVec,
-    beta: &LaneVec,
+/// One batch's input: LANES pixels (α, β) of a problem, T updates of step η.
+struct Batch<'a> {
+    problem: &'a Problem,
+    alpha: LaneVec,
+    beta: LaneVec,
     eta: f64,
     iters: u64,
-) -> BatchMeasure {
+}
+
+/// [`measure_lanes`] compiled for the best instruction set this CPU has.
+fn measure_best_build(batch: &Batch) -> BatchMeasure {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx512f,fma")]
-        fn avx512(p: &Problem, a: &LaneVec, b: &LaneVec, eta: f64, iters: u64) -> BatchMeasure {
-            measure_lanes::<true>(p, a, b, eta, iters)
+        fn avx512(batch: &Batch) -> BatchMeasure {
+            measure_lanes::<true>(batch)
         }
         #[target_feature(enable = "avx2,fma")]
-        fn avx2(p: &Problem, a: &LaneVec, b: &LaneVec, eta: f64, iters: u64) -> BatchMeasure {
-            measure_lanes::<false>(p, a, b, eta, iters)
+        fn avx2(batch: &Batch) -> BatchMeasure {
+            measure_lanes::<false>(batch)
         }
         let fma = std::is_x86_feature_detected!("fma");
         if fma && std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F and FMA, checked just above.
-            return unsafe { avx512(problem, alpha, beta, eta, iters) };
+            return unsafe { avx512(batch) };
         }
         if fma && std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-            return unsafe { avx2(problem, alpha, beta, eta, iters) };
+            return unsafe { avx2(batch) };
         }
     }
-    measure_lanes::<false>(problem, alpha, beta, eta, iters)
+    measure_lanes::<false>(batch)
 }
 
 /// `AVX512`: compiled for CPUs with AVX-512F and FMA (hand-written squaring).
 #[inline(always)]
-fn measure_lanes<const AVX512: bool>(
-    problem: &Problem,
-    alpha: &LaneVec,
-    beta: &LaneVec,
-    eta: f64,
-    iters: u64,
-) -> BatchMeasure {
+fn measure_lanes<const AVX512: bool>(batch: &Batch) -> BatchMeasure {
+    let Batch {
+        problem,
+        ref alpha,
+        ref beta,
+        eta,
+        iters,
+    } = *batch;
     let rows = problem.rows.as_ref().expect("fits: a row problem");
     let (n, kf, gamma) = (rows.phi.nrows(), problem.k(), problem.gamma);
     let mo = &problem.moments;
@@ -1160,8 +1170,15 @@ pub(super) mod tests {
         for c in pts.chunks_exact(LANES).take(6) {
             let alpha: LaneVec = LaneVec(std::array::from_fn(|l| c[l].0));
             let beta: LaneVec = LaneVec(std::array::from_fn(|l| c[l].1));
-            let fast = measure_best_build(&p, &alpha, &beta, 1e-3, 50_000);
-            let base = measure_lanes::<false>(&p, &alpha, &beta, 1e-3, 50_000);
+            let batch = Batch {
+                problem: &p,
+                alpha,
+                beta,
+                eta: 1e-3,
+                iters: 50_000,
+            };
+            let fast = measure_best_build(&batch);
+            let base = measure_lanes::<false>(&batch);
             for (x, y) in [
                 (fast.ln_vbar, base.ln_vbar),
                 (fast.ln_theta, base.ln_theta),

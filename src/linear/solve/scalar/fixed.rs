@@ -88,43 +88,41 @@ fn square_rescaled<const N: usize>(b: &mut [[f64; N]; N]) -> i64 {
     e
 }
 
-fn power_n<const N: usize>(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64]) -> f64 {
+/// The input of one power: (B, n, z, T).
+type PowerInput<'a> = (&'a [f64], usize, &'a [f64], u64);
+
+/// [`power_impl`] compiled for the best instruction set this CPU has (the same bits
+/// from every build: no fused multiply-add).
+fn power_n<const N: usize>(input: PowerInput, out: &mut [f64]) -> f64 {
+    let run = |(b, n, z, iters): PowerInput| power_impl::<N>(b, n, z, iters);
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2")]
-        unsafe fn avx2<const N: usize>(
-            b: &[f64],
-            n: usize,
-            z: &[f64],
-            iters: u64,
-        ) -> ([f64; N], f64) {
+        fn avx2<const N: usize>((b, n, z, iters): PowerInput) -> ([f64; N], f64) {
             power_impl::<N>(b, n, z, iters)
         }
         #[target_feature(enable = "avx512f")]
-        unsafe fn avx512<const N: usize>(
-            b: &[f64],
-            n: usize,
-            z: &[f64],
-            iters: u64,
-        ) -> ([f64; N], f64) {
+        fn avx512<const N: usize>((b, n, z, iters): PowerInput) -> ([f64; N], f64) {
             power_impl::<N>(b, n, z, iters)
         }
-        if std::is_x86_feature_detected!("avx512f") {
+        let (zz, s) = if std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F, checked just above.
-            let (zz, s) = unsafe { avx512::<N>(b, n, z, iters) };
-            out.copy_from_slice(&zz[..n]);
-            return s;
-        }
-        if std::is_x86_feature_detected!("avx2") {
+            unsafe { avx512::<N>(input) }
+        } else if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
-            let (zz, s) = unsafe { avx2::<N>(b, n, z, iters) };
-            out.copy_from_slice(&zz[..n]);
-            return s;
-        }
+            unsafe { avx2::<N>(input) }
+        } else {
+            run(input)
+        };
+        out.copy_from_slice(&zz[..input.1]);
+        s
     }
-    let (zz, s) = power_impl::<N>(b, n, z, iters);
-    out.copy_from_slice(&zz[..n]);
-    s
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let (zz, s) = run(input);
+        out.copy_from_slice(&zz[..input.1]);
+        s
+    }
 }
 
 /// B^iters z for a row-major n × n `b` with n ≤ [`MAX_FIXED`]: writes the rescaled
@@ -135,12 +133,12 @@ pub(super) fn power(b: &[f64], n: usize, z: &[f64], iters: u64, out: &mut [f64])
         "fixed::power: bad sizes"
     );
     match n {
-        0..=4 => power_n::<4>(b, n, z, iters, out),
-        5..=8 => power_n::<8>(b, n, z, iters, out),
-        9..=12 => power_n::<12>(b, n, z, iters, out),
-        13..=16 => power_n::<16>(b, n, z, iters, out),
-        17..=24 => power_n::<24>(b, n, z, iters, out),
-        _ => power_n::<32>(b, n, z, iters, out),
+        0..=4 => power_n::<4>((b, n, z, iters), out),
+        5..=8 => power_n::<8>((b, n, z, iters), out),
+        9..=12 => power_n::<12>((b, n, z, iters), out),
+        13..=16 => power_n::<16>((b, n, z, iters), out),
+        17..=24 => power_n::<24>((b, n, z, iters), out),
+        _ => power_n::<32>((b, n, z, iters), out),
     }
 }
 
