@@ -655,20 +655,16 @@ fn phase_summary(
     solve_seconds: f64,
     threads: usize,
 ) -> Value {
-    const NAMED: [(&str, f64, f64); 4] = [
-        ("none", 0.0, 0.0),
-        ("crossnorm", 0.5, 0.5),
-        ("crossrenorm", 0.99, 0.01),
-        ("alpha1", 1.0, 0.0),
-    ];
-    // One batch for the four points (the same bits as four `Prepared::solve` calls, as
-    // the CLI makes: lanes never mix), a quarter of the cost where SIMD lanes apply.
-    let pts: Vec<(f64, f64)> = NAMED.iter().map(|&(_, a, b)| (a, b)).collect();
+    use crossnorm::linear::points::PAPER_POINTS;
+    // One batch for the named points (the same bits as one `Prepared::solve` call each,
+    // as the CLI makes: lanes never mix), a fraction of the cost where SIMD lanes apply.
+    let pts: Vec<(f64, f64)> = PAPER_POINTS.iter().map(|p| (p.alpha, p.beta)).collect();
     let solved = prepared.solve_many(&pts, settings);
-    let points: Vec<_> = NAMED
+    let points: Vec<_> = PAPER_POINTS
         .iter()
         .zip(&solved)
-        .map(|(&(name, a, b), p)| {
+        .map(|(pt, p)| {
+            let (name, a, b) = (pt.name, pt.alpha, pt.beta);
             json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
                    "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
         })
