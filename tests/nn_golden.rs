@@ -6,7 +6,7 @@
 //! implementations agree to round-off, so the tolerance is 1e-10 relative.
 
 use crossnorm::nn::{
-    Adam, AdamConfig, BatchNorm1d, BatchNormConfig, Layer, LayerNorm, LayerNormConfig, Linear,
+    Adam, AdamConfig, BatchNorm1d, BatchNormConfig, LayerNorm, LayerNormConfig, Linear, Module,
     Optimizer, RmsProp, RmsPropConfig,
 };
 use faer::Mat;

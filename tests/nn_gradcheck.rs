@@ -62,7 +62,7 @@ trait Model: Clone {
 #[derive(Clone)]
 struct InMode<L>(L, Mode);
 
-impl<L: Layer<f64> + Clone> Model for InMode<L> {
+impl<L: Module<f64> + Clone> Model for InMode<L> {
     fn run(&mut self, x: MatRef<'_, f64>) -> Mat<f64> {
         self.0.forward(x, self.1)
     }
@@ -161,7 +161,7 @@ fn gradcheck(name: &str, model: &impl Model, x: &Mat<f64>, rng: &mut ChaCha8Rng)
 }
 
 /// Random affine parameters so γ ≠ 1, b ≠ 0 in the checks.
-fn randomize_params<L: Layer<f64>>(mut layer: L, rng: &mut ChaCha8Rng) -> L {
+fn randomize_params<L: Module<f64>>(mut layer: L, rng: &mut ChaCha8Rng) -> L {
     for p in layer.params_mut() {
         *p = 1.0 + 0.5 * Distribution::<f64>::sample(&StandardNormal, rng);
     }
@@ -475,7 +475,7 @@ fn crossnorm_critic_mlp() {
     };
     let mut net = Mlp::<f64>::new(&config, &mut rng);
     for layer in net.layers_mut() {
-        if let Module::CrossNorm(cn) = layer {
+        if let Layer::CrossNorm(cn) = layer {
             for p in cn.params_mut() {
                 *p += 0.3 * Distribution::<f64>::sample(&StandardNormal, &mut rng);
             }

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 
-use crate::nn::{Mlp, Module};
+use crate::nn::{Layer, Mlp};
 use crate::rl::agent::{critic_config, Agent};
 use crate::rl::buffer::ReplayBuffer;
 use crate::rl::checkpoint;
@@ -53,9 +53,9 @@ fn obs_dim_of(actor: &Mlp<f32>) -> usize {
     match actor
         .layers()
         .iter()
-        .find(|l| matches!(l, Module::Linear(_)))
+        .find(|l| matches!(l, Layer::Linear(_)))
     {
-        Some(Module::Linear(l)) => l.in_features(),
+        Some(Layer::Linear(l)) => l.in_features(),
         _ => 0,
     }
 }

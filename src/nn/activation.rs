@@ -1,6 +1,6 @@
 //! Element-wise activations.
 
-use super::{col, copy_of, reshape, Float, Layer, Mode};
+use super::{col, reshape, store, Float, Mode, Module};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
 
@@ -22,15 +22,20 @@ fn map_into<T: Float>(x: MatRef<'_, T>, out: &mut Mat<T>, f: impl Fn(T) -> T) {
     }
 }
 
-/// dL/dx = dL/dy ⊙ f'(y), with f' expressed through the cached output y.
-fn backward_through<T: Float>(y: &Mat<T>, grad_out: MatRef<'_, T>, df: impl Fn(T) -> T) -> Mat<T> {
+/// dL/dx = dL/dy ⊙ f'(y) into `grad_in`, with f' expressed through the cached output y.
+fn backward_through<T: Float>(
+    y: &Mat<T>,
+    grad_out: MatRef<'_, T>,
+    grad_in: &mut Mat<T>,
+    df: impl Fn(T) -> T,
+) {
     assert!(
         grad_out.shape() == y.shape(),
         "activation backward: grad_out is {:?}, the last forward output was {:?}",
         grad_out.shape(),
         y.shape()
     );
-    let mut grad_in = Mat::zeros(y.nrows(), y.ncols());
+    reshape(grad_in, y.nrows(), y.ncols());
     for j in 0..y.ncols() {
         let g = col(grad_out, j);
         for ((gi, &yv), &gv) in grad_in
@@ -42,14 +47,43 @@ fn backward_through<T: Float>(y: &Mat<T>, grad_out: MatRef<'_, T>, df: impl Fn(T
             *gi = gv * df(yv);
         }
     }
-    grad_in
 }
 
+#[inline(always)]
 fn relu<T: Float>(v: T) -> T {
     if v > T::ZERO {
         v
     } else {
         T::ZERO
+    }
+}
+
+/// ReLU's derivative through its output: 1 where y > 0, else 0.
+#[inline(always)]
+fn relu_slope<T: Float>(y: T) -> T {
+    if y > T::ZERO {
+        T::ONE
+    } else {
+        T::ZERO
+    }
+}
+
+/// y ← max(y, 0) in place: a ReLU fused after the Linear layer that wrote y (an
+/// [`crate::nn::Mlp`] runs Linear + ReLU so, with one buffer for both).
+pub(crate) fn relu_in_place<T: Float>(y: &mut Mat<T>) {
+    for j in 0..y.ncols() {
+        y.col_as_slice_mut(j).iter_mut().for_each(|v| *v = relu(*v));
+    }
+}
+
+/// g ← g ⊙ 1[y > 0] in place: the backward of [`relu_in_place`] from its output y. The
+/// product (not a select) keeps the bits of [`Relu::backward`], signed zeros included.
+pub(crate) fn relu_backward_in_place<T: Float>(y: MatRef<'_, T>, g: &mut Mat<T>) {
+    assert!(g.shape() == y.shape(), "ReLU backward: shapes differ");
+    for j in 0..y.ncols() {
+        for (gv, &yv) in g.col_as_slice_mut(j).iter_mut().zip(col(y, j)) {
+            *gv *= relu_slope(yv);
+        }
     }
 }
 
@@ -68,24 +102,16 @@ impl<T: Float> Relu<T> {
     }
 }
 
-impl<T: Float> Layer<T> for Relu<T> {
-    fn forward(&mut self, x: MatRef<'_, T>, _mode: Mode) -> Mat<T> {
-        map_into(x, &mut self.output.0, relu);
-        copy_of(self.output.0.as_ref())
+impl<T: Float> Module<T> for Relu<T> {
+    fn forward_into(&mut self, x: MatRef<'_, T>, _mode: Mode, out: &mut Mat<T>) {
+        map_into(x, out, relu);
+        store(&mut self.output.0, out.as_ref());
     }
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        let mut y = Mat::new();
-        map_into(x, &mut y, relu);
-        y
+    fn forward_eval_into(&self, x: MatRef<'_, T>, out: &mut Mat<T>) {
+        map_into(x, out, relu);
     }
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
-        backward_through(&self.output.0, grad_out, |y| {
-            if y > T::ZERO {
-                T::ONE
-            } else {
-                T::ZERO
-            }
-        })
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
+        backward_through(&self.output.0, grad_out, grad_in, relu_slope)
     }
 }
 
@@ -104,17 +130,15 @@ impl<T: Float> Tanh<T> {
     }
 }
 
-impl<T: Float> Layer<T> for Tanh<T> {
-    fn forward(&mut self, x: MatRef<'_, T>, _mode: Mode) -> Mat<T> {
-        map_into(x, &mut self.output.0, T::tanh);
-        copy_of(self.output.0.as_ref())
+impl<T: Float> Module<T> for Tanh<T> {
+    fn forward_into(&mut self, x: MatRef<'_, T>, _mode: Mode, out: &mut Mat<T>) {
+        map_into(x, out, T::tanh);
+        store(&mut self.output.0, out.as_ref());
     }
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        let mut y = Mat::new();
-        map_into(x, &mut y, T::tanh);
-        y
+    fn forward_eval_into(&self, x: MatRef<'_, T>, out: &mut Mat<T>) {
+        map_into(x, out, T::tanh);
     }
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
-        backward_through(&self.output.0, grad_out, |y| T::ONE - y * y)
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
+        backward_through(&self.output.0, grad_out, grad_in, |y| T::ONE - y * y)
     }
 }

@@ -1,7 +1,7 @@
 //! Batch normalization over the batch dimension (PyTorch's `BatchNorm1d` on N × F input).
 
 use super::norm_common::{affine_params, assert_grad_shape, running_buffers, scale_shift};
-use super::{assert_features, col, dot, reshape, sum, sum_sq_dev, Float, Layer, Mode};
+use super::{assert_features, col, dot, reshape, sum, sum_sq_dev, Float, Mode, Module};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
 
@@ -109,16 +109,17 @@ impl<T: Float> BatchNorm1d<T> {
     }
 
     /// Shared forward: normalizes each column with (mean, inv_std) from `stats`, writes x̂
-    /// into `normalized` and returns y.
+    /// into `normalized` and y into `y`; returns the inverse standard deviations.
     fn normalize(
         &self,
         x: MatRef<'_, T>,
         normalized: &mut Mat<T>,
+        y: &mut Mat<T>,
         mut stats: impl FnMut(usize, &[T]) -> (T, T),
-    ) -> (Mat<T>, Vec<T>) {
+    ) -> Vec<T> {
         assert_features("BatchNorm1d", self.features, x.ncols());
         reshape(normalized, x.nrows(), x.ncols());
-        let mut y = Mat::zeros(x.nrows(), x.ncols());
+        reshape(y, x.nrows(), x.ncols());
         let mut inv_stds = Vec::with_capacity(self.features);
         for j in 0..self.features {
             let xj = col(x, j);
@@ -131,7 +132,7 @@ impl<T: Float> BatchNorm1d<T> {
             }
             inv_stds.push(inv_std);
         }
-        (y, inv_stds)
+        inv_stds
     }
 
     fn running_stats(&self, j: usize) -> (T, T) {
@@ -141,11 +142,11 @@ impl<T: Float> BatchNorm1d<T> {
     }
 }
 
-impl<T: Float> Layer<T> for BatchNorm1d<T> {
-    fn forward(&mut self, x: MatRef<'_, T>, mode: Mode) -> Mat<T> {
+impl<T: Float> Module<T> for BatchNorm1d<T> {
+    fn forward_into(&mut self, x: MatRef<'_, T>, mode: Mode, y: &mut Mat<T>) {
         let mut normalized = std::mem::replace(&mut self.cache.normalized, Mat::new());
-        let (y, inv_std) = match mode {
-            Mode::Eval => self.normalize(x, &mut normalized, |j, _| self.running_stats(j)),
+        let inv_std = match mode {
+            Mode::Eval => self.normalize(x, &mut normalized, y, |j, _| self.running_stats(j)),
             Mode::Train => {
                 let n = x.nrows();
                 assert!(
@@ -156,7 +157,7 @@ impl<T: Float> Layer<T> for BatchNorm1d<T> {
                 let unbias = T::from_f64(n as f64 / (n as f64 - 1.0));
                 let eps = T::from_f64(self.config.eps);
                 let mut batch = Vec::with_capacity(self.features);
-                let out = self.normalize(x, &mut normalized, |_, xj| {
+                let out = self.normalize(x, &mut normalized, y, |_, xj| {
                     let mean = sum(xj) * inv_n;
                     let var = sum_sq_dev(xj, mean) * inv_n;
                     batch.push((mean, var));
@@ -177,20 +178,18 @@ impl<T: Float> Layer<T> for BatchNorm1d<T> {
             inv_std,
             mode,
         };
-        y
     }
 
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        self.normalize(x, &mut Mat::new(), |j, _| self.running_stats(j))
-            .0
+    fn forward_eval_into(&self, x: MatRef<'_, T>, y: &mut Mat<T>) {
+        self.normalize(x, &mut Mat::new(), y, |j, _| self.running_stats(j));
     }
 
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
         let cache = &self.cache;
         let (n, f) = cache.normalized.shape();
         assert_grad_shape("BatchNorm1d", grad_out.shape(), (n, f));
         let inv_n = T::from_f64(1.0 / n as f64);
-        let mut grad_in = Mat::zeros(n, f);
+        reshape(grad_in, n, f);
         for j in 0..f {
             let dy = col(grad_out, j);
             let z = cache.normalized.col_as_slice(j);
@@ -213,7 +212,6 @@ impl<T: Float> Layer<T> for BatchNorm1d<T> {
                 }
             }
         }
-        grad_in
     }
 
     param_accessors!();

@@ -23,7 +23,7 @@
 //!   the layer (serde) or use [`CrossNorm::set_steps`] to resume.
 
 use super::norm_common::{affine_params, assert_grad_shape, running_buffers, scale_shift};
-use super::{assert_features, col, dot, reshape, sum, sum_sq_dev, Float, Layer, Mode};
+use super::{assert_features, col, dot, reshape, sum, sum_sq_dev, Float, Mode, Module};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
 
@@ -307,10 +307,11 @@ impl<T: Float> CrossNorm<T> {
 
     /// Computes the statistics of the concatenated batch `x = [off; on]` (2N rows),
     /// updates the running averages and the step counter, holds the statistics for the
-    /// next train-mode [`Layer::forward`] and returns this batch normalized with them.
+    /// next train-mode [`Module::forward`] and returns this batch normalized with them.
     pub fn forward_stats(&mut self, x: MatRef<'_, T>) -> Mat<T> {
         let norm = self.batch_normalization(x);
-        let y = self.apply(x, &norm, &mut Mat::new());
+        let mut y = Mat::new();
+        self.apply(x, &norm, &mut Mat::new(), &mut y);
         self.held = Some(norm);
         y
     }
@@ -392,11 +393,11 @@ impl<T: Float> CrossNorm<T> {
         }
     }
 
-    /// y = γ (r z + d) + b with z = (x − mean)·inv_std written into `z`.
-    fn apply(&self, x: MatRef<'_, T>, norm: &Normalization<T>, z: &mut Mat<T>) -> Mat<T> {
+    /// y = γ (r z + d) + b into `y`, with z = (x − mean)·inv_std written into `z`.
+    fn apply(&self, x: MatRef<'_, T>, norm: &Normalization<T>, z: &mut Mat<T>, y: &mut Mat<T>) {
         assert_features("CrossNorm", self.features, x.ncols());
         reshape(z, x.nrows(), x.ncols());
-        let mut y = Mat::zeros(x.nrows(), x.ncols());
+        reshape(y, x.nrows(), x.ncols());
         for j in 0..self.features {
             let (gamma, b) = self.scale_shift(j);
             let (mean, inv_std, r, d) = (norm.mean[j], norm.inv_std[j], norm.r[j], norm.d[j]);
@@ -406,7 +407,6 @@ impl<T: Float> CrossNorm<T> {
                 *yv = gamma * (r * *zv + d) + b;
             }
         }
-        y
     }
 
     fn scale_shift(&self, j: usize) -> (T, T) {
@@ -424,8 +424,8 @@ fn clamp<T: Float>(v: T, lo: T, hi: T) -> T {
     }
 }
 
-impl<T: Float> Layer<T> for CrossNorm<T> {
-    fn forward(&mut self, x: MatRef<'_, T>, mode: Mode) -> Mat<T> {
+impl<T: Float> Module<T> for CrossNorm<T> {
+    fn forward_into(&mut self, x: MatRef<'_, T>, mode: Mode, y: &mut Mat<T>) {
         let (norm, batch_stats) = match mode {
             Mode::Eval => (self.running_normalization(), false),
             Mode::Train => match self.held.take() {
@@ -434,20 +434,19 @@ impl<T: Float> Layer<T> for CrossNorm<T> {
             },
         };
         let mut z = std::mem::replace(&mut self.cache.z, Mat::new());
-        let y = self.apply(x, &norm, &mut z);
+        self.apply(x, &norm, &mut z, y);
         self.cache = Cache {
             z,
             norm,
             batch_stats,
         };
-        y
     }
 
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        self.apply(x, &self.running_normalization(), &mut Mat::new())
+    fn forward_eval_into(&self, x: MatRef<'_, T>, y: &mut Mat<T>) {
+        self.apply(x, &self.running_normalization(), &mut Mat::new(), y);
     }
 
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
         let cache = &self.cache;
         let (rows, f) = cache.z.shape();
         assert_grad_shape("CrossNorm", grad_out.shape(), (rows, f));
@@ -456,7 +455,7 @@ impl<T: Float> Layer<T> for CrossNorm<T> {
         let c_off = T::from_f64(c.alpha / n as f64);
         let c_on = T::from_f64(c.beta() / n as f64);
         let inv_rows = T::from_f64(1.0 / rows as f64);
-        let mut grad_in = Mat::zeros(rows, f);
+        reshape(grad_in, rows, f);
         for j in 0..f {
             let dy = col(grad_out, j);
             let z = cache.z.col_as_slice(j);
@@ -499,7 +498,6 @@ impl<T: Float> Layer<T> for CrossNorm<T> {
                 }
             }
         }
-        grad_in
     }
 
     param_accessors!();

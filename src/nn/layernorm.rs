@@ -1,7 +1,7 @@
 //! Layer normalization over the features of each sample (PyTorch's `LayerNorm(F)`).
 
 use super::norm_common::{affine_params, assert_grad_shape, scale_shift};
-use super::{assert_features, col, reshape, Float, Layer, Mode};
+use super::{assert_features, col, reshape, Float, Mode, Module};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
 
@@ -92,8 +92,14 @@ impl<T: Float> LayerNorm<T> {
         )
     }
 
-    /// Writes x̂ into `normalized` and 1/sᵢ into `inv_std`; returns y.
-    fn normalize(&self, x: MatRef<'_, T>, normalized: &mut Mat<T>, inv_std: &mut Vec<T>) -> Mat<T> {
+    /// Writes x̂ into `normalized`, 1/sᵢ into `inv_std` and y into `y`.
+    fn normalize(
+        &self,
+        x: MatRef<'_, T>,
+        normalized: &mut Mat<T>,
+        inv_std: &mut Vec<T>,
+        y: &mut Mat<T>,
+    ) {
         assert_features("LayerNorm", self.features, x.ncols());
         let (n, f) = x.shape();
         let inv_f = T::from_f64(1.0 / f as f64);
@@ -115,7 +121,7 @@ impl<T: Float> LayerNorm<T> {
             .iter_mut()
             .for_each(|s| *s = T::ONE / (*s * inv_f + eps).sqrt());
         reshape(normalized, n, f);
-        let mut y = Mat::zeros(n, f);
+        reshape(y, n, f);
         for j in 0..f {
             let (gamma, beta) = self.scale_shift(j);
             let zj = normalized.col_as_slice_mut(j);
@@ -126,23 +132,21 @@ impl<T: Float> LayerNorm<T> {
                 yj[i] = gamma * zj[i] + beta;
             }
         }
-        y
     }
 }
 
-impl<T: Float> Layer<T> for LayerNorm<T> {
-    fn forward(&mut self, x: MatRef<'_, T>, _mode: Mode) -> Mat<T> {
+impl<T: Float> Module<T> for LayerNorm<T> {
+    fn forward_into(&mut self, x: MatRef<'_, T>, _mode: Mode, y: &mut Mat<T>) {
         let mut cache = std::mem::take(&mut self.cache);
-        let y = self.normalize(x, &mut cache.normalized, &mut cache.inv_std);
+        self.normalize(x, &mut cache.normalized, &mut cache.inv_std, y);
         self.cache = cache;
-        y
     }
 
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        self.normalize(x, &mut Mat::new(), &mut Vec::new())
+    fn forward_eval_into(&self, x: MatRef<'_, T>, y: &mut Mat<T>) {
+        self.normalize(x, &mut Mat::new(), &mut Vec::new(), y);
     }
 
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
         let (n, f) = self.cache.normalized.shape();
         assert_grad_shape("LayerNorm", grad_out.shape(), (n, f));
         let inv_f = T::from_f64(1.0 / f as f64);
@@ -168,7 +172,7 @@ impl<T: Float> Layer<T> for LayerNorm<T> {
             .iter_mut()
             .chain(mean_gz.iter_mut())
             .for_each(|m| *m *= inv_f);
-        let mut grad_in = Mat::zeros(n, f);
+        reshape(grad_in, n, f);
         for j in 0..f {
             let (gamma, _) = self.scale_shift(j);
             let dy = col(grad_out, j);
@@ -178,7 +182,6 @@ impl<T: Float> Layer<T> for LayerNorm<T> {
                 dx[i] = self.cache.inv_std[i] * (gamma * dy[i] - mean_g[i] - zj[i] * mean_gz[i]);
             }
         }
-        grad_in
     }
 
     param_accessors!();

@@ -1,13 +1,13 @@
 //! Fully connected layer y = x·W + 1·bᵀ.
 
-use super::{assert_features, store, Float, Layer, Mode};
+use super::{assert_features, reshape, store, Float, Mode, Module};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use serde::{Deserialize, Serialize};
 
 /// `Linear(in, out)`: y = x·W + 1·bᵀ for a batch x of shape N × in.
 ///
-/// Parameter layout ([`Layer::params`]): `[W, b]` where W is the in × out matrix stored
+/// Parameter layout ([`Module::params`]): `[W, b]` where W is the in × out matrix stored
 /// column-major — the same bytes as PyTorch's `weight` (out × in, row-major), so the flat
 /// slice equals `torch.cat([weight.flatten(), bias])` — followed by the `out` biases.
 ///
@@ -86,28 +86,27 @@ impl<T: Float> Linear<T> {
         &self.params[self.in_features * self.out_features..]
     }
 
-    fn affine(&self, x: MatRef<'_, T>) -> Mat<T> {
+    /// y = x·W + 1·bᵀ into `out`: the bias is written first and the GEMM adds x·W to it
+    /// (one pass over y, no zero fill).
+    pub(crate) fn affine_into(&self, x: MatRef<'_, T>, out: &mut Mat<T>) {
         assert_features("Linear", self.in_features, x.ncols());
-        let bias = self.bias();
-        let mut y = Mat::from_fn(x.nrows(), self.out_features, |_, j| bias[j]);
-        matmul(y.as_mut(), Accum::Add, x, self.weight(), T::ONE, Par::Seq);
-        y
-    }
-}
-
-impl<T: Float> Layer<T> for Linear<T> {
-    fn forward(&mut self, x: MatRef<'_, T>, _mode: Mode) -> Mat<T> {
-        let y = self.affine(x);
-        store(&mut self.input.0, x);
-        y
+        reshape(out, x.nrows(), self.out_features);
+        for (j, &b) in self.bias().iter().enumerate() {
+            out.col_as_slice_mut(j).fill(b);
+        }
+        matmul(out.as_mut(), Accum::Add, x, self.weight(), T::ONE, Par::Seq);
     }
 
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        self.affine(x)
-    }
-
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
-        let x = self.input.0.as_ref();
+    /// Backward given the input `x` of the forward pass (so a network that keeps its
+    /// activations need not have the layer copy them): dL/dW += xᵀ·G, dL/db += Gᵀ·1,
+    /// and dL/dx = G·Wᵀ into `grad_in` if given (the first layer of a network whose input
+    /// needs no gradient skips that GEMM).
+    pub(crate) fn backward_from(
+        &mut self,
+        x: MatRef<'_, T>,
+        grad_out: MatRef<'_, T>,
+        grad_in: Option<&mut Mat<T>>,
+    ) {
         assert!(
             grad_out.shape() == (x.nrows(), self.out_features),
             "Linear::backward: grad_out is {:?}, expected {:?} (call forward first)",
@@ -128,16 +127,34 @@ impl<T: Float> Layer<T> for Linear<T> {
         for (j, gb) in grad_b.iter_mut().enumerate() {
             *gb += super::sum(super::col(grad_out, j));
         }
-        let mut grad_in = Mat::zeros(x.nrows(), n_in);
-        matmul(
-            grad_in.as_mut(),
-            Accum::Replace,
-            grad_out,
-            self.weight().transpose(),
-            T::ONE,
-            Par::Seq,
-        );
-        grad_in
+        if let Some(grad_in) = grad_in {
+            reshape(grad_in, x.nrows(), n_in);
+            matmul(
+                grad_in.as_mut(),
+                Accum::Replace,
+                grad_out,
+                self.weight().transpose(),
+                T::ONE,
+                Par::Seq,
+            );
+        }
+    }
+}
+
+impl<T: Float> Module<T> for Linear<T> {
+    fn forward_into(&mut self, x: MatRef<'_, T>, _mode: Mode, out: &mut Mat<T>) {
+        self.affine_into(x, out);
+        store(&mut self.input.0, x);
+    }
+
+    fn forward_eval_into(&self, x: MatRef<'_, T>, out: &mut Mat<T>) {
+        self.affine_into(x, out);
+    }
+
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
+        let input = std::mem::take(&mut self.input);
+        self.backward_from(input.0.as_ref(), grad_out, Some(grad_in));
+        self.input = input;
     }
 
     param_accessors!();

@@ -1,20 +1,21 @@
-//! A sequential network of [`Module`]s, with a builder for the MLPs of the agents.
+//! A sequential network of [`Layer`]s, with a builder for the MLPs of the agents.
 
+use super::activation::{relu_backward_in_place, relu_in_place};
 use super::{
-    copy_of, BatchNorm1d, BatchNormConfig, CrossNorm, CrossNormConfig, Float, Layer, LayerNorm,
-    LayerNormConfig, Linear, Mode, Relu, Tanh,
+    copy_of, store, BatchNorm1d, BatchNormConfig, CrossNorm, CrossNormConfig, Float, LayerNorm,
+    LayerNormConfig, Linear, Mode, Module, Relu, Tanh,
 };
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
 
-/// One layer of an [`Mlp`]. An enum rather than `Box<dyn Layer>` so that a whole network
+/// One layer of an [`Mlp`]. An enum rather than `Box<dyn Module>` so that a whole network
 /// (de)serializes with serde for checkpoints.
 // The normalization variants carry their caches inline; networks hold a handful of layers
 // in a Vec, so the variant size difference costs nothing worth a Box.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(bound = "T: Float")]
-pub enum Module<T> {
+pub enum Layer<T> {
     Linear(Linear<T>),
     Relu(Relu<T>),
     Tanh(Tanh<T>),
@@ -26,25 +27,25 @@ pub enum Module<T> {
 macro_rules! dispatch {
     ($self:expr, $layer:ident => $body:expr) => {
         match $self {
-            Module::Linear($layer) => $body,
-            Module::Relu($layer) => $body,
-            Module::Tanh($layer) => $body,
-            Module::BatchNorm($layer) => $body,
-            Module::LayerNorm($layer) => $body,
-            Module::CrossNorm($layer) => $body,
+            Layer::Linear($layer) => $body,
+            Layer::Relu($layer) => $body,
+            Layer::Tanh($layer) => $body,
+            Layer::BatchNorm($layer) => $body,
+            Layer::LayerNorm($layer) => $body,
+            Layer::CrossNorm($layer) => $body,
         }
     };
 }
 
-impl<T: Float> Layer<T> for Module<T> {
-    fn forward(&mut self, x: MatRef<'_, T>, mode: Mode) -> Mat<T> {
-        dispatch!(self, l => l.forward(x, mode))
+impl<T: Float> Module<T> for Layer<T> {
+    fn forward_into(&mut self, x: MatRef<'_, T>, mode: Mode, out: &mut Mat<T>) {
+        dispatch!(self, l => l.forward_into(x, mode, out))
     }
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        dispatch!(self, l => l.forward_eval(x))
+    fn forward_eval_into(&self, x: MatRef<'_, T>, out: &mut Mat<T>) {
+        dispatch!(self, l => l.forward_eval_into(x, out))
     }
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
-        dispatch!(self, l => l.backward(grad_out))
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
+        dispatch!(self, l => l.backward_into(grad_out, grad_in))
     }
     fn params(&self) -> &[T] {
         dispatch!(self, l => l.params())
@@ -100,17 +101,69 @@ pub struct MlpConfig {
     pub norm_input: bool,
 }
 
-/// A sequential network. Train-mode passes cache what backward needs in each layer.
+/// A sequential network. Train-mode passes keep every layer's output in a workspace
+/// owned by the network (reused from update to update: no allocation once the batch
+/// size is fixed), and a Linear layer followed by ReLU runs as one: the GEMM writes into
+/// the buffer that the ReLU then clamps in place. The results are those of running the
+/// layers one by one, bit for bit.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(bound = "T: Float")]
 pub struct Mlp<T> {
-    layers: Vec<Module<T>>,
+    layers: Vec<Layer<T>>,
+    #[serde(skip)]
+    work: Workspace<T>,
+}
+
+/// What the last train-mode pass of an [`Mlp`] left for its backward.
+#[derive(Clone, Debug)]
+struct Workspace<T> {
+    /// A copy of the network input (the first Linear layer's backward needs it).
+    input: Mat<T>,
+    /// `outs[k]`: the output of layer k; empty for a Linear fused with the ReLU after it
+    /// (whose buffer holds the pair's output).
+    outs: Vec<Mat<T>>,
+    /// `fused[k]`: layer k is a Linear whose ReLU (layer k + 1) ran in place.
+    fused: Vec<bool>,
+    /// The two gradient buffers backward alternates between.
+    grads: [Mat<T>; 2],
+}
+
+impl<T> Default for Workspace<T> {
+    fn default() -> Self {
+        Self {
+            input: Mat::new(),
+            outs: Vec::new(),
+            fused: Vec::new(),
+            grads: [Mat::new(), Mat::new()],
+        }
+    }
+}
+
+/// Two matrices that eval-mode passes alternate between ([`Mlp::forward_eval_with`]):
+/// keep one per caller to run inference without allocating.
+#[derive(Clone, Debug)]
+pub struct EvalScratch<T>([Mat<T>; 2]);
+
+impl<T> Default for EvalScratch<T> {
+    fn default() -> Self {
+        Self([Mat::new(), Mat::new()])
+    }
+}
+
+/// Where the gradient being propagated lives during [`Mlp::backward_with`].
+#[derive(Clone, Copy)]
+enum Grad {
+    Caller,
+    Buffer(usize),
 }
 
 impl<T: Float> Mlp<T> {
     /// A network of the given layers.
-    pub fn from_layers(layers: Vec<Module<T>>) -> Self {
-        Self { layers }
+    pub fn from_layers(layers: Vec<Layer<T>>) -> Self {
+        Self {
+            layers,
+            work: Workspace::default(),
+        }
     }
 
     /// Builds the network of `config`, initializing the Linear layers from `rng` in order.
@@ -122,13 +175,13 @@ impl<T: Float> Mlp<T> {
             config.sizes
         );
         let norm = |features: usize| match config.norm.expect("checked") {
-            Norm::BatchNorm(c) => Module::BatchNorm(BatchNorm1d::new(features, c)),
-            Norm::LayerNorm(c) => Module::LayerNorm(LayerNorm::new(features, c)),
-            Norm::CrossNorm(c) => Module::CrossNorm(CrossNorm::new(features, c)),
+            Norm::BatchNorm(c) => Layer::BatchNorm(BatchNorm1d::new(features, c)),
+            Norm::LayerNorm(c) => Layer::LayerNorm(LayerNorm::new(features, c)),
+            Norm::CrossNorm(c) => Layer::CrossNorm(CrossNorm::new(features, c)),
         };
         let activation = |a: Activation| match a {
-            Activation::Relu => Module::Relu(Relu::new()),
-            Activation::Tanh => Module::Tanh(Tanh::new()),
+            Activation::Relu => Layer::Relu(Relu::new()),
+            Activation::Tanh => Layer::Tanh(Tanh::new()),
         };
         let mut layers = Vec::new();
         if config.norm_input && config.norm.is_some() {
@@ -136,7 +189,7 @@ impl<T: Float> Mlp<T> {
         }
         let last = config.sizes.len() - 2;
         for (k, pair) in config.sizes.windows(2).enumerate() {
-            layers.push(Module::Linear(Linear::new(pair[0], pair[1], rng)));
+            layers.push(Layer::Linear(Linear::new(pair[0], pair[1], rng)));
             if k < last {
                 layers.push(activation(config.activation));
                 if config.norm.is_some() {
@@ -146,27 +199,59 @@ impl<T: Float> Mlp<T> {
                 layers.push(activation(a));
             }
         }
-        Self { layers }
+        Self::from_layers(layers)
     }
 
-    pub fn layers(&self) -> &[Module<T>] {
+    pub fn layers(&self) -> &[Layer<T>] {
         &self.layers
     }
-    pub fn layers_mut(&mut self) -> &mut [Module<T>] {
+    pub fn layers_mut(&mut self) -> &mut [Layer<T>] {
         &mut self.layers
     }
 
-    /// Forward through all layers in `mode`, caching for [`Mlp::backward`].
+    /// Forward through all layers in `mode`, keeping what [`Mlp::backward`] needs;
+    /// returns a copy of the output (use [`Mlp::forward_ref`] to read it in place).
     pub fn forward(&mut self, x: MatRef<'_, T>, mode: Mode) -> Mat<T> {
-        let mut layers = self.layers.iter_mut();
-        let Some(first) = layers.next() else {
-            return copy_of(x);
-        };
-        let mut h = first.forward(x, mode);
-        for layer in layers {
-            h = layer.forward(h.as_ref(), mode);
+        copy_of(self.forward_ref(x, mode))
+    }
+
+    /// [`Mlp::forward`], returning the output where the network keeps it.
+    pub fn forward_ref(&mut self, x: MatRef<'_, T>, mode: Mode) -> MatRef<'_, T> {
+        let Self { layers, work } = self;
+        let n = layers.len();
+        store(&mut work.input, x);
+        work.outs.resize_with(n, Mat::new);
+        work.fused.clear();
+        work.fused.resize(n, false);
+        // The output buffer holding the current activation (None: the network input).
+        let mut current: Option<usize> = None;
+        let mut k = 0;
+        while k < n {
+            let fuse = matches!(layers[k], Layer::Linear(_))
+                && matches!(layers.get(k + 1), Some(Layer::Relu(_)));
+            let target = if fuse { k + 1 } else { k };
+            let (done, rest) = work.outs.split_at_mut(target);
+            let input = match current {
+                None => work.input.as_ref(),
+                Some(c) => done[c].as_ref(),
+            };
+            let out = &mut rest[0];
+            match &mut layers[k] {
+                // The Linear layer's input stays in the workspace for backward.
+                Layer::Linear(l) => l.affine_into(input, out),
+                other => other.forward_into(input, mode, out),
+            }
+            if fuse {
+                relu_in_place(out);
+                work.fused[k] = true;
+            }
+            current = Some(target);
+            k = target + 1;
         }
-        h
+        match current {
+            None => work.input.as_ref(),
+            Some(c) => work.outs[c].as_ref(),
+        }
     }
 
     /// `forward(x, Mode::Train)`; for CrossNorm layers `x` is the batch `[off; on]`.
@@ -176,7 +261,32 @@ impl<T: Float> Mlp<T> {
 
     /// Inference in eval mode; no caching, no state change.
     pub fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
-        self.forward_eval_prefix(x, self.layers.len())
+        copy_of(self.forward_eval_with(x, &mut EvalScratch::default()))
+    }
+
+    /// [`Mlp::forward_eval`] in `scratch`'s buffers (no allocation once they have the
+    /// shapes), returning the output there. Linear + ReLU run fused as in train mode.
+    pub fn forward_eval_with<'s>(
+        &self,
+        x: MatRef<'_, T>,
+        scratch: &'s mut EvalScratch<T>,
+    ) -> MatRef<'s, T> {
+        let [a, b] = &mut scratch.0;
+        store(a, x);
+        let (mut cur, mut next) = (a, b);
+        let mut k = 0;
+        while k < self.layers.len() {
+            self.layers[k].forward_eval_into(cur.as_ref(), next);
+            if matches!(self.layers[k], Layer::Linear(_))
+                && matches!(self.layers.get(k + 1), Some(Layer::Relu(_)))
+            {
+                relu_in_place(next);
+                k += 1;
+            }
+            std::mem::swap(&mut cur, &mut next);
+            k += 1;
+        }
+        cur.as_ref()
     }
 
     /// Eval-mode output of the first `layers` layers (e.g. the critic's last-layer
@@ -207,8 +317,8 @@ impl<T: Float> Mlp<T> {
         let mut h = copy_of(x);
         for layer in &mut self.layers {
             h = match layer {
-                Module::CrossNorm(cn) => cn.forward_stats(h.as_ref()),
-                Module::BatchNorm(_) => {
+                Layer::CrossNorm(cn) => cn.forward_stats(h.as_ref()),
+                Layer::BatchNorm(_) => {
                     panic!("Mlp::forward_stats: BatchNorm layers have no statistics pass; use CrossNorm with alpha 0.5")
                 }
                 other => other.forward_eval(h.as_ref()),
@@ -220,19 +330,92 @@ impl<T: Float> Mlp<T> {
     /// Backward through all layers from dL/d(output); returns dL/d(input) and accumulates
     /// every parameter gradient.
     pub fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
-        let mut layers = self.layers.iter_mut().rev();
-        let Some(last) = layers.next() else {
-            return copy_of(grad_out);
-        };
-        let mut g = last.backward(grad_out);
-        for layer in layers {
-            g = layer.backward(g.as_ref());
+        copy_of(self.backward_with(grad_out, true))
+    }
+
+    /// Backward that accumulates the parameter gradients only: the first layer's dL/dx
+    /// (a GEMM when it is Linear) is skipped, as a critic step needs no input gradient.
+    pub fn backward_params(&mut self, grad_out: MatRef<'_, T>) {
+        self.backward_with(grad_out, false);
+    }
+
+    /// Backward in the workspace; returns dL/d(input) there (unspecified when
+    /// `input_grad` is false and the first layer is Linear).
+    pub fn backward_with<'a>(
+        &'a mut self,
+        grad_out: MatRef<'a, T>,
+        input_grad: bool,
+    ) -> MatRef<'a, T> {
+        let Self { layers, work } = self;
+        let n = layers.len();
+        assert!(
+            work.outs.len() == n && work.fused.len() == n,
+            "Mlp::backward before a train-mode forward"
+        );
+        let mut grad = Grad::Caller;
+        let mut k = n;
+        while k > 0 {
+            k -= 1;
+            let [g0, g1] = &mut work.grads;
+            let (cur, other, next_index) = match grad {
+                Grad::Caller => (grad_out, &mut *g0, 0),
+                Grad::Buffer(0) => (g0.as_ref(), &mut *g1, 1),
+                Grad::Buffer(_) => (g1.as_ref(), &mut *g0, 0),
+            };
+            // Layer j's input is layer j − 1's output: only a fused Linear's own buffer
+            // is empty, and the layer after one is its ReLU, handled with it.
+            let input_of = |j: usize| j.checked_sub(1);
+            if k >= 1 && work.fused[k - 1] {
+                // Fused ReLU (layer k) then its Linear (layer k − 1): the ReLU's backward
+                // in place on the gradient, then the Linear's into the other buffer.
+                let Layer::Linear(linear) = &mut layers[k - 1] else {
+                    unreachable!("only Linear layers are fused")
+                };
+                let g = match grad {
+                    Grad::Caller => {
+                        store(other, grad_out);
+                        other
+                    }
+                    Grad::Buffer(0) => g0,
+                    Grad::Buffer(_) => g1,
+                };
+                relu_backward_in_place(work.outs[k].as_ref(), g);
+                let [g0, g1] = &mut work.grads;
+                let (g, other, next_index) = match grad {
+                    Grad::Caller | Grad::Buffer(0) => (g0.as_ref(), g1, 1),
+                    Grad::Buffer(_) => (g1.as_ref(), g0, 0),
+                };
+                let x = match input_of(k - 1) {
+                    None => work.input.as_ref(),
+                    Some(c) => work.outs[c].as_ref(),
+                };
+                let want = input_grad || k - 1 > 0;
+                linear.backward_from(x, g, want.then_some(other));
+                grad = Grad::Buffer(next_index);
+                k -= 1;
+                continue;
+            }
+            match &mut layers[k] {
+                Layer::Linear(linear) => {
+                    let x = match input_of(k) {
+                        None => work.input.as_ref(),
+                        Some(c) => work.outs[c].as_ref(),
+                    };
+                    let want = input_grad || k > 0;
+                    linear.backward_from(x, cur, want.then_some(other));
+                }
+                layer => layer.backward_into(cur, other),
+            }
+            grad = Grad::Buffer(next_index);
         }
-        g
+        match grad {
+            Grad::Caller => grad_out,
+            Grad::Buffer(i) => work.grads[i].as_ref(),
+        }
     }
 
     pub fn zero_grad(&mut self) {
-        self.layers.iter_mut().for_each(Layer::zero_grad);
+        self.layers.iter_mut().for_each(Module::zero_grad);
     }
 
     /// (parameters, gradients) of every layer that has parameters, in order — the
@@ -291,7 +474,7 @@ impl<T: Float> Mlp<T> {
     }
 
     #[track_caller]
-    fn zip_layers(&mut self, source: &Self, mut f: impl FnMut(&mut Module<T>, &Module<T>)) {
+    fn zip_layers(&mut self, source: &Self, mut f: impl FnMut(&mut Layer<T>, &Layer<T>)) {
         assert!(
             self.layers.len() == source.layers.len(),
             "networks differ in depth: {} vs {} layers",
@@ -331,9 +514,9 @@ mod tests {
             .layers()
             .iter()
             .map(|l| match l {
-                Module::Linear(_) => "lin",
-                Module::Relu(_) => "relu",
-                Module::CrossNorm(_) => "cn",
+                Layer::Linear(_) => "lin",
+                Layer::Relu(_) => "relu",
+                Layer::CrossNorm(_) => "cn",
                 _ => "other",
             })
             .collect();
@@ -345,6 +528,52 @@ mod tests {
             net.num_params(),
             2 * 3 + (3 * 8 + 8) + 2 * 8 + (8 * 8 + 8) + 2 * 8 + (8 + 1)
         );
+    }
+
+    /// The fused, workspace-based passes of an Mlp against its layers run one by one
+    /// through the allocating [`Module`] methods: equal to the bit, outputs, input
+    /// gradients and parameter gradients alike, for every normalization.
+    #[test]
+    fn fused_passes_equal_layer_by_layer_bits() {
+        let norms = [
+            None,
+            Some(Norm::CrossNorm(CrossNormConfig::default())),
+            Some(Norm::BatchNorm(BatchNormConfig::default())),
+            Some(Norm::LayerNorm(LayerNormConfig::default())),
+        ];
+        for norm in norms {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+            let mut cfg = config(norm, norm.is_some());
+            cfg.output_activation = Some(Activation::Tanh);
+            let mut net = Mlp::<f32>::new(&cfg, &mut rng);
+            let mut layers: Vec<Layer<f32>> = net.layers().to_vec();
+            let x = Mat::from_fn(8, 3, |i, j| ((i * 7 + j * 3) % 5) as f32 * 0.37 - 0.6);
+            let g = Mat::from_fn(8, 1, |i, _| (i as f32 - 3.5) * 0.1);
+            for round in 0..2 {
+                let y = net.forward_train(x.as_ref());
+                let dx = net.backward(g.as_ref());
+                let mut h = x.clone();
+                for l in &mut layers {
+                    h = l.forward_train(h.as_ref());
+                }
+                let mut d = g.clone();
+                for l in layers.iter_mut().rev() {
+                    d = l.backward(d.as_ref());
+                }
+                assert_eq!(y, h, "{norm:?} round {round}: outputs");
+                assert_eq!(dx, d, "{norm:?} round {round}: input gradients");
+                for (a, b) in net.layers().iter().zip(&layers) {
+                    assert_eq!(a.grads(), b.grads(), "{norm:?}: parameter gradients");
+                    assert_eq!(a.buffers(), b.buffers(), "{norm:?}: running statistics");
+                }
+                let mut scratch = EvalScratch::default();
+                let mut e = x.clone();
+                for l in &layers {
+                    e = l.forward_eval(e.as_ref());
+                }
+                assert_eq!(copy_of(net.forward_eval_with(x.as_ref(), &mut scratch)), e);
+            }
+        }
     }
 
     #[test]
@@ -385,7 +614,7 @@ mod tests {
         let json = serde_json::to_string(&net).unwrap();
         let back: Mlp<f32> = serde_json::from_str(&json).unwrap();
         assert_eq!(back.forward_eval(x.as_ref()), net.forward_eval(x.as_ref()));
-        let Module::CrossNorm(cn) = &back.layers()[0] else {
+        let Layer::CrossNorm(cn) = &back.layers()[0] else {
             panic!("first layer is CrossNorm")
         };
         assert_eq!(cn.steps(), 1);

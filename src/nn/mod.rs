@@ -9,13 +9,15 @@
 //!   flat `Vec<T>`s, exposed as slices for optimizers ([`optim`]), Polyak-averaged target
 //!   networks ([`Mlp::polyak`]) and checkpoints (every layer, [`Mlp`] and the optimizers
 //!   are `serde`-serializable; the caches kept for backward are not serialized).
-//! * [`Layer::backward`] returns dL/dx and **accumulates** into the parameter gradients;
-//!   call [`Layer::zero_grad`] between updates.
+//! * [`Module::backward`] returns dL/dx and **accumulates** into the parameter gradients;
+//!   call [`Module::zero_grad`] between updates.
+//! * [`Module`] is the trait every layer implements, [`Layer`] the enum of the concrete
+//!   layers that an [`Mlp`] holds (the PyTorch / candle naming).
 //!
 //! Input views passed to the layers must have unit row stride (any [`Mat`], or a row or
 //! column range of one); a transposed view is rejected by an assertion.
 
-/// The [`Layer`] accessors of a layer that keeps its parameters, their gradients
+/// The [`Module`] accessors of a layer that keeps its parameters, their gradients
 /// (and, for [`buffer_accessors`], its running statistics) in fields named `params`,
 /// `grads` (and `buffers`): one definition instead of one copy per layer.
 macro_rules! param_accessors {
@@ -70,6 +72,7 @@ pub mod batchnorm;
 pub mod crossnorm;
 pub mod layernorm;
 pub mod linear;
+pub mod matrix;
 pub mod mlp;
 mod norm_common;
 pub mod optim;
@@ -79,7 +82,8 @@ pub use batchnorm::{BatchNorm1d, BatchNormConfig};
 pub use crossnorm::{CrossNorm, CrossNormConfig, RenormConfig};
 pub use layernorm::{LayerNorm, LayerNormConfig};
 pub use linear::Linear;
-pub use mlp::{Activation, Mlp, MlpConfig, Module, Norm};
+pub use matrix::{hcat, hcat_into, rows_into, rows_to_mat, vcat, vcat_into};
+pub use mlp::{Activation, Layer, Mlp, MlpConfig, Norm};
 pub use optim::{Adam, AdamConfig, Optimizer, RmsProp, RmsPropConfig};
 
 use faer::{Mat, MatRef};
@@ -146,21 +150,49 @@ pub enum Mode {
     Eval,
 }
 
-/// A differentiable layer acting on batches (rows = samples).
-pub trait Layer<T: Float> {
-    /// Forward pass that keeps what [`Layer::backward`] needs.
+/// A differentiable layer acting on batches (rows = samples), named as in PyTorch and
+/// candle; [`Layer`] is the enum of the concrete layers.
+///
+/// The `*_into` methods write into a caller-owned matrix, resized only when its shape
+/// changes, so a network that keeps one output and one gradient matrix per layer runs an
+/// update without allocating; [`Module::forward`] and [`Module::backward`] are the same
+/// passes returning fresh matrices.
+pub trait Module<T: Float> {
+    /// Forward pass that keeps what [`Module::backward_into`] needs, writing y into `out`
+    /// (every element overwritten).
     ///
     /// In [`Mode::Train`] normalization layers use (and update the running averages from)
     /// batch statistics; in [`Mode::Eval`] they use their running averages, and backward
     /// then treats those as constants (e.g. the actor loss through a critic in eval mode).
-    fn forward(&mut self, x: MatRef<'_, T>, mode: Mode) -> Mat<T>;
+    fn forward_into(&mut self, x: MatRef<'_, T>, mode: Mode, out: &mut Mat<T>);
 
-    /// Inference-only forward pass in eval mode: no cache, no state change.
-    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T>;
+    /// Inference-only forward pass in eval mode into `out`: no cache, no state change.
+    fn forward_eval_into(&self, x: MatRef<'_, T>, out: &mut Mat<T>);
 
-    /// Given dL/dy for the output of the last [`Layer::forward`], returns dL/dx and adds
-    /// dL/dθ to the parameter gradients.
-    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T>;
+    /// [`Module::forward_eval_into`] into a new matrix.
+    fn forward_eval(&self, x: MatRef<'_, T>) -> Mat<T> {
+        let mut out = Mat::new();
+        self.forward_eval_into(x, &mut out);
+        out
+    }
+
+    /// Given dL/dy for the output of the last forward, writes dL/dx into `grad_in` (every
+    /// element overwritten) and adds dL/dθ to the parameter gradients.
+    fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>);
+
+    /// [`Module::forward_into`] into a new matrix.
+    fn forward(&mut self, x: MatRef<'_, T>, mode: Mode) -> Mat<T> {
+        let mut out = Mat::new();
+        self.forward_into(x, mode, &mut out);
+        out
+    }
+
+    /// [`Module::backward_into`] into a new matrix: returns dL/dx.
+    fn backward(&mut self, grad_out: MatRef<'_, T>) -> Mat<T> {
+        let mut grad_in = Mat::new();
+        self.backward_into(grad_out, &mut grad_in);
+        grad_in
+    }
 
     /// `forward(x, Mode::Train)`.
     fn forward_train(&mut self, x: MatRef<'_, T>) -> Mat<T> {
@@ -174,7 +206,7 @@ pub trait Layer<T: Float> {
     fn params_mut(&mut self) -> &mut [T] {
         &mut []
     }
-    /// Accumulated gradients, same layout as [`Layer::params`].
+    /// Accumulated gradients, same layout as [`Module::params`].
     fn grads(&self) -> &[T] {
         &[]
     }

@@ -32,7 +32,7 @@ use rayon::prelude::*;
 
 use super::buffer::ReplayBuffer;
 use crate::linear::{problem::MomentsAccumulator, Problem};
-use crate::nn::{Mlp, Module};
+use crate::nn::{Layer, Mlp};
 
 /// Which reward and next features the problem uses.
 #[derive(
@@ -88,7 +88,7 @@ impl<'a> CriticFeatures<'a> {
     /// Errors (a plain message) unless `critic` ends in a Linear with one output.
     pub fn new(critic: &'a Mlp<f32>, actor: &'a Mlp<f32>) -> Result<Self> {
         let layers = critic.layers();
-        let Some(Module::Linear(last)) = layers.last() else {
+        let Some(Layer::Linear(last)) = layers.last() else {
             bail!("the critic does not end in a Linear layer")
         };
         if last.out_features() != 1 {
@@ -97,7 +97,7 @@ impl<'a> CriticFeatures<'a> {
                 last.out_features()
             );
         }
-        let Some(Module::Linear(first)) = layers.iter().find(|l| matches!(l, Module::Linear(_)))
+        let Some(Layer::Linear(first)) = layers.iter().find(|l| matches!(l, Layer::Linear(_)))
         else {
             unreachable!()
         };
@@ -117,7 +117,7 @@ impl<'a> CriticFeatures<'a> {
 
     /// θ₀ = [w; b] of the output layer, so θ₀ᵀφ = Q(s, a).
     pub fn theta0(&self) -> Vec<f64> {
-        let Some(Module::Linear(last)) = self.critic.layers().last() else {
+        let Some(Layer::Linear(last)) = self.critic.layers().last() else {
             unreachable!("checked in new")
         };
         let w = last.weight();
