@@ -6,7 +6,7 @@
 //! 2e-3 + 2 % relative, above the f32 rounding of ≈ 1e-5/h; LayerNorm over 6 features
 //! is curved enough that h = 1e-2 truncates by ≈ 4 %, so it uses h = 2e-3).
 use crossnorm::nn::Module;
-use crossnorm::rl::agent::Critics;
+use crossnorm::rl::critic::Critics;
 use crossnorm::rl::presets::{self, CriticNorm};
 use faer::Mat;
 use rand::{Rng, SeedableRng};

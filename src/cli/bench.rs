@@ -1,5 +1,5 @@
-//! `crossnorm bench`: throughput benchmarks, each beside its peer script (`--peer`),
-//! measured in the same invocation, with the ratio.
+//! `crossnorm bench`: throughput benchmarks, each beside its peer script in the
+//! repository's benches/peers, measured in the same invocation, with the ratio.
 //! Absolute times on shared machines are noisy; the ratio is what to compare.
 use std::path::{Path, PathBuf};
 use std::process::Command as Process;
@@ -18,12 +18,16 @@ pub struct Args {
 
 #[derive(Subcommand, Debug, Clone)]
 pub enum Which {
-    /// Baird 201×201 at T = 50 000 against the NumPy peer phase_numpy_power.py, and a
+    /// Baird 201×201 at T = 50 000 against benches/peers/phase_numpy_power.py, and a
     /// 64-feature random-baird grid.
     Phase(PhaseArgs),
-    /// TD3 gradient updates/s (256-256, batch 256, synthetic Walker2d-sized data)
-    /// against the PyTorch peer td3_torch.py, plus the CrossNorm / CrossRenorm presets.
+    /// Gradient updates/s (default 256-256, batch 256, synthetic Walker2d-sized data)
+    /// against benches/peers/td3_torch.py, plus the CrossNorm / CrossRenorm presets.
     Update(super::bench_update::UpdateArgs),
+    /// A training run after the random phase, no evaluation: env steps/s and the share
+    /// of env stepping, sampling, updates and the rest, against
+    /// benches/peers/sb3_td3.py (Stable-Baselines3 TD3).
+    Train(super::bench_train::TrainArgs),
     /// Environment steps/s through crossnorm's Env trait (gymnasium through pyo3, or
     /// the built-in PointMass-v0), fixed action, resets included. No peer.
     Env(EnvArgs),
@@ -54,7 +58,7 @@ pub struct PhaseArgs {
     #[arg(long, default_value = "python3")]
     pub python: String,
     /// The peer script.
-    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/peers/phase_numpy_power.py"))]
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/peers/phase_numpy_power.py"))]
     pub peer: PathBuf,
 }
 
@@ -62,6 +66,7 @@ pub fn run(args: Args) -> Result<()> {
     match args.which {
         Which::Phase(a) => phase(a),
         Which::Update(a) => super::bench_update::run(a),
+        Which::Train(a) => super::bench_train::run(a),
         Which::Env(a) => env_steps(a),
     }
 }

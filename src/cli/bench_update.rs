@@ -1,52 +1,89 @@
 //! `crossnorm bench update`: gradient updates per second on synthetic Walker2d-sized
-//! data (obs 17, action 6, 100 000 random transitions), with the network sizes of
-//! the PyTorch peer td3_torch.py (256-256, batch 256, Adam 3e-4), beside that peer run
-//! in the same invocation.
+//! data (obs 17, action 6, 100 000 random transitions), beside the PyTorch peer
+//! `benches/peers/td3_torch.py` run in the same invocation at the same sizes, batch and
+//! thread count (`--threads`, rayon: the twin critics run on two threads).
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 use clap::Args as ClapArgs;
 use rand::{Rng, SeedableRng};
 
 use crate::rl::agent::Agent;
 use crate::rl::buffer::{Batch, ReplayBuffer};
-use crate::rl::presets;
+use crate::rl::presets::{self, Algo};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct UpdateArgs {
     /// Presets to time, comma-separated (network sizes, batch and learning rates are set
-    /// to the peer's; normalization, targets and the rest come from the preset).
+    /// by the flags below; normalization, targets and the rest come from the preset).
     #[arg(
         long,
         value_delimiter = ',',
         default_value = "td3,td3-crossnorm,td3-crossrenorm"
     )]
     pub preset: Vec<String>,
+    /// Hidden widths of actor and critics (Fig. 3 / Fig. 2 of the paper: 400,300).
+    #[arg(long, value_delimiter = ',', default_value = "256,256")]
+    pub hidden: Vec<usize>,
+    /// Minibatch size (Fig. 3 TD3: 256; Fig. 2 DDPG: 100).
+    #[arg(long, default_value_t = 256)]
+    pub batch_size: usize,
     /// Timed updates per preset (after 200 warm-up updates, as the peer).
     #[arg(long, default_value_t = 2000)]
     pub updates: usize,
     /// Repetitions; the best is reported, for crossnorm and the peer alike.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
-    /// Python with torch for the peer; `none` skips it.
-    #[arg(long, default_value = "python3")]
-    pub python: String,
-    /// The peer script.
-    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/peers/td3_torch.py"))]
-    pub peer: PathBuf,
+    /// Python with torch for the peer (default: $CROSSNORM_PEER_PYTHON, else python3);
+    /// `none` skips it.
+    #[arg(long)]
+    pub python: Option<String>,
+    /// Folder of the peer scripts.
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/peers"))]
+    pub peer_dir: PathBuf,
+}
+
+/// The peer's Python: the flag, else $CROSSNORM_PEER_PYTHON, else `python3`.
+pub fn peer_python(flag: &Option<String>) -> String {
+    flag.clone()
+        .or_else(|| std::env::var("CROSSNORM_PEER_PYTHON").ok())
+        .unwrap_or_else(|| "python3".into())
 }
 
 const OBS: usize = 17;
 const ACT: usize = 6;
 
-/// Updates per second of `preset` at the peer's sizes; also returns the GEMM flops of
-/// one update (for the fraction of the GEMM-bound limit).
-pub fn time_preset(name: &str, updates: usize) -> Result<f64> {
+/// Seconds of CPU time this process has used (user + system, all threads), from
+/// /proc/self/stat; `None` where that is not readable. On a shared machine updates per
+/// CPU-second are steadier than wall-clock rates.
+pub fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesized command name; utime and stime are the 12th and 13th.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0) // USER_HZ is 100 on Linux
+}
+
+/// One timing: updates per wall-clock second and per CPU-second.
+#[derive(Clone, Copy, Debug)]
+pub struct Rate {
+    pub wall: f64,
+    pub cpu: Option<f64>,
+}
+
+/// Updates per second of `name` at the given sizes.
+pub fn time_preset(
+    name: &str,
+    hidden: &[usize],
+    batch_size: usize,
+    updates: usize,
+) -> Result<Rate> {
     let mut c = presets::preset(name)?;
-    c.actor_hidden = vec![256, 256];
-    c.critic_hidden = vec![256, 256];
-    c.batch_size = 256;
+    c.actor_hidden = hidden.to_vec();
+    c.critic_hidden = hidden.to_vec();
+    c.batch_size = batch_size;
     c.actor_lr = 3e-4;
     c.critic_lr = 3e-4;
     if c.stats_batch.is_some() {
@@ -92,64 +129,133 @@ pub fn time_preset(name: &str, updates: usize) -> Result<f64> {
     for _ in 0..200 {
         step(&mut agent, &mut rng);
     }
+    let cpu0 = cpu_seconds();
     let t = Instant::now();
     for _ in 0..updates {
         std::hint::black_box(step(&mut agent, &mut rng));
     }
-    Ok(updates as f64 / t.elapsed().as_secs_f64())
+    let wall = t.elapsed().as_secs_f64();
+    let cpu = cpu0
+        .zip(cpu_seconds())
+        .map(|(a, b)| b - a)
+        .filter(|&s| s > 0.0)
+        .map(|s| updates as f64 / s);
+    Ok(Rate {
+        wall: updates as f64 / wall,
+        cpu,
+    })
 }
 
-/// Multiply-add flops ×2 of the GEMMs of one TD3 update at the peer's sizes (average
-/// over the policy delay of 2): forward N·in·out·2, backward twice that (dW and dX).
-pub fn td3_gemm_flops() -> f64 {
-    let b = 256.0;
-    let net = |sizes: &[f64]| sizes.windows(2).map(|w| w[0] * w[1]).sum::<f64>() * 2.0 * b;
-    let actor = net(&[17.0, 256.0, 256.0, 6.0]);
-    let critic = net(&[23.0, 256.0, 256.0, 1.0]);
-    // Critic step: target actor fwd, 2 target critics fwd, 2 critics fwd + bwd.
-    let critic_step = actor + 2.0 * critic + 2.0 * critic * 3.0;
-    // Actor step (every 2nd): actor fwd + bwd, critic 1 fwd + bwd.
+/// Flops (2 per multiply-add) of the GEMMs of one update of `algo` (TD3 or DDPG) at
+/// the given hidden widths and batch, on obs 17 / action 6: forward N·in·out·2,
+/// backward twice that (dW and dX). TD3: target actor and both target critics forward,
+/// both critics forward + backward, and every second update the actor step (actor
+/// forward + backward, critic 1 forward + backward); DDPG: one critic, actor every
+/// update.
+pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize) -> f64 {
+    let b = batch as f64;
+    let net = |input: usize, out: usize| {
+        let sizes: Vec<f64> = [&[input][..], hidden, &[out]]
+            .concat()
+            .into_iter()
+            .map(|v| v as f64)
+            .collect();
+        sizes.windows(2).map(|w| w[0] * w[1]).sum::<f64>() * 2.0 * b
+    };
+    let actor = net(OBS, ACT);
+    let critic = net(OBS + ACT, 1);
+    let (critics, actor_every) = match algo {
+        Algo::Td3 => (2.0, 2.0),
+        _ => (1.0, 1.0),
+    };
+    let critic_step = actor + critics * critic + critics * critic * 3.0;
     let actor_step = actor * 3.0 + critic * 3.0;
-    critic_step + actor_step / 2.0
+    critic_step + actor_step / actor_every
 }
+
+/// One core's GEMM-bound limit used for the fraction reported (f32 AVX-512 FMA).
+pub const CORE_GFLOPS: f64 = 250.0;
 
 pub fn run(a: UpdateArgs) -> Result<()> {
-    let flops = td3_gemm_flops();
-    let mut td3_ups = None;
+    let threads = rayon::current_num_threads();
+    let hidden_s = a
+        .hidden
+        .iter()
+        .map(|h| h.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    println!(
+        "bench update: hidden {hidden_s}, batch {}, {} updates, {threads} thread(s), best of {}",
+        a.batch_size,
+        a.updates,
+        a.repeat.max(1)
+    );
+    let mut reference: Option<(Algo, f64)> = None;
     for name in &a.preset {
-        let ups = (0..a.repeat.max(1))
-            .map(|_| time_preset(name, a.updates))
-            .collect::<Result<Vec<_>>>()?
-            .into_iter()
-            .fold(0.0, f64::max);
-        if name == "td3" {
-            td3_ups = Some(ups);
+        let algo = presets::preset(name)?.algo;
+        let mut best: Option<Rate> = None;
+        for _ in 0..a.repeat.max(1) {
+            let r = time_preset(name, &a.hidden, a.batch_size, a.updates)?;
+            if best.is_none_or(|b| r.wall > b.wall) {
+                best = Some(r);
+            }
+        }
+        let r = best.expect("at least one repetition");
+        let cpu = r
+            .cpu
+            .map(|c| format!(", {c:.1} per CPU-second"))
+            .unwrap_or_default();
+        if matches!(algo, Algo::Td3 | Algo::Ddpg) && (name == "td3" || name == "ddpg") {
+            let flops = gemm_flops(algo, &a.hidden, a.batch_size);
+            let gflops = r.wall * flops / 1e9;
             println!(
-                "crossnorm {name:<22} {ups:8.1} updates/s  ({:.1} GFLOP/s of GEMM, {:.0}% of a 250 GFLOP/s core)",
-                ups * flops / 1e9,
-                100.0 * ups * flops / 250e9
+                "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s GEMM limit of {threads} core(s))",
+                r.wall,
+                flops / 1e9,
+                100.0 * gflops / (CORE_GFLOPS * threads as f64),
+                CORE_GFLOPS * threads as f64
             );
+            if reference.is_none() {
+                reference = Some((algo, r.wall));
+            }
         } else {
-            println!("crossnorm {name:<22} {ups:8.1} updates/s");
+            let rel = reference
+                .map(|(_, base)| format!("  ({:.2}x the first td3/ddpg row)", r.wall / base))
+                .unwrap_or_default();
+            println!("crossnorm {name:<22} {:8.1} updates/s{cpu}{rel}", r.wall);
         }
     }
-    if a.python != "none" {
+    let python = peer_python(&a.python);
+    if python != "none" {
+        let Some((algo, ours)) = reference else {
+            bail!("--preset: the peer times td3 or ddpg; name one of them to compare");
+        };
+        let algo_s = if algo == Algo::Td3 { "td3" } else { "ddpg" };
+        let script = a.peer_dir.join("td3_torch.py");
+        let args: Vec<String> = [
+            "--updates",
+            &a.updates.to_string(),
+            "--threads",
+            &threads.to_string(),
+            "--hidden",
+            &hidden_s,
+            "--batch-size",
+            &a.batch_size.to_string(),
+            "--algo",
+            algo_s,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
         let peer = (0..a.repeat.max(1))
-            .map(|_| {
-                super::bench::run_peer(
-                    &a.python,
-                    &a.peer,
-                    &[a.updates.to_string()],
-                    "updates_per_second",
-                )
-            })
+            .map(|_| super::bench::run_peer(&python, &script, &args, "updates_per_second"))
             .collect::<Result<Vec<_>>>()?
             .into_iter()
             .fold(0.0, f64::max);
-        println!("peer td3_torch.py (PyTorch, 2 threads) {peer:8.1} updates/s");
-        if let Some(ours) = td3_ups {
-            println!("ratio td3 (crossnorm / peer): {:.2}x", ours / peer);
-        }
+        println!(
+            "peer td3_torch.py --algo {algo_s} (PyTorch, {threads} thread(s)) {peer:8.1} updates/s"
+        );
+        println!("ratio {algo_s} (crossnorm / peer): {:.2}x", ours / peer);
     }
     Ok(())
 }

@@ -2,7 +2,9 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod bench_train;
 pub mod bench_update;
+
 pub mod export_mdp;
 pub mod features;
 pub mod fixed_buffer;
@@ -30,7 +32,7 @@ pub struct Cli {
 pub enum Command {
     /// ln V̄ heatmap of expected TD(0) over an (α, β) grid of recentering mixtures.
     PhaseDiagram(phase_diagram::Args),
-    /// Throughput benchmarks beside NumPy and PyTorch peer scripts, with the ratio.
+    /// Throughput benchmarks beside the peer scripts in benches/peers.
     Bench(bench::Args),
     /// Write a built-in problem (baird, random-baird) as an MDP file.
     ExportMdp(export_mdp::Args),

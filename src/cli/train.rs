@@ -163,6 +163,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let options = TrainOptions {
         progress: !args.quiet,
+        ..TrainOptions::default()
     };
     if let Some(dir) = &args.resume {
         let expect = match &args.preset {

@@ -2,8 +2,13 @@
 //! concatenations of the critic inputs cat(s, a) and [off; on]. The `*_into` forms
 //! write into a caller-owned matrix, reallocating only when the shape changes.
 
-use super::{reshape, Float};
+use super::{copy_of, reshape, Float};
 use faer::{Mat, MatRef};
+
+/// An owned copy of `x` (faer's `to_owned` copies element by element, far slower).
+pub fn copy<T: Float>(x: MatRef<'_, T>) -> Mat<T> {
+    copy_of(x)
+}
 
 /// Row-major `n × width` data as a matrix.
 pub fn rows_to_mat<T: Float>(data: &[T], n: usize, width: usize) -> Mat<T> {

@@ -83,7 +83,7 @@ pub use crossnorm::{CrossNorm, CrossNormConfig, RenormConfig};
 pub use layernorm::{LayerNorm, LayerNormConfig};
 pub use linear::Linear;
 pub use matrix::{hcat, hcat_into, rows_into, rows_to_mat, vcat, vcat_into};
-pub use mlp::{Activation, Layer, Mlp, MlpConfig, Norm};
+pub use mlp::{Activation, EvalScratch, Layer, Mlp, MlpConfig, Norm};
 pub use optim::{Adam, AdamConfig, Optimizer, RmsProp, RmsPropConfig};
 
 use faer::{Mat, MatRef};

@@ -72,6 +72,69 @@ fn slot_state<'s, T, C, S: SlotState<C>>(
     state
 }
 
+/// Applies `f(θᵢ, gᵢ, aᵢ, bᵢ)` for every i, vectorized with the widest SIMD the CPU has.
+///
+/// Each element's arithmetic is the same scalar sequence whatever the width (IEEE
+/// add, multiply, divide and square root are exact to the lane, and Rust never fuses a
+/// multiply and an add), so the result is bit-identical to the plain loop; the wider
+/// instruction sets only let the compiler process 8 or 16 elements at once.
+fn elementwise<T: Float>(
+    params: &mut [T],
+    grads: &[T],
+    a: &mut [T],
+    b: &mut [T],
+    f: impl Fn(&mut T, T, &mut T, &mut T) + Copy,
+) {
+    let n = params.len();
+    assert!(grads.len() == n && a.len() == n && b.len() == n);
+    #[inline(always)]
+    fn run<T: Float>(
+        p: &mut [T],
+        g: &[T],
+        a: &mut [T],
+        b: &mut [T],
+        f: impl Fn(&mut T, T, &mut T, &mut T),
+    ) {
+        let n = p.len();
+        let (g, a, b) = (&g[..n], &mut a[..n], &mut b[..n]);
+        for i in 0..n {
+            f(&mut p[i], g[i], &mut a[i], &mut b[i]);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn wide<T: Float>(
+            p: &mut [T],
+            g: &[T],
+            a: &mut [T],
+            b: &mut [T],
+            f: impl Fn(&mut T, T, &mut T, &mut T),
+        ) {
+            run(p, g, a, b, f)
+        }
+        #[target_feature(enable = "avx2")]
+        unsafe fn medium<T: Float>(
+            p: &mut [T],
+            g: &[T],
+            a: &mut [T],
+            b: &mut [T],
+            f: impl Fn(&mut T, T, &mut T, &mut T),
+        ) {
+            run(p, g, a, b, f)
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has the instructions the function was compiled for.
+            return unsafe { wide(params, grads, a, b, f) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { medium(params, grads, a, b, f) };
+        }
+    }
+    run(params, grads, a, b, f)
+}
+
 /// Settings of [`Adam`]; `Default` is `torch.optim.Adam`'s.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdamConfig {
@@ -158,17 +221,14 @@ impl<T: Float> Optimizer<T> for Adam<T> {
             T::from_f64(1.0 - c.beta2),
             T::from_f64(c.eps),
         );
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(&mut state.exp_avg)
-            .zip(&mut state.exp_avg_sq)
-        {
+        let (m, v) = (&mut state.exp_avg[..], &mut state.exp_avg_sq[..]);
+        let step = |p: &mut T, g: T, m: &mut T, v: &mut T| {
             *m += w1 * (g - *m);
             *v = beta2 * *v + w2 * g * g;
             let denom = v.sqrt() / bc2_sqrt + eps;
             *p -= step_size * *m / denom;
-        }
+        };
+        elementwise(params, grads, m, v, step);
     }
 
     fn learning_rate(&self) -> f64 {
@@ -268,6 +328,21 @@ impl<T: Float> Optimizer<T> for RmsProp<T> {
             T::from_f64(c.lr),
             T::from_f64(c.momentum),
         );
+        if !c.centered && c.momentum == 0.0 {
+            // The Table 1 setting: the same arithmetic as the general loop below.
+            let v = &mut state.square_avg[..];
+            let step = |p: &mut T, g: T, v: &mut T, _: &mut T| {
+                *v = alpha * *v + w * g * g;
+                let avg = v.sqrt() + eps;
+                *p -= lr * g / avg;
+            };
+            let mut unused = std::mem::take(&mut state.grad_avg);
+            unused.resize(params.len(), T::ZERO);
+            elementwise(params, grads, v, &mut unused, step);
+            unused.clear();
+            state.grad_avg = unused;
+            return;
+        }
         for (i, (p, &g)) in params.iter_mut().zip(grads).enumerate() {
             let v = &mut state.square_avg[i];
             *v = alpha * *v + w * g * g;

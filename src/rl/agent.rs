@@ -1,66 +1,25 @@
-//! What the agents share: the critic ensemble with its normalization plumbing
-//! ([`Critics`]), the networks, optimizers and update steps common to DDPG, TD3 and SAC
-//! ([`Core`]), network builders, batch-to-matrix helpers, and the [`Agent`] enum the
-//! trainer drives.
+//! What the agents share: the networks, optimizers and update steps common to DDPG,
+//! TD3 and SAC ([`Core`]), network builders, and the [`Agent`] enum the trainer drives.
+//! The critics and their passes per normalization are in [`super::critic`]; each
+//! algorithm's TD target is written out in its own file.
 //!
 //! Actions inside the agents and the replay buffer are **normalized to [−1, 1]** per
 //! dimension (the actor ends in tanh); the trainer maps them to the env's box
 //! `[low, high]` per dimension (see [`to_env_action`]), so asymmetric bounds are
 //! handled and every noise scale is in units of half the action range, as
 //! `max_action · noise` is in Fujimoto's code.
-//!
-//! # Critic passes, by normalization
-//!
-//! | critic norm            | Q(s, a) (gradient)            | Q(s′, a′) (stop-gradient)                         |
-//! |------------------------|-------------------------------|---------------------------------------------------|
-//! | none, LayerNorm        | train pass on (s, a)          | eval pass of the target (or current) critic         |
-//! | BatchNorm, BatchRenorm | train pass on (s, a)          | separate train pass of the target (or current) critic on (s′, a′) |
-//! | CrossNorm, CrossRenorm | rows 0..N of one train pass over [(s, a); (s′, a′)] | rows N..2N of that pass (current critic), or of the target critic's own concatenated pass |
-//!
-//! In the concatenated pass the target half gets zero output gradient, so gradients
-//! reach it only through the shared statistics — `q_next.detach()` after a joint
-//! forward in PyTorch. The actor loss always runs the critic in eval mode (running
-//! statistics, treated as constants).
 
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
 
-use super::presets::{Algo, Config, CriticNorm, OptimizerKind};
+pub use super::critic::{critic_config, Critics};
+use super::presets::{Algo, Config, OptimizerKind};
 use super::{ddpg::Ddpg, sac::Sac, td3::Td3};
 use crate::nn::{
-    Activation, Adam, AdamConfig, BatchNormConfig, CrossNormConfig, LayerNormConfig, Mlp,
-    MlpConfig, Mode, Norm, Optimizer, RenormConfig, RmsProp, RmsPropConfig,
+    hcat, Activation, Adam, AdamConfig, EvalScratch, Mlp, MlpConfig, Optimizer, RmsProp,
+    RmsPropConfig,
 };
 use crate::rl::buffer::Batch;
-
-/// Row-major `n × width` data as a matrix.
-pub fn rows_to_mat(data: &[f32], n: usize, width: usize) -> Mat<f32> {
-    debug_assert_eq!(data.len(), n * width);
-    Mat::from_fn(n, width, |i, j| data[i * width + j])
-}
-
-/// `[a | b]`: the columns of `a` then those of `b` (e.g. cat(s, a)).
-pub fn hcat(a: MatRef<'_, f32>, b: MatRef<'_, f32>) -> Mat<f32> {
-    assert_eq!(a.nrows(), b.nrows(), "hcat: row counts differ");
-    let mut out = Mat::zeros(a.nrows(), a.ncols() + b.ncols());
-    out.as_mut().subcols_mut(0, a.ncols()).copy_from(a);
-    out.as_mut().subcols_mut(a.ncols(), b.ncols()).copy_from(b);
-    out
-}
-
-/// `[a; b]`: the rows of `a` then those of `b` (the concatenated batch [off; on]).
-pub fn vcat(a: MatRef<'_, f32>, b: MatRef<'_, f32>) -> Mat<f32> {
-    assert_eq!(a.ncols(), b.ncols(), "vcat: column counts differ");
-    let mut out = Mat::zeros(a.nrows() + b.nrows(), a.ncols());
-    out.as_mut().subrows_mut(0, a.nrows()).copy_from(a);
-    out.as_mut().subrows_mut(a.nrows(), b.nrows()).copy_from(b);
-    out
-}
-
-/// Column 0 of `m`, rows `start..start + len`, as a vector.
-fn column(m: &Mat<f32>, start: usize, len: usize) -> Vec<f32> {
-    m.col_as_slice(0)[start..start + len].to_vec()
-}
 
 /// A policy action in [−1, 1] mapped to the env's box: low + (a + 1)/2 · (high − low).
 pub fn to_env_action(action: &[f32], low: &[f32], high: &[f32]) -> Vec<f32> {
@@ -113,202 +72,6 @@ pub fn actor_config(obs_dim: usize, hidden: &[usize], out: usize, tanh: bool) ->
     }
 }
 
-/// The MLP of a critic on cat(s, a), with the normalization placed as in the paper:
-/// after every hidden activation, and on the input except for LayerNorm.
-pub fn critic_config(config: &Config, input: usize) -> MlpConfig {
-    let renorm = RenormConfig {
-        start: config.renorm_start,
-        r_max: config.renorm_r_max,
-        d_max: config.renorm_d_max,
-    };
-    let cross = |alpha: f64, renorm: Option<RenormConfig>| {
-        Norm::CrossNorm(CrossNormConfig {
-            alpha,
-            eps: config.norm_eps,
-            momentum: config.norm_momentum,
-            renorm,
-            ..CrossNormConfig::default()
-        })
-    };
-    let (norm, norm_input) = match config.critic_norm {
-        CriticNorm::None => (None, false),
-        CriticNorm::BatchNorm => (
-            Some(Norm::BatchNorm(BatchNormConfig {
-                eps: config.norm_eps,
-                momentum: config.norm_momentum,
-                affine: true,
-            })),
-            true,
-        ),
-        CriticNorm::LayerNorm => (
-            Some(Norm::LayerNorm(LayerNormConfig {
-                eps: config.norm_eps,
-                elementwise_affine: true,
-            })),
-            false,
-        ),
-        CriticNorm::CrossNorm => (Some(cross(config.cross_alpha, None)), true),
-        CriticNorm::CrossRenorm => (Some(cross(config.cross_alpha, Some(renorm))), true),
-        CriticNorm::CrossNormMeanOnly => (
-            Some(Norm::CrossNorm(CrossNormConfig {
-                alpha: config.cross_alpha,
-                eps: config.norm_eps,
-                momentum: config.norm_momentum,
-                mean_only: true,
-                ..CrossNormConfig::default()
-            })),
-            true,
-        ),
-        CriticNorm::BatchRenorm => (Some(cross(0.5, Some(renorm))), true),
-    };
-    MlpConfig {
-        sizes: [&[input][..], &config.critic_hidden, &[1]].concat(),
-        activation: Activation::Relu,
-        output_activation: None,
-        norm,
-        norm_input,
-    }
-}
-
-/// How the critic computes Q(s, a) and Q(s′, a′) (see the module table).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-enum PassKind {
-    RowWise,
-    Separate,
-    Concatenated,
-}
-
-/// One or two critics (TD3/SAC: twin), optionally with target copies.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Critics {
-    pub nets: Vec<Mlp<f32>>,
-    /// `None` without target networks: targets come from `nets` with stop-gradient.
-    pub targets: Option<Vec<Mlp<f32>>>,
-    kind: PassKind,
-    /// Rows N of the last [`Critics::q_train`] (the off-policy half).
-    #[serde(skip)]
-    rows: usize,
-}
-
-impl Critics {
-    /// `count` critics of `config`'s shape on inputs of width `input`, initialized from
-    /// `rng` in order; targets start as copies.
-    pub fn new(config: &Config, input: usize, count: usize, rng: &mut impl rand::Rng) -> Self {
-        let mlp = critic_config(config, input);
-        let nets: Vec<Mlp<f32>> = (0..count).map(|_| Mlp::new(&mlp, rng)).collect();
-        let kind = match config.critic_norm {
-            CriticNorm::None | CriticNorm::LayerNorm => PassKind::RowWise,
-            CriticNorm::BatchNorm | CriticNorm::BatchRenorm => PassKind::Separate,
-            CriticNorm::CrossNorm | CriticNorm::CrossRenorm | CriticNorm::CrossNormMeanOnly => {
-                PassKind::Concatenated
-            }
-        };
-        let targets = config.target_networks.then(|| nets.clone());
-        Self {
-            nets,
-            targets,
-            kind,
-            rows: 0,
-        }
-    }
-
-    /// Train-mode pass for the critic loss: returns, per critic, Q(s, a) (cached for
-    /// [`Critics::backward`]) and the stop-gradient Q(s′, a′) of the target (or current)
-    /// critic. `stats`, for CrossNorm critics only, is a larger `([s, a], [s′, a′])`
-    /// pair whose statistics the layers compute first and then apply to this batch.
-    pub fn q_train(
-        &mut self,
-        sa: MatRef<'_, f32>,
-        sa_next: MatRef<'_, f32>,
-        stats: Option<(MatRef<'_, f32>, MatRef<'_, f32>)>,
-    ) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
-        let n = sa.nrows();
-        self.rows = n;
-        let mut q = Vec::with_capacity(self.nets.len());
-        let mut q_next = Vec::with_capacity(self.nets.len());
-        match self.kind {
-            PassKind::RowWise => {
-                for (k, net) in self.nets.iter_mut().enumerate() {
-                    let next_net = self.targets.as_ref().map_or(&*net, |t| &t[k]);
-                    q_next.push(column(&next_net.forward_eval(sa_next), 0, n));
-                    q.push(column(&net.forward_train(sa), 0, n));
-                }
-            }
-            PassKind::Separate => {
-                for (k, net) in self.nets.iter_mut().enumerate() {
-                    // First, so that the (s, a) pass below is the one cached for backward.
-                    let out = match &mut self.targets {
-                        Some(t) => t[k].forward(sa_next, Mode::Train),
-                        None => net.forward(sa_next, Mode::Train),
-                    };
-                    q_next.push(column(&out, 0, n));
-                    q.push(column(&net.forward_train(sa), 0, n));
-                }
-            }
-            PassKind::Concatenated => {
-                let joint = vcat(sa, sa_next);
-                let big = stats.map(|(s, s_next)| vcat(s, s_next));
-                for (k, net) in self.nets.iter_mut().enumerate() {
-                    if let Some(big) = &big {
-                        net.forward_stats(big.as_ref());
-                    }
-                    let out = net.forward_train(joint.as_ref());
-                    q.push(column(&out, 0, n));
-                    match &mut self.targets {
-                        Some(t) => {
-                            if let Some(big) = &big {
-                                t[k].forward_stats(big.as_ref());
-                            }
-                            q_next.push(column(&t[k].forward_train(joint.as_ref()), n, n));
-                        }
-                        None => q_next.push(column(&out, n, n)),
-                    }
-                }
-            }
-        }
-        (q, q_next)
-    }
-
-    /// Backward of the critic loss from dL/dQ(s, a) per critic (the target half, if
-    /// any, gets zero gradient). Zeroes the gradients first.
-    pub fn backward(&mut self, dq: &[Vec<f32>]) {
-        let n = self.rows;
-        for (net, dq) in self.nets.iter_mut().zip(dq) {
-            net.zero_grad();
-            let rows = if self.kind == PassKind::Concatenated {
-                2 * n
-            } else {
-                n
-            };
-            let grad = Mat::from_fn(rows, 1, |i, _| if i < n { dq[i] } else { 0.0 });
-            net.backward(grad.as_ref());
-        }
-    }
-
-    /// Eval-mode pass of critic `k` on `sa` (running statistics as constants), cached for
-    /// [`Critics::input_grad`]: the actor loss.
-    pub fn q_eval_cached(&mut self, k: usize, sa: MatRef<'_, f32>) -> Vec<f32> {
-        column(&self.nets[k].forward(sa, Mode::Eval), 0, sa.nrows())
-    }
-
-    /// dL/d(input) of critic `k` given dL/dQ after [`Critics::q_eval_cached`]. Also
-    /// accumulates into the critic's parameter gradients, which [`Critics::backward`]
-    /// clears before the next critic step.
-    pub fn input_grad(&mut self, k: usize, dq: &[f32]) -> Mat<f32> {
-        let grad = Mat::from_fn(dq.len(), 1, |i, _| dq[i]);
-        self.nets[k].backward(grad.as_ref())
-    }
-
-    /// θ′ ← τ θ + (1 − τ) θ′ for every target network (no-op without targets).
-    pub fn polyak(&mut self, tau: f32) {
-        if let Some(targets) = &mut self.targets {
-            for (t, n) in targets.iter_mut().zip(&self.nets) {
-                t.polyak(n, tau);
-            }
-        }
-    }
-}
-
 /// What DDPG, TD3 and SAC share: the actor (and its target copy, DDPG and TD3 only),
 /// the critics, one optimizer for each, γ, τ and the update count — with the steps
 /// common to their updates.
@@ -324,6 +87,9 @@ pub struct Core {
     tau: f64,
     /// Updates so far (TD3: drives the policy delay).
     pub updates: u64,
+    /// Reused buffers of the eval-mode actor passes.
+    #[serde(skip)]
+    scratch: EvalScratch<f32>,
 }
 
 impl Core {
@@ -339,6 +105,7 @@ impl Core {
             gamma: config.gamma,
             tau: config.tau,
             updates: 0,
+            scratch: EvalScratch::default(),
         }
     }
 
@@ -347,27 +114,33 @@ impl Core {
         self.actor_target.as_ref().unwrap_or(&self.actor)
     }
 
-    /// The critic step: Q(s, a) and Q(s′, a′) from one [`Critics::q_train`] on `m` with
-    /// a′ = `next_action` (and `stats`, see [`stats_inputs`]), the target
-    /// y = r + γ·not_done·`next_value(q_next, i)` for row i, L = Σₖ mean (Qₖ(s, a) − y)²
-    /// and one optimizer step. Returns the update's critic metrics: L and the mean
-    /// Q(s, a) of the first critic (the actor's fields unset).
-    pub fn critic_step(
+    /// γ of the TD target, in the f32 the targets are computed in.
+    pub fn gamma(&self) -> f32 {
+        self.gamma as f32
+    }
+
+    /// Q(s, a) and the stop-gradient Q(s′, a′) of every critic, from one
+    /// [`Critics::q_train`] on cat(s, a) and cat(s′, a′), a′ = `next_action` (and the
+    /// statistics batch of a CrossNorm-2048 critic, see [`stats_inputs`]).
+    pub fn critic_values(
         &mut self,
-        batch: &Batch,
         m: &BatchMats,
         next_action: &Mat<f32>,
         stats: Option<(Mat<f32>, Mat<f32>)>,
-        next_value: impl Fn(&[Vec<f32>], usize) -> f32,
-    ) -> UpdateStats {
+    ) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
         let (sa, sa_next) = m.critic_inputs(next_action);
-        let (q, q_next) = self.critics.q_train(
+        self.critics.q_train(
             sa.as_ref(),
             sa_next.as_ref(),
             stats.as_ref().map(|(a, b)| (a.as_ref(), b.as_ref())),
-        );
-        let y = td_target(batch, self.gamma, |i| next_value(&q_next, i));
-        let (critic_loss, dq) = critic_mse(&q, &y);
+        )
+    }
+
+    /// The critic regression onto the TD target `y`: L = Σₖ mean (Qₖ(s, a) − y)², its
+    /// backward and one optimizer step. Returns the update's critic metrics: L and the
+    /// mean Q(s, a) of the first critic (the actor's fields unset).
+    pub fn critic_regression(&mut self, q: &[Vec<f32>], y: &[f32]) -> UpdateStats {
+        let (critic_loss, dq) = critic_mse(q, y);
         self.critics.backward(&dq);
         self.critic_opt.step(&mut self.critics.nets);
         UpdateStats {
@@ -375,6 +148,13 @@ impl Core {
             mean_q: mean(&q[0]),
             ..UpdateStats::default()
         }
+    }
+
+    /// π′(s′) in eval mode: the target actor if any, else the actor, in the core's
+    /// reused buffers.
+    pub fn target_action(&mut self, next_obs: &Mat<f32>) -> Mat<f32> {
+        let actor = self.actor_target.as_ref().unwrap_or(&self.actor);
+        crate::nn::matrix::copy(actor.forward_eval_with(next_obs.as_ref(), &mut self.scratch))
     }
 
     /// The actor step after a train-mode [`Mlp::forward_train`] of the actor: backward
@@ -517,9 +297,9 @@ impl BatchMats {
     pub fn new(b: &Batch) -> Self {
         let (o, a) = (b.obs.len() / b.size, b.action.len() / b.size);
         Self {
-            obs: rows_to_mat(&b.obs, b.size, o),
-            action: rows_to_mat(&b.action, b.size, a),
-            next_obs: rows_to_mat(&b.next_obs, b.size, o),
+            obs: crate::nn::rows_to_mat(&b.obs, b.size, o),
+            action: crate::nn::rows_to_mat(&b.action, b.size, a),
+            next_obs: crate::nn::rows_to_mat(&b.next_obs, b.size, o),
         }
     }
 
@@ -542,13 +322,6 @@ pub fn stats_inputs(
         let sm = BatchMats::new(b);
         sm.critic_inputs(&next_action(&sm.next_obs))
     })
-}
-
-/// TD target y = r + γ · not_done · q_next.
-pub fn td_target(batch: &Batch, gamma: f64, q_next: impl Fn(usize) -> f32) -> Vec<f32> {
-    (0..batch.size)
-        .map(|i| batch.reward[i] + gamma as f32 * batch.not_done[i] * q_next(i))
-        .collect()
 }
 
 /// The critic loss L = Σₖ mean((Qₖ − y)²) over the critics, and dL/dQₖ = 2(Qₖ − y)/N:
@@ -590,7 +363,7 @@ pub fn smooth(actions: &mut Mat<f32>, std: f64, clip: f64, rng: &mut impl rand::
 
 /// Deterministic-actor action for one observation.
 pub fn act_one(actor: &Mlp<f32>, obs: &[f32]) -> Vec<f32> {
-    let x = rows_to_mat(obs, 1, obs.len());
+    let x = crate::nn::rows_to_mat(obs, 1, obs.len());
     let y = actor.forward_eval(x.as_ref());
     (0..y.ncols()).map(|j| y[(0, j)]).collect()
 }

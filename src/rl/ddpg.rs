@@ -26,14 +26,16 @@ impl Ddpg {
     ) -> UpdateStats {
         self.core.updates += 1;
         let m = BatchMats::new(batch);
-        let actor = self.core.target_actor();
 
-        // Critic: y = r + γ·not_done·Q′(s′, π′(s′)),  L = mean (Q(s, a) − y)².
-        let next_action = actor.forward_eval(m.next_obs.as_ref());
-        let stats = stats_inputs(stats, |next_obs| actor.forward_eval(next_obs.as_ref()));
-        let critic = self
-            .core
-            .critic_step(batch, &m, &next_action, stats, |q_next, i| q_next[0][i]);
+        // Critic: y = r + γ · not_done · Q′(s′, π′(s′)),  L = mean (Q(s, a) − y)².
+        let next_action = self.core.target_action(&m.next_obs);
+        let stats = stats_inputs(stats, |next_obs| self.core.target_action(next_obs));
+        let (q, q_next) = self.core.critic_values(&m, &next_action, stats);
+        let gamma = self.core.gamma();
+        let y: Vec<f32> = (0..batch.size)
+            .map(|i| batch.reward[i] + gamma * batch.not_done[i] * q_next[0][i])
+            .collect();
+        let critic = self.core.critic_regression(&q, &y);
 
         // Actor: L = −mean Q(s, π(s)) with the critic in eval mode; then Polyak targets.
         let actor_loss = self.core.deterministic_actor_step(&m.obs);

@@ -20,12 +20,12 @@ use anyhow::{bail, Result};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::agent::{hcat, rows_to_mat, Agent};
+use super::agent::Agent;
 use super::buffer::{Batch, ReplayBuffer};
 use super::features::eval_indices;
 use super::presets::{self, Config, CriticNorm};
 use super::train::stream;
-use crate::nn::Mlp;
+use crate::nn::{hcat, rows_to_mat, Mlp};
 
 /// The critic normalization of one arm of the study.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, clap::ValueEnum)]

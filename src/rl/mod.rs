@@ -4,6 +4,7 @@
 pub mod agent;
 pub mod buffer;
 pub mod checkpoint;
+pub mod critic;
 pub mod ddpg;
 pub mod eval;
 pub mod features;

@@ -18,8 +18,9 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{hcat, mean, rows_to_mat, stats_inputs, BatchMats, Core, UpdateStats};
+use super::agent::{mean, stats_inputs, BatchMats, Core, UpdateStats};
 use super::presets::Config;
+use crate::nn::{hcat, rows_to_mat};
 use crate::nn::{Adam, AdamConfig, Optimizer};
 use crate::rl::buffer::Batch;
 
@@ -136,18 +137,25 @@ impl Sac {
         let m = BatchMats::new(batch);
         let alpha = self.alpha();
 
-        // Critic: y = r + γ·not_done·(minₖ Qₖ′(s′, a′) − α log π(a′|s′)), a′ ~ π(·|s′).
-        let actor = &self.core.actor;
-        let next = self.squash(&actor.forward_eval(m.next_obs.as_ref()), rng);
+        // Critic. a′ ~ π(·|s′) from the current policy (SAC keeps no target actor), the
+        // soft clipped double-Q target
+        //   y = r + γ · not_done · (min(Q₁′(s′, a′), Q₂′(s′, a′)) − α log π(a′|s′)),
+        // and L = Σₖ mean (Qₖ(s, a) − y)².
+        let out = self.core.target_action(&m.next_obs);
+        let next = self.squash(&out, rng);
         let stats = stats_inputs(stats, |next_obs| {
-            self.squash(&actor.forward_eval(next_obs.as_ref()), rng)
-                .action
+            let out = self.core.target_action(next_obs);
+            self.squash(&out, rng).action
         });
-        let critic = self
-            .core
-            .critic_step(batch, &m, &next.action, stats, |q_next, i| {
-                q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i]
-            });
+        let (q, q_next) = self.core.critic_values(&m, &next.action, stats);
+        let gamma = self.core.gamma();
+        let y: Vec<f32> = (0..n)
+            .map(|i| {
+                let soft_q = q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i];
+                batch.reward[i] + gamma * batch.not_done[i] * soft_q
+            })
+            .collect();
+        let critic = self.core.critic_regression(&q, &y);
 
         // Actor: L = mean(α log π(a|s) − min Q(s, a)), a = tanh(μ + σε).
         let out = self.core.actor.forward_train(m.obs.as_ref());

@@ -3,6 +3,7 @@
 //! function, with the critic normalizations of the CrossNorm paper (see
 //! [`super::agent`] for how each normalization runs the critic).
 
+use faer::Mat;
 use serde::{Deserialize, Serialize};
 
 use super::agent::{smooth, stats_inputs, BatchMats, Core, UpdateStats};
@@ -33,8 +34,8 @@ impl Td3 {
     }
 
     /// a′ = clip(π′(s′) + clip(N(0, σ), −c, c), −1, 1), π′ the target actor if any.
-    fn next_action(&self, next_obs: &faer::Mat<f32>, rng: &mut impl rand::Rng) -> faer::Mat<f32> {
-        let mut a = self.core.target_actor().forward_eval(next_obs.as_ref());
+    fn next_action(&mut self, next_obs: &Mat<f32>, rng: &mut impl rand::Rng) -> Mat<f32> {
+        let mut a = self.core.target_action(next_obs);
         smooth(&mut a, self.policy_noise, self.noise_clip, rng);
         a
     }
@@ -49,14 +50,20 @@ impl Td3 {
         self.core.updates += 1;
         let m = BatchMats::new(batch);
 
-        // Critic: y = r + γ·not_done·min(Q₁′(s′, a′), Q₂′(s′, a′)),  L = Σₖ mean (Qₖ(s, a) − y)².
+        // Critic. Target policy smoothing, then the clipped double-Q target
+        //   y = r + γ · not_done · min(Q₁′(s′, a′), Q₂′(s′, a′)),
+        // and L = Σₖ mean (Qₖ(s, a) − y)².
         let next_action = self.next_action(&m.next_obs, rng);
         let stats = stats_inputs(stats, |next_obs| self.next_action(next_obs, rng));
-        let critic = self
-            .core
-            .critic_step(batch, &m, &next_action, stats, |q_next, i| {
-                q_next[0][i].min(q_next[1][i])
-            });
+        let (q, q_next) = self.core.critic_values(&m, &next_action, stats);
+        let gamma = self.core.gamma();
+        let y: Vec<f32> = (0..batch.size)
+            .map(|i| {
+                let target_q = q_next[0][i].min(q_next[1][i]);
+                batch.reward[i] + gamma * batch.not_done[i] * target_q
+            })
+            .collect();
+        let critic = self.core.critic_regression(&q, &y);
 
         // Delayed actor: L = −mean Q₁(s, π(s)) (critic in eval mode), then Polyak targets.
         let mut actor_loss = None;

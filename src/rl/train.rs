@@ -106,6 +106,30 @@ pub fn eval_seed(seed: u64) -> u64 {
 pub struct Outcome {
     pub evaluations: Vec<(usize, f64, f64)>,
     pub steps: usize,
+    /// Where the time of the training steps (after the random phase) went.
+    pub timings: Timings,
+}
+
+/// Wall-clock seconds of the training steps (those after the random phase) of a run, by
+/// part: `total` from the first training step to the end of the loop; `env` the action
+/// choice and the env step; `sample` the minibatch draw; `update` the gradient updates;
+/// `eval` the evaluations. The rest (`total` minus the parts) is the loop's own work:
+/// storing transitions, logs, checkpoints.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Timings {
+    pub steps: usize,
+    pub total: f64,
+    pub env: f64,
+    pub sample: f64,
+    pub update: f64,
+    pub eval: f64,
+}
+
+impl Timings {
+    /// `total` minus the timed parts.
+    pub fn rest(&self) -> f64 {
+        (self.total - self.env - self.sample - self.update - self.eval).max(0.0)
+    }
 }
 
 /// Options of [`start`] and [`resume`] beyond the run's definition.
@@ -113,6 +137,8 @@ pub struct Outcome {
 pub struct TrainOptions {
     /// Show a progress bar on stderr (hidden when stderr is not a terminal).
     pub progress: bool,
+    /// No evaluations (`evaluations.csv` stays empty): for `bench train`.
+    pub skip_evaluation: bool,
 }
 
 fn write_evaluations(dir: &Path, evals: &[(usize, f64, f64)]) -> Result<()> {
@@ -280,8 +306,11 @@ fn run_loop(
     let log_path = out.join("log.csv");
     let mut log = LogAcc::default();
     let mut last_checkpoint = state.step;
+    let mut timings = Timings::default();
+    let mut loop_start: Option<Instant> = None;
+    let evaluating = !options.skip_evaluation;
 
-    if state.step == 0 && state.evaluations.is_empty() {
+    if evaluating && state.step == 0 && state.evaluations.is_empty() {
         let (m, s) = evaluate(
             &state.agent,
             eval_env.as_mut(),
@@ -309,6 +338,12 @@ fn run_loop(
     let mut episode_steps = 0usize;
     while state.step < run.steps {
         let t = state.step;
+        let training = t >= run.start_steps;
+        if training {
+            loop_start.get_or_insert_with(Instant::now);
+            timings.steps += 1;
+        }
+        let clock = Instant::now();
         let action = if t < run.start_steps {
             (0..action_dim)
                 .map(|_| explore_rng.random_range(-1.0f32..=1.0))
@@ -319,6 +354,9 @@ fn run_loop(
                 .explore(&obs, cfg.exploration_noise, &mut explore_rng)
         };
         let step = env.step(&to_env_action(&action, &low, &high))?;
+        if training {
+            timings.env += clock.elapsed().as_secs_f64();
+        }
         // The gymnasium bridge already rejects these; any other Env must not poison the buffer.
         if let Some(i) = step.obs.iter().position(|v| !v.is_finite()) {
             bail!(
@@ -341,7 +379,8 @@ fn run_loop(
         episode_steps += 1;
         state.step += 1;
 
-        if t >= run.start_steps {
+        if training {
+            let clock = Instant::now();
             let stats = match &mut big {
                 Some(big) => {
                     buffer.sample(&mut sample_rng, big);
@@ -354,7 +393,10 @@ fn run_loop(
                 }
             };
             log.since.get_or_insert_with(Instant::now);
+            let sampled = Instant::now();
+            timings.sample += (sampled - clock).as_secs_f64();
             let u = state.agent.update(&batch, stats, &mut sample_rng);
+            timings.update += sampled.elapsed().as_secs_f64();
             log.updates += 1;
             log.critic_loss += u.critic_loss;
             log.mean_q += u.mean_q;
@@ -374,7 +416,8 @@ fn run_loop(
             }
         }
 
-        if state.step.is_multiple_of(cfg.eval_every) {
+        if evaluating && state.step.is_multiple_of(cfg.eval_every) {
+            let clock = Instant::now();
             let (m, s) = evaluate(
                 &state.agent,
                 eval_env.as_mut(),
@@ -383,6 +426,9 @@ fn run_loop(
             )?;
             state.evaluations.push((state.step, m, s));
             write_evaluations(out, &state.evaluations)?;
+            if training {
+                timings.eval += clock.elapsed().as_secs_f64();
+            }
         }
         if state.step.is_multiple_of(run.log_every) {
             write_log_row(&log_path, &state, &mut log)?;
@@ -412,6 +458,7 @@ fn run_loop(
             bar.set_position(state.step as u64);
         }
     }
+    timings.total = loop_start.map_or(0.0, |t| t.elapsed().as_secs_f64());
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
@@ -421,6 +468,7 @@ fn run_loop(
     Ok(Outcome {
         evaluations: state.evaluations,
         steps: state.step,
+        timings,
     })
 }
 

@@ -1,0 +1,135 @@
+//! `crossnorm bench train`: a real training run after the random phase, without
+//! evaluations — env steps per second and where the time goes (env stepping, buffer
+//! sampling, gradient updates, the rest of the loop) — beside the Stable-Baselines3 TD3
+//! peer `benches/peers/sb3_td3.py` at the same network sizes, batch and learning rate,
+//! run in the same invocation.
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::Args as ClapArgs;
+
+use crate::rl::presets;
+use crate::rl::train::{self, RunConfig, TrainOptions};
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct TrainArgs {
+    /// The preset to train (see `crossnorm presets`).
+    #[arg(long, default_value = "td3")]
+    pub preset: String,
+    /// A gymnasium id (needs the `python` feature) or PointMass-v0.
+    #[arg(long, default_value = "Walker2d-v5")]
+    pub env: String,
+    /// Timed training steps (one gradient update each), after the random phase.
+    #[arg(long, default_value_t = 5000)]
+    pub steps: usize,
+    /// Uniformly random steps first (untimed, as the peer's `learning_starts`).
+    #[arg(long, default_value_t = 1000)]
+    pub start_steps: usize,
+    /// Hidden widths of actor and critics (default: the preset's).
+    #[arg(long, value_delimiter = ',')]
+    pub hidden: Option<Vec<usize>>,
+    /// Minibatch size (default: the preset's).
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Python with stable-baselines3 and gymnasium[mujoco] for the peer (default:
+    /// $CROSSNORM_PEER_PYTHON, else python3); `none` skips it.
+    #[arg(long)]
+    pub python: Option<String>,
+    /// Folder of the peer scripts.
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/peers"))]
+    pub peer_dir: PathBuf,
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    if a.steps == 0 {
+        bail!("--steps: value 0 is invalid, expected a positive integer");
+    }
+    let mut config = presets::preset(&a.preset)?;
+    if let Some(h) = &a.hidden {
+        config.actor_hidden = h.clone();
+        config.critic_hidden = h.clone();
+    }
+    if let Some(b) = a.batch_size {
+        config.batch_size = b;
+    }
+    config.start_steps = Some(a.start_steps);
+    config.validate()?;
+    let total = a.start_steps + a.steps;
+    let run = RunConfig {
+        env: a.env.clone(),
+        seed: a.seed,
+        steps: total,
+        start_steps: a.start_steps,
+        // No checkpoint within the run; one log row at the end.
+        checkpoint_every: usize::MAX,
+        log_every: total,
+        save_buffer: false,
+        config: config.clone(),
+    };
+    let dir = tempfile::tempdir()?;
+    let options = TrainOptions {
+        progress: false,
+        skip_evaluation: true,
+    };
+    let outcome = train::start(run, &dir.path().join("run"), &options)?;
+    let t = outcome.timings;
+    let rate = t.steps as f64 / t.total;
+    let pct = |v: f64| 100.0 * v / t.total;
+    let hidden = config
+        .critic_hidden
+        .iter()
+        .map(|h| h.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    let threads = rayon::current_num_threads();
+    println!(
+        "bench train: {} on {}, hidden {hidden}, batch {}, {} random steps then {} training steps, {threads} thread(s)",
+        a.preset, a.env, config.batch_size, a.start_steps, t.steps
+    );
+    println!(
+        "crossnorm {:<10} {rate:8.1} env steps/s  (env {:.1}%, sampling {:.1}%, updates {:.1}%, rest {:.1}%; outside the update {:.1}%)",
+        a.preset,
+        pct(t.env),
+        pct(t.sample),
+        pct(t.update),
+        pct(t.rest()),
+        pct(t.total - t.update)
+    );
+    let python = super::bench_update::peer_python(&a.python);
+    if python != "none" {
+        let args: Vec<String> = [
+            "--env",
+            &a.env,
+            "--steps",
+            &a.steps.to_string(),
+            "--start",
+            &a.start_steps.to_string(),
+            "--hidden",
+            &hidden,
+            "--batch-size",
+            &config.batch_size.to_string(),
+            "--lr",
+            &config.actor_lr.to_string(),
+            "--threads",
+            &threads.to_string(),
+            "--seed",
+            &a.seed.to_string(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let peer = super::bench::run_peer(
+            &python,
+            &a.peer_dir.join("sb3_td3.py"),
+            &args,
+            "env_steps_per_second",
+        )?;
+        println!(
+            "peer sb3_td3.py (Stable-Baselines3 TD3, {threads} thread(s)) {peer:8.1} env steps/s"
+        );
+        println!("ratio (crossnorm / peer): {:.2}x", rate / peer);
+    }
+    Ok(())
+}
