@@ -13,3 +13,4 @@ pub mod plot;
 pub mod report;
 pub mod rl;
 pub mod stress;
+pub mod sweep;

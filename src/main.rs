@@ -16,7 +16,9 @@ fn main() {
             // One line: the whole cause chain.
             let msg: Vec<String> = err.chain().map(|c| c.to_string()).collect();
             eprintln!("error: {}", msg.join(": "));
-            std::process::exit(2);
+            // A sweep that ended unfinished, or a task stopped by SIGTERM after saving
+            // its state, has its own code; every other error is bad input (2).
+            std::process::exit(crossnorm::cli::sweep::exit_code(&err).unwrap_or(2));
         }
     }
 }

@@ -13,6 +13,7 @@ pub mod plot;
 pub mod presets;
 pub mod report;
 pub mod stress;
+pub mod sweep;
 pub mod train;
 
 /// crossnorm: where off-policy TD diverges, and why feature normalization fixes it.
@@ -50,6 +51,9 @@ pub enum Command {
     Features(features::Args),
     /// DDPG without target networks on a fixed buffer: ln mean |Q| per critic norm (Fig. 5).
     FixedBuffer(fixed_buffer::Args),
+    /// Many training runs, stress shards or phase-diagram tiles, on this machine or as a
+    /// Slurm job array, preemption-safe; status, wait, collect.
+    Sweep(sweep::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -75,5 +79,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Report(args) => report::run(args),
         Command::Features(args) => features::run(args),
         Command::FixedBuffer(args) => fixed_buffer::run(args),
+        Command::Sweep(args) => sweep::run(args),
     }
 }

@@ -1,14 +1,14 @@
 //! `crossnorm phase-diagram`: ln V̄ of expected TD(0) over an (α, β) grid.
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Result};
-use clap::Args as ClapArgs;
+use anyhow::{bail, Context, Result};
+use clap::{Args as ClapArgs, Subcommand};
 use serde_json::json;
 
 use crate::linear::{
-    load::ProblemSpec, random::FeatureDist, solve::Prepared, Axis, Grid, Method, Problem,
-    SolveSettings, Verdict,
+    load::ProblemSpec, random::FeatureDist, solve::Prepared, Axis, Grid, GridResult, Method,
+    PixelResult, Problem, SolveSettings, Verdict,
 };
 
 /// Which problem: a built-in or a file (shared by every command that takes `--problem`).
@@ -48,7 +48,10 @@ impl ProblemArgs {
 }
 
 #[derive(ClapArgs, Debug, Clone)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct Args {
+    #[command(subcommand)]
+    pub command: Option<PhaseDiagramCommand>,
     #[command(flatten)]
     pub source: ProblemArgs,
     /// α range LO:HI:COUNT (inclusive, like linspace).
@@ -72,7 +75,28 @@ pub struct Args {
     /// Top of the colour scale; larger ln V̄ saturate (default: ln V̄ at θ₀ + 30).
     #[arg(long)]
     pub vmax: Option<f64>,
+    /// Solve only tile I (from 0) of N: a contiguous block of the β rows (no heatmap;
+    /// `phase-diagram merge` joins the N tiles into the result of one run).
+    #[arg(long, value_name = "I/N")]
+    pub tile: Option<String>,
     /// Output directory (created if absent).
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug, Clone)]
+pub enum PhaseDiagramCommand {
+    /// Join the outputs of `--tile I/N` runs (same settings, every tile once) into the
+    /// grid.npy, rate.npy, summary.json and heatmap of one run.
+    Merge(MergeArgs),
+}
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct MergeArgs {
+    /// Output directories of `crossnorm phase-diagram --tile` runs.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Output directory of the merged result.
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -122,14 +146,184 @@ fn start_ln_vbar(problem: &Problem) -> f64 {
     v.max(f64::MIN_POSITIVE).ln()
 }
 
+/// Tile `I/N` of `rows` β rows: the half-open row range `[rows·I/N, rows·(I+1)/N)`.
+pub fn parse_tile(s: &str, rows: usize) -> Result<(usize, usize, usize, usize)> {
+    let bad = |why: String| anyhow::anyhow!("--tile {s:?}: {why}, expected I/N with 0 ≤ I < N");
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| bad("is not of the form I/N".into()))?;
+    let i: usize = i
+        .trim()
+        .parse()
+        .map_err(|_| bad("I is not a non-negative integer".into()))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| bad("N is not a positive integer".into()))?;
+    if n == 0 {
+        return Err(bad("N is 0".into()));
+    }
+    if i >= n {
+        return Err(bad(format!("I = {i} is outside 0..={}", n - 1)));
+    }
+    check_tiles(n, rows)?;
+    Ok((i, n, rows * i / n, rows * (i + 1) / n))
+}
+
+/// Every tile must hold at least one β row.
+pub fn check_tiles(tiles: usize, rows: usize) -> Result<()> {
+    if tiles > rows {
+        bail!(
+            "--tiles {tiles}: more tiles than the {rows} β rows of --beta, expected at most {rows}"
+        );
+    }
+    Ok(())
+}
+
+/// Verdicts as stored in a tile's `pixels.npy`.
+fn verdict_code(v: Verdict) -> f64 {
+    match v {
+        Verdict::Converges => 0.0,
+        Verdict::Diverges => 1.0,
+        Verdict::Marginal => 2.0,
+    }
+}
+
+fn verdict_from_code(c: f64) -> Option<Verdict> {
+    match c {
+        0.0 => Some(Verdict::Converges),
+        1.0 => Some(Verdict::Diverges),
+        2.0 => Some(Verdict::Marginal),
+        _ => None,
+    }
+}
+
+/// What summary.json and the heatmap say besides the grid itself.
+struct RunMeta {
+    problem: String,
+    features: usize,
+    rows: Option<usize>,
+    gamma: f64,
+    settings: SolveSettings,
+    vmax: f64,
+    points: Vec<serde_json::Value>,
+}
+
+fn summary_json(
+    meta: &RunMeta,
+    result: &GridResult,
+    solve_seconds: f64,
+    threads: usize,
+) -> serde_json::Value {
+    json!({
+        "problem": meta.problem,
+        "features": meta.features,
+        "inert_features": result.inert_features,
+        "rows": meta.rows,
+        "alpha": result.alpha,
+        "beta": result.beta,
+        "iters": meta.settings.iters,
+        "eta": meta.settings.eta,
+        "gamma": meta.gamma,
+        "method": meta.settings.method,
+        "solve_seconds": solve_seconds,
+        "floor": result.floor(),
+        "below_floor": result.below_floor(),
+        "threads": threads,
+        "converging": result.count(Verdict::Converges),
+        "diverging": result.count(Verdict::Diverges),
+        "marginal": result.count(Verdict::Marginal),
+        "marginal_tol": meta.settings.marginal_tol,
+        "points": meta.points,
+        "vmax": meta.vmax,
+        "crossnorm_version": env!("CARGO_PKG_VERSION"),
+    })
+}
+
+/// grid.npy, rate.npy, problem.json, the heatmaps, then summary.json (last: its presence
+/// marks a complete result).
+fn write_run(
+    out: &Path,
+    result: &GridResult,
+    problem_json: &[u8],
+    meta: &RunMeta,
+    summary: &serde_json::Value,
+) -> Result<()> {
+    let (nb, na) = (result.beta.len(), result.alpha.len());
+    crate::io::write_atomic(
+        &out.join("grid.npy"),
+        &crate::io::npy_f64_2d(nb, na, &result.ln_vbar()),
+    )?;
+    crate::io::write_atomic(
+        &out.join("rate.npy"),
+        &crate::io::npy_f64_2d(nb, na, &result.rate()),
+    )?;
+    crate::io::write_atomic(&out.join("problem.json"), problem_json)?;
+    crate::plot::heatmap::write_heatmaps(
+        out,
+        result,
+        &crate::plot::heatmap::HeatmapLabels {
+            title: &format!(
+                "{} — ln V̄ after T = {} updates, η = {}",
+                meta.problem, meta.settings.iters, meta.settings.eta
+            ),
+            subtitle: &format!(
+                "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
+                meta.gamma,
+                meta.features,
+                match meta.settings.method {
+                    Method::Power => "power",
+                    Method::Iterate => "iterate",
+                }
+            ),
+            vmax: Some(meta.vmax),
+        },
+    )?;
+    crate::io::write_json(&out.join("summary.json"), summary)
+}
+
+fn report(result: &GridResult, meta: &RunMeta, solve_seconds: f64, threads: usize, out: &Path) {
+    let inert = match result.inert_features {
+        0 => String::new(),
+        n => format!(" ({n} of {} features inert, dropped)", meta.features),
+    };
+    eprintln!(
+        "{}{inert}: {}×{} pixels in {:.2} s ({} threads): {} converge, {} diverge, {} marginal; floor ln V̄ = {:.1}; wrote {}",
+        meta.problem,
+        result.beta.len(),
+        result.alpha.len(),
+        solve_seconds,
+        threads,
+        result.count(Verdict::Converges),
+        result.count(Verdict::Diverges),
+        result.count(Verdict::Marginal),
+        result.floor(),
+        out.display()
+    );
+}
+
 pub fn run(args: Args) -> Result<()> {
+    if let Some(PhaseDiagramCommand::Merge(m)) = args.command {
+        return merge(&m.dirs, &m.out);
+    }
+    let out_dir = args.out.clone().expect("--out is required");
     // Validate everything before touching --out, so bad input leaves nothing behind.
-    crate::io::check_out_dir(&args.out)?;
+    crate::io::check_out_dir(&out_dir)?;
     let alpha = Axis::parse("--alpha", &args.alpha).map_err(anyhow::Error::msg)?;
     let beta = Axis::parse("--beta", &args.beta).map_err(anyhow::Error::msg)?;
+    let tile = args
+        .tile
+        .as_deref()
+        .map(|t| parse_tile(t, beta.count))
+        .transpose()?;
     let settings = args.settings()?;
     let problem = load_problem(&args)?;
-    let grid = Grid::new(&alpha, &beta);
+    let mut grid = Grid::new(&alpha, &beta);
+    let beta_all = grid.beta.clone();
+    if let Some((_, _, lo, hi)) = tile {
+        // The very β values of the whole axis, so each row is bit-identical to one run's.
+        grid.beta = beta_all[lo..hi].to_vec();
+    }
 
     let bar = indicatif::ProgressBar::new(grid.len() as u64).with_style(
         indicatif::ProgressStyle::with_template(
@@ -145,18 +339,6 @@ pub fn run(args: Args) -> Result<()> {
     let solve_seconds = t0.elapsed().as_secs_f64();
     bar.finish_and_clear();
 
-    let out = crate::io::create_out_dir(&args.out)?;
-    let (nb, na) = (result.beta.len(), result.alpha.len());
-    crate::io::write_atomic(
-        &out.join("grid.npy"),
-        &crate::io::npy_f64_2d(nb, na, &result.ln_vbar()),
-    )?;
-    crate::io::write_atomic(
-        &out.join("rate.npy"),
-        &crate::io::npy_f64_2d(nb, na, &result.rate()),
-    )?;
-    crate::io::write_json(&out.join("problem.json"), &problem.to_json())?;
-
     // The paper's named points, solved directly (whether or not they lie on the grid).
     let points: Vec<_> = crate::linear::points::PAPER_POINTS
         .iter()
@@ -167,66 +349,227 @@ pub fn run(args: Args) -> Result<()> {
                    "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
         })
         .collect();
-    let summary = json!({
-        "problem": problem.name,
-        "features": problem.k(),
-        "inert_features": result.inert_features,
-        "rows": problem.rows.as_ref().map(|r| r.phi.nrows()),
-        "alpha": result.alpha,
-        "beta": result.beta,
-        "iters": settings.iters,
-        "eta": settings.eta,
-        "gamma": problem.gamma,
-        "method": settings.method,
-        "solve_seconds": solve_seconds,
-        "floor": result.floor(),
-        "below_floor": result.below_floor(),
-        "threads": rayon::current_num_threads(),
-        "converging": result.count(Verdict::Converges),
-        "diverging": result.count(Verdict::Diverges),
-        "marginal": result.count(Verdict::Marginal),
-        "marginal_tol": settings.marginal_tol,
-        "points": points,
-        "crossnorm_version": env!("CARGO_PKG_VERSION"),
-    });
-    crate::plot::heatmap::write_heatmaps(
-        &out,
-        &result,
-        &crate::plot::heatmap::HeatmapLabels {
-            title: &format!(
-                "{} — ln V̄ after T = {} updates, η = {}",
-                problem.name, settings.iters, settings.eta
-            ),
-            subtitle: &format!(
-                "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
-                problem.gamma,
-                problem.k(),
-                match settings.method {
-                    Method::Power => "power",
-                    Method::Iterate => "iterate",
-                }
-            ),
-            vmax: Some(args.vmax.unwrap_or_else(|| start_ln_vbar(&problem) + 30.0)),
-        },
-    )?;
-    // summary.json last: its presence marks a complete result.
-    crate::io::write_json(&out.join("summary.json"), &summary)?;
-    let inert = match result.inert_features {
-        0 => String::new(),
-        n => format!(" ({n} of {} features inert, dropped)", problem.k()),
+    let meta = RunMeta {
+        problem: problem.name.clone(),
+        features: problem.k(),
+        rows: problem.rows.as_ref().map(|r| r.phi.nrows()),
+        gamma: problem.gamma,
+        settings,
+        vmax: args.vmax.unwrap_or_else(|| start_ln_vbar(&problem) + 30.0),
+        points,
     };
-    eprintln!(
-        "{}{inert}: {}×{} pixels in {:.2} s ({} threads): {} converge, {} diverge, {} marginal; floor ln V̄ = {:.1}; wrote {}",
-        problem.name,
-        nb,
-        na,
-        solve_seconds,
-        rayon::current_num_threads(),
-        result.count(Verdict::Converges),
-        result.count(Verdict::Diverges),
-        result.count(Verdict::Marginal),
-        result.floor(),
-        out.display()
-    );
+    let threads = rayon::current_num_threads();
+    let mut summary = summary_json(&meta, &result, solve_seconds, threads);
+    let out = crate::io::create_out_dir(&out_dir)?;
+    let problem_json = {
+        let mut b = serde_json::to_vec_pretty(&problem.to_json())?;
+        b.push(b'\n');
+        b
+    };
+    match tile {
+        None => write_run(&out, &result, &problem_json, &meta, &summary)?,
+        Some((index, count, lo, hi)) => {
+            // A tile: its rows, and per pixel what the merged heatmap and counts need.
+            let (nb, na) = (result.beta.len(), result.alpha.len());
+            crate::io::write_atomic(
+                &out.join("grid.npy"),
+                &crate::io::npy_f64_2d(nb, na, &result.ln_vbar()),
+            )?;
+            crate::io::write_atomic(
+                &out.join("rate.npy"),
+                &crate::io::npy_f64_2d(nb, na, &result.rate()),
+            )?;
+            let pixels: Vec<f64> = result
+                .pixels
+                .iter()
+                .flat_map(|p| [p.raw_rate, p.floor, verdict_code(p.verdict)])
+                .collect();
+            crate::io::write_atomic(
+                &out.join("pixels.npy"),
+                &crate::io::npy_f64_2d(nb * na, 3, &pixels),
+            )?;
+            crate::io::write_atomic(&out.join("problem.json"), &problem_json)?;
+            summary["tile"] =
+                json!({"index": index, "count": count, "rows": [lo, hi], "beta_all": beta_all});
+            crate::io::write_json(&out.join("summary.json"), &summary)?;
+        }
+    }
+    report(&result, &meta, solve_seconds, threads, &out);
+    Ok(())
+}
+
+/// The settings every tile of one diagram shares (summary.json keys).
+const SHARED_KEYS: [&str; 11] = [
+    "problem",
+    "features",
+    "inert_features",
+    "rows",
+    "alpha",
+    "iters",
+    "eta",
+    "gamma",
+    "method",
+    "marginal_tol",
+    "vmax",
+];
+
+/// `phase-diagram merge`: the N tiles of one diagram into the files of one run, with
+/// the very same arrays (every pixel was solved alone, from the same α and β values).
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    crate::io::check_out_dir(out)?;
+    let read_json = |d: &Path| -> Result<serde_json::Value> {
+        let p = d.join("summary.json");
+        let bytes = std::fs::read(&p).with_context(|| {
+            format!(
+                "{}: cannot read (not a finished phase-diagram tile)",
+                p.display()
+            )
+        })?;
+        serde_json::from_slice(&bytes).with_context(|| format!("{}: not valid JSON", p.display()))
+    };
+    let mut tiles: Vec<(PathBuf, serde_json::Value)> = Vec::new();
+    for d in dirs {
+        let s = read_json(d)?;
+        let p = d.join("summary.json");
+        if !s.get("tile").is_some_and(|t| t.is_object()) {
+            bail!(
+                "{}: field `tile` is missing; not the output of `phase-diagram --tile I/N`",
+                p.display()
+            );
+        }
+        if let Some((d0, s0)) = tiles.first() {
+            for key in SHARED_KEYS
+                .iter()
+                .copied()
+                .chain(["tile.count", "tile.beta_all"])
+            {
+                let get = |v: &serde_json::Value| match key.split_once('.') {
+                    Some((a, b)) => v[a][b].clone(),
+                    None => v[key].clone(),
+                };
+                if get(&s) != get(s0) {
+                    bail!(
+                        "{}: field `{key}` is {} but {} in {}; tiles of different diagrams cannot be merged",
+                        p.display(),
+                        get(&s),
+                        get(s0),
+                        d0.join("summary.json").display()
+                    );
+                }
+            }
+        }
+        tiles.push((d.clone(), s));
+    }
+    let (d0, s0) = tiles.first().expect("clap requires one directory").clone();
+    let count = s0["tile"]["count"].as_u64().unwrap_or(0) as usize;
+    tiles.sort_by_key(|(_, s)| s["tile"]["index"].as_u64().unwrap_or(u64::MAX));
+    let indices: Vec<u64> = tiles
+        .iter()
+        .map(|(_, s)| s["tile"]["index"].as_u64().unwrap_or(u64::MAX))
+        .collect();
+    if indices != (0..count as u64).collect::<Vec<_>>() {
+        bail!(
+            "{}: field `tile.count` is {count}, but the tiles given have indices {indices:?}; expected each of 0..{count} once",
+            d0.join("summary.json").display()
+        );
+    }
+    let f64s = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array()
+            .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+            .unwrap_or_default()
+    };
+    let alpha = f64s(&s0["alpha"]);
+    let beta = f64s(&s0["tile"]["beta_all"]);
+    let na = alpha.len();
+    let mut pixels = Vec::with_capacity(na * beta.len());
+    let mut solve_seconds = 0.0;
+    let mut threads = 0;
+    let mut next_row = 0usize;
+    for (d, s) in &tiles {
+        let rows = f64s(&s["tile"]["rows"]);
+        let (lo, hi) = (
+            rows.first().copied().unwrap_or(-1.0) as usize,
+            rows.get(1).copied().unwrap_or(-1.0) as usize,
+        );
+        if lo != next_row || hi < lo || hi > beta.len() {
+            bail!(
+                "{}: field `tile.rows` is {}, expected to start at row {next_row}",
+                d.join("summary.json").display(),
+                s["tile"]["rows"]
+            );
+        }
+        next_row = hi;
+        let read = |name: &str| -> Result<ndarray::Array2<f64>> {
+            let p = d.join(name);
+            ndarray_npy::read_npy(&p)
+                .with_context(|| format!("{}: cannot read as a float64 .npy array", p.display()))
+        };
+        let (grid, rate, px) = (read("grid.npy")?, read("rate.npy")?, read("pixels.npy")?);
+        let n = (hi - lo) * na;
+        if grid.shape() != [hi - lo, na] || rate.shape() != [hi - lo, na] || px.shape() != [n, 3] {
+            bail!(
+                "{}: arrays of shapes {:?}, {:?}, {:?} do not match tile rows {lo}..{hi} × {na} α",
+                d.display(),
+                grid.shape(),
+                rate.shape(),
+                px.shape()
+            );
+        }
+        for (j, (g, r)) in grid.iter().zip(rate.iter()).enumerate() {
+            let verdict = verdict_from_code(px[[j, 2]]).with_context(|| {
+                format!(
+                    "{}: row {j}: verdict code {} is not 0, 1 or 2",
+                    d.join("pixels.npy").display(),
+                    px[[j, 2]]
+                )
+            })?;
+            pixels.push(PixelResult {
+                ln_vbar: *g,
+                rate: *r,
+                raw_rate: px[[j, 0]],
+                floor: px[[j, 1]],
+                verdict,
+            });
+        }
+        solve_seconds += s["solve_seconds"].as_f64().unwrap_or(0.0);
+        threads = threads.max(s["threads"].as_u64().unwrap_or(0) as usize);
+    }
+    if next_row != beta.len() {
+        bail!(
+            "{}: the tiles cover β rows 0..{next_row} of {}",
+            d0.display(),
+            beta.len()
+        );
+    }
+    let result = GridResult {
+        alpha,
+        beta,
+        pixels,
+        inert_features: s0["inert_features"].as_u64().unwrap_or(0) as usize,
+    };
+    let settings: SolveSettings = SolveSettings {
+        eta: s0["eta"].as_f64().unwrap_or_default(),
+        iters: s0["iters"].as_u64().unwrap_or_default(),
+        method: serde_json::from_value(s0["method"].clone())
+            .with_context(|| format!("{}: field `method`", d0.join("summary.json").display()))?,
+        marginal_tol: s0["marginal_tol"].as_f64().unwrap_or_default(),
+        ..SolveSettings::default()
+    };
+    let meta = RunMeta {
+        problem: s0["problem"].as_str().unwrap_or_default().to_string(),
+        features: s0["features"].as_u64().unwrap_or(0) as usize,
+        rows: s0["rows"].as_u64().map(|r| r as usize),
+        gamma: s0["gamma"].as_f64().unwrap_or_default(),
+        settings,
+        vmax: s0["vmax"].as_f64().unwrap_or_default(),
+        points: s0["points"].as_array().cloned().unwrap_or_default(),
+    };
+    let problem_json = std::fs::read(d0.join("problem.json"))
+        .with_context(|| format!("{}: cannot read", d0.join("problem.json").display()))?;
+    let mut summary = summary_json(&meta, &result, solve_seconds, threads);
+    summary["tiles"] = json!(count);
+    let out = crate::io::create_out_dir(out)?;
+    write_run(&out, &result, &problem_json, &meta, &summary)?;
+    report(&result, &meta, solve_seconds, threads, &out);
     Ok(())
 }

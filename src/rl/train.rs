@@ -444,11 +444,22 @@ fn run_loop(
             state.episode += 1;
             episode_return = 0.0;
             episode_steps = 0;
-            if state.step - last_checkpoint >= run.checkpoint_every && state.step < run.steps {
+            let stop = crate::sweep::signal::requested();
+            if (stop || state.step - last_checkpoint >= run.checkpoint_every)
+                && state.step < run.steps
+            {
                 state.explore_pos = explore_rng.get_word_pos().to_string();
                 state.sample_pos = sample_rng.get_word_pos().to_string();
                 checkpoint::save(out, &state, &buffer)?;
                 last_checkpoint = state.step;
+                if stop {
+                    let dir = out.to_path_buf();
+                    return Err(crate::sweep::signal::Interrupted {
+                        step: state.step,
+                        dir,
+                    }
+                    .into());
+                }
             }
             obs = env.reset(Some(episode_seed(run.seed, state.episode)))?;
         } else {
