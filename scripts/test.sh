@@ -3,6 +3,11 @@
 # pytest, matplotlib) into .venv with pip, then every Rust test, the MuJoCo ones included,
 # then the Python package (python/, built by maturin through pip) and its pytest suite,
 # which compares it with the CLI binary cargo has just built.
+#
+# The Slurm tests (tests/sweep_slurm.rs) need a cluster: with CROSSNORM_SLURM=1 they
+# run against the one SLURM_CONF names and fail if it does not answer; without it they
+# return at once, saying so. .ci/run starts a cluster (scripts/slurm-cluster.sh) and
+# sets both.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .venv/bin/python ]; then
@@ -13,6 +18,9 @@ fi
 # portable code; without this they would skip (and report it) rather than fail.
 if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then
   export CROSSNORM_REQUIRE_SIMD_TESTS=1
+fi
+if [ "${CROSSNORM_SLURM:-}" != 1 ]; then
+  echo "test.sh: CROSSNORM_SLURM is not 1: the Slurm sweep tests will not run (.ci/run runs them on a real cluster)" >&2
 fi
 cargo test --release --features python "$@"
 .venv/bin/pip install --quiet --disable-pip-version-check ./python
