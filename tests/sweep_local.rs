@@ -47,13 +47,22 @@ fn sigterm_then_rerun_resumes_byte_identical() {
     assert!(kill.success());
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(75), "the interrupted sweep's exit code");
-    let interrupted: Vec<usize> = (0..4).filter(|&i| interrupted_at(&dir, i).is_some()).collect();
+    let interrupted: Vec<usize> = (0..4)
+        .filter(|&i| interrupted_at(&dir, i).is_some())
+        .collect();
     assert!(interrupted.contains(&0), "task 0 did not stop on SIGTERM");
     assert!(first.join("checkpoint.bin").is_file());
     let status = ok(&["sweep", "status", dir.to_str().unwrap()]);
-    assert!(status.contains("0 failed") && status.contains("0 running"), "{status}");
+    assert!(
+        status.contains("0 failed") && status.contains("0 running"),
+        "{status}"
+    );
 
-    let (good, log) = sweep(Exec::Local, &dir, &train_args().iter().map(String::as_str).collect::<Vec<_>>());
+    let (good, log) = sweep(
+        Exec::Local,
+        &dir,
+        &train_args().iter().map(String::as_str).collect::<Vec<_>>(),
+    );
     assert!(good, "{log}");
     check_against_uninterrupted(&dir, &interrupted);
     ok(&["sweep", "collect", dir.to_str().unwrap()]);
@@ -74,13 +83,26 @@ fn rejected(args: &[&str], path: Option<&str>, expect: &str) {
     let out = cmd.output().unwrap();
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{a:?}: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{a:?}: not one line: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{a:?}: not one line: {err}"
+    );
     assert!(err.contains(expect), "{a:?}: expected {expect:?} in {err}");
     assert!(!dir.exists(), "{a:?} left {} behind", dir.display());
 }
 
 const SMALL_STRESS: [&str; 10] = [
-    "sweep", "stress", "--family", "dense", "--states", "5", "--features", "3", "--count", "20",
+    "sweep",
+    "stress",
+    "--family",
+    "dense",
+    "--states",
+    "5",
+    "--features",
+    "3",
+    "--count",
+    "20",
 ];
 
 #[test]
@@ -88,7 +110,11 @@ fn bad_input_is_one_line_exit_2_and_writes_nothing() {
     let empty = tempfile::tempdir().unwrap();
     let mut a = SMALL_STRESS.to_vec();
     a.extend(["--shards", "2", "--executor", "slurm"]);
-    rejected(&a, Some(empty.path().to_str().unwrap()), "sbatch is not on PATH");
+    rejected(
+        &a,
+        Some(empty.path().to_str().unwrap()),
+        "sbatch is not on PATH",
+    );
 
     let mut a = SMALL_STRESS.to_vec();
     a.extend(["--shards", "2", "--bogus", "3"]);
@@ -98,7 +124,14 @@ fn bad_input_is_one_line_exit_2_and_writes_nothing() {
     rejected(&a, None, "--shards 21");
 
     let train = [
-        "sweep", "train", "--env", "PointMass-v0", "--seeds", "0-1", "--steps", "100",
+        "sweep",
+        "train",
+        "--env",
+        "PointMass-v0",
+        "--seeds",
+        "0-1",
+        "--steps",
+        "100",
     ];
     let mut a = train.to_vec();
     a.extend(["--preset", "td3,no-such-preset"]);
@@ -121,7 +154,14 @@ fn bad_input_is_one_line_exit_2_and_writes_nothing() {
         "--tiles 4",
     );
     rejected(
-        &["sweep", "phase-diagram", "--tiles", "2", "--slurm-time", "soon"],
+        &[
+            "sweep",
+            "phase-diagram",
+            "--tiles",
+            "2",
+            "--slurm-time",
+            "soon",
+        ],
         None,
         "--slurm-time",
     );
@@ -140,7 +180,10 @@ fn a_different_sweep_on_an_existing_dir_is_an_error() {
     let out = crossnorm(&a);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("holds a different sweep") && err.trim_end().lines().count() == 1, "{err}");
+    assert!(
+        err.contains("holds a different sweep") && err.trim_end().lines().count() == 1,
+        "{err}"
+    );
     assert_eq!(bytes(&dir.join("sweep.json")), before);
     // A directory that is not a sweep is not taken over either.
     let other = tmp.path().join("other");
@@ -162,9 +205,23 @@ fn slurm_dry_run_writes_the_array_script() {
     let dir = tmp.path().join("sweep");
     let mut a = SMALL_STRESS.to_vec();
     a.extend([
-        "--shards", "4", "--out", dir.to_str().unwrap(), "--executor", "slurm", "--dry-run",
-        "--jobs", "3", "--slurm-time", "01:30:00", "--slurm-mem", "2G", "--slurm-partition",
-        "short", "--slurm-arg", "--qos=low",
+        "--shards",
+        "4",
+        "--out",
+        dir.to_str().unwrap(),
+        "--executor",
+        "slurm",
+        "--dry-run",
+        "--jobs",
+        "3",
+        "--slurm-time",
+        "01:30:00",
+        "--slurm-mem",
+        "2G",
+        "--slurm-partition",
+        "short",
+        "--slurm-arg",
+        "--qos=low",
     ]);
     let out = ok(&a);
     let script = text(&bytes(&dir.join("sweep.sbatch")));
@@ -184,7 +241,11 @@ fn slurm_dry_run_writes_the_array_script() {
     }
     assert!(out.contains("sweep.sbatch"));
     let file = json(&dir.join("sweep.json"));
-    assert_eq!(file["submissions"].as_array().unwrap().len(), 0, "a dry run submitted");
+    assert_eq!(
+        file["submissions"].as_array().unwrap().len(),
+        0,
+        "a dry run submitted"
+    );
     // Two shards done: a second dry run lists only the other two.
     ok(&["sweep", "task", dir.to_str().unwrap(), "--index", "0"]);
     ok(&["sweep", "task", dir.to_str().unwrap(), "--index", "2"]);

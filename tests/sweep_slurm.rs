@@ -49,15 +49,35 @@ fn squeue_state(element: &str) -> String {
     text(&out.stdout).trim().to_string()
 }
 
-fn scontrol(args: &[&str]) {
-    let out = Command::new("scontrol").args(args).output().unwrap();
-    assert!(out.status.success(), "scontrol {args:?}: {}", text(&out.stderr));
+/// Run a Slurm client command, retrying for a while on "try again later" (slurmctld
+/// refuses to alter an array while another of its elements is being requeued).
+fn slurm_cmd(program: &str, args: &[&str]) {
+    for attempt in 0.. {
+        let out = Command::new(program).args(args).output().unwrap();
+        if out.status.success() {
+            return;
+        }
+        let err = text(&out.stderr);
+        assert!(
+            err.contains("try again later") && attempt < 50,
+            "{program} {args:?}: {err}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
 }
 
-/// An element requeued by Slurm mid-run (SIGTERM, checkpoint, back to the queue)
-/// resumes and ends with the evaluations.csv of an uninterrupted run.
+fn scontrol(args: &[&str]) {
+    slurm_cmd("scontrol", args);
+}
+
+/// Two elements stopped mid-run, the two ways Slurm stops one: element 0 requeued by
+/// Slurm (`scontrol requeue`: SIGTERM to every process, then back to the queue), element
+/// 1 warned as before its time limit (`scancel --batch --signal=TERM`, what
+/// `--signal=B:TERM@120` sends: the batch script forwards it and requeues itself).
+/// Both write their checkpoint, resume, and end with the evaluations.csv of an
+/// uninterrupted run.
 #[test]
-fn slurm_requeued_training_element_resumes_byte_identical() {
+fn slurm_requeued_training_elements_resume_byte_identical() {
     if !slurm_wanted() {
         return;
     }
@@ -71,20 +91,49 @@ fn slurm_requeued_training_element_resumes_byte_identical() {
         .trim()
         .to_string();
     assert!(job.chars().all(|c| c.is_ascii_digit()), "job id {job:?}");
-    let element = format!("{job}_0");
-    let first = dir.join("runs/td3__PointMass-v0__0");
-    wait_for("element 0 to be mid-run", 300, || evaluations(&first) >= 2);
-    scontrol(&["requeue", &element]);
-    // Requeued elements wait for their BeginTime (about two minutes); start it now.
-    wait_for("element 0 to be back in the queue", 120, || {
-        squeue_state(&element) == "PENDING"
+    let elements = [format!("{job}_0"), format!("{job}_1")];
+    let runs = [
+        dir.join("runs/td3__PointMass-v0__0"),
+        dir.join("runs/td3__PointMass-v0__1"),
+    ];
+    wait_for("elements 0 and 1 to be mid-run", 300, || {
+        runs.iter().all(|r| evaluations(r) >= 2)
     });
-    scontrol(&["update", &format!("JobId={element}"), "StartTime=now"]);
+    // One after the other: slurmctld refuses to alter an array while one of its
+    // elements is being requeued.
+    let back_in_queue = |e: &str| {
+        wait_for(&format!("element {e} to be back in the queue"), 120, || {
+            squeue_state(e) == "PENDING"
+        })
+    };
+    scontrol(&["requeue", &elements[0]]);
+    back_in_queue(&elements[0]);
+    slurm_cmd("scancel", &["--batch", "--signal=TERM", &elements[1]]);
+    back_in_queue(&elements[1]);
+    // Requeued elements wait for their BeginTime (about two minutes); start them now.
+    for e in &elements {
+        scontrol(&["update", &format!("JobId={e}"), "StartTime=now"]);
+    }
     let w = crossnorm(&["sweep", "wait", dir.to_str().unwrap(), "--poll", "1"]);
     assert!(w.status.success(), "{}{}", text(&w.stdout), text(&w.stderr));
-    let log = text(&bytes(&dir.join("logs/0.log")));
-    assert!(log.contains("restart 1"), "element 0 did not run twice:\n{log}");
-    let interrupted: Vec<usize> = (0..4).filter(|&i| interrupted_at(&dir, i).is_some()).collect();
-    assert!(interrupted.contains(&0), "element 0 did not stop on SIGTERM:\n{log}");
+    for i in [0, 1] {
+        let log = text(&bytes(&dir.join(format!("logs/{i}.log"))));
+        assert!(
+            log.contains("restart 1"),
+            "element {i} did not run twice:\n{log}"
+        );
+        assert!(
+            interrupted_at(&dir, i).is_some(),
+            "element {i} did not stop on SIGTERM:\n{log}"
+        );
+    }
+    let log1 = text(&bytes(&dir.join("logs/1.log")));
+    assert!(
+        log1.contains("requeueing"),
+        "element 1 did not requeue itself:\n{log1}"
+    );
+    let interrupted: Vec<usize> = (0..4)
+        .filter(|&i| interrupted_at(&dir, i).is_some())
+        .collect();
     check_against_uninterrupted(&dir, &interrupted);
 }

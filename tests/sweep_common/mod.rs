@@ -169,7 +169,8 @@ pub fn stress_sweep_merges_like_one_run(exec: Exec) {
 /// bit for bit, with the same counts; the problem file is copied into the sweep.
 pub fn tiles_merge_bit_identical(exec: Exec) {
     let tmp = tempfile::tempdir().unwrap();
-    let problem = Path::new(env!("CARGO_MANIFEST_DIR")).join("mdps/random-baird-k8-gaussian-s1.json");
+    let problem =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("mdps/random-baird-k8-gaussian-s1.json");
     let grid = [
         "--problem",
         problem.to_str().unwrap(),
@@ -184,7 +185,10 @@ pub fn tiles_merge_bit_identical(exec: Exec) {
     args.extend(["--tiles", "4"]);
     let (good, log) = sweep(exec, &dir, &args);
     assert!(good, "{log}");
-    assert_eq!(bytes(&dir.join("inputs/random-baird-k8-gaussian-s1.json")), bytes(&problem));
+    assert_eq!(
+        bytes(&dir.join("inputs/random-baird-k8-gaussian-s1.json")),
+        bytes(&problem)
+    );
     ok(&["sweep", "collect", dir.to_str().unwrap()]);
     let one = tmp.path().join("one");
     let mut a = vec!["phase-diagram"];
@@ -196,10 +200,24 @@ pub fn tiles_merge_bit_identical(exec: Exec) {
         assert_eq!(bytes(&merged.join(f)), bytes(&one.join(f)), "{f} differs");
     }
     assert!(merged.join("heatmap.png").is_file());
-    let (m, o) = (json(&merged.join("summary.json")), json(&one.join("summary.json")));
+    let (m, o) = (
+        json(&merged.join("summary.json")),
+        json(&one.join("summary.json")),
+    );
     for key in [
-        "alpha", "beta", "converging", "diverging", "marginal", "floor", "below_floor", "points",
-        "problem", "iters", "eta", "gamma", "method",
+        "alpha",
+        "beta",
+        "converging",
+        "diverging",
+        "marginal",
+        "floor",
+        "below_floor",
+        "points",
+        "problem",
+        "iters",
+        "eta",
+        "gamma",
+        "method",
     ] {
         assert_eq!(m[key], o[key], "summary.json: {key}");
     }
@@ -269,7 +287,10 @@ pub fn evaluations(run: &Path) -> usize {
 pub fn wait_for(what: &str, secs: u64, mut cond: impl FnMut() -> bool) {
     let t0 = Instant::now();
     while !cond() {
-        assert!(t0.elapsed() < Duration::from_secs(secs), "timed out waiting for {what}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(secs),
+            "timed out waiting for {what}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }
@@ -288,8 +309,12 @@ pub fn check_against_uninterrupted(dir: &Path, interrupted: &[usize]) {
     let file = json(&dir.join("sweep.json"));
     let tmp = tempfile::tempdir().unwrap();
     for &i in interrupted {
-        let step = interrupted_at(dir, i).unwrap_or_else(|| panic!("task {i}: no interruption in its log"));
-        assert!(step > 0 && step < TRAIN_STEPS, "task {i} interrupted at step {step}");
+        let step = interrupted_at(dir, i)
+            .unwrap_or_else(|| panic!("task {i}: no interruption in its log"));
+        assert!(
+            step > 0 && step < TRAIN_STEPS,
+            "task {i} interrupted at step {step}"
+        );
         let task = &file["tasks"][i];
         let argv: Vec<String> = task["argv"]
             .as_array()
@@ -331,30 +356,55 @@ pub fn failing_task_is_reported_and_rerun_alone(exec: Exec) {
     std::fs::write(dir.join("shards/shard-001"), "in the way\n").unwrap();
 
     let (good, log) = sweep(exec, &dir, &args);
-    assert!(!good, "a sweep with a failing task reported success:\n{log}");
+    assert!(
+        !good,
+        "a sweep with a failing task reported success:\n{log}"
+    );
     let status = ok(&["sweep", "status", dir.to_str().unwrap()]);
     let line = status
         .lines()
         .find(|l| l.trim_start().starts_with("1 "))
         .unwrap_or_else(|| panic!("no line for task 1:\n{status}"));
-    assert!(line.contains("failed") && line.contains("shard-001"), "{status}");
-    assert!(status.contains("2 done") && status.contains("1 failed"), "{status}");
+    assert!(
+        line.contains("failed") && line.contains("shard-001"),
+        "{status}"
+    );
+    assert!(
+        status.contains("2 done") && status.contains("1 failed"),
+        "{status}"
+    );
     let wait = crossnorm(&["sweep", "wait", dir.to_str().unwrap()]);
     assert_eq!(wait.status.code(), Some(1), "{}", text(&wait.stderr));
-    let before: Vec<Vec<u8>> = [0, 2].iter().map(|i| bytes(&dir.join(format!("logs/{i}.log")))).collect();
+    let before: Vec<Vec<u8>> = [0, 2]
+        .iter()
+        .map(|i| bytes(&dir.join(format!("logs/{i}.log"))))
+        .collect();
 
     std::fs::remove_file(dir.join("shards/shard-001")).unwrap();
     let (good, log) = sweep(exec, &dir, &args);
     assert!(good, "{log}");
     let file = json(&dir.join("sweep.json"));
     let subs = file["submissions"].as_array().unwrap();
-    assert_eq!(subs.last().unwrap()["indices"], serde_json::json!([1]), "{subs:?}");
-    let after: Vec<Vec<u8>> = [0, 2].iter().map(|i| bytes(&dir.join(format!("logs/{i}.log")))).collect();
+    assert_eq!(
+        subs.last().unwrap()["indices"],
+        serde_json::json!([1]),
+        "{subs:?}"
+    );
+    let after: Vec<Vec<u8>> = [0, 2]
+        .iter()
+        .map(|i| bytes(&dir.join(format!("logs/{i}.log"))))
+        .collect();
     assert_eq!(before, after, "a finished task ran again");
     assert!(ok(&["sweep", "status", dir.to_str().unwrap()]).contains("3 done"));
     ok(&["sweep", "collect", dir.to_str().unwrap()]);
     // Nothing left to do: the same command again submits nothing.
     let (good, log) = sweep(exec, &dir, &args);
     assert!(good && log.contains("0 to run"), "{log}");
-    assert_eq!(json(&dir.join("sweep.json"))["submissions"].as_array().unwrap().len(), subs.len());
+    assert_eq!(
+        json(&dir.join("sweep.json"))["submissions"]
+            .as_array()
+            .unwrap()
+            .len(),
+        subs.len()
+    );
 }
