@@ -9,7 +9,7 @@
 #   scripts/slurm-cluster.sh status
 #   scripts/slurm-cluster.sh stop     # stops exactly the daemons `start` started
 #
-# State directory: $CROSSNORM_SLURM_DIR (default /var/tmp/crossnorm-slurm). Clients
+# State directory: $CROSSNORM_SLURM_DIR (default /var/lib/crossnorm-slurm). Clients
 # (sbatch, squeue, scontrol, crossnorm) find the cluster through SLURM_CONF.
 #
 # Why these settings: in a container without cgroup delegation only
@@ -18,7 +18,7 @@
 # jobcomp/filetxt records every finished element in jobcomp.txt.
 set -euo pipefail
 
-STATE=${CROSSNORM_SLURM_DIR:-/var/tmp/crossnorm-slurm}
+STATE=${CROSSNORM_SLURM_DIR:-/var/lib/crossnorm-slurm}
 CONF=$STATE/slurm.conf
 SOCKET=$STATE/munge/munge.socket.2
 DAEMONS=(munged slurmctld slurmd)
