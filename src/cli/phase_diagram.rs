@@ -553,7 +553,6 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
         method: serde_json::from_value(s0["method"].clone())
             .with_context(|| format!("{}: field `method`", d0.join("summary.json").display()))?,
         marginal_tol: s0["marginal_tol"].as_f64().unwrap_or_default(),
-        ..SolveSettings::default()
     };
     let meta = RunMeta {
         problem: s0["problem"].as_str().unwrap_or_default().to_string(),

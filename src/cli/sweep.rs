@@ -414,7 +414,10 @@ fn problem_arg(rest: &[String]) -> Option<(usize, bool, String)> {
 
 /// Tasks of `sweep phase-diagram`, and the input file to copy into DIR/inputs (a
 /// problem file, so the sweep directory stands alone).
-fn phase_tasks(p: &Parsed) -> Result<(Vec<Task>, Option<(PathBuf, String)>)> {
+/// An input file and the path of its copy inside the sweep directory.
+type InputCopy = (PathBuf, String);
+
+fn phase_tasks(p: &Parsed) -> Result<(Vec<Task>, Option<InputCopy>)> {
     forbid("phase-diagram", &p.rest, &[("--tile", "use --tiles N")])?;
     let n = positive(
         "--tiles",
