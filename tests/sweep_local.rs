@@ -253,3 +253,54 @@ fn slurm_dry_run_writes_the_array_script() {
     let script = text(&bytes(&dir.join("sweep.sbatch")));
     assert!(script.contains("#SBATCH --array=1,3%3"), "{script}");
 }
+
+/// `phase-diagram merge` refuses tiles of different diagrams and an incomplete set.
+#[test]
+fn merge_refuses_mismatched_or_missing_tiles() {
+    let tmp = tempfile::tempdir().unwrap();
+    let tile = |name: &str, iters: &str, t: &str| {
+        let out = tmp.path().join(name);
+        ok(&[
+            "phase-diagram",
+            "--alpha=-1:2:5",
+            "--beta=-1:2:4",
+            "--iters",
+            iters,
+            "--tile",
+            t,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        out
+    };
+    let (a, b, c) = (
+        tile("a", "1000", "0/2"),
+        tile("b", "1000", "1/2"),
+        tile("c", "2000", "1/2"),
+    );
+    let merged = tmp.path().join("merged");
+    let m = |dirs: &[&std::path::Path]| {
+        let mut args = vec!["phase-diagram", "merge"];
+        args.extend(dirs.iter().map(|d| d.to_str().unwrap()));
+        args.extend(["--out", merged.to_str().unwrap()]);
+        crossnorm(&args)
+    };
+    let out = m(&[&a, &c]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("field `iters`"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = m(&[&a]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("expected each of 0..2 once"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert!(!merged.exists());
+    assert!(m(&[&b, &a]).status.success());
+    let grid: ndarray::Array2<f64> = ndarray_npy::read_npy(merged.join("grid.npy")).unwrap();
+    assert_eq!(grid.shape(), &[4, 5]);
+}
