@@ -224,6 +224,6 @@ fn sweep(args: SweepArgs) -> Result<()> {
 }
 
 /// DIR/stress.png: divergence per point and family, and the histogram of growth rates.
-fn draw(out: &std::path::Path, result: &run::SweepOutput) -> Result<()> {
+pub fn draw(out: &std::path::Path, result: &run::SweepOutput) -> Result<()> {
     crate::plot::stress::write_figure(&out.join("stress.png"), &result.summary, &result.rates)
 }

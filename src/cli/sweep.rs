@@ -8,8 +8,8 @@ use clap::{Args as ClapArgs, Parser, Subcommand};
 
 use crate::sweep::{self, signal, slurm, Kind, Submission, SweepFile, Task, TaskState};
 
-const EXEC_HELP: &str = "\
-Executor options (every sweep):
+// Starts with a newline: a `\` line continuation would eat the first entry's indent.
+const EXEC_HELP: &str = "
   --out DIR                 the sweep directory (required)
   --executor local|slurm    local: run the tasks here; slurm: submit one job array [default: local]
   --jobs N                  at most N tasks at once [default: local: the core count; slurm: no limit]
@@ -25,21 +25,29 @@ an existing DIR is an error.";
 /// The sweep's own flags of `sweep train`, before the executor options.
 const TRAIN_HELP: &str = "\
 crossnorm sweep train --preset A,B,... --env E1,E2,... --seeds 0-9 --steps N [any train flag] --out DIR
-One training run per (preset, env, seed), in DIR/runs/PRESET__ENV__SEED.
-  --preset A,B,...   presets (see `crossnorm presets`)
-  --env E1,E2,...    environment ids
-  --seeds SPEC       sbatch array syntax: 0-9 (inclusive), 0,3,5, or 3
-  any other flag of `crossnorm train` (--steps, --checkpoint-every, preset overrides) applies to every run";
+One training run per (preset, env, seed), in DIR/runs/PRESET__ENV__SEED; any other flag
+of `crossnorm train` (--steps, --checkpoint-every, preset overrides) applies to every run.
+
+Options:
+  --preset A,B,...          presets (see `crossnorm presets`)
+  --env E1,E2,...           environment ids
+  --seeds SPEC              sbatch array syntax: 0-9 (inclusive), 0,3,5, or 3";
 
 const STRESS_HELP: &str = "\
 crossnorm sweep stress [every stress flag] --shards N --out DIR
 The MDP indices of one `crossnorm stress` run in N shards (DIR/shards/shard-I); `sweep collect`
-writes what `stress merge` writes.";
+writes what `stress merge` writes.
+
+Options:
+  --shards N                the number of shards (at most --count)";
 
 const PHASE_HELP: &str = "\
 crossnorm sweep phase-diagram [every phase-diagram flag] --tiles N --out DIR
 The β rows of one `crossnorm phase-diagram` run in N tiles (DIR/tiles/tile-I); `sweep collect`
-writes the files of one run.";
+writes the files of one run.
+
+Options:
+  --tiles N                 the number of tiles (at most the β rows of --beta)";
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
@@ -491,7 +499,9 @@ fn define_and_run(kind: Kind, raw: &[String]) -> Result<()> {
             Kind::Stress => STRESS_HELP,
             Kind::PhaseDiagram => PHASE_HELP,
         };
-        println!("{help}\n\n{EXEC_HELP}");
+        use std::io::Write as _;
+        // A closed pipe (`| head`) is an error main() reports quietly, not a panic.
+        writeln!(std::io::stdout(), "{help}{EXEC_HELP}")?;
         return Ok(());
     }
     let own: &[&str] = match kind {
@@ -806,8 +816,9 @@ fn collect(dir: &Path) -> Result<()> {
     let merged = dir.join("merged");
     match file.kind {
         Kind::Stress => {
-            let summary = crate::stress::run::merge(&outs, &merged)?;
-            print!("{}", crate::stress::summary::table(&summary));
+            let result = crate::stress::run::merge(&outs, &merged)?;
+            super::stress::draw(&merged, &result)?;
+            print!("{}", crate::stress::summary::table(&result.summary));
         }
         Kind::PhaseDiagram => super::phase_diagram::merge(&outs, &merged)?,
         Kind::Train => {

@@ -155,6 +155,10 @@ pub fn stress_sweep_merges_like_one_run(exec: Exec) {
     ] {
         assert_eq!(bytes(&merged.join(f)), bytes(&one.join(f)), "{f} differs");
     }
+    assert!(
+        merged.join("stress.png").is_file(),
+        "collect drew no figure"
+    );
     let file = json(&dir.join("sweep.json"));
     assert_eq!(file["tasks"].as_array().unwrap().len(), 4);
     assert!(file["tasks"][3]["command"]
