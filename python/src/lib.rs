@@ -654,6 +654,7 @@ fn phase_summary(
     result: &GridResult,
     solve_seconds: f64,
     threads: usize,
+    vmax: Option<f64>,
 ) -> Value {
     use crossnorm::linear::points::PAPER_POINTS;
     // One batch for the named points (the same bits as one `Prepared::solve` call each,
@@ -689,6 +690,9 @@ fn phase_summary(
         "marginal": result.count(Verdict::Marginal),
         "marginal_tol": settings.marginal_tol,
         "points": points,
+        // The heatmap's colour ceiling, as the CLI records it (its default: the start's
+        // ln V̄ + 30).
+        "vmax": vmax.unwrap_or_else(|| start_ln_vbar(problem) + 30.0),
         "crossnorm_version": CROSSNORM_VERSION,
     })
 }
@@ -802,6 +806,7 @@ fn phase_diagram(
             &result,
             solve_seconds,
             threads_used,
+            args.vmax,
         )
     });
     if let Some(dir) = &out {
