@@ -70,7 +70,7 @@ pub enum SweepCommand {
     /// Block until every task has ended; exit 0 only if all succeeded (1 otherwise).
     Wait(WaitArgs),
     /// Merge the finished tasks into DIR/merged (stress: what `stress merge` writes;
-    /// phase-diagram: the files of one run; train: learning curves).
+    /// phase-diagram: the files of one run; train: learning curves and `report`).
     Collect(DirArgs),
     /// Run task I of the sweep in DIR (what one array element runs).
     Task(TaskArgs),
@@ -828,6 +828,22 @@ fn collect(dir: &Path) -> Result<()> {
                 .collect::<Result<Vec<_>>>()?;
             crate::io::create_out_dir(&merged)?;
             for p in crate::plot::curves::write_curves(&merged, &runs, 5)? {
+                println!("{}", p.display());
+            }
+            // The statistics of `crossnorm report` with its defaults (10 000 resamples,
+            // seed 0); pairs and a reference preset need `crossnorm report` itself.
+            let report = crate::report::build(
+                &runs,
+                crate::report::Options {
+                    reps: 10_000,
+                    seed: 0,
+                    level: 0.95,
+                    reference: None,
+                    pairs: Vec::new(),
+                    at_step: None,
+                },
+            )?;
+            for p in crate::report::write(&merged, &report)? {
                 println!("{}", p.display());
             }
         }

@@ -340,6 +340,22 @@ pub fn check_against_uninterrupted(dir: &Path, interrupted: &[usize]) {
         );
         assert_eq!(evaluations(&run), TRAIN_STEPS / 500 + 1);
     }
+    // collect: the learning curves and the report over every task of the sweep.
+    ok(&["sweep", "collect", dir.to_str().unwrap()]);
+    let report = String::from_utf8(bytes(&dir.join("merged").join("report.csv"))).unwrap();
+    let tasks = file["tasks"].as_array().unwrap().len();
+    assert!(
+        report.starts_with("preset,env,metric,runs,mean,iqm,iqm_low,iqm_high"),
+        "{report}"
+    );
+    // One `final` and one `auc` row per (preset, env), counting every task's run once.
+    let runs: usize = report
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(2) == Some("final"))
+        .map(|l| l.split(',').nth(3).unwrap().parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(runs, tasks, "{report}");
 }
 
 // ------------------------------------------------------------------ 4. a failing task
