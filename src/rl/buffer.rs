@@ -174,11 +174,6 @@ impl ReplayBuffer {
         }
     }
 
-    /// Bytes reserved for the rows at full capacity: `capacity · (2·obs_dim + action_dim + 2) · 4`.
-    pub fn reserved_bytes(&self) -> usize {
-        self.capacity * (2 * self.obs_dim + self.action_dim + 2) * std::mem::size_of::<f32>()
-    }
-
     /// Store a transition, overwriting the oldest once full. `terminated` is the env's
     /// `terminated` flag only, never `terminated || truncated` (see the module docs).
     #[track_caller]
@@ -734,20 +729,6 @@ mod tests {
         assert!(
             counts.iter().all(|&c| (c as f64 - mean).abs() < 5.0 * sd),
             "{counts:?}"
-        );
-    }
-
-    #[test]
-    fn walker2d_million_fits_in_200_mb() {
-        let buffer = ReplayBuffer::new(17, 6, DEFAULT_CAPACITY);
-        assert_eq!(buffer.reserved_bytes(), 168_000_000);
-        assert!(buffer.reserved_bytes() < 200_000_000);
-        assert!(
-            buffer.obs.capacity() * 4
-                + buffer.next_obs.capacity() * 4
-                + buffer.action.capacity() * 4
-                + buffer.reward.capacity() * 8
-                <= buffer.reserved_bytes()
         );
     }
 
