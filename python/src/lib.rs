@@ -632,19 +632,6 @@ impl PyPhaseDiagram {
     }
 }
 
-/// ln V̄ at θ₀ without recentering: where the CLI anchors the colour bar (+30).
-fn start_ln_vbar(problem: &Problem) -> f64 {
-    let v: f64 = (0..problem.eval_phi.nrows())
-        .map(|e| {
-            let dot: f64 = (0..problem.k())
-                .map(|j| problem.eval_phi[(e, j)] * problem.theta0[j])
-                .sum();
-            problem.eval_weights[e] * dot.abs()
-        })
-        .sum();
-    v.max(f64::MIN_POSITIVE).ln()
-}
-
 /// The CLI's summary.json for a solved grid (the same keys and values; `threads` is
 /// the pool that solved it).
 fn phase_summary(
@@ -692,7 +679,7 @@ fn phase_summary(
         "points": points,
         // The heatmap's colour ceiling, as the CLI records it (its default: the start's
         // ln V̄ + 30).
-        "vmax": vmax.unwrap_or_else(|| start_ln_vbar(problem) + 30.0),
+        "vmax": vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0),
         "crossnorm_version": CROSSNORM_VERSION,
     })
 }
@@ -735,7 +722,7 @@ fn write_outputs(
                     Method::Iterate => "iterate",
                 }
             ),
-            vmax: Some(vmax.unwrap_or_else(|| start_ln_vbar(problem) + 30.0)),
+            vmax: Some(vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0)),
         },
     )?;
     crossnorm::io::write_json(&out.join("summary.json"), summary)?;

@@ -133,19 +133,6 @@ pub fn load_problem(args: &Args) -> Result<Problem> {
     Ok(problem)
 }
 
-/// ln V̄ at θ₀ without recentering: the scale the colour bar is anchored to.
-fn start_ln_vbar(problem: &Problem) -> f64 {
-    let v: f64 = (0..problem.eval_phi.nrows())
-        .map(|e| {
-            let dot: f64 = (0..problem.k())
-                .map(|j| problem.eval_phi[(e, j)] * problem.theta0[j])
-                .sum();
-            problem.eval_weights[e] * dot.abs()
-        })
-        .sum();
-    v.max(f64::MIN_POSITIVE).ln()
-}
-
 /// Tile `I/N` of `rows` β rows: the half-open row range `[rows·I/N, rows·(I+1)/N)`.
 pub fn parse_tile(s: &str, rows: usize) -> Result<(usize, usize, usize, usize)> {
     let bad = |why: String| anyhow::anyhow!("--tile {s:?}: {why}, expected I/N with 0 ≤ I < N");
@@ -355,7 +342,7 @@ pub fn run(args: Args) -> Result<()> {
         rows: problem.rows.as_ref().map(|r| r.phi.nrows()),
         gamma: problem.gamma,
         settings,
-        vmax: args.vmax.unwrap_or_else(|| start_ln_vbar(&problem) + 30.0),
+        vmax: args.vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0),
         points,
     };
     let threads = rayon::current_num_threads();

@@ -271,6 +271,21 @@ pub(crate) fn check_distribution(field: &str, p: &[f64]) -> Result<(), ProblemEr
 }
 
 impl Problem {
+    /// ln V̄ at θ₀ without recentering, ln Σₑ wₑ |φₑᵀθ₀| over the evaluation rows (at
+    /// least the smallest positive double): the scale the heatmaps' colour bar is
+    /// anchored to (+30 by default), by the CLI and the Python module alike.
+    pub fn start_ln_vbar(&self) -> f64 {
+        let v: f64 = (0..self.eval_phi.nrows())
+            .map(|e| {
+                let dot: f64 = (0..self.k())
+                    .map(|j| self.eval_phi[(e, j)] * self.theta0[j])
+                    .sum();
+                self.eval_weights[e] * dot.abs()
+            })
+            .sum();
+        v.max(f64::MIN_POSITIVE).ln()
+    }
+
     /// A tabular problem from explicit rows. Validates shapes, finiteness, Σd = 1, γ ∈ [0, 1].
     pub fn from_rows(
         name: impl Into<String>,
