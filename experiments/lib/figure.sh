@@ -74,14 +74,22 @@ run_one() {
 }
 export -f run_one
 
+# Runs are started seed by seed (seed 0 of every env and preset, then seed 1, ...), so
+# that a sweep stopped early has a first look at every curve rather than all seeds of
+# the first few; the figure and report take the runs in (env, preset, seed) order.
 dirs=()
 jobs=()
 for env in $ENVS; do
   for preset in "${presets[@]}"; do
     for ((seed = 0; seed < SEEDS; seed++)); do
-      dir="$RESULTS/$figure/$env/$preset/s$seed"
-      dirs+=("$dir")
-      jobs+=("$env $preset $seed $dir")
+      dirs+=("$RESULTS/$figure/$env/$preset/s$seed")
+    done
+  done
+done
+for ((seed = 0; seed < SEEDS; seed++)); do
+  for env in $ENVS; do
+    for preset in "${presets[@]}"; do
+      jobs+=("$env $preset $seed $RESULTS/$figure/$env/$preset/s$seed")
     done
   done
 done
