@@ -24,8 +24,8 @@ pub enum Which {
     /// Gradient updates/s (default 256-256, batch 256, synthetic Walker2d-sized data)
     /// against benches/peers/td3_torch.py, plus the CrossNorm / CrossRenorm presets.
     Update(super::bench_update::UpdateArgs),
-    /// A training run after the random phase, no evaluation: env steps/s and the share
-    /// of env stepping, sampling, updates and the rest, against
+    /// A training run after the random phase (evaluations with --eval-every): env
+    /// steps/s and the share of env stepping, sampling, updates and the rest, against
     /// benches/peers/sb3_td3.py (Stable-Baselines3 TD3).
     Train(super::bench_train::TrainArgs),
     /// Environment steps/s through crossnorm's Env trait (gymnasium through pyo3, or

@@ -1,5 +1,5 @@
-//! `crossnorm bench train`: a real training run after the random phase, without
-//! evaluations — env steps per second and where the time goes (env stepping, buffer
+//! `crossnorm bench train`: a real training run after the random phase (evaluations
+//! only with `--eval-every`) — env steps per second and where the time goes (env stepping, buffer
 //! sampling, gradient updates, the rest of the loop) — beside the Stable-Baselines3 TD3
 //! peer `benches/peers/sb3_td3.py` at the same network sizes, batch and learning rate,
 //! run in the same invocation.
@@ -33,6 +33,12 @@ pub struct TrainArgs {
     pub batch_size: Option<usize>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Evaluate (the preset's episodes, 10 in Table 1's presets) every N steps and
+    /// report the evaluations' share of the time; default: no evaluation. With
+    /// `--steps 5000 --eval-every 5000` the share is a training run's (Table 1: every 5000
+    /// steps); HalfCheetah-v5, whose episodes never end early, gives the largest.
+    #[arg(long)]
+    pub eval_every: Option<usize>,
     /// Python with stable-baselines3 and gymnasium[mujoco] for the peer (default:
     /// $CROSSNORM_PEER_PYTHON, else python3); `none` skips it.
     #[arg(long)]
@@ -55,6 +61,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
         config.batch_size = b;
     }
     config.start_steps = Some(a.start_steps);
+    if let Some(every) = a.eval_every {
+        if every == 0 {
+            bail!("--eval-every: value 0 is invalid, expected a positive integer");
+        }
+        config.eval_every = every;
+    }
     config.validate()?;
     let total = a.start_steps + a.steps;
     let run = RunConfig {
@@ -71,7 +83,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let dir = tempfile::tempdir()?;
     let options = TrainOptions {
         progress: false,
-        skip_evaluation: true,
+        skip_evaluation: a.eval_every.is_none(),
     };
     let outcome = train::start(run, &dir.path().join("run"), &options)?;
     let t = outcome.timings;
@@ -97,6 +109,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
         pct(t.rest()),
         pct(t.total - t.update)
     );
+    if a.eval_every.is_some() {
+        println!(
+            "crossnorm {:<10} evaluations ({} episodes every {} steps): {:.1}% of the time",
+            a.preset,
+            config.eval_episodes,
+            config.eval_every,
+            pct(t.eval)
+        );
+    }
     let python = super::bench_update::peer_python(&a.python);
     if python != "none" {
         let args: Vec<String> = [

@@ -173,8 +173,64 @@ pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize) -> f64 {
     critic_step + actor_step / actor_every
 }
 
-/// One core's GEMM-bound limit used for the fraction reported (f32 AVX-512 FMA).
+/// One core's nominal GEMM-bound limit used for the fraction reported (f32 AVX-512 FMA).
 pub const CORE_GFLOPS: f64 = 250.0;
+
+/// faer's own single-thread f32 GEMM rate, GFLOP/s, measured here: (at 1024 × 1024 ×
+/// 1024, at the update's GEMM shapes). The second is the limit a trainer built on faer
+/// can reach at these sizes: every forward (N × in)·(in × out) and both backward
+/// products (xᵀ·G and G·Wᵀ) of each actor and critic layer, timed back to back.
+pub fn measured_gemm_limit(hidden: &[usize], batch: usize) -> (f64, f64) {
+    use faer::linalg::matmul::matmul;
+    use faer::{Accum, Mat, Par};
+    fn rate(shapes: &[(usize, usize, usize)], min_seconds: f64) -> f64 {
+        let mut mats: Vec<(Mat<f32>, Mat<f32>, Mat<f32>)> = shapes
+            .iter()
+            .map(|&(m, k, n)| {
+                (
+                    Mat::from_fn(m, k, |i, j| ((i * 7 + j * 3) % 11) as f32 * 0.1),
+                    Mat::from_fn(k, n, |i, j| ((i * 5 + j) % 13) as f32 * 0.1),
+                    Mat::zeros(m, n),
+                )
+            })
+            .collect();
+        let flops: f64 = shapes
+            .iter()
+            .map(|&(m, k, n)| 2.0 * (m * k * n) as f64)
+            .sum();
+        let round = |mats: &mut Vec<(Mat<f32>, Mat<f32>, Mat<f32>)>| {
+            for (a, b, c) in mats.iter_mut() {
+                matmul(
+                    c.as_mut(),
+                    Accum::Replace,
+                    a.as_ref(),
+                    b.as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
+            }
+        };
+        round(&mut mats);
+        let (mut rounds, t) = (0usize, Instant::now());
+        while rounds < 3 || t.elapsed().as_secs_f64() < min_seconds {
+            round(&mut mats);
+            rounds += 1;
+        }
+        std::hint::black_box(&mats);
+        rounds as f64 * flops / t.elapsed().as_secs_f64() / 1e9
+    }
+    let mut shapes = Vec::new();
+    for (input, output) in [(OBS, ACT), (OBS + ACT, 1)] {
+        let sizes = [&[input][..], hidden, &[output]].concat();
+        for w in sizes.windows(2) {
+            let (i, o) = (w[0], w[1]);
+            shapes.push((batch, i, o)); // forward x·W
+            shapes.push((i, batch, o)); // dW = xᵀ·G
+            shapes.push((batch, o, i)); // dX = G·Wᵀ
+        }
+    }
+    (rate(&[(1024, 1024, 1024)], 1.0), rate(&shapes, 1.0))
+}
 
 pub fn run(a: UpdateArgs) -> Result<()> {
     let threads = rayon::current_num_threads();
@@ -189,6 +245,10 @@ pub fn run(a: UpdateArgs) -> Result<()> {
         a.batch_size,
         a.updates,
         a.repeat.max(1)
+    );
+    let (square, at_shapes) = measured_gemm_limit(&a.hidden, a.batch_size);
+    println!(
+        "faer f32 GEMM, 1 thread, measured now: {square:.1} GFLOP/s at 1024³, {at_shapes:.1} GFLOP/s at this update's layer shapes"
     );
     let mut reference: Option<(Algo, f64)> = None;
     for name in &a.preset {
@@ -209,11 +269,12 @@ pub fn run(a: UpdateArgs) -> Result<()> {
             let flops = gemm_flops(algo, &a.hidden, a.batch_size);
             let gflops = r.wall * flops / 1e9;
             println!(
-                "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s GEMM limit of {threads} core(s))",
+                "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s GEMM limit of {threads} core(s), {:.0}% of faer's measured rate at these shapes on {threads} core(s))",
                 r.wall,
                 flops / 1e9,
                 100.0 * gflops / (CORE_GFLOPS * threads as f64),
-                CORE_GFLOPS * threads as f64
+                CORE_GFLOPS * threads as f64,
+                100.0 * gflops / (at_shapes * threads as f64),
             );
             if reference.is_none() {
                 reference = Some((algo, r.wall));

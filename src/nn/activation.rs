@@ -71,20 +71,30 @@ fn relu_slope<T: Float>(y: T) -> T {
 /// y ← max(y, 0) in place: a ReLU fused after the Linear layer that wrote y (an
 /// [`crate::nn::Mlp`] runs Linear + ReLU so, with one buffer for both).
 pub(crate) fn relu_in_place<T: Float>(y: &mut Mat<T>) {
-    for j in 0..y.ncols() {
-        y.col_as_slice_mut(j).iter_mut().for_each(|v| *v = relu(*v));
-    }
+    super::widest_simd(
+        #[inline(always)]
+        || {
+            for j in 0..y.ncols() {
+                y.col_as_slice_mut(j).iter_mut().for_each(|v| *v = relu(*v));
+            }
+        },
+    )
 }
 
 /// g ← g ⊙ 1[y > 0] in place: the backward of [`relu_in_place`] from its output y. The
 /// product (not a select) keeps the bits of [`Relu::backward`], signed zeros included.
 pub(crate) fn relu_backward_in_place<T: Float>(y: MatRef<'_, T>, g: &mut Mat<T>) {
     assert!(g.shape() == y.shape(), "ReLU backward: shapes differ");
-    for j in 0..y.ncols() {
-        for (gv, &yv) in g.col_as_slice_mut(j).iter_mut().zip(col(y, j)) {
-            *gv *= relu_slope(yv);
-        }
-    }
+    super::widest_simd(
+        #[inline(always)]
+        || {
+            for j in 0..y.ncols() {
+                for (gv, &yv) in g.col_as_slice_mut(j).iter_mut().zip(col(y, j)) {
+                    *gv *= relu_slope(yv);
+                }
+            }
+        },
+    )
 }
 
 /// ReLU: y = max(x, 0); dy/dx = 1 where y > 0, else 0 (0 at x = 0, as in PyTorch).

@@ -337,38 +337,44 @@ impl<T: Float> CrossNorm<T> {
         let renorm = self.config.renorm.filter(|_| self.renorm_active());
         let mut norm = Normalization::with_capacity(self.features);
         let (running_mean, running_var) = self.buffers.split_at_mut(self.features);
-        for j in 0..self.features {
-            let xj = col(x, j);
-            let (sum_off, sum_on) = (sum(&xj[..n]), sum(&xj[n..]));
-            let mean = alpha * sum_off * inv_n + beta * sum_on * inv_n;
-            let joint = (sum_off + sum_on) * inv_rows;
-            let var = sum_sq_dev(xj, joint) * inv_rows;
-            let std = (var + eps).sqrt();
-            let (inv_std, shift) = if self.config.mean_only {
-                (T::ONE, T::ZERO)
-            } else {
-                (T::ONE / std, (mean - joint) / std)
-            };
-            let (r, d) = match renorm {
-                Some(rc) => {
-                    let run_std = (running_var[j] + eps).sqrt();
-                    let r_max = T::from_f64(rc.r_max);
-                    let d_max = T::from_f64(rc.d_max);
-                    (
-                        clamp(std / run_std, T::ONE / r_max, r_max),
-                        clamp((mean - running_mean[j]) / run_std, -d_max, d_max),
-                    )
+        // Element-wise over 2N rows per feature: the widest SIMD, same bits.
+        super::widest_simd(
+            #[inline(always)]
+            || {
+                for j in 0..self.features {
+                    let xj = col(x, j);
+                    let (sum_off, sum_on) = (sum(&xj[..n]), sum(&xj[n..]));
+                    let mean = alpha * sum_off * inv_n + beta * sum_on * inv_n;
+                    let joint = (sum_off + sum_on) * inv_rows;
+                    let var = sum_sq_dev(xj, joint) * inv_rows;
+                    let std = (var + eps).sqrt();
+                    let (inv_std, shift) = if self.config.mean_only {
+                        (T::ONE, T::ZERO)
+                    } else {
+                        (T::ONE / std, (mean - joint) / std)
+                    };
+                    let (r, d) = match renorm {
+                        Some(rc) => {
+                            let run_std = (running_var[j] + eps).sqrt();
+                            let r_max = T::from_f64(rc.r_max);
+                            let d_max = T::from_f64(rc.d_max);
+                            (
+                                clamp(std / run_std, T::ONE / r_max, r_max),
+                                clamp((mean - running_mean[j]) / run_std, -d_max, d_max),
+                            )
+                        }
+                        None => (T::ONE, T::ZERO),
+                    };
+                    running_mean[j] = (T::ONE - momentum) * running_mean[j] + momentum * mean;
+                    running_var[j] = (T::ONE - momentum) * running_var[j] + momentum * var * unbias;
+                    norm.mean.push(mean);
+                    norm.inv_std.push(inv_std);
+                    norm.shift.push(shift);
+                    norm.r.push(r);
+                    norm.d.push(d);
                 }
-                None => (T::ONE, T::ZERO),
-            };
-            running_mean[j] = (T::ONE - momentum) * running_mean[j] + momentum * mean;
-            running_var[j] = (T::ONE - momentum) * running_var[j] + momentum * var * unbias;
-            norm.mean.push(mean);
-            norm.inv_std.push(inv_std);
-            norm.shift.push(shift);
-            norm.r.push(r);
-            norm.d.push(d);
-        }
+            },
+        );
         self.steps += 1;
         norm
     }
@@ -398,15 +404,22 @@ impl<T: Float> CrossNorm<T> {
         assert_features("CrossNorm", self.features, x.ncols());
         reshape(z, x.nrows(), x.ncols());
         reshape(y, x.nrows(), x.ncols());
-        for j in 0..self.features {
-            let (gamma, b) = self.scale_shift(j);
-            let (mean, inv_std, r, d) = (norm.mean[j], norm.inv_std[j], norm.r[j], norm.d[j]);
-            let zj = z.col_as_slice_mut(j);
-            for ((zv, yv), &v) in zj.iter_mut().zip(y.col_as_slice_mut(j)).zip(col(x, j)) {
-                *zv = (v - mean) * inv_std;
-                *yv = gamma * (r * *zv + d) + b;
-            }
-        }
+        // Element-wise over 2N rows per feature: the widest SIMD, same bits.
+        super::widest_simd(
+            #[inline(always)]
+            || {
+                for j in 0..self.features {
+                    let (gamma, b) = self.scale_shift(j);
+                    let (mean, inv_std, r, d) =
+                        (norm.mean[j], norm.inv_std[j], norm.r[j], norm.d[j]);
+                    let zj = z.col_as_slice_mut(j);
+                    for ((zv, yv), &v) in zj.iter_mut().zip(y.col_as_slice_mut(j)).zip(col(x, j)) {
+                        *zv = (v - mean) * inv_std;
+                        *yv = gamma * (r * *zv + d) + b;
+                    }
+                }
+            },
+        );
     }
 
     fn scale_shift(&self, j: usize) -> (T, T) {
@@ -456,48 +469,56 @@ impl<T: Float> Module<T> for CrossNorm<T> {
         let c_on = T::from_f64(c.beta() / n as f64);
         let inv_rows = T::from_f64(1.0 / rows as f64);
         reshape(grad_in, rows, f);
-        for j in 0..f {
-            let dy = col(grad_out, j);
-            let z = cache.z.col_as_slice(j);
-            let norm = &cache.norm;
-            let (r, d) = (norm.r[j], norm.d[j]);
-            let (gamma, _) = self.scale_shift(j);
-            let (sum_dy, sum_dy_z) = (sum(dy), dot(dy, z));
-            if c.affine {
-                // Σ dyᵢ x̂ᵢ = r Σ dyᵢ zᵢ + d Σ dyᵢ.
-                self.grads[j] += r * sum_dy_z + d * sum_dy;
-                self.grads[f + j] += sum_dy;
-            }
-            let scale = r * norm.inv_std[j] * gamma;
-            let dx = grad_in.col_as_slice_mut(j);
-            if !cache.batch_stats {
-                dx.iter_mut().zip(dy).for_each(|(o, &g)| *o = scale * g);
-                continue;
-            }
-            // In units of dL/dy: gᵢ = γ dyᵢ is folded into `scale`.
-            let (off_term, on_term) = (c_off * sum_dy, c_on * sum_dy);
-            let (dx_off, dx_on) = dx.split_at_mut(n);
-            if c.mean_only {
-                dx_off
-                    .iter_mut()
-                    .zip(&dy[..n])
-                    .for_each(|(o, &g)| *o = scale * (g - off_term));
-                dx_on
-                    .iter_mut()
-                    .zip(&dy[n..])
-                    .for_each(|(o, &g)| *o = scale * (g - on_term));
-            } else {
-                let mean_dy_z = sum_dy_z * inv_rows;
-                let shift = norm.shift[j];
-                let grad = |g: T, zv: T, term: T| scale * (g - term - (zv + shift) * mean_dy_z);
-                for ((o, &g), &zv) in dx_off.iter_mut().zip(&dy[..n]).zip(&z[..n]) {
-                    *o = grad(g, zv, off_term);
+        let (params, grads) = (&self.params, &mut self.grads);
+        // Element-wise over 2N rows per feature: the widest SIMD, same bits.
+        super::widest_simd(
+            #[inline(always)]
+            || {
+                for j in 0..f {
+                    let dy = col(grad_out, j);
+                    let z = cache.z.col_as_slice(j);
+                    let norm = &cache.norm;
+                    let (r, d) = (norm.r[j], norm.d[j]);
+                    let (gamma, _) = scale_shift(params, f, c.affine, j);
+                    let (sum_dy, sum_dy_z) = (sum(dy), dot(dy, z));
+                    if c.affine {
+                        // Σ dyᵢ x̂ᵢ = r Σ dyᵢ zᵢ + d Σ dyᵢ.
+                        grads[j] += r * sum_dy_z + d * sum_dy;
+                        grads[f + j] += sum_dy;
+                    }
+                    let scale = r * norm.inv_std[j] * gamma;
+                    let dx = grad_in.col_as_slice_mut(j);
+                    if !cache.batch_stats {
+                        dx.iter_mut().zip(dy).for_each(|(o, &g)| *o = scale * g);
+                        continue;
+                    }
+                    // In units of dL/dy: gᵢ = γ dyᵢ is folded into `scale`.
+                    let (off_term, on_term) = (c_off * sum_dy, c_on * sum_dy);
+                    let (dx_off, dx_on) = dx.split_at_mut(n);
+                    if c.mean_only {
+                        dx_off
+                            .iter_mut()
+                            .zip(&dy[..n])
+                            .for_each(|(o, &g)| *o = scale * (g - off_term));
+                        dx_on
+                            .iter_mut()
+                            .zip(&dy[n..])
+                            .for_each(|(o, &g)| *o = scale * (g - on_term));
+                    } else {
+                        let mean_dy_z = sum_dy_z * inv_rows;
+                        let shift = norm.shift[j];
+                        let grad =
+                            |g: T, zv: T, term: T| scale * (g - term - (zv + shift) * mean_dy_z);
+                        for ((o, &g), &zv) in dx_off.iter_mut().zip(&dy[..n]).zip(&z[..n]) {
+                            *o = grad(g, zv, off_term);
+                        }
+                        for ((o, &g), &zv) in dx_on.iter_mut().zip(&dy[n..]).zip(&z[n..]) {
+                            *o = grad(g, zv, on_term);
+                        }
+                    }
                 }
-                for ((o, &g), &zv) in dx_on.iter_mut().zip(&dy[n..]).zip(&z[n..]) {
-                    *o = grad(g, zv, on_term);
-                }
-            }
-        }
+            },
+        );
     }
 
     param_accessors!();

@@ -244,19 +244,57 @@ pub(crate) fn copy_of<T: Float>(x: MatRef<'_, T>) -> Mat<T> {
     out
 }
 
-/// Copies `src` into `dst`, reallocating only when the shape changes.
-pub(crate) fn store<T: Float>(dst: &mut Mat<T>, src: MatRef<'_, T>) {
-    if dst.shape() != src.shape() {
-        *dst = Mat::zeros(src.nrows(), src.ncols());
+/// Runs `f` compiled for AVX-512 (else AVX2) where the CPU has it, else as built.
+///
+/// For the element-wise passes of the layers and optimizers (the binary is built for
+/// baseline x86-64, whose SSE2 processes 4 floats at once). Each element's arithmetic is
+/// the same scalar sequence whatever the width (IEEE add, multiply, divide and square
+/// root are exact to the lane, Rust never fuses a multiply and an add, and the
+/// reductions fix their order with explicit partial sums), so the result is
+/// bit-identical to the plain build; only the number of lanes per instruction changes.
+/// `f` should be an `#[inline(always)]` closure so that its body is compiled inside
+/// the feature-enabled function.
+#[inline(always)]
+pub(crate) fn widest_simd<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn wide<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        #[target_feature(enable = "avx2")]
+        unsafe fn medium<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has the instructions the function was compiled for.
+            return unsafe { wide(f) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { medium(f) };
+        }
     }
+    f()
+}
+
+/// Copies `src` into `dst` (see [`reshape`] for how `dst` is resized).
+pub(crate) fn store<T: Float>(dst: &mut Mat<T>, src: MatRef<'_, T>) {
+    reshape(dst, src.nrows(), src.ncols());
     dst.copy_from(src);
 }
 
-/// Makes `dst` an `nrows × ncols` matrix (contents unspecified), reallocating only when
-/// the shape changes.
+/// Makes `dst` an `nrows × ncols` matrix whose contents the caller overwrites.
+///
+/// A buffer that alternates between shapes (a CrossNorm critic's layers see 2N rows in
+/// the critic step and N rows in the actor step) keeps its allocation: shrinking only
+/// changes the dimensions, growing within the capacity writes zeros into the new
+/// elements only. Reallocating a zeroed matrix at every change of shape cost about 8 %
+/// of a td3-crossnorm update in `memset` and page faults. Every caller overwrites the
+/// whole matrix, so the values it held before never reach a result.
 pub(crate) fn reshape<T: Float>(dst: &mut Mat<T>, nrows: usize, ncols: usize) {
     if dst.shape() != (nrows, ncols) {
-        *dst = Mat::zeros(nrows, ncols);
+        dst.resize_with(nrows, ncols, |_, _| T::ZERO);
     }
 }
 
@@ -285,16 +323,19 @@ fn reduce2<T: Float>(x: &[T], y: &[T], f: impl Fn(T, T) -> T) -> T {
 }
 
 /// Σᵢ xᵢ.
+#[inline(always)]
 pub(crate) fn sum<T: Float>(x: &[T]) -> T {
     reduce2(x, x, |u, _| u)
 }
 
 /// Σᵢ xᵢ yᵢ.
+#[inline(always)]
 pub(crate) fn dot<T: Float>(x: &[T], y: &[T]) -> T {
     reduce2(x, y, |u, v| u * v)
 }
 
 /// Σᵢ (xᵢ − c)².
+#[inline(always)]
 pub(crate) fn sum_sq_dev<T: Float>(x: &[T], c: T) -> T {
     reduce2(x, x, |u, _| (u - c) * (u - c))
 }

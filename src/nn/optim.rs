@@ -72,12 +72,8 @@ fn slot_state<'s, T, C, S: SlotState<C>>(
     state
 }
 
-/// Applies `f(θᵢ, gᵢ, aᵢ, bᵢ)` for every i, vectorized with the widest SIMD the CPU has.
-///
-/// Each element's arithmetic is the same scalar sequence whatever the width (IEEE
-/// add, multiply, divide and square root are exact to the lane, and Rust never fuses a
-/// multiply and an add), so the result is bit-identical to the plain loop; the wider
-/// instruction sets only let the compiler process 8 or 16 elements at once.
+/// Applies `f(θᵢ, gᵢ, aᵢ, bᵢ)` for every i, vectorized with the widest SIMD the CPU has
+/// ([`super::widest_simd`]: the same bits as the plain loop).
 fn elementwise<T: Float>(
     params: &mut [T],
     grads: &[T],
@@ -87,52 +83,15 @@ fn elementwise<T: Float>(
 ) {
     let n = params.len();
     assert!(grads.len() == n && a.len() == n && b.len() == n);
-    #[inline(always)]
-    fn run<T: Float>(
-        p: &mut [T],
-        g: &[T],
-        a: &mut [T],
-        b: &mut [T],
-        f: impl Fn(&mut T, T, &mut T, &mut T),
-    ) {
-        let n = p.len();
-        let (g, a, b) = (&g[..n], &mut a[..n], &mut b[..n]);
-        for i in 0..n {
-            f(&mut p[i], g[i], &mut a[i], &mut b[i]);
-        }
-    }
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn wide<T: Float>(
-            p: &mut [T],
-            g: &[T],
-            a: &mut [T],
-            b: &mut [T],
-            f: impl Fn(&mut T, T, &mut T, &mut T),
-        ) {
-            run(p, g, a, b, f)
-        }
-        #[target_feature(enable = "avx2")]
-        unsafe fn medium<T: Float>(
-            p: &mut [T],
-            g: &[T],
-            a: &mut [T],
-            b: &mut [T],
-            f: impl Fn(&mut T, T, &mut T, &mut T),
-        ) {
-            run(p, g, a, b, f)
-        }
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has the instructions the function was compiled for.
-            return unsafe { wide(params, grads, a, b, f) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return unsafe { medium(params, grads, a, b, f) };
-        }
-    }
-    run(params, grads, a, b, f)
+    super::widest_simd(
+        #[inline(always)]
+        || {
+            let (g, a, b) = (&grads[..n], &mut a[..n], &mut b[..n]);
+            for i in 0..n {
+                f(&mut params[i], g[i], &mut a[i], &mut b[i]);
+            }
+        },
+    )
 }
 
 /// Settings of [`Adam`]; `Default` is `torch.optim.Adam`'s.
