@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 
 use crate::rl::agent::Agent;
 use crate::rl::buffer::{Batch, ReplayBuffer};
-use crate::rl::presets::{self, Algo};
+use crate::rl::presets::{self, Algo, CriticNorm};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct UpdateArgs {
@@ -152,7 +152,11 @@ pub fn time_preset(
 /// both critics forward + backward, and every second update the actor step (actor
 /// forward + backward, critic 1 forward + backward); DDPG: one critic, actor every
 /// update.
-pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize) -> f64 {
+///
+/// With `concatenated` (CrossNorm and CrossRenorm without target networks) there is no
+/// target-critic pass: each critic runs forward and backward over the 2N rows
+/// [(s, a); (s′, a′)], the target half receiving gradient through the shared statistics.
+pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize, concatenated: bool) -> f64 {
     let b = batch as f64;
     let net = |input: usize, out: usize| {
         let sizes: Vec<f64> = [&[input][..], hidden, &[out]]
@@ -168,7 +172,11 @@ pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize) -> f64 {
         Algo::Td3 => (2.0, 2.0),
         _ => (1.0, 1.0),
     };
-    let critic_step = actor + critics * critic + critics * critic * 3.0;
+    let critic_step = if concatenated {
+        actor + critics * critic * 2.0 * 3.0
+    } else {
+        actor + critics * critic + critics * critic * 3.0
+    };
     let actor_step = actor * 3.0 + critic * 3.0;
     critic_step + actor_step / actor_every
 }
@@ -266,7 +274,7 @@ pub fn run(a: UpdateArgs) -> Result<()> {
             .map(|c| format!(", {c:.1} per CPU-second"))
             .unwrap_or_default();
         if matches!(algo, Algo::Td3 | Algo::Ddpg) && (name == "td3" || name == "ddpg") {
-            let flops = gemm_flops(algo, &a.hidden, a.batch_size);
+            let flops = gemm_flops(algo, &a.hidden, a.batch_size, false);
             let gflops = r.wall * flops / 1e9;
             println!(
                 "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s GEMM limit of {threads} core(s), {:.0}% of faer's measured rate at these shapes on {threads} core(s))",
@@ -280,8 +288,26 @@ pub fn run(a: UpdateArgs) -> Result<()> {
                 reference = Some((algo, r.wall));
             }
         } else {
+            let preset = presets::preset(name)?;
+            let concatenated = !preset.target_networks
+                && preset.stats_batch.is_none()
+                && matches!(
+                    preset.critic_norm,
+                    CriticNorm::CrossNorm | CriticNorm::CrossRenorm | CriticNorm::CrossNormMeanOnly
+                );
+            // The ratio its GEMM flops allow: td3's flops over this preset's.
+            let bound = (concatenated && matches!(algo, Algo::Td3 | Algo::Ddpg)).then(|| {
+                gemm_flops(algo, &a.hidden, a.batch_size, false)
+                    / gemm_flops(algo, &a.hidden, a.batch_size, true)
+            });
             let rel = reference
-                .map(|(_, base)| format!("  ({:.2}x the first td3/ddpg row)", r.wall / base))
+                .map(|(ref_algo, base)| {
+                    let bound = bound
+                        .filter(|_| ref_algo == algo)
+                        .map(|b| format!("; its GEMM flops allow at most {b:.2}x"))
+                        .unwrap_or_default();
+                    format!("  ({:.2}x the first td3/ddpg row{bound})", r.wall / base)
+                })
                 .unwrap_or_default();
             println!("crossnorm {name:<22} {:8.1} updates/s{cpu}{rel}", r.wall);
         }

@@ -83,14 +83,25 @@ fn elementwise<T: Float>(
 ) {
     let n = params.len();
     assert!(grads.len() == n && a.len() == n && b.len() == n);
+    // The loop takes its slices and `f` by value: captured by reference, the scalars
+    // `f` reads could alias the stores, and the loop stays scalar.
+    #[inline(always)]
+    fn run<T: Float>(
+        p: &mut [T],
+        g: &[T],
+        a: &mut [T],
+        b: &mut [T],
+        f: impl Fn(&mut T, T, &mut T, &mut T),
+    ) {
+        let n = p.len();
+        let (g, a, b) = (&g[..n], &mut a[..n], &mut b[..n]);
+        for i in 0..n {
+            f(&mut p[i], g[i], &mut a[i], &mut b[i]);
+        }
+    }
     super::widest_simd(
         #[inline(always)]
-        || {
-            let (g, a, b) = (&grads[..n], &mut a[..n], &mut b[..n]);
-            for i in 0..n {
-                f(&mut params[i], g[i], &mut a[i], &mut b[i]);
-            }
-        },
+        move || run(params, grads, a, b, f),
     )
 }
 
@@ -181,7 +192,7 @@ impl<T: Float> Optimizer<T> for Adam<T> {
             T::from_f64(c.eps),
         );
         let (m, v) = (&mut state.exp_avg[..], &mut state.exp_avg_sq[..]);
-        let step = |p: &mut T, g: T, m: &mut T, v: &mut T| {
+        let step = move |p: &mut T, g: T, m: &mut T, v: &mut T| {
             *m += w1 * (g - *m);
             *v = beta2 * *v + w2 * g * g;
             let denom = v.sqrt() / bc2_sqrt + eps;
@@ -290,7 +301,7 @@ impl<T: Float> Optimizer<T> for RmsProp<T> {
         if !c.centered && c.momentum == 0.0 {
             // The Table 1 setting: the same arithmetic as the general loop below.
             let v = &mut state.square_avg[..];
-            let step = |p: &mut T, g: T, v: &mut T, _: &mut T| {
+            let step = move |p: &mut T, g: T, v: &mut T, _: &mut T| {
                 *v = alpha * *v + w * g * g;
                 let avg = v.sqrt() + eps;
                 *p -= lr * g / avg;
