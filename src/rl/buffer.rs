@@ -483,23 +483,21 @@ impl ReplayBuffer {
 
 /// `meta` as recorded against what the arrays show (`found`: widths and length).
 fn check_meta(meta: &BufferMeta, found: &BufferMeta) -> Result<(), (&'static str, String)> {
-    if meta.obs_dim != found.obs_dim {
-        return Err((
-            "obs_dim",
-            format!(
-                "is {}, but obs.npy has width {}",
-                meta.obs_dim, found.obs_dim
-            ),
-        ));
-    }
-    if meta.action_dim != found.action_dim {
-        return Err((
+    for (field, recorded, array, width) in [
+        ("obs_dim", meta.obs_dim, "obs.npy", found.obs_dim),
+        (
             "action_dim",
-            format!(
-                "is {}, but action.npy has width {}",
-                meta.action_dim, found.action_dim
-            ),
-        ));
+            meta.action_dim,
+            "action.npy",
+            found.action_dim,
+        ),
+    ] {
+        if recorded != width {
+            return Err((
+                field,
+                format!("is {recorded}, but {array} has width {width}"),
+            ));
+        }
     }
     if meta.len != found.len {
         return Err((

@@ -415,26 +415,36 @@ fn with(name: &str, base: fn() -> Config, f: impl FnOnce(&mut Config)) -> Config
     c
 }
 
-/// No target networks, RMSprop: every normalized row of Table 1 without target networks.
-fn no_tn_rmsprop(c: &mut Config) {
+/// LayerNorm without target networks (Adam kept): the Figs. 2 and 3 LayerNorm rows.
+fn no_tn_layernorm(c: &mut Config) {
+    c.target_networks = false;
+    c.critic_norm = CriticNorm::LayerNorm;
+}
+
+/// No target networks, RMSprop, the critic normalized by `norm` with mixing `alpha`:
+/// every normalized row of Table 1 without target networks.
+fn no_tn_rmsprop(c: &mut Config, norm: CriticNorm, alpha: f64) {
     c.target_networks = false;
     c.optimizer = OptimizerKind::Rmsprop;
+    c.critic_norm = norm;
+    c.cross_alpha = alpha;
+}
+
+/// The 1e-4 learning rate of the normalized DDPG rows (BatchNorm, CrossNorm, renormalization).
+fn lr_1e4(c: &mut Config) {
+    c.actor_lr = 1e-4;
+    c.critic_lr = 1e-4;
 }
 
 /// CrossNorm at α = ½: PyTorch BatchNorm on the concatenated batch, momentum 1.
 fn crossnorm(c: &mut Config) {
-    no_tn_rmsprop(c);
-    c.critic_norm = CriticNorm::CrossNorm;
-    c.cross_alpha = 0.5;
+    no_tn_rmsprop(c, CriticNorm::CrossNorm, 0.5);
     c.norm_momentum = 1.0;
 }
 
-/// CrossRenorm: α = 0.99, renormalization after 5000 updates (the paper's text); eps,
-/// momentum, r_max and d_max are CrossQ's (the paper does not state them).
-fn crossrenorm(c: &mut Config) {
-    no_tn_rmsprop(c);
-    c.critic_norm = CriticNorm::CrossRenorm;
-    c.cross_alpha = 0.99;
+/// Renormalization after 5000 updates (the paper's text); eps, momentum, r_max and
+/// d_max are CrossQ's (the paper does not state them).
+fn renorm_settings(c: &mut Config) {
     c.renorm_start = 5000;
     c.norm_eps = 1e-3;
     c.norm_momentum = 0.01;
@@ -442,12 +452,17 @@ fn crossrenorm(c: &mut Config) {
     c.renorm_d_max = 5.0;
 }
 
+/// CrossRenorm: α = 0.99 with [`renorm_settings`].
+fn crossrenorm(c: &mut Config) {
+    no_tn_rmsprop(c, CriticNorm::CrossRenorm, 0.99);
+    renorm_settings(c);
+}
+
 /// Batch renormalization on separate passes (Figs. 7 and 8), with CrossRenorm's
 /// renormalization settings.
 fn batchrenorm(c: &mut Config) {
-    crossrenorm(c);
-    c.critic_norm = CriticNorm::BatchRenorm;
-    c.cross_alpha = 0.5;
+    no_tn_rmsprop(c, CriticNorm::BatchRenorm, 0.5);
+    renorm_settings(c);
 }
 
 /// All presets, in Table 1 order (its Fig. 4 TD3 CrossRenorm row is `td3-crossrenorm`,
@@ -477,8 +492,7 @@ pub const PRESETS: &[Preset] = &[
         build: || {
             with("ddpg-batchnorm", ddpg, |c| {
                 c.critic_norm = CriticNorm::BatchNorm;
-                c.actor_lr = 1e-4;
-                c.critic_lr = 1e-4;
+                lr_1e4(c);
                 c.optimizer = OptimizerKind::Rmsprop;
             })
         },
@@ -494,12 +508,7 @@ pub const PRESETS: &[Preset] = &[
         figures: &[2],
         source: "Table 1 row DDPG w/o TN w/ LayerNorm (Fig. 2): 1e-3, no target networks, \
                  batch 100, Adam",
-        build: || {
-            with("ddpg-no-tn-layernorm", ddpg, |c| {
-                c.target_networks = false;
-                c.critic_norm = CriticNorm::LayerNorm;
-            })
-        },
+        build: || with("ddpg-no-tn-layernorm", ddpg, no_tn_layernorm),
     },
     Preset {
         name: "ddpg-crossnorm",
@@ -510,8 +519,7 @@ pub const PRESETS: &[Preset] = &[
         build: || {
             with("ddpg-crossnorm", ddpg, |c| {
                 crossnorm(c);
-                c.actor_lr = 1e-4;
-                c.critic_lr = 1e-4;
+                lr_1e4(c);
             })
         },
     },
@@ -526,12 +534,7 @@ pub const PRESETS: &[Preset] = &[
         figures: &[3],
         source: "Table 1 row TD3 w/o TN w/ LayerNorm (Fig. 3): 1e-3, no target networks, \
                  batch 256, Adam",
-        build: || {
-            with("td3-no-tn-layernorm", td3, |c| {
-                c.target_networks = false;
-                c.critic_norm = CriticNorm::LayerNorm;
-            })
-        },
+        build: || with("td3-no-tn-layernorm", td3, no_tn_layernorm),
     },
     Preset {
         name: "td3-crossnorm",
@@ -602,8 +605,7 @@ pub const PRESETS: &[Preset] = &[
         build: || {
             with("ddpg-batchrenorm-no-tn", ddpg, |c| {
                 batchrenorm(c);
-                c.actor_lr = 1e-4;
-                c.critic_lr = 1e-4;
+                lr_1e4(c);
             })
         },
     },
