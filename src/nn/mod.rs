@@ -84,7 +84,9 @@ pub use layernorm::{LayerNorm, LayerNormConfig};
 pub use linear::Linear;
 pub use matrix::{hcat, hcat_into, rows_into, rows_to_mat, vcat, vcat_into};
 pub use mlp::{Activation, EvalScratch, Layer, Mlp, MlpConfig, Norm};
-pub use optim::{Adam, AdamConfig, Optimizer, RmsProp, RmsPropConfig};
+pub use optim::{
+    Adam, AdamConfig, Optimizer, OptimizerConfig, RmsProp, RmsPropConfig, SlotOptimizer,
+};
 
 use faer::{Mat, MatRef};
 use serde::{de::DeserializeOwned, Serialize};

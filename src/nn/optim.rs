@@ -30,18 +30,63 @@ pub trait Optimizer<T: Float> {
     fn set_learning_rate(&mut self, lr: f64);
 }
 
-/// The per-tensor state of an optimizer with settings `C`.
-trait SlotState<C> {
+/// The settings of an optimizer with per-tensor state (see [`SlotOptimizer`]).
+pub trait OptimizerConfig: Copy {
+    /// The optimizer's name in the messages of the length checks.
+    const NAME: &'static str;
+    /// The learning rate.
+    fn lr_mut(&mut self) -> &mut f64;
+}
+
+/// The per-tensor state of an optimizer with settings `C`, and its update rule.
+pub trait SlotState<T, C>: Sized {
     /// The state of a tensor of `len` parameters before its first update.
     fn zeroed(config: &C, len: usize) -> Self;
     /// The number of parameters the state is for.
     fn state_len(&self) -> usize;
+    /// One step of the rule on `params` with gradients `grads` (of the state's length).
+    fn update(&mut self, config: &C, params: &mut [T], grads: &[T]);
+}
+
+/// An optimizer made of its settings `C` and one state `S` per slot (tensor position):
+/// [`Adam`] and [`RmsProp`]. Serializes as `{config, slots}`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SlotOptimizer<C, S> {
+    config: C,
+    slots: Vec<S>,
+}
+
+impl<C, S> SlotOptimizer<C, S> {
+    pub fn new(config: C) -> Self {
+        Self {
+            config,
+            slots: Vec::new(),
+        }
+    }
+    pub fn config(&self) -> &C {
+        &self.config
+    }
+}
+
+impl<T: Float, C: OptimizerConfig, S: SlotState<T, C>> Optimizer<T> for SlotOptimizer<C, S> {
+    fn update(&mut self, slot: usize, params: &mut [T], grads: &[T]) {
+        let state = slot_state(C::NAME, &self.config, &mut self.slots, slot, params, grads);
+        state.update(&self.config, params, grads);
+    }
+
+    fn learning_rate(&self) -> f64 {
+        let mut config = self.config;
+        *config.lr_mut()
+    }
+    fn set_learning_rate(&mut self, lr: f64) {
+        *self.config.lr_mut() = lr;
+    }
 }
 
 /// The state of `slot` for a tensor `params` with gradients `grads`, created (zeroed) on
 /// first use; `optimizer` names the optimizer in the messages of the length checks.
 #[track_caller]
-fn slot_state<'s, T, C, S: SlotState<C>>(
+fn slot_state<'s, T, C, S: SlotState<T, C>>(
     optimizer: &str,
     config: &C,
     slots: &'s mut Vec<S>,
@@ -137,22 +182,25 @@ impl Default for AdamConfig {
 /// bc₁ = 1 − β₁ᵗ,  bc₂ = 1 − β₂ᵗ    (in f64)
 /// θ ← θ − (lr/bc₁) · m / (√v / √bc₂ + ε)
 /// ```
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(bound = "T: Float")]
-pub struct Adam<T> {
-    config: AdamConfig,
-    slots: Vec<AdamSlot<T>>,
+pub type Adam<T> = SlotOptimizer<AdamConfig, AdamSlot<T>>;
+
+impl OptimizerConfig for AdamConfig {
+    const NAME: &'static str = "Adam";
+    fn lr_mut(&mut self) -> &mut f64 {
+        &mut self.lr
+    }
 }
 
+/// The state of one tensor under [`Adam`]: its step count and the two moment averages.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(bound = "T: Float")]
-struct AdamSlot<T> {
+pub struct AdamSlot<T> {
     step: u64,
     exp_avg: Vec<T>,
     exp_avg_sq: Vec<T>,
 }
 
-impl<T: Float> SlotState<AdamConfig> for AdamSlot<T> {
+impl<T: Float> SlotState<T, AdamConfig> for AdamSlot<T> {
     fn zeroed(_: &AdamConfig, len: usize) -> Self {
         Self {
             step: 0,
@@ -163,26 +211,10 @@ impl<T: Float> SlotState<AdamConfig> for AdamSlot<T> {
     fn state_len(&self) -> usize {
         self.exp_avg.len()
     }
-}
 
-impl<T: Float> Adam<T> {
-    pub fn new(config: AdamConfig) -> Self {
-        Self {
-            config,
-            slots: Vec::new(),
-        }
-    }
-    pub fn config(&self) -> &AdamConfig {
-        &self.config
-    }
-}
-
-impl<T: Float> Optimizer<T> for Adam<T> {
-    fn update(&mut self, slot: usize, params: &mut [T], grads: &[T]) {
-        let c = self.config;
-        let state = slot_state("Adam", &c, &mut self.slots, slot, params, grads);
-        state.step += 1;
-        let t = i32::try_from(state.step).unwrap_or(i32::MAX);
+    fn update(&mut self, c: &AdamConfig, params: &mut [T], grads: &[T]) {
+        self.step += 1;
+        let t = i32::try_from(self.step).unwrap_or(i32::MAX);
         let step_size = T::from_f64(c.lr / (1.0 - c.beta1.powi(t)));
         let bc2_sqrt = T::from_f64((1.0 - c.beta2.powi(t)).sqrt());
         let (w1, beta2, w2, eps) = (
@@ -191,7 +223,7 @@ impl<T: Float> Optimizer<T> for Adam<T> {
             T::from_f64(1.0 - c.beta2),
             T::from_f64(c.eps),
         );
-        let (m, v) = (&mut state.exp_avg[..], &mut state.exp_avg_sq[..]);
+        let (m, v) = (&mut self.exp_avg[..], &mut self.exp_avg_sq[..]);
         let step = move |p: &mut T, g: T, m: &mut T, v: &mut T| {
             *m += w1 * (g - *m);
             *v = beta2 * *v + w2 * g * g;
@@ -199,13 +231,6 @@ impl<T: Float> Optimizer<T> for Adam<T> {
             *p -= step_size * *m / denom;
         };
         elementwise(params, grads, m, v, step);
-    }
-
-    fn learning_rate(&self) -> f64 {
-        self.config.lr
-    }
-    fn set_learning_rate(&mut self, lr: f64) {
-        self.config.lr = lr;
     }
 }
 
@@ -244,16 +269,19 @@ impl Default for RmsPropConfig {
 /// centered:  ḡ ← ḡ + (1 − α)(g − ḡ),  a = √(v − ḡ²) + ε;   otherwise a = √v + ε
 /// momentum μ > 0:  b ← μ b + g/a,  θ ← θ − lr·b;           otherwise θ ← θ − lr·g/a
 /// ```
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(bound = "T: Float")]
-pub struct RmsProp<T> {
-    config: RmsPropConfig,
-    slots: Vec<RmsPropSlot<T>>,
+pub type RmsProp<T> = SlotOptimizer<RmsPropConfig, RmsPropSlot<T>>;
+
+impl OptimizerConfig for RmsPropConfig {
+    const NAME: &'static str = "RmsProp";
+    fn lr_mut(&mut self) -> &mut f64 {
+        &mut self.lr
+    }
 }
 
+/// The state of one tensor under [`RmsProp`]: the averages its settings use.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(bound = "T: Float")]
-struct RmsPropSlot<T> {
+pub struct RmsPropSlot<T> {
     square_avg: Vec<T>,
     /// Empty unless `centered`.
     grad_avg: Vec<T>,
@@ -261,7 +289,7 @@ struct RmsPropSlot<T> {
     momentum_buffer: Vec<T>,
 }
 
-impl<T: Float> SlotState<RmsPropConfig> for RmsPropSlot<T> {
+impl<T: Float> SlotState<T, RmsPropConfig> for RmsPropSlot<T> {
     fn zeroed(c: &RmsPropConfig, len: usize) -> Self {
         let zeroed_if = |on: bool| if on { vec![T::ZERO; len] } else { Vec::new() };
         Self {
@@ -273,24 +301,8 @@ impl<T: Float> SlotState<RmsPropConfig> for RmsPropSlot<T> {
     fn state_len(&self) -> usize {
         self.square_avg.len()
     }
-}
 
-impl<T: Float> RmsProp<T> {
-    pub fn new(config: RmsPropConfig) -> Self {
-        Self {
-            config,
-            slots: Vec::new(),
-        }
-    }
-    pub fn config(&self) -> &RmsPropConfig {
-        &self.config
-    }
-}
-
-impl<T: Float> Optimizer<T> for RmsProp<T> {
-    fn update(&mut self, slot: usize, params: &mut [T], grads: &[T]) {
-        let c = self.config;
-        let state = slot_state("RmsProp", &c, &mut self.slots, slot, params, grads);
+    fn update(&mut self, c: &RmsPropConfig, params: &mut [T], grads: &[T]) {
         let (alpha, w, eps, lr, mu) = (
             T::from_f64(c.alpha),
             T::from_f64(1.0 - c.alpha),
@@ -300,44 +312,37 @@ impl<T: Float> Optimizer<T> for RmsProp<T> {
         );
         if !c.centered && c.momentum == 0.0 {
             // The Table 1 setting: the same arithmetic as the general loop below.
-            let v = &mut state.square_avg[..];
+            let v = &mut self.square_avg[..];
             let step = move |p: &mut T, g: T, v: &mut T, _: &mut T| {
                 *v = alpha * *v + w * g * g;
                 let avg = v.sqrt() + eps;
                 *p -= lr * g / avg;
             };
-            let mut unused = std::mem::take(&mut state.grad_avg);
+            let mut unused = std::mem::take(&mut self.grad_avg);
             unused.resize(params.len(), T::ZERO);
             elementwise(params, grads, v, &mut unused, step);
             unused.clear();
-            state.grad_avg = unused;
+            self.grad_avg = unused;
             return;
         }
         for (i, (p, &g)) in params.iter_mut().zip(grads).enumerate() {
-            let v = &mut state.square_avg[i];
+            let v = &mut self.square_avg[i];
             *v = alpha * *v + w * g * g;
             let avg = if c.centered {
-                let gbar = &mut state.grad_avg[i];
+                let gbar = &mut self.grad_avg[i];
                 *gbar += w * (g - *gbar);
                 (*v - *gbar * *gbar).sqrt() + eps
             } else {
                 v.sqrt() + eps
             };
             if c.momentum > 0.0 {
-                let b = &mut state.momentum_buffer[i];
+                let b = &mut self.momentum_buffer[i];
                 *b = mu * *b + g / avg;
                 *p -= lr * *b;
             } else {
                 *p -= lr * g / avg;
             }
         }
-    }
-
-    fn learning_rate(&self) -> f64 {
-        self.config.lr
-    }
-    fn set_learning_rate(&mut self, lr: f64) {
-        self.config.lr = lr;
     }
 }
 
