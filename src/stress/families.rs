@@ -82,6 +82,25 @@ pub struct MdpSettings {
     pub concentration: f64,
 }
 
+impl MdpSettings {
+    /// `n = …, A = …, k = …`: the sizes, as the counterexamples' comments state them.
+    pub fn sizes_text(&self) -> String {
+        format!(
+            "n = {}, A = {}, k = {}",
+            self.states, self.actions, self.features
+        )
+    }
+
+    /// `{kind:?} features, {law}` (e.g. `StateAction features, gaussian`), likewise.
+    pub fn features_text(&self) -> String {
+        format!(
+            "{:?} features, {}",
+            self.feature_kind,
+            self.feature_dist.name()
+        )
+    }
+}
+
 /// Everything that defines a family's distribution over MDPs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FamilySpec {

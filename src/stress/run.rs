@@ -87,15 +87,12 @@ fn save_counterexamples(
             })
             .collect();
         mdp.comment = Some(format!(
-            "crossnorm stress counterexample: family {}, n = {}, A = {}, k = {} ({:?} features, {}), concentration {}, \
+            "crossnorm stress counterexample: family {}, {} ({}), concentration {}, \
              reach {}, mix {}; root seed {}, MDP index {}. Diverges at η = {}: {}. \
              Draw it: crossnorm phase-diagram --problem THIS_FILE --eta {}",
             family.name(),
-            config.mdp.states,
-            config.mdp.actions,
-            config.mdp.features,
-            config.mdp.feature_kind,
-            config.mdp.feature_dist.name(),
+            config.mdp.sizes_text(),
+            config.mdp.features_text(),
             config.mdp.concentration,
             config.mdp.reach,
             config.mdp.mix,

@@ -249,14 +249,11 @@ pub fn run_search(
             mdp.name = format!("search-{}-{}", point.name, mdp.name);
             mdp.comment = Some(format!(
                 "crossnorm stress --search counterexample: hill climbing ({steps} steps, {accepted} accepted) from MDP {index} \
-                 of family {} (n = {}, A = {}, k = {}, {:?} features, {}, seed {}) to maximize the growth rate at {} \
+                 of family {} ({}, {}, seed {}) to maximize the growth rate at {} \
                  (α = {}, β = {}): {:.3e} → {:.3e} per update at η = {}. Draw it: crossnorm phase-diagram --problem THIS_FILE",
                 family.name(),
-                config.mdp.states,
-                config.mdp.actions,
-                config.mdp.features,
-                config.mdp.feature_kind,
-                config.mdp.feature_dist.name(),
+                config.mdp.sizes_text(),
+                config.mdp.features_text(),
                 config.seed,
                 point.name,
                 point.alpha,
