@@ -9,6 +9,7 @@ pub mod env;
 pub mod io;
 pub mod linear;
 pub mod nn;
+pub mod phase_diagram;
 pub mod plot;
 pub mod report;
 pub mod rl;

@@ -18,7 +18,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntyp
 use pyo3::exceptions::{PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyList, PyString};
-use serde_json::{json, Value};
+use serde_json::Value;
 
 use crossnorm::cli::phase_diagram::Args as PhaseArgs;
 use crossnorm::cli::stress::SweepArgs;
@@ -29,6 +29,7 @@ use crossnorm::linear::{
     Axis, Grid, GridResult, Method, PixelResult, Prepared, Problem, ProblemError, Rows,
     SolveSettings, Verdict,
 };
+use crossnorm::phase_diagram::{problem_json, summary_json, write_run, RunMeta};
 use crossnorm::stress::families::Family;
 use crossnorm::stress::summary::{family_stats, Summary, Timing, KIND};
 use crossnorm::stress::sweep::{run_range, SweepConfig};
@@ -632,103 +633,6 @@ impl PyPhaseDiagram {
     }
 }
 
-/// The CLI's summary.json for a solved grid (the same keys and values; `threads` is
-/// the pool that solved it).
-fn phase_summary(
-    problem: &Problem,
-    prepared: &Prepared,
-    settings: &SolveSettings,
-    result: &GridResult,
-    solve_seconds: f64,
-    threads: usize,
-    vmax: Option<f64>,
-) -> Value {
-    use crossnorm::linear::points::PAPER_POINTS;
-    // One batch for the named points (the same bits as one `Prepared::solve` call each,
-    // as the CLI makes: lanes never mix), a fraction of the cost where SIMD lanes apply.
-    let pts: Vec<(f64, f64)> = PAPER_POINTS.iter().map(|p| (p.alpha, p.beta)).collect();
-    let solved = prepared.solve_many(&pts, settings);
-    let points: Vec<_> = PAPER_POINTS
-        .iter()
-        .zip(&solved)
-        .map(|(pt, p)| {
-            let (name, a, b) = (pt.name, pt.alpha, pt.beta);
-            json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
-                   "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
-        })
-        .collect();
-    json!({
-        "problem": problem.name,
-        "features": problem.k(),
-        "inert_features": result.inert_features,
-        "rows": problem.rows.as_ref().map(|r| r.phi.nrows()),
-        "alpha": result.alpha,
-        "beta": result.beta,
-        "iters": settings.iters,
-        "eta": settings.eta,
-        "gamma": problem.gamma,
-        "method": settings.method,
-        "solve_seconds": solve_seconds,
-        "floor": result.floor(),
-        "below_floor": result.below_floor(),
-        "threads": threads,
-        "converging": result.count(Verdict::Converges),
-        "diverging": result.count(Verdict::Diverges),
-        "marginal": result.count(Verdict::Marginal),
-        "marginal_tol": settings.marginal_tol,
-        "points": points,
-        // The heatmap's colour ceiling, as the CLI records it (its default: the start's
-        // ln V̄ + 30).
-        "vmax": vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0),
-        "crossnorm_version": CROSSNORM_VERSION,
-    })
-}
-
-/// The CLI's output directory: grid.npy, rate.npy, problem.json, heatmap.png/.svg and
-/// summary.json last (each written to a temporary name and renamed).
-fn write_outputs(
-    out: &std::path::Path,
-    problem: &Problem,
-    settings: &SolveSettings,
-    result: &GridResult,
-    summary: &Value,
-    vmax: Option<f64>,
-) -> anyhow::Result<()> {
-    let out = crossnorm::io::create_out_dir(out)?;
-    let (nb, na) = (result.beta.len(), result.alpha.len());
-    crossnorm::io::write_atomic(
-        &out.join("grid.npy"),
-        &crossnorm::io::npy_f64_2d(nb, na, &result.ln_vbar()),
-    )?;
-    crossnorm::io::write_atomic(
-        &out.join("rate.npy"),
-        &crossnorm::io::npy_f64_2d(nb, na, &result.rate()),
-    )?;
-    crossnorm::io::write_json(&out.join("problem.json"), &problem.to_json())?;
-    crossnorm::plot::heatmap::write_heatmaps(
-        &out,
-        result,
-        &crossnorm::plot::heatmap::HeatmapLabels {
-            title: &format!(
-                "{} — ln V̄ after T = {} updates, η = {}",
-                problem.name, settings.iters, settings.eta
-            ),
-            subtitle: &format!(
-                "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
-                problem.gamma,
-                problem.k(),
-                match settings.method {
-                    Method::Power => "power",
-                    Method::Iterate => "iterate",
-                }
-            ),
-            vmax: Some(vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0)),
-        },
-    )?;
-    crossnorm::io::write_json(&out.join("summary.json"), summary)?;
-    Ok(())
-}
-
 /// ln V̄ of expected TD(0) over an (α, β) grid of recentering mixtures m = α μ + β μ'.
 ///
 /// alpha, beta: 1-D arrays (finite, strictly ascending) or "LO:HI:COUNT" strings
@@ -785,20 +689,18 @@ fn phase_diagram(
     let threads_used = pool
         .as_ref()
         .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
-    let summary = py.detach(|| {
-        phase_summary(
-            &solved,
-            &prepared,
-            &settings,
-            &result,
-            solve_seconds,
-            threads_used,
-            args.vmax,
-        )
+    // The CLI's summary.json and, with `out`, its files, written by the same functions.
+    let (meta, summary) = py.detach(|| {
+        let meta = RunMeta::new(&solved, &prepared, settings, args.vmax);
+        let summary = summary_json(&meta, &result, solve_seconds, threads_used);
+        (meta, summary)
     });
     if let Some(dir) = &out {
-        py.detach(|| write_outputs(dir, &solved, &settings, &result, &summary, args.vmax))
-            .map_err(|e| PyOSError::new_err(chain(&e)))?;
+        py.detach(|| -> anyhow::Result<()> {
+            let out = crossnorm::io::create_out_dir(dir)?;
+            write_run(&out, &result, &problem_json(&solved)?, &meta, &summary)
+        })
+        .map_err(|e| PyOSError::new_err(chain(&e)))?;
     }
 
     let (nb, na) = (result.beta.len(), result.alpha.len());

@@ -10,6 +10,7 @@ use crate::linear::{
     load::ProblemSpec, random::FeatureDist, solve::Prepared, Axis, Grid, GridResult, Method,
     PixelResult, Problem, SolveSettings, Verdict,
 };
+use crate::phase_diagram::{problem_json, summary_json, write_grids, write_run, RunMeta};
 
 /// Which problem: a built-in or a file (shared by every command that takes `--problem`).
 #[derive(ClapArgs, Debug, Clone)]
@@ -185,90 +186,6 @@ fn verdict_from_code(c: f64) -> Option<Verdict> {
     }
 }
 
-/// What summary.json and the heatmap say besides the grid itself.
-struct RunMeta {
-    problem: String,
-    features: usize,
-    rows: Option<usize>,
-    gamma: f64,
-    settings: SolveSettings,
-    vmax: f64,
-    points: Vec<serde_json::Value>,
-}
-
-fn summary_json(
-    meta: &RunMeta,
-    result: &GridResult,
-    solve_seconds: f64,
-    threads: usize,
-) -> serde_json::Value {
-    json!({
-        "problem": meta.problem,
-        "features": meta.features,
-        "inert_features": result.inert_features,
-        "rows": meta.rows,
-        "alpha": result.alpha,
-        "beta": result.beta,
-        "iters": meta.settings.iters,
-        "eta": meta.settings.eta,
-        "gamma": meta.gamma,
-        "method": meta.settings.method,
-        "solve_seconds": solve_seconds,
-        "floor": result.floor(),
-        "below_floor": result.below_floor(),
-        "threads": threads,
-        "converging": result.count(Verdict::Converges),
-        "diverging": result.count(Verdict::Diverges),
-        "marginal": result.count(Verdict::Marginal),
-        "marginal_tol": meta.settings.marginal_tol,
-        "points": meta.points,
-        "vmax": meta.vmax,
-        "crossnorm_version": env!("CARGO_PKG_VERSION"),
-    })
-}
-
-/// grid.npy, rate.npy, problem.json, the heatmaps, then summary.json (last: its presence
-/// marks a complete result).
-fn write_run(
-    out: &Path,
-    result: &GridResult,
-    problem_json: &[u8],
-    meta: &RunMeta,
-    summary: &serde_json::Value,
-) -> Result<()> {
-    let (nb, na) = (result.beta.len(), result.alpha.len());
-    crate::io::write_atomic(
-        &out.join("grid.npy"),
-        &crate::io::npy_f64_2d(nb, na, &result.ln_vbar()),
-    )?;
-    crate::io::write_atomic(
-        &out.join("rate.npy"),
-        &crate::io::npy_f64_2d(nb, na, &result.rate()),
-    )?;
-    crate::io::write_atomic(&out.join("problem.json"), problem_json)?;
-    crate::plot::heatmap::write_heatmaps(
-        out,
-        result,
-        &crate::plot::heatmap::HeatmapLabels {
-            title: &format!(
-                "{} — ln V̄ after T = {} updates, η = {}",
-                meta.problem, meta.settings.iters, meta.settings.eta
-            ),
-            subtitle: &format!(
-                "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
-                meta.gamma,
-                meta.features,
-                match meta.settings.method {
-                    Method::Power => "power",
-                    Method::Iterate => "iterate",
-                }
-            ),
-            vmax: Some(meta.vmax),
-        },
-    )?;
-    crate::io::write_json(&out.join("summary.json"), summary)
-}
-
 fn report(result: &GridResult, meta: &RunMeta, solve_seconds: f64, threads: usize, out: &Path) {
     let inert = match result.inert_features {
         0 => String::new(),
@@ -326,46 +243,17 @@ pub fn run(args: Args) -> Result<()> {
     let solve_seconds = t0.elapsed().as_secs_f64();
     bar.finish_and_clear();
 
-    // The paper's named points, solved directly (whether or not they lie on the grid).
-    let points: Vec<_> = crate::linear::points::PAPER_POINTS
-        .iter()
-        .map(|pt| {
-            let (name, a, b) = (pt.name, pt.alpha, pt.beta);
-            let p = prepared.solve(a, b, &settings);
-            json!({"name": name, "alpha": a, "beta": b, "ln_vbar": p.ln_vbar, "rate": p.rate,
-                   "raw_rate": p.raw_rate, "verdict": p.verdict, "floor": p.floor})
-        })
-        .collect();
-    let meta = RunMeta {
-        problem: problem.name.clone(),
-        features: problem.k(),
-        rows: problem.rows.as_ref().map(|r| r.phi.nrows()),
-        gamma: problem.gamma,
-        settings,
-        vmax: args.vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0),
-        points,
-    };
+    let meta = RunMeta::new(&problem, &prepared, settings, args.vmax);
     let threads = rayon::current_num_threads();
     let mut summary = summary_json(&meta, &result, solve_seconds, threads);
     let out = crate::io::create_out_dir(&out_dir)?;
-    let problem_json = {
-        let mut b = serde_json::to_vec_pretty(&problem.to_json())?;
-        b.push(b'\n');
-        b
-    };
+    let problem_file = problem_json(&problem)?;
     match tile {
-        None => write_run(&out, &result, &problem_json, &meta, &summary)?,
+        None => write_run(&out, &result, &problem_file, &meta, &summary)?,
         Some((index, count, lo, hi)) => {
             // A tile: its rows, and per pixel what the merged heatmap and counts need.
+            write_grids(&out, &result)?;
             let (nb, na) = (result.beta.len(), result.alpha.len());
-            crate::io::write_atomic(
-                &out.join("grid.npy"),
-                &crate::io::npy_f64_2d(nb, na, &result.ln_vbar()),
-            )?;
-            crate::io::write_atomic(
-                &out.join("rate.npy"),
-                &crate::io::npy_f64_2d(nb, na, &result.rate()),
-            )?;
             let pixels: Vec<f64> = result
                 .pixels
                 .iter()
@@ -375,7 +263,7 @@ pub fn run(args: Args) -> Result<()> {
                 &out.join("pixels.npy"),
                 &crate::io::npy_f64_2d(nb * na, 3, &pixels),
             )?;
-            crate::io::write_atomic(&out.join("problem.json"), &problem_json)?;
+            crate::io::write_atomic(&out.join("problem.json"), &problem_file)?;
             summary["tile"] =
                 json!({"index": index, "count": count, "rows": [lo, hi], "beta_all": beta_all});
             crate::io::write_json(&out.join("summary.json"), &summary)?;
