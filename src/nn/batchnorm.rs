@@ -1,6 +1,8 @@
 //! Batch normalization over the batch dimension (PyTorch's `BatchNorm1d` on N × F input).
 
-use super::norm_common::{affine_params, assert_grad_shape, running_buffers, scale_shift};
+use super::norm_common::{
+    affine_params, assert_features_eps, assert_grad_shape, running_buffers, scale_shift, NormCache,
+};
 use super::{assert_features, col, dot, reshape, sum, sum_sq_dev, Float, Mode, Module};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -51,37 +53,13 @@ pub struct BatchNorm1d<T> {
     grads: Vec<T>,
     buffers: Vec<T>,
     #[serde(skip)]
-    cache: Cache<T>,
-}
-
-#[derive(Clone, Debug)]
-struct Cache<T> {
-    /// x̂ of the last forward.
-    normalized: Mat<T>,
-    /// 1/√(σ² + ε) per feature.
-    inv_std: Vec<T>,
-    mode: Mode,
-}
-
-impl<T> Default for Cache<T> {
-    fn default() -> Self {
-        Self {
-            normalized: Mat::new(),
-            inv_std: Vec::new(),
-            mode: Mode::Train,
-        }
-    }
+    cache: NormCache<T>,
 }
 
 impl<T: Float> BatchNorm1d<T> {
     #[track_caller]
     pub fn new(features: usize, config: BatchNormConfig) -> Self {
-        assert!(features > 0, "BatchNorm1d needs at least one feature");
-        assert!(
-            config.eps >= 0.0,
-            "BatchNorm1d: eps must be ≥ 0, got {}",
-            config.eps
-        );
+        assert_features_eps("BatchNorm1d", features, config.eps);
         assert!(
             (0.0..=1.0).contains(&config.momentum),
             "BatchNorm1d: momentum must lie in [0, 1], got {}",
@@ -94,7 +72,7 @@ impl<T: Float> BatchNorm1d<T> {
             params,
             grads,
             buffers: running_buffers(features),
-            cache: Cache::default(),
+            cache: NormCache::default(),
         }
     }
 
@@ -173,7 +151,7 @@ impl<T: Float> Module<T> for BatchNorm1d<T> {
                 out
             }
         };
-        self.cache = Cache {
+        self.cache = NormCache {
             normalized,
             inv_std,
             mode,

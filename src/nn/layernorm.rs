@@ -1,6 +1,8 @@
 //! Layer normalization over the features of each sample (PyTorch's `LayerNorm(F)`).
 
-use super::norm_common::{affine_params, assert_grad_shape, scale_shift};
+use super::norm_common::{
+    affine_params, assert_features_eps, assert_grad_shape, scale_shift, NormCache,
+};
 use super::{assert_features, col, reshape, Float, Mode, Module};
 use faer::{Mat, MatRef};
 use serde::{Deserialize, Serialize};
@@ -41,41 +43,20 @@ pub struct LayerNorm<T> {
     params: Vec<T>,
     grads: Vec<T>,
     #[serde(skip)]
-    cache: Cache<T>,
-}
-
-#[derive(Clone, Debug)]
-struct Cache<T> {
-    normalized: Mat<T>,
-    /// 1/sᵢ per sample.
-    inv_std: Vec<T>,
-}
-
-impl<T> Default for Cache<T> {
-    fn default() -> Self {
-        Self {
-            normalized: Mat::new(),
-            inv_std: Vec::new(),
-        }
-    }
+    cache: NormCache<T>,
 }
 
 impl<T: Float> LayerNorm<T> {
     #[track_caller]
     pub fn new(features: usize, config: LayerNormConfig) -> Self {
-        assert!(features > 0, "LayerNorm needs at least one feature");
-        assert!(
-            config.eps >= 0.0,
-            "LayerNorm: eps must be ≥ 0, got {}",
-            config.eps
-        );
+        assert_features_eps("LayerNorm", features, config.eps);
         let (params, grads) = affine_params(features, config.elementwise_affine);
         Self {
             features,
             config,
             params,
             grads,
-            cache: Cache::default(),
+            cache: NormCache::default(),
         }
     }
 

@@ -1,8 +1,38 @@
 //! Pieces shared by the normalization layers ([`super::BatchNorm1d`],
-//! [`super::LayerNorm`], [`super::CrossNorm`]): their parameter and buffer layouts and the
-//! shape check of their backward passes.
+//! [`super::LayerNorm`], [`super::CrossNorm`]): their settings checks, parameter and
+//! buffer layouts, forward cache and the shape check of their backward passes.
 
-use super::Float;
+use super::{Float, Mode};
+use faer::Mat;
+
+/// Asserts the settings every normalization layer has: at least one feature, ε ≥ 0.
+#[track_caller]
+pub(crate) fn assert_features_eps(layer: &str, features: usize, eps: f64) {
+    assert!(features > 0, "{layer} needs at least one feature");
+    assert!(eps >= 0.0, "{layer}: eps must be ≥ 0, got {eps}");
+}
+
+/// What the backward of [`super::BatchNorm1d`] or [`super::LayerNorm`] needs from the
+/// last forward (not serialized: a restored layer runs a forward before a backward).
+#[derive(Clone, Debug)]
+pub(crate) struct NormCache<T> {
+    /// x̂ of the last forward.
+    pub normalized: Mat<T>,
+    /// 1/√(σ² + ε): per feature for BatchNorm, per sample for LayerNorm.
+    pub inv_std: Vec<T>,
+    /// The mode of the last forward (LayerNorm's is always the default, `Train`).
+    pub mode: Mode,
+}
+
+impl<T> Default for NormCache<T> {
+    fn default() -> Self {
+        Self {
+            normalized: Mat::new(),
+            inv_std: Vec::new(),
+            mode: Mode::Train,
+        }
+    }
+}
 
 /// Initial affine parameters `[γ = 1 (F), β = 0 (F)]` (empty without affine) and their
 /// zeroed gradients.
