@@ -278,12 +278,25 @@ impl Agent {
         stats: Option<&Batch>,
         rng: &mut impl rand::Rng,
     ) -> UpdateStats {
+        let input = UpdateBatch {
+            batch,
+            mats: BatchMats::new(batch),
+            stats,
+        };
         match self {
-            Agent::Ddpg(a) => a.update(batch, stats, rng),
-            Agent::Td3(a) => a.update(batch, stats, rng),
-            Agent::Sac(a) => a.update(batch, stats, rng),
+            Agent::Ddpg(a) => a.update(&input, rng),
+            Agent::Td3(a) => a.update(&input, rng),
+            Agent::Sac(a) => a.update(&input, rng),
         }
     }
+}
+
+/// The input of one algorithm's update: the minibatch (r, not_done), its matrices s, a,
+/// s′, and the larger statistics batch of a CrossNorm-2048 critic, if any.
+pub struct UpdateBatch<'a> {
+    pub batch: &'a Batch,
+    pub mats: BatchMats,
+    pub stats: Option<&'a Batch>,
 }
 
 /// The matrices of a batch: s, a, s′ (rows = transitions).

@@ -4,8 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::agent::{stats_inputs, BatchMats, Core, UpdateStats};
-use crate::rl::buffer::Batch;
+use super::agent::{stats_inputs, Core, UpdateBatch, UpdateStats};
 
 /// A DDPG agent: the shared [`Core`] with one critic; built by
 /// [`Agent::new`](super::agent::Agent::new).
@@ -18,19 +17,14 @@ pub struct Ddpg {
 
 impl Ddpg {
     /// One DDPG update. `_rng` is unused (no target noise); kept for a uniform signature.
-    pub fn update(
-        &mut self,
-        batch: &Batch,
-        stats: Option<&Batch>,
-        _rng: &mut impl rand::Rng,
-    ) -> UpdateStats {
+    pub fn update(&mut self, input: &UpdateBatch, _rng: &mut impl rand::Rng) -> UpdateStats {
         self.core.updates += 1;
-        let m = BatchMats::new(batch);
+        let (batch, m) = (input.batch, &input.mats);
 
         // Critic: y = r + γ · not_done · Q′(s′, π′(s′)),  L = mean (Q(s, a) − y)².
         let next_action = self.core.target_action(&m.next_obs);
-        let stats = stats_inputs(stats, |next_obs| self.core.target_action(next_obs));
-        let (q, q_next) = self.core.critic_values(&m, &next_action, stats);
+        let stats = stats_inputs(input.stats, |next_obs| self.core.target_action(next_obs));
+        let (q, q_next) = self.core.critic_values(m, &next_action, stats);
         let gamma = self.core.gamma();
         let y: Vec<f32> = (0..batch.size)
             .map(|i| batch.reward[i] + gamma * batch.not_done[i] * q_next[0][i])

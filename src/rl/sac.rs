@@ -18,11 +18,10 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{mean, stats_inputs, BatchMats, Core, UpdateStats};
+use super::agent::{mean, stats_inputs, Core, UpdateBatch, UpdateStats};
 use super::presets::Config;
 use crate::nn::{hcat, rows_to_mat};
 use crate::nn::{Adam, AdamConfig, Optimizer};
-use crate::rl::buffer::Batch;
 
 const LOG_STD_MIN: f32 = -5.0;
 const LOG_STD_MAX: f32 = 2.0;
@@ -126,15 +125,10 @@ impl Sac {
     }
 
     /// One SAC update.
-    pub fn update(
-        &mut self,
-        batch: &Batch,
-        stats: Option<&Batch>,
-        rng: &mut impl rand::Rng,
-    ) -> UpdateStats {
+    pub fn update(&mut self, input: &UpdateBatch, rng: &mut impl rand::Rng) -> UpdateStats {
         self.core.updates += 1;
+        let (batch, m) = (input.batch, &input.mats);
         let n = batch.size;
-        let m = BatchMats::new(batch);
         let alpha = self.alpha();
 
         // Critic. a′ ~ π(·|s′) from the current policy (SAC keeps no target actor), the
@@ -143,11 +137,11 @@ impl Sac {
         // and L = Σₖ mean (Qₖ(s, a) − y)².
         let out = self.core.target_action(&m.next_obs);
         let next = self.squash(&out, rng);
-        let stats = stats_inputs(stats, |next_obs| {
+        let stats = stats_inputs(input.stats, |next_obs| {
             let out = self.core.target_action(next_obs);
             self.squash(&out, rng).action
         });
-        let (q, q_next) = self.core.critic_values(&m, &next.action, stats);
+        let (q, q_next) = self.core.critic_values(m, &next.action, stats);
         let gamma = self.core.gamma();
         let y: Vec<f32> = (0..n)
             .map(|i| {

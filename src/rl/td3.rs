@@ -6,9 +6,8 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{smooth, stats_inputs, BatchMats, Core, UpdateStats};
+use super::agent::{smooth, stats_inputs, Core, UpdateBatch, UpdateStats};
 use super::presets::Config;
-use crate::rl::buffer::Batch;
 
 /// A TD3 agent: the shared [`Core`] with twin critics, and the target smoothing noise
 /// and policy delay; built by [`Agent::new`](super::agent::Agent::new).
@@ -41,21 +40,16 @@ impl Td3 {
     }
 
     /// One TD3 update.
-    pub fn update(
-        &mut self,
-        batch: &Batch,
-        stats: Option<&Batch>,
-        rng: &mut impl rand::Rng,
-    ) -> UpdateStats {
+    pub fn update(&mut self, input: &UpdateBatch, rng: &mut impl rand::Rng) -> UpdateStats {
         self.core.updates += 1;
-        let m = BatchMats::new(batch);
+        let (batch, m) = (input.batch, &input.mats);
 
         // Critic. Target policy smoothing, then the clipped double-Q target
         //   y = r + γ · not_done · min(Q₁′(s′, a′), Q₂′(s′, a′)),
         // and L = Σₖ mean (Qₖ(s, a) − y)².
         let next_action = self.next_action(&m.next_obs, rng);
-        let stats = stats_inputs(stats, |next_obs| self.next_action(next_obs, rng));
-        let (q, q_next) = self.core.critic_values(&m, &next_action, stats);
+        let stats = stats_inputs(input.stats, |next_obs| self.next_action(next_obs, rng));
+        let (q, q_next) = self.core.critic_values(m, &next_action, stats);
         let gamma = self.core.gamma();
         let y: Vec<f32> = (0..batch.size)
             .map(|i| {

@@ -149,6 +149,19 @@ fn write_evaluations(dir: &Path, evals: &[(usize, f64, f64)]) -> Result<()> {
     crate::io::write_atomic(&dir.join("evaluations.csv"), s.as_bytes())
 }
 
+/// Evaluates the agent at `state.step` ([`evaluate`] on the evaluation env, reset with
+/// [`eval_seed`]), appends the row to `state.evaluations` and rewrites `evaluations.csv`.
+fn record_evaluation(
+    state: &mut TrainState,
+    eval_env: &mut dyn Env,
+    episodes: usize,
+    out: &Path,
+) -> Result<()> {
+    let (mean, std) = evaluate(&state.agent, eval_env, eval_seed(state.run.seed), episodes)?;
+    state.evaluations.push((state.step, mean, std));
+    write_evaluations(out, &state.evaluations)
+}
+
 const LOG_HEADER: &str =
     "step,episodes,critic_loss,mean_q,actor_loss,alpha,updates_per_s,last_return\n";
 
@@ -311,14 +324,7 @@ fn run_loop(
     let evaluating = !options.skip_evaluation;
 
     if evaluating && state.step == 0 && state.evaluations.is_empty() {
-        let (m, s) = evaluate(
-            &state.agent,
-            eval_env.as_mut(),
-            eval_seed(run.seed),
-            cfg.eval_episodes,
-        )?;
-        state.evaluations.push((0, m, s));
-        write_evaluations(out, &state.evaluations)?;
+        record_evaluation(&mut state, eval_env.as_mut(), cfg.eval_episodes, out)?;
     }
 
     let bar = options.progress.then(|| {
@@ -418,14 +424,7 @@ fn run_loop(
 
         if evaluating && state.step.is_multiple_of(cfg.eval_every) {
             let clock = Instant::now();
-            let (m, s) = evaluate(
-                &state.agent,
-                eval_env.as_mut(),
-                eval_seed(run.seed),
-                cfg.eval_episodes,
-            )?;
-            state.evaluations.push((state.step, m, s));
-            write_evaluations(out, &state.evaluations)?;
+            record_evaluation(&mut state, eval_env.as_mut(), cfg.eval_episodes, out)?;
             if training {
                 timings.eval += clock.elapsed().as_secs_f64();
             }
