@@ -10,12 +10,6 @@ use clap::{Args as ClapArgs, Subcommand};
 
 use crate::linear::{baird, random, Axis, Grid, SolveSettings};
 
-#[derive(ClapArgs, Debug, Clone)]
-pub struct Args {
-    #[command(subcommand)]
-    pub which: Which,
-}
-
 #[derive(Subcommand, Debug, Clone)]
 pub enum Which {
     /// Baird 201×201 at T = 50 000 against benches/peers/phase_numpy_power.py, and a
@@ -62,8 +56,8 @@ pub struct PhaseArgs {
     pub peer: PathBuf,
 }
 
-pub fn run(args: Args) -> Result<()> {
-    match args.which {
+pub fn run(which: Which) -> Result<()> {
+    match which {
         Which::Phase(a) => phase(a),
         Which::Update(a) => super::bench_update::run(a),
         Which::Train(a) => super::bench_train::run(a),

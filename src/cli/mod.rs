@@ -16,6 +16,18 @@ pub mod stress;
 pub mod sweep;
 pub mod train;
 
+/// `merge DIR... --out DIR` of `phase-diagram` (its `--tile` runs) and `stress` (its
+/// `--shard` runs).
+#[derive(clap::Args, Debug, Clone)]
+pub struct MergeArgs {
+    /// Output directories of the runs to merge.
+    #[arg(required = true)]
+    pub dirs: Vec<std::path::PathBuf>,
+    /// Output directory of the merged result.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
 /// crossnorm: where off-policy TD diverges, and why feature normalization fixes it.
 #[derive(Parser, Debug)]
 #[command(name = "crossnorm", version, about, long_about = None)]
@@ -34,7 +46,8 @@ pub enum Command {
     /// ln V̄ heatmap of expected TD(0) over an (α, β) grid of recentering mixtures.
     PhaseDiagram(phase_diagram::Args),
     /// Throughput benchmarks beside the peer scripts in benches/peers.
-    Bench(bench::Args),
+    #[command(subcommand)]
+    Bench(bench::Which),
     /// Write a built-in problem (baird, random-baird) as an MDP file.
     ExportMdp(export_mdp::Args),
     /// Random-MDP stress sweeps: divergence fractions per (α, β) point, counterexamples.
@@ -44,7 +57,8 @@ pub enum Command {
     /// The training presets: a Table 1-style list, or every field of one.
     Presets(presets::Args),
     /// Figures of training runs (learning curves).
-    Plot(plot::Args),
+    #[command(subcommand)]
+    Plot(plot::Which),
     /// Statistics of training runs: final return and AUC with IQM and bootstrap intervals.
     Report(report::Args),
     /// A trained critic's last-layer features over a replay buffer, as a problem.json.
@@ -72,10 +86,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::PhaseDiagram(args) => phase_diagram::run(args),
         Command::Stress(args) => stress::run(args),
         Command::ExportMdp(args) => export_mdp::run(args),
-        Command::Bench(args) => bench::run(args),
+        Command::Bench(which) => bench::run(which),
         Command::Train(args) => train::run(args),
         Command::Presets(args) => presets::run(args),
-        Command::Plot(args) => plot::run(args),
+        Command::Plot(which) => plot::run(which),
         Command::Report(args) => report::run(args),
         Command::Features(args) => features::run(args),
         Command::FixedBuffer(args) => fixed_buffer::run(args),

@@ -4,6 +4,8 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args as ClapArgs, Subcommand};
+
+use super::MergeArgs;
 use serde_json::json;
 
 use crate::linear::{
@@ -90,16 +92,6 @@ pub enum PhaseDiagramCommand {
     /// Join the outputs of `--tile I/N` runs (same settings, every tile once) into the
     /// grid.npy, rate.npy, summary.json and heatmap of one run.
     Merge(MergeArgs),
-}
-
-#[derive(ClapArgs, Debug, Clone)]
-pub struct MergeArgs {
-    /// Output directories of `crossnorm phase-diagram --tile` runs.
-    #[arg(required = true)]
-    pub dirs: Vec<PathBuf>,
-    /// Output directory of the merged result.
-    #[arg(long)]
-    pub out: PathBuf,
 }
 
 impl Args {

@@ -6,12 +6,6 @@ use clap::{Args as ClapArgs, Subcommand};
 
 use crate::plot::curves;
 
-#[derive(ClapArgs, Debug, Clone)]
-pub struct Args {
-    #[command(subcommand)]
-    pub which: Which,
-}
-
 #[derive(Subcommand, Debug, Clone)]
 pub enum Which {
     /// Mean ± ½ std across seeds of the evaluation return, per (preset, env), uniformly
@@ -32,8 +26,8 @@ pub struct CurvesArgs {
     pub out: PathBuf,
 }
 
-pub fn run(args: Args) -> Result<()> {
-    match args.which {
+pub fn run(which: Which) -> Result<()> {
+    match which {
         Which::Curves(a) => {
             if a.smooth == 0 {
                 bail!("--smooth 0: expected a window of at least 1 point");

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use clap::{Args as ClapArgs, Subcommand};
 
+use super::MergeArgs;
+
 use crate::linear::random::FeatureDist;
 use crate::stress::{
     families::{Family, FeatureKind, MdpSettings},
@@ -25,16 +27,6 @@ pub struct Args {
 pub enum StressCommand {
     /// Combine the outputs of `--shard` runs (same settings, disjoint slices) into one summary.
     Merge(MergeArgs),
-}
-
-#[derive(ClapArgs, Debug, Clone)]
-pub struct MergeArgs {
-    /// Output directories of `crossnorm stress` runs.
-    #[arg(required = true)]
-    pub dirs: Vec<PathBuf>,
-    /// Output directory of the merged result.
-    #[arg(long)]
-    pub out: PathBuf,
 }
 
 #[derive(ClapArgs, Debug, Clone)]
