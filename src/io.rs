@@ -45,23 +45,26 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 
 /// Encode a 2-D float64 array (row-major, `rows × cols`) as `.npy` bytes.
 pub fn npy_f64_2d(rows: usize, cols: usize, data: &[f64]) -> Vec<u8> {
-    assert_eq!(
-        rows * cols,
-        data.len(),
-        "npy_f64_2d: shape does not match data"
-    );
-    let arr = ndarray::Array2::from_shape_vec((rows, cols), data.to_vec()).expect("shape checked");
-    let mut out = Vec::new();
-    ndarray_npy::WriteNpyExt::write_npy(&arr, &mut out).expect("writing to a Vec cannot fail");
-    out
+    npy_2d("npy_f64_2d", rows, cols, data)
 }
 
 /// Encode a 2-D float32 array (row-major) as `.npy` bytes.
 pub fn npy_f32_2d(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
+    npy_2d("npy_f32_2d", rows, cols, data)
+}
+
+/// The `.npy` bytes of a row-major `rows × cols` array; `caller` names the public
+/// function in the shape assertion.
+fn npy_2d<T: ndarray_npy::WritableElement + Clone>(
+    caller: &str,
+    rows: usize,
+    cols: usize,
+    data: &[T],
+) -> Vec<u8> {
     assert_eq!(
         rows * cols,
         data.len(),
-        "npy_f32_2d: shape does not match data"
+        "{caller}: shape does not match data"
     );
     let arr = ndarray::Array2::from_shape_vec((rows, cols), data.to_vec()).expect("shape checked");
     let mut out = Vec::new();
