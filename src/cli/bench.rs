@@ -31,6 +31,26 @@ pub enum Which {
     /// Environment steps/s through crossnorm's Env trait (gymnasium through pyo3, or
     /// the built-in PointMass-v0), fixed action, resets included. No peer.
     Env(EnvArgs),
+    /// One problem's N×N phase diagram with the low-rank rate path against the full
+    /// eigenvalue path (the peer), in one invocation: times, the largest rate
+    /// difference, verdict agreement, and how many pixels the low-rank path certified.
+    Lowrank(LowrankArgs),
+}
+
+#[derive(ClapArgs, Debug, Clone)]
+pub struct LowrankArgs {
+    /// A problem.json (e.g. from `crossnorm features`), an MDP file, or a built-in.
+    #[command(flatten)]
+    pub source: super::phase_diagram::ProblemArgs,
+    /// Grid side N (N × N pixels over α, β ∈ [−1, 2]).
+    #[arg(long, default_value_t = 101)]
+    pub n: usize,
+    /// Updates T.
+    #[arg(long, default_value_t = 50_000)]
+    pub iters: u64,
+    /// Repetitions of each path, alternating (the best time of each is reported).
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
 }
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -68,7 +88,81 @@ pub fn run(args: Args) -> Result<()> {
         Which::Update(a) => super::bench_update::run(a),
         Which::Train(a) => super::bench_train::run(a),
         Which::Env(a) => env_steps(a),
+        Which::Lowrank(a) => lowrank(a),
     }
+}
+
+fn lowrank(a: LowrankArgs) -> Result<()> {
+    use crate::linear::{Prepared, RatePath};
+    let problem = a.source.spec()?.build()?;
+    if a.n == 0 {
+        bail!("--n: value 0 is invalid, expected a grid side of at least 1");
+    }
+    let axis = Axis {
+        lo: -1.0,
+        hi: if a.n == 1 { -1.0 } else { 2.0 },
+        count: a.n,
+    };
+    let grid = Grid::new(&axis, &axis);
+    let settings = SolveSettings {
+        iters: a.iters,
+        ..SolveSettings::default()
+    };
+    let threads = rayon::current_num_threads();
+    let (mut best_full, mut best_fast) = (f64::INFINITY, f64::INFINITY);
+    let (mut full, mut fast, mut counts) = (None, None, (0, 0));
+    for _ in 0..a.repeat.max(1) {
+        let t = Instant::now();
+        let prepared = Prepared::with_rate_path(&problem, RatePath::Full);
+        full = Some(grid.solve_prepared(&prepared, &settings, &|_| {}));
+        best_full = best_full.min(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let prepared = Prepared::with_rate_path(&problem, RatePath::LowRank);
+        if !prepared.uses_lowrank() {
+            bail!(
+                "--problem {}: the low-rank path does not apply (a rank-n problem, or A₀'s \
+                 eigenvectors too ill-conditioned)",
+                a.source.problem
+            );
+        }
+        fast = Some(grid.solve_prepared(&prepared, &settings, &|_| {}));
+        best_fast = best_fast.min(t.elapsed().as_secs_f64());
+        counts = prepared.lowrank_counts();
+    }
+    let (full, fast) = (full.expect("one run"), fast.expect("one run"));
+    let (mut d_rate, mut d_raw, mut d_ln, mut agree) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+    for (f, q) in full.pixels.iter().zip(&fast.pixels) {
+        d_rate = d_rate.max((f.rate - q.rate).abs());
+        d_raw = d_raw.max((f.raw_rate - q.raw_rate).abs());
+        d_ln = d_ln.max((f.ln_vbar - q.ln_vbar).abs());
+        agree += usize::from(f.verdict == q.verdict);
+    }
+    let px = grid.len();
+    println!(
+        "phase-diagram {} (k = {}, {} after inert features) {}x{} T={} ({threads} threads)",
+        problem.name,
+        problem.k(),
+        problem.k() - full.inert_features,
+        a.n,
+        a.n,
+        a.iters
+    );
+    println!(
+        "full eigenvalue path: {best_full:.2} s, {:.0} pixels/s",
+        px as f64 / best_full
+    );
+    println!(
+        "low-rank path: {best_fast:.2} s, {:.0} pixels/s ({} certified, {} fell back to the full path)",
+        px as f64 / best_fast,
+        counts.0,
+        counts.1
+    );
+    println!("ratio (full / low-rank): {:.2}x", best_full / best_fast);
+    println!(
+        "max |rate difference| {d_rate:.3e} per update, max |raw rate difference| {d_raw:.3e}, \
+         max |ln V̄ difference| {d_ln:.3e}; verdicts agree on {agree} of {px} pixels"
+    );
+    Ok(())
 }
 
 fn env_steps(a: EnvArgs) -> Result<()> {

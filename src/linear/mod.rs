@@ -15,4 +15,7 @@ pub mod solve;
 
 pub use grid::{Axis, Grid, GridResult};
 pub use problem::{Moments, MomentsAccumulator, Problem, ProblemError, Rows};
-pub use solve::{growth_rate, solve_pixel, Method, PixelResult, Prepared, SolveSettings, Verdict};
+pub use solve::{
+    growth_rate, solve_pixel, Method, PixelResult, Prepared, RatePath, SolveSettings, Verdict,
+    LOWRANK_MIN_K,
+};

@@ -43,10 +43,13 @@
 //!   here and take the scalar rate.
 mod arith;
 mod lanes;
+mod lowrank;
 mod qr;
 mod rate;
 mod scalar;
 mod simd;
+
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::{Deserialize, Serialize};
 
@@ -91,10 +94,10 @@ pub fn solve_pixel(
     beta: f64,
     settings: &SolveSettings,
 ) -> PixelResult {
-    Prepared {
-        problem: std::borrow::Cow::Borrowed(problem),
-        dropped: DroppedFeatures::default(),
-    }
+    Prepared::plain(
+        std::borrow::Cow::Borrowed(problem),
+        DroppedFeatures::default(),
+    )
     .solve(alpha, beta, settings)
 }
 
@@ -121,29 +124,93 @@ pub fn growth_rate(
 pub struct Prepared<'a> {
     problem: std::borrow::Cow<'a, Problem>,
     dropped: DroppedFeatures,
+    /// The low-rank rate path's per-problem part, when it is used.
+    lowrank: Option<lowrank::LowRank>,
+    /// Pixels whose rate the low-rank path certified, and those it handed back.
+    certified: AtomicUsize,
+    fell_back: AtomicUsize,
 }
+
+/// Which way the rates of full-form pixels are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RatePath {
+    /// The low-rank path for problems with at least [`LOWRANK_MIN_K`] features (after
+    /// inert ones are dropped), the full eigenvalue path otherwise.
+    Auto,
+    /// Every pixel's eigenvalues from its dense Â (the reference).
+    Full,
+    /// The low-rank path whatever k (falling back per pixel where it cannot certify).
+    LowRank,
+}
+
+/// From this many features on, `RatePath::Auto` takes the low-rank path: measured
+/// crossover (docs/performance.md).
+pub const LOWRANK_MIN_K: usize = 64;
 
 impl<'a> Prepared<'a> {
     pub fn new(problem: &'a Problem) -> Prepared<'a> {
+        Self::with_rate_path(problem, RatePath::Auto)
+    }
+
+    /// [`Prepared::new`] with the rate path chosen (the benchmark and tests compare them).
+    pub fn with_rate_path(problem: &'a Problem, path: RatePath) -> Prepared<'a> {
         let drop = problem.inert_features();
-        if drop.is_empty() {
-            return Prepared {
-                problem: std::borrow::Cow::Borrowed(problem),
-                dropped: DroppedFeatures::default(),
-            };
+        let mut prepared = if drop.is_empty() {
+            Self::plain(
+                std::borrow::Cow::Borrowed(problem),
+                DroppedFeatures::default(),
+            )
+        } else {
+            Self::plain(
+                std::borrow::Cow::Owned(problem.without_features(&drop)),
+                DroppedFeatures {
+                    count: drop.len(),
+                    theta0_sq: drop.iter().map(|&j| problem.theta0[j].powi(2)).sum(),
+                },
+            )
+        };
+        let p: &Problem = &prepared.problem;
+        // Only the full form (K = Â) has the rank-2 structure; the rank-n form of a
+        // tabular problem with fewer rows than features is small anyway.
+        let full_form = p.rows.as_ref().is_none_or(|r| r.phi.nrows() >= p.k());
+        let wanted = match path {
+            RatePath::Full => false,
+            RatePath::LowRank => true,
+            RatePath::Auto => p.k() >= LOWRANK_MIN_K,
+        };
+        if wanted && full_form {
+            prepared.lowrank = lowrank::LowRank::new(p);
         }
+        prepared
+    }
+
+    fn plain(problem: std::borrow::Cow<'a, Problem>, dropped: DroppedFeatures) -> Prepared<'a> {
         Prepared {
-            problem: std::borrow::Cow::Owned(problem.without_features(&drop)),
-            dropped: DroppedFeatures {
-                count: drop.len(),
-                theta0_sq: drop.iter().map(|&j| problem.theta0[j].powi(2)).sum(),
-            },
+            problem,
+            dropped,
+            lowrank: None,
+            certified: AtomicUsize::new(0),
+            fell_back: AtomicUsize::new(0),
         }
     }
 
     /// How many inert features were dropped.
     pub fn dropped(&self) -> usize {
         self.dropped.count
+    }
+
+    /// Whether the low-rank rate path is in use for this problem.
+    pub fn uses_lowrank(&self) -> bool {
+        self.lowrank.is_some()
+    }
+
+    /// (certified, fell back): pixels solved so far whose rate the low-rank path
+    /// certified, and those it handed to the full eigenvalue path.
+    pub fn lowrank_counts(&self) -> (usize, usize) {
+        (
+            self.certified.load(Ordering::Relaxed),
+            self.fell_back.load(Ordering::Relaxed),
+        )
     }
 
     pub fn solve(&self, alpha: f64, beta: f64, settings: &SolveSettings) -> PixelResult {
@@ -180,8 +247,21 @@ impl<'a> Prepared<'a> {
                 .collect()
         } else {
             let (eta, iters, method) = (settings.eta, settings.iters, settings.method);
+            let fast = self.lowrank.as_ref();
             pts.iter()
-                .map(|&pt| rule.result(scalar::pixel(p, &self.dropped, pt, eta, iters, method)))
+                .map(|&pt| {
+                    let (measured, certified) =
+                        scalar::pixel(p, &self.dropped, pt, eta, iters, method, fast);
+                    if fast.is_some() {
+                        let counter = if certified {
+                            &self.certified
+                        } else {
+                            &self.fell_back
+                        };
+                        counter.fetch_add(1, Ordering::Relaxed);
+                    }
+                    rule.result(measured)
+                })
                 .collect()
         }
     }
@@ -198,18 +278,15 @@ mod tests {
 
     /// The pixels by the dispatcher (the lanes, for problems that fit).
     fn solve_pixel_many(p: &Problem, pts: &[(f64, f64)], s: &SolveSettings) -> Vec<PixelResult> {
-        Prepared {
-            problem: std::borrow::Cow::Borrowed(p),
-            dropped: DroppedFeatures::default(),
-        }
-        .solve_many(pts, s)
+        Prepared::plain(std::borrow::Cow::Borrowed(p), DroppedFeatures::default())
+            .solve_many(pts, s)
     }
 
     /// One pixel by the scalar path, whatever the problem.
     fn scalar_pixel(p: &Problem, a: f64, b: f64, s: &SolveSettings) -> PixelResult {
         let d = DroppedFeatures::default();
         let rule = Rule::new(arith::norm(&p.theta0), &d, s.iters, s.marginal_tol);
-        rule.result(scalar::pixel(p, &d, (a, b), s.eta, s.iters, Method::Power))
+        rule.result(scalar::pixel(p, &d, (a, b), s.eta, s.iters, Method::Power, None).0)
     }
 
     /// A random tabular problem with n rows of k > n features, non-zero rewards and θ₀.

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::super::problem::Problem;
 use super::arith::{dot, norm};
+use super::lowrank::LowRank;
 use super::qr;
 use super::rate::{
     eigenvalue_rates, ln_growth, raw_rate_floor, visible_rate, zero_band, DroppedFeatures,
@@ -359,6 +360,36 @@ impl System {
         Some((visible_rate(rate), raw))
     }
 
+    /// (rate, raw_rate) from `values`: every eigenvalue of K above some level, which
+    /// holds the leading one with |λ| > zero (the low-rank path's certified set). The
+    /// same rule as [`System::rates`] on the whole spectrum: eigenvalues decide when
+    /// every eigenvector is visible, else the candidates' eigenvectors, in decreasing
+    /// ln|1 + ηλ|. None when every candidate in `values` is invisible (the visible one
+    /// may lie below the level) or an eigenvector fails its check.
+    fn rates_from_leading(
+        &self,
+        eta: f64,
+        has_hidden_ones: bool,
+        vis: &Visibility,
+        values: &[(f64, f64)],
+    ) -> Option<(f64, f64)> {
+        let band = zero_band(norm(&self.k));
+        let (rate, raw, _clear) =
+            eigenvalue_rates(values, eta, band, raw_rate_floor(has_hidden_ones));
+        // `clear` only picks how the full path finds the same maximum when every
+        // eigenvector is visible.
+        if vis.eigenvalues_suffice {
+            return Some((rate, raw));
+        }
+        if self.h.is_empty() {
+            return None;
+        }
+        match self.targeted_rate(eta, values, band.0, vis)? {
+            r if r == f64::NEG_INFINITY => None,
+            r => Some((visible_rate(r), raw)),
+        }
+    }
+
     /// The rate from eigenvalues alone plus one eigenvector per candidate: candidates
     /// (λ ≠ 0, one of each conjugate pair) in decreasing ln|1 + ηλ| get their
     /// eigenvector by inverse iteration until one is visible. The same rule as testing
@@ -677,6 +708,8 @@ pub enum Method {
 }
 
 /// One pixel: ln V̄ after T updates by `method`, ln‖θ_T‖, the rates and max‖φₑ − m‖.
+/// With `fast`, the rates come from the low-rank path where it applies (full form,
+/// every eigenvector visible) and certifies the pixel; the bool says whether it did.
 pub(super) fn pixel(
     problem: &Problem,
     dropped: &DroppedFeatures,
@@ -684,7 +717,8 @@ pub(super) fn pixel(
     eta: f64,
     iters: u64,
     method: Method,
-) -> Measured {
+    fast: Option<&LowRank>,
+) -> (Measured, bool) {
     let m = problem.moments.mixture(alpha, beta);
     let sys = System::new(problem, &m, eta, true);
     let (ln_vbar, ln_theta) = match method {
@@ -704,15 +738,26 @@ pub(super) fn pixel(
         }
     };
     let vis = visibility(problem, &m);
-    let rates = sys
-        .rates(eta, sys.lift.is_some() || dropped.count > 0, &vis)
-        .expect("built with output");
-    Measured {
-        ln_vbar,
-        ln_theta,
-        rates,
-        max_phi: sys.max_phi,
-    }
+    let hidden = sys.lift.is_some() || dropped.count > 0;
+    // The low-rank path: the certified leading eigenvalues in place of the dense
+    // spectrum, the same rule after them.
+    let quick = match fast {
+        Some(lr) if sys.lift.is_none() => lr
+            .leading(alpha, beta, eta, zero_band(norm(&sys.k)).0)
+            .and_then(|values| sys.rates_from_leading(eta, hidden, &vis, &values)),
+        _ => None,
+    };
+    let certified = quick.is_some();
+    let rates = quick.unwrap_or_else(|| sys.rates(eta, hidden, &vis).expect("built with output"));
+    (
+        Measured {
+            ln_vbar,
+            ln_theta,
+            rates,
+            max_phi: sys.max_phi,
+        },
+        certified,
+    )
 }
 
 /// (rate, raw_rate) of one pixel, eigenvectors where needed (`has_dropped`: the

@@ -1,0 +1,150 @@
+//! The low-rank rate path against the full eigenvalue path on buffer-like problems
+//! built here: rates and raw rates equal to 1e-12 per update, identical verdicts, and
+//! ln V̄ untouched (both paths run the same power).
+use crossnorm::linear::{
+    Axis, Grid, Moments, Prepared, Problem, RatePath, Rows, SolveSettings, Verdict,
+};
+use faer::{Mat, Par};
+use rand::{Rng, SeedableRng};
+
+/// A buffer-sized problem shaped like a critic's last layer: n transitions of k − 1
+/// ReLU features (non-negative, with large means, so recentering moves Â by a lot)
+/// and a constant bias feature; φ' is φ mixed with noise by `persist`, features
+/// `dead` (if any) never fire on φ but do on φ' (C is then singular and Â has exact
+/// zero eigenvalues, as on trained critics). Evaluation rows: the first `ne` rows.
+fn critic_like(
+    k: usize,
+    n: usize,
+    ne: usize,
+    persist: f64,
+    dead: Option<usize>,
+    seed: u64,
+) -> Problem {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let w = Mat::from_fn(6, k - 1, |_, _| rng.random_range(-1.0..1.0));
+    let bias: Vec<f64> = (0..k - 1).map(|_| rng.random_range(-0.3..1.0)).collect();
+    let relu = |s: &[f64]| -> Vec<f64> {
+        (0..k - 1)
+            .map(|j| (0..6).map(|i| s[i] * w[(i, j)]).sum::<f64>() + bias[j])
+            .map(|v| v.max(0.0))
+            .chain(std::iter::once(1.0))
+            .collect()
+    };
+    let mut phi = Mat::zeros(n, k);
+    let mut next = Mat::zeros(n, k);
+    for r in 0..n {
+        let s: Vec<f64> = (0..6).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let s2: Vec<f64> = s
+            .iter()
+            .map(|x| persist * x + (1.0 - persist) * rng.random_range(-1.0..1.0))
+            .collect();
+        let (f, f2) = (relu(&s), relu(&s2));
+        for j in 0..k {
+            phi[(r, j)] = f[j];
+            next[(r, j)] = f2[j];
+        }
+        if let Some(d) = dead {
+            phi[(r, d)] = 0.0;
+        }
+    }
+    let rows = Rows {
+        weights: vec![1.0 / n as f64; n],
+        phi,
+        next_phi: next,
+        reward: vec![0.0; n],
+    };
+    let moments = Moments::from_rows(&rows, Par::Seq);
+    let eval = rows.phi.as_ref().subrows(0, ne).to_owned();
+    let theta0 = (0..k).map(|_| rng.random_range(-0.5..0.5)).collect();
+    Problem::from_moments(format!("critic-like-k{k}"), 0.99, moments, eval, theta0).unwrap()
+}
+
+/// Solves the grid both ways and checks the low-rank path's rates; returns how many
+/// pixels it certified.
+fn compare(p: &Problem, n: usize, eta: f64) -> usize {
+    let axis = Axis {
+        lo: -1.0,
+        hi: 2.0,
+        count: n,
+    };
+    let grid = Grid::new(&axis, &axis);
+    let settings = SolveSettings {
+        eta,
+        iters: 5_000,
+        ..SolveSettings::default()
+    };
+    let full = grid.solve_prepared(
+        &Prepared::with_rate_path(p, RatePath::Full),
+        &settings,
+        &|_| {},
+    );
+    let fast_prepared = Prepared::with_rate_path(p, RatePath::LowRank);
+    assert!(
+        fast_prepared.uses_lowrank(),
+        "{}: the path must apply",
+        p.name
+    );
+    let fast = grid.solve_prepared(&fast_prepared, &settings, &|_| {});
+    let mut verdicts = [0usize; 3];
+    for ((f, q), i) in full.pixels.iter().zip(&fast.pixels).zip(0..) {
+        let at = format!("{} pixel {i}: full {f:?}, low-rank {q:?}", p.name);
+        assert!((f.rate - q.rate).abs() <= 1e-12, "{at}");
+        assert!((f.raw_rate - q.raw_rate).abs() <= 1e-12, "{at}");
+        assert_eq!(f.verdict, q.verdict, "{at}");
+        assert_eq!(f.ln_vbar.to_bits(), q.ln_vbar.to_bits(), "{at}");
+        assert_eq!(f.floor.to_bits(), q.floor.to_bits(), "{at}");
+        verdicts[match f.verdict {
+            Verdict::Converges => 0,
+            Verdict::Diverges => 1,
+            Verdict::Marginal => 2,
+        }] += 1;
+    }
+    let (certified, fell_back) = fast_prepared.lowrank_counts();
+    assert_eq!(certified + fell_back, grid.len());
+    eprintln!(
+        "{}: {certified} of {} pixels certified; converge/diverge/marginal {verdicts:?}",
+        p.name,
+        grid.len()
+    );
+    certified
+}
+
+/// k = 48 with one feature that never fires on φ (exact zero eigenvalues of Â, which
+/// the rule's zero band skips), and k = 60 without: the low-rank path agrees with the
+/// full path everywhere, and certifies most pixels itself (so the comparison is of the
+/// low-rank path, not of its fallback).
+#[test]
+fn lowrank_rates_equal_the_full_path() {
+    for (p, eta) in [
+        (critic_like(48, 400, 120, 0.9, Some(5), 1), 1e-3),
+        (critic_like(60, 500, 150, 0.7, None, 2), 1e-2),
+    ] {
+        let n = 13;
+        let certified = compare(&p, n, eta);
+        assert!(
+            certified * 10 >= n * n,
+            "{}: only {certified} of {} pixels certified",
+            p.name,
+            n * n
+        );
+    }
+}
+
+/// Single pixels give what they give inside a grid (no dependence on neighbours or
+/// threads): the path's result is a function of (problem, α, β).
+#[test]
+fn lowrank_pixel_alone_equals_pixel_in_grid() {
+    let p = critic_like(48, 400, 120, 0.9, Some(5), 1);
+    let prepared = Prepared::with_rate_path(&p, RatePath::LowRank);
+    let settings = SolveSettings {
+        iters: 5_000,
+        ..SolveSettings::default()
+    };
+    let pts = [(0.0, 0.0), (0.5, 0.5), (1.0, 0.0), (-0.7, 1.3), (2.0, 2.0)];
+    let many = prepared.solve_many(&pts, &settings);
+    for (&(a, b), m) in pts.iter().zip(&many) {
+        let one = prepared.solve(a, b, &settings);
+        assert_eq!(one.rate.to_bits(), m.rate.to_bits(), "({a}, {b})");
+        assert_eq!(one.raw_rate.to_bits(), m.raw_rate.to_bits(), "({a}, {b})");
+    }
+}
