@@ -723,6 +723,7 @@ fn write_outputs(
                 }
             ),
             vmax: Some(vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0)),
+            hatch: None,
         },
     )?;
     crossnorm::io::write_json(&out.join("summary.json"), summary)?;

@@ -7,9 +7,42 @@ use clap::{Args as ClapArgs, Subcommand};
 use serde_json::json;
 
 use crate::linear::{
-    load::ProblemSpec, random::FeatureDist, solve::Prepared, Axis, Grid, GridResult, Method,
-    PixelResult, Problem, SolveSettings, Verdict,
+    load::ProblemSpec, random::FeatureDist, solve::Prepared, variant, Axis, FeatureNorm, Grid,
+    GridResult, Method, PixelResult, Problem, Scale, SolveSettings, Variant, Verdict,
 };
+
+/// The feature and update variants (shared by `phase-diagram` and `stress`).
+#[derive(ClapArgs, Debug, Clone)]
+pub struct VariantArgs {
+    /// Scaling of the recentered features: none, or joint-std (divide each feature by the
+    /// standard deviation of the joint off-/on-policy batch, as the CrossNorm layer does).
+    #[arg(long, value_enum, default_value_t = Scale::None)]
+    pub scale: Scale,
+    /// eps of joint-std and layernorm: x / sqrt(σ² + eps).
+    #[arg(long, default_value_t = variant::DEFAULT_EPS)]
+    pub norm_eps: f64,
+    /// Per-row normalization of the features before anything else: none, or layernorm
+    /// (mean 0, variance 1 across each row's components; a bias feature is kept).
+    #[arg(long, value_enum, default_value_t = FeatureNorm::None)]
+    pub feature_norm: FeatureNorm,
+    /// ℓ2 regularization λ ≥ 0: θ ← θ + η(Âθ + b̂ − λθ).
+    #[arg(long, default_value_t = 0.0)]
+    pub l2: f64,
+}
+
+impl VariantArgs {
+    /// The variant, validated (a one-line error naming the flag and the value).
+    pub fn variant(&self) -> Result<Variant> {
+        let v = Variant {
+            scale: self.scale,
+            feature_norm: self.feature_norm,
+            norm_eps: self.norm_eps,
+            l2: self.l2,
+        };
+        v.validate().map_err(anyhow::Error::msg)?;
+        Ok(v)
+    }
+}
 
 /// Which problem: a built-in or a file (shared by every command that takes `--problem`).
 #[derive(ClapArgs, Debug, Clone)]
@@ -72,6 +105,16 @@ pub struct Args {
     /// `power` (repeated squaring, finite for divergent pixels) or `iterate` (the literal loop).
     #[arg(long, value_enum, default_value_t = Method::Power)]
     pub method: Method,
+    #[command(flatten)]
+    pub variant: VariantArgs,
+    /// Also compute λ*(α, β), the smallest ℓ2 λ ≥ 0 that makes each pixel converge
+    /// (lambda_star.npy, lambda_star.png): one full eigendecomposition per pixel.
+    #[arg(long)]
+    pub lambda_star: bool,
+    /// Also test whether the update contracts on the visible subspace, (Â + Âᵀ)/2 − λI
+    /// negative definite there (contraction.npy, hatched on the heatmap).
+    #[arg(long)]
+    pub contraction: bool,
     /// Top of the colour scale; larger ln V̄ saturate (default: ln V̄ at θ₀ + 30).
     #[arg(long)]
     pub vmax: Option<f64>,
@@ -131,6 +174,26 @@ pub fn load_problem(args: &Args) -> Result<Problem> {
         problem.gamma = g;
     }
     Ok(problem)
+}
+
+/// The problem's features under the variant (layernorm, joint-std; no ℓ2): an MDP
+/// source has its own feature vectors layer-normalized before the reduction, a problem
+/// file its rows. Errors name the `--problem` argument.
+pub fn features_problem<'a>(
+    args: &Args,
+    variant: &Variant,
+    problem: &'a Problem,
+) -> Result<std::borrow::Cow<'a, Problem>> {
+    let source = &args.source.problem;
+    let named = |e: variant::VariantError| anyhow::anyhow!("{source}: {e}");
+    if variant.feature_norm == FeatureNorm::Layernorm {
+        if let Some(mdp) = args.source.spec()?.mdp()? {
+            let mut p = variant.features_mdp(&mdp).map_err(named)?;
+            p.gamma = problem.gamma;
+            return Ok(std::borrow::Cow::Owned(p));
+        }
+    }
+    variant.features(problem).map_err(named)
 }
 
 /// Tile `I/N` of `rows` β rows: the half-open row range `[rows·I/N, rows·(I+1)/N)`.
@@ -194,6 +257,60 @@ struct RunMeta {
     settings: SolveSettings,
     vmax: f64,
     points: Vec<serde_json::Value>,
+    variant: Variant,
+}
+
+/// λ* and the contraction flag per pixel, when asked for (row-major like the grid).
+#[derive(Default)]
+struct Extras {
+    lambda_star: Option<Vec<f64>>,
+    contraction: Option<Vec<bool>>,
+}
+
+impl Extras {
+    fn compute(
+        want: (bool, bool),
+        grid: &Grid,
+        features: &Prepared,
+        run: &Prepared,
+        settings: &SolveSettings,
+    ) -> Extras {
+        Extras {
+            lambda_star: want
+                .0
+                .then(|| variant::lambda_star_grid(&grid.alpha, &grid.beta, features, settings)),
+            contraction: want.1.then(|| {
+                variant::contraction_grid(&grid.alpha, &grid.beta, run.problem(), settings)
+            }),
+        }
+    }
+
+    /// summary.json's account of them: how many pixels are stable without ℓ2, need some,
+    /// cannot be stabilized; and where the stable and contraction regions differ.
+    fn summarize(&self, result: &GridResult, summary: &mut serde_json::Value) {
+        if let Some(ls) = &self.lambda_star {
+            let finite: Vec<f64> = ls
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .collect();
+            summary["lambda_star"] = json!({
+                "zero": ls.iter().filter(|v| **v == 0.0).count(),
+                "positive": finite.len(),
+                "infinite": ls.iter().filter(|v| v.is_infinite()).count(),
+                "undetermined": ls.iter().filter(|v| v.is_nan()).count(),
+                "max_finite": finite.iter().copied().fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))),
+            });
+        }
+        if let Some(c) = &self.contraction {
+            let stable = |i: usize| result.pixels[i].verdict == Verdict::Converges;
+            summary["contraction"] = json!({
+                "contracting": c.iter().filter(|v| **v).count(),
+                "converging_not_contracting": (0..c.len()).filter(|&i| stable(i) && !c[i]).count(),
+                "contracting_not_converging": (0..c.len()).filter(|&i| !stable(i) && c[i]).count(),
+            });
+        }
+    }
 }
 
 fn summary_json(
@@ -202,7 +319,7 @@ fn summary_json(
     solve_seconds: f64,
     threads: usize,
 ) -> serde_json::Value {
-    json!({
+    let mut summary = json!({
         "problem": meta.problem,
         "features": meta.features,
         "inert_features": result.inert_features,
@@ -224,7 +341,36 @@ fn summary_json(
         "points": meta.points,
         "vmax": meta.vmax,
         "crossnorm_version": env!("CARGO_PKG_VERSION"),
-    })
+    });
+    if !meta.variant.is_default() {
+        // Only a non-default variant is recorded, so the default's summary stays as it was.
+        let v = &meta.variant;
+        summary["scale"] = json!(v.scale);
+        summary["feature_norm"] = json!(v.feature_norm);
+        summary["norm_eps"] = json!(v.norm_eps);
+        summary["l2"] = json!(v.l2);
+    }
+    summary
+}
+
+/// The variant recorded in a summary.json (the default where its fields are absent).
+fn variant_of(summary: &serde_json::Value, file: &Path) -> Result<Variant> {
+    let mut v = Variant::default();
+    let field = |name: &str| summary.get(name).filter(|x| !x.is_null()).cloned();
+    let bad = |name: &str| format!("{}: field `{name}`", file.display());
+    if let Some(x) = field("scale") {
+        v.scale = serde_json::from_value(x).with_context(|| bad("scale"))?;
+    }
+    if let Some(x) = field("feature_norm") {
+        v.feature_norm = serde_json::from_value(x).with_context(|| bad("feature_norm"))?;
+    }
+    if let Some(x) = field("norm_eps") {
+        v.norm_eps = serde_json::from_value(x).with_context(|| bad("norm_eps"))?;
+    }
+    if let Some(x) = field("l2") {
+        v.l2 = serde_json::from_value(x).with_context(|| bad("l2"))?;
+    }
+    Ok(v)
 }
 
 /// grid.npy, rate.npy, problem.json, the heatmaps, then summary.json (last: its presence
@@ -234,6 +380,7 @@ fn write_run(
     result: &GridResult,
     problem_json: &[u8],
     meta: &RunMeta,
+    extras: &Extras,
     summary: &serde_json::Value,
 ) -> Result<()> {
     let (nb, na) = (result.beta.len(), result.alpha.len());
@@ -245,7 +392,27 @@ fn write_run(
         &out.join("rate.npy"),
         &crate::io::npy_f64_2d(nb, na, &result.rate()),
     )?;
+    write_extras(out, nb, na, extras)?;
     crate::io::write_atomic(&out.join("problem.json"), problem_json)?;
+    let label = meta.variant.label();
+    if let Some(ls) = &extras.lambda_star {
+        crate::plot::heatmap::write_lambda_star(
+            &out.join("lambda_star.png"),
+            &result.alpha,
+            &result.beta,
+            ls,
+            &format!(
+                "{} — λ*, the least ℓ2 that makes each pixel converge, η = {}",
+                meta.problem, meta.settings.eta
+            ),
+            &format!(
+                "θ ← θ + η(Âθ + b̂ − λθ), exact from the visible eigenvalues of Â;  γ = {}, k = {}{}",
+                meta.gamma,
+                meta.features,
+                if label.is_empty() { String::new() } else { format!(";  {label}") }
+            ),
+        )?;
+    }
     crate::plot::heatmap::write_heatmaps(
         out,
         result,
@@ -254,7 +421,7 @@ fn write_run(
                 "{} — ln V̄ after T = {} updates, η = {}",
                 meta.problem, meta.settings.iters, meta.settings.eta
             ),
-            subtitle: &format!(
+            subtitle: &(format!(
                 "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
                 meta.gamma,
                 meta.features,
@@ -262,11 +429,35 @@ fn write_run(
                     Method::Power => "power",
                     Method::Iterate => "iterate",
                 }
-            ),
+            ) + &if label.is_empty() {
+                String::new()
+            } else {
+                format!(";  {label}")
+            }),
             vmax: Some(meta.vmax),
+            hatch: extras.contraction.as_deref(),
         },
     )?;
     crate::io::write_json(&out.join("summary.json"), summary)
+}
+
+/// lambda_star.npy (float64; 0 stable already, inf no λ stabilizes, NaN no eigenvalue
+/// counts) and contraction.npy (float64 1/0), when computed.
+fn write_extras(out: &Path, nb: usize, na: usize, extras: &Extras) -> Result<()> {
+    if let Some(ls) = &extras.lambda_star {
+        crate::io::write_atomic(
+            &out.join("lambda_star.npy"),
+            &crate::io::npy_f64_2d(nb, na, ls),
+        )?;
+    }
+    if let Some(c) = &extras.contraction {
+        let v: Vec<f64> = c.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect();
+        crate::io::write_atomic(
+            &out.join("contraction.npy"),
+            &crate::io::npy_f64_2d(nb, na, &v),
+        )?;
+    }
+    Ok(())
 }
 
 fn report(result: &GridResult, meta: &RunMeta, solve_seconds: f64, threads: usize, out: &Path) {
@@ -304,7 +495,9 @@ pub fn run(args: Args) -> Result<()> {
         .map(|t| parse_tile(t, beta.count))
         .transpose()?;
     let settings = args.settings()?;
+    let variant = args.variant.variant()?;
     let problem = load_problem(&args)?;
+    let features = features_problem(&args, &variant, &problem)?;
     let mut grid = Grid::new(&alpha, &beta);
     let beta_all = grid.beta.clone();
     if let Some((_, _, lo, hi)) = tile {
@@ -321,9 +514,22 @@ pub fn run(args: Args) -> Result<()> {
     );
     bar.set_message(format!("phase-diagram {}", problem.name));
     let t0 = Instant::now();
-    let prepared = Prepared::new(&problem);
+    let prepared = Prepared::with_l2(&features, variant.l2);
     let result = grid.solve_prepared(&prepared, &settings, &|d| bar.set_position(d as u64));
     let solve_seconds = t0.elapsed().as_secs_f64();
+    let extras = if args.lambda_star || args.contraction {
+        bar.set_message("λ* / contraction");
+        let base = Prepared::new(&features);
+        Extras::compute(
+            (args.lambda_star, args.contraction),
+            &grid,
+            &base,
+            &prepared,
+            &settings,
+        )
+    } else {
+        Extras::default()
+    };
     bar.finish_and_clear();
 
     // The paper's named points, solved directly (whether or not they lie on the grid).
@@ -344,9 +550,11 @@ pub fn run(args: Args) -> Result<()> {
         settings,
         vmax: args.vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0),
         points,
+        variant,
     };
     let threads = rayon::current_num_threads();
     let mut summary = summary_json(&meta, &result, solve_seconds, threads);
+    extras.summarize(&result, &mut summary);
     let out = crate::io::create_out_dir(&out_dir)?;
     let problem_json = {
         let mut b = serde_json::to_vec_pretty(&problem.to_json())?;
@@ -354,7 +562,7 @@ pub fn run(args: Args) -> Result<()> {
         b
     };
     match tile {
-        None => write_run(&out, &result, &problem_json, &meta, &summary)?,
+        None => write_run(&out, &result, &problem_json, &meta, &extras, &summary)?,
         Some((index, count, lo, hi)) => {
             // A tile: its rows, and per pixel what the merged heatmap and counts need.
             let (nb, na) = (result.beta.len(), result.alpha.len());
@@ -375,6 +583,7 @@ pub fn run(args: Args) -> Result<()> {
                 &out.join("pixels.npy"),
                 &crate::io::npy_f64_2d(nb * na, 3, &pixels),
             )?;
+            write_extras(&out, nb, na, &extras)?;
             crate::io::write_atomic(&out.join("problem.json"), &problem_json)?;
             summary["tile"] =
                 json!({"index": index, "count": count, "rows": [lo, hi], "beta_all": beta_all});
@@ -386,7 +595,7 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// The settings every tile of one diagram shares (summary.json keys).
-const SHARED_KEYS: [&str; 11] = [
+const SHARED_KEYS: [&str; 15] = [
     "problem",
     "features",
     "inert_features",
@@ -398,6 +607,10 @@ const SHARED_KEYS: [&str; 11] = [
     "method",
     "marginal_tol",
     "vmax",
+    "scale",
+    "feature_norm",
+    "norm_eps",
+    "l2",
 ];
 
 /// `phase-diagram merge`: the N tiles of one diagram into the files of one run, with
@@ -472,6 +685,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
     let mut solve_seconds = 0.0;
     let mut threads = 0;
     let mut next_row = 0usize;
+    // λ* and contraction: in every tile or in none (the first tile decides).
+    let optional = ["lambda_star.npy", "contraction.npy"];
+    let present: Vec<bool> = optional.iter().map(|f| d0.join(f).is_file()).collect();
+    let mut extra_values: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     for (d, s) in &tiles {
         let rows = f64s(&s["tile"]["rows"]);
         let (lo, hi) = (
@@ -492,6 +709,29 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
                 .with_context(|| format!("{}: cannot read as a float64 .npy array", p.display()))
         };
         let (grid, rate, px) = (read("grid.npy")?, read("rate.npy")?, read("pixels.npy")?);
+        for (i, name) in optional.iter().enumerate() {
+            if d.join(name).is_file() != present[i] {
+                bail!(
+                    "{}: {} in this tile but {} in {}; tiles of different diagrams cannot be merged",
+                    d.join(name).display(),
+                    if present[i] { "missing" } else { "present" },
+                    if present[i] { "present" } else { "absent" },
+                    d0.display()
+                );
+            }
+            if present[i] {
+                let a = read(name)?;
+                if a.shape() != [hi - lo, na] {
+                    bail!(
+                        "{}: shape {:?}, expected [{}, {na}]",
+                        d.join(name).display(),
+                        a.shape(),
+                        hi - lo
+                    );
+                }
+                extra_values[i].extend(a.iter().copied());
+            }
+        }
         let n = (hi - lo) * na;
         if grid.shape() != [hi - lo, na] || rate.shape() != [hi - lo, na] || px.shape() != [n, 3] {
             bail!(
@@ -549,13 +789,20 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
         settings,
         vmax: s0["vmax"].as_f64().unwrap_or_default(),
         points: s0["points"].as_array().cloned().unwrap_or_default(),
+        variant: variant_of(&s0, &d0.join("summary.json"))?,
+    };
+    let [lambda_values, contraction_values] = extra_values;
+    let extras = Extras {
+        lambda_star: present[0].then_some(lambda_values),
+        contraction: present[1].then(|| contraction_values.iter().map(|v| *v == 1.0).collect()),
     };
     let problem_json = std::fs::read(d0.join("problem.json"))
         .with_context(|| format!("{}: cannot read", d0.join("problem.json").display()))?;
     let mut summary = summary_json(&meta, &result, solve_seconds, threads);
+    extras.summarize(&result, &mut summary);
     summary["tiles"] = json!(count);
     let out = crate::io::create_out_dir(out)?;
-    write_run(&out, &result, &problem_json, &meta, &summary)?;
+    write_run(&out, &result, &problem_json, &meta, &extras, &summary)?;
     report(&result, &meta, solve_seconds, threads, &out);
     Ok(())
 }

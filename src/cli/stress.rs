@@ -100,6 +100,12 @@ pub struct SweepArgs {
     /// Hill-climbing steps per start (--search).
     #[arg(long, default_value_t = 2000)]
     pub steps: usize,
+    #[command(flatten)]
+    pub variant: crate::cli::phase_diagram::VariantArgs,
+    /// Also compute λ*, the least ℓ2 λ ≥ 0 that makes each MDP converge at each point
+    /// (lambda-FAMILY.npy, quantiles in summary.json and the table).
+    #[arg(long)]
+    pub lambda_star: bool,
     /// Output directory (created if absent).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
@@ -156,6 +162,8 @@ impl SweepArgs {
             marginal_tol: crate::linear::SolveSettings::default().marginal_tol,
             points,
             max_counterexamples: self.max_counterexamples,
+            variant: Some(self.variant.variant()?).filter(|v| !v.is_default()),
+            lambda_star: self.lambda_star,
         };
         for &f in &config.families {
             config.spec(f).validate().map_err(anyhow::Error::msg)?;
@@ -194,6 +202,9 @@ fn sweep(args: SweepArgs) -> Result<()> {
         .transpose()
         .map_err(anyhow::Error::msg)?;
     if args.search {
+        if config.variant.is_some() || config.lambda_star {
+            bail!("--search: not available with --scale, --feature-norm, --l2 or --lambda-star (the search climbs the recentered problem's rate)");
+        }
         if shard.is_some() {
             bail!("--shard: not available with --search (each search start is independent; run several seeds)");
         }

@@ -54,6 +54,35 @@ impl ProblemSpec {
             ProblemSpec::File(p) => load_file(p),
         }
     }
+
+    /// The MDP behind the problem, for sources that are MDPs (Baird, random-baird, an
+    /// MDP file); None for a reduced problem file. What `--feature-norm layernorm`
+    /// normalizes, before the reduction.
+    pub fn mdp(&self) -> Result<Option<MdpFile>, LoadError> {
+        match self {
+            ProblemSpec::Baird => Ok(Some(baird::mdp())),
+            ProblemSpec::RandomBaird {
+                features,
+                dist,
+                seed,
+            } => Ok(Some(random::random_baird(*features, *dist, *seed))),
+            ProblemSpec::File(p) => {
+                let text = std::fs::read_to_string(p).map_err(|cause| LoadError::Read {
+                    path: p.clone(),
+                    cause,
+                })?;
+                let value: serde_json::Value =
+                    serde_json::from_str(&text).map_err(|cause| LoadError::Json {
+                        path: p.clone(),
+                        cause,
+                    })?;
+                if value.get("transitions").is_none() {
+                    return Ok(None);
+                }
+                load_mdp(p).map(Some)
+            }
+        }
+    }
 }
 
 /// An MDP file (has `transitions`) or a reduced problem file (has `phi` or `moments`).

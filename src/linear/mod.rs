@@ -12,7 +12,11 @@ pub mod points;
 pub mod problem;
 pub mod random;
 pub mod solve;
+pub mod variant;
 
 pub use grid::{Axis, Grid, GridResult};
 pub use problem::{Moments, MomentsAccumulator, Problem, ProblemError, Rows};
-pub use solve::{growth_rate, solve_pixel, Method, PixelResult, Prepared, SolveSettings, Verdict};
+pub use solve::{
+    growth_rate, lambda_star, solve_pixel, Method, PixelResult, Prepared, SolveSettings, Verdict,
+};
+pub use variant::{FeatureNorm, Scale, Variant};

@@ -56,6 +56,10 @@ pub struct Moments {
     pub b: Vec<f64>,
     /// r̄ = Σ dᵢ rᵢ
     pub rbar: f64,
+    /// diag E[φ'φ'ᵀ] = Σ dᵢ φ'ᵢ ⊙ φ'ᵢ, the on-policy half's second moment per feature
+    /// (what the joint-std scaling needs beside diag C). Always known for row problems;
+    /// None for a moments file written before it was recorded.
+    pub next_sq: Option<Vec<f64>>,
 }
 
 impl Moments {
@@ -94,6 +98,13 @@ impl Moments {
         let mu_next = col_sum(rows.next_phi.as_ref(), &|i| rows.weights[i]);
         let b = col_sum(rows.phi.as_ref(), &|i| rows.weights[i] * rows.reward[i]);
         let rbar = (0..n).map(|i| rows.weights[i] * rows.reward[i]).sum();
+        let next_sq = (0..k)
+            .map(|j| {
+                (0..n)
+                    .map(|i| rows.weights[i] * rows.next_phi[(i, j)] * rows.next_phi[(i, j)])
+                    .sum()
+            })
+            .collect();
         Moments {
             mu,
             mu_next,
@@ -101,6 +112,7 @@ impl Moments {
             x,
             b,
             rbar,
+            next_sq: Some(next_sq),
         }
     }
 
@@ -171,12 +183,14 @@ pub struct MomentsAccumulator {
     x: Mat<f64>,
     b: Vec<f64>,
     r: f64,
+    next_sq: Vec<f64>,
 }
 
 impl MomentsAccumulator {
     pub fn new(k: usize) -> Self {
         MomentsAccumulator {
             n: 0,
+            next_sq: vec![0.0; k],
             sum_phi: vec![0.0; k],
             sum_next: vec![0.0; k],
             c: Mat::zeros(k, k),
@@ -211,6 +225,7 @@ impl MomentsAccumulator {
             for j in 0..k {
                 self.sum_phi[j] += phi[(i, j)];
                 self.sum_next[j] += next_phi[(i, j)];
+                self.next_sq[j] += next_phi[(i, j)] * next_phi[(i, j)];
                 self.b[j] += reward[i] * phi[(i, j)];
             }
             self.r += reward[i];
@@ -233,6 +248,7 @@ impl MomentsAccumulator {
             x: Mat::from_fn(self.x.nrows(), self.x.ncols(), |i, j| self.x[(i, j)] * inv),
             b: scale(self.b),
             rbar: self.r * inv,
+            next_sq: Some(scale(self.next_sq)),
         }
     }
 }
@@ -413,6 +429,15 @@ impl Problem {
         check_finite("moments.mu_next", moments.mu_next.iter().copied())?;
         check_finite("moments.b", moments.b.iter().copied())?;
         check_finite("moments.rbar", std::iter::once(moments.rbar))?;
+        if let Some(sq) = &moments.next_sq {
+            if sq.len() != k {
+                return Err(invalid(
+                    "moments.next_sq",
+                    format!("has length {}, expected {k}", sq.len()),
+                ));
+            }
+            check_finite("moments.next_sq", sq.iter().copied())?;
+        }
         let ne = eval_phi.nrows();
         check_finite("eval_phi", (0..ne * k).map(|i| eval_phi[(i / k, i % k)]))?;
         check_finite("theta0", theta0.iter().copied())?;
@@ -500,6 +525,7 @@ impl Problem {
                 x: sub(&mo.x),
                 b: pick(&mo.b),
                 rbar: mo.rbar,
+                next_sq: mo.next_sq.as_deref().map(pick),
             },
             eval_weights: self.eval_weights.clone(),
             eval_phi: Mat::from_fn(self.eval_phi.nrows(), kk, |e, j| {
@@ -547,6 +573,7 @@ impl Problem {
                     x: mat(&self.moments.x),
                     b: self.moments.b.clone(),
                     rbar: self.moments.rbar,
+                    next_sq: self.moments.next_sq.clone(),
                 }),
                 eval_phi: Some(mat(&self.eval_phi)),
             },
@@ -593,6 +620,10 @@ pub struct MomentsFile {
     pub x: Vec<Vec<f64>>,
     pub b: Vec<f64>,
     pub rbar: f64,
+    /// diag E[φ'φ'ᵀ] (optional: files written before it was recorded lack it, and
+    /// load as before; only `--scale joint-std` needs it).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub next_sq: Option<Vec<f64>>,
 }
 
 /// Rows of nested lists into an n × k matrix; every row must have length k.
@@ -650,6 +681,7 @@ impl ProblemFile {
                     mu_next: m.mu_next,
                     b: m.b,
                     rbar: m.rbar,
+                    next_sq: m.next_sq,
                 };
                 if moments.c.nrows() != k || moments.x.nrows() != k {
                     return Err(invalid(

@@ -19,6 +19,8 @@ pub struct HeatmapLabels<'a> {
     pub subtitle: &'a str,
     /// Values above this take the top colour (the colour bar says "≥"); None: the maximum.
     pub vmax: Option<f64>,
+    /// Pixels to hatch (row-major like the grid): where the update is a contraction.
+    pub hatch: Option<&'a [bool]>,
 }
 
 const BELOW_FLOOR: RGBColor = RGBColor(200, 200, 200);
@@ -143,6 +145,32 @@ where
         .map_err(draw_err)?
         .label("growth rate = 0 (converge | diverge)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], WHITE.stroke_width(2)));
+    if let Some(hatch) = labels.hatch {
+        // Diagonal strokes through the hatched pixels, on every `step`-th diagonal
+        // ia − ib, so that neighbouring pixels join into continuous stripes.
+        let step = (na.max(nb) / 40).max(3) as isize;
+        let strokes: Vec<[(f64, f64); 2]> = (0..nb)
+            .flat_map(|ib| (0..na).map(move |ia| (ia, ib)))
+            .filter(|&(ia, ib)| {
+                hatch[ib * na + ia] && (ia as isize - ib as isize).rem_euclid(step) == 0
+            })
+            .map(|(ia, ib)| {
+                let (a, b) = (grid.alpha[ia], grid.beta[ib]);
+                [(a - ha, b - hb), (a + ha, b + hb)]
+            })
+            .collect();
+        chart
+            .draw_series(
+                strokes
+                    .into_iter()
+                    .map(|e| PathElement::new(e.to_vec(), BLACK.mix(0.75).stroke_width(1))),
+            )
+            .map_err(draw_err)?
+            .label("contraction: (Â + Âᵀ)/2 − λI < 0 on the visible subspace")
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y + 5), (x + 10, y - 5)], BLACK.stroke_width(1))
+            });
+    }
     // α + β = 1, dashed.
     let lo_x = xa.max(1.0 - yb);
     let hi_x = xb.min(1.0 - ya);
@@ -266,4 +294,167 @@ pub fn write_heatmaps(dir: &Path, grid: &GridResult, labels: &HeatmapLabels) -> 
     }
     crate::io::write_atomic(&dir.join("heatmap.svg"), svg.as_bytes())?;
     Ok(())
+}
+
+/// Colour of a λ* pixel: 0 (stable without ℓ2) white, +∞ (no λ stabilizes) black, NaN
+/// (undetermined) grey, otherwise viridis of log₁₀ λ* over [lo, hi].
+fn lambda_colour(v: f64, lo: f64, hi: f64) -> RGBColor {
+    if v.is_nan() {
+        BELOW_FLOOR
+    } else if v == 0.0 {
+        WHITE
+    } else if v.is_infinite() {
+        BLACK
+    } else {
+        viridis((v.log10() - lo) / (hi - lo))
+    }
+}
+
+fn draw_lambda<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    (alpha, beta, values): (&[f64], &[f64], &[f64]),
+    title: &str,
+    subtitle: &str,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(draw_err)?;
+    let (header, body) = root.split_vertically(62);
+    header
+        .draw(&Text::new(
+            title.to_string(),
+            (20, 8),
+            ("sans-serif", 21).into_font().color(&BLACK),
+        ))
+        .map_err(draw_err)?;
+    header
+        .draw(&Text::new(
+            subtitle.to_string(),
+            (20, 36),
+            ("sans-serif", 14).into_font().color(&BLACK.mix(0.7)),
+        ))
+        .map_err(draw_err)?;
+    let (w, _h) = body.dim_in_pixel();
+    let (main, bar) = body.split_horizontally(w as i32 - 130);
+    let (na, nb) = (alpha.len(), beta.len());
+    let half = |v: &[f64]| {
+        if v.len() > 1 {
+            (v[1] - v[0]) / 2.0
+        } else {
+            0.5
+        }
+    };
+    let (ha, hb) = (half(alpha), half(beta));
+    let (xa, xb) = (alpha[0] - ha, alpha[na - 1] + ha);
+    let (ya, yb) = (beta[0] - hb, beta[nb - 1] + hb);
+    let logs = values
+        .iter()
+        .filter(|v| v.is_finite() && **v > 0.0)
+        .map(|v| v.log10());
+    let (mut lo, mut hi) = logs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    if !lo.is_finite() {
+        (lo, hi) = (-6.0, 0.0);
+    }
+    if hi - lo < 1e-9 {
+        (lo, hi) = (lo - 0.5, hi + 0.5);
+    }
+    let mut chart = ChartBuilder::on(&main)
+        .margin(12)
+        .x_label_area_size(48)
+        .y_label_area_size(58)
+        .build_cartesian_2d(xa..xb, ya..yb)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("α  (weight of E[φ(s, a)], the replay batch)")
+        .y_desc("β  (weight of E[φ(s', π(s'))], the policy batch)")
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(draw_err)?;
+    chart
+        .draw_series(
+            (0..nb)
+                .flat_map(|ib| (0..na).map(move |ia| (ia, ib)))
+                .map(|(ia, ib)| {
+                    let (a, b) = (alpha[ia], beta[ib]);
+                    Rectangle::new(
+                        [(a - ha, b - hb), (a + ha, b + hb)],
+                        lambda_colour(values[ib * na + ia], lo, hi).filled(),
+                    )
+                }),
+        )
+        .map_err(draw_err)?;
+    for (label, colour) in [
+        ("λ* = 0: converges without ℓ2", WHITE),
+        ("λ* = ∞: no λ makes it converge", BLACK),
+        ("undetermined (nothing visible moves)", BELOW_FLOOR),
+    ] {
+        chart
+            .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
+            .map_err(draw_err)?
+            .label(label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], colour.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(draw_err)?;
+    let mut cb = ChartBuilder::on(&bar)
+        .margin_top(20)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(60)
+        .right_y_label_area_size(0)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(draw_err)?;
+    cb.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc("log₁₀ λ*")
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(draw_err)?;
+    let steps = 256;
+    cb.draw_series((0..steps).map(|i| {
+        let (a, b) = (
+            lo + (hi - lo) * i as f64 / steps as f64,
+            lo + (hi - lo) * (i + 1) as f64 / steps as f64,
+        );
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            viridis((i as f64 + 0.5) / steps as f64).filled(),
+        )
+    }))
+    .map_err(draw_err)?;
+    root.present().map_err(draw_err)?;
+    Ok(())
+}
+
+/// Draw the λ* map (`values` row-major, β rows, α columns) as a PNG at `path`.
+pub fn write_lambda_star(
+    path: &Path,
+    alpha: &[f64],
+    beta: &[f64],
+    values: &[f64],
+    title: &str,
+    subtitle: &str,
+) -> Result<()> {
+    init_font();
+    let (w, h) = (900u32, 760u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        draw_lambda(root, (alpha, beta, values), title, subtitle)?;
+    }
+    crate::io::write_atomic(path, &crate::plot::encode_png(&rgb, w, h)?)
 }

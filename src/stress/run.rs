@@ -18,10 +18,10 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     families::Family,
-    summary::{family_stats, FamilyStats, Summary, Timing, KIND},
-    sweep::{run_range, SweepConfig},
+    summary::{family_stats_with, FamilyStats, Summary, Timing, KIND},
+    sweep::{run_range_full, SweepConfig},
 };
-use crate::linear::{growth_rate, load::load_file, Verdict};
+use crate::linear::{growth_rate, Verdict};
 
 /// One saved counterexample (an entry of `counterexamples/index.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -39,6 +39,8 @@ struct FamilyRun {
     family: Family,
     lo: u64,
     rates: Vec<f64>,
+    /// λ* per MDP and point (empty unless the config asks for it).
+    lambdas: Vec<f64>,
     saved: Vec<Counterexample>,
 }
 
@@ -89,7 +91,7 @@ fn save_counterexamples(
         mdp.comment = Some(format!(
             "crossnorm stress counterexample: family {}, n = {}, A = {}, k = {} ({:?} features, {}), concentration {}, \
              reach {}, mix {}; root seed {}, MDP index {}. Diverges at η = {}: {}. \
-             Draw it: crossnorm phase-diagram --problem THIS_FILE --eta {}",
+             Draw it: crossnorm phase-diagram --problem THIS_FILE --eta {}{}",
             family.name(),
             config.mdp.states,
             config.mdp.actions,
@@ -103,7 +105,14 @@ fn save_counterexamples(
             index,
             config.eta,
             at.join("; "),
-            config.eta
+            config.eta,
+            config.variant.map_or(String::new(), |v| format!(
+                " --scale {} --feature-norm {} --norm-eps {} --l2 {}",
+                v.scale.name(),
+                v.feature_norm.name(),
+                v.norm_eps,
+                v.l2
+            ))
         ));
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create directory", dir.display()))?;
@@ -111,7 +120,10 @@ fn save_counterexamples(
         let path = dir.join(&name);
         crate::io::write_json(&path, &mdp)?;
         // Reload through the phase-diagram loader and confirm with the reference rate.
-        let problem = load_file(&path)?;
+        let problem = config
+            .problems(&crate::linear::load::load_mdp(&path)?)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+            .0;
         let confirmed = bad.iter().all(|&p| {
             let pt = &config.points[p];
             growth_rate(&problem, pt.alpha, pt.beta, &settings).2 == Verdict::Diverges
@@ -217,19 +229,32 @@ pub fn run_sweep(
             family,
             lo: range.0,
             rates: Vec::new(),
+            lambdas: Vec::new(),
             saved: Vec::new(),
         });
         let mut at = range.0;
         while at < range.1 {
             let hi = (at + chunk).min(range.1);
             let tc = Instant::now();
-            let rates = run_range(config, family, at, hi);
+            let (rates, lambdas) = run_range_full(config, family, at, hi);
             let elapsed = tc.elapsed().as_secs_f64();
             crate::io::write_atomic(
                 &chunks_dir.join(format!("{}-{:012}-{:012}.npy", family.name(), at, hi)),
                 &rates_npy((hi - at) as usize, np, &rates),
             )?;
             let run = runs.last_mut().expect("pushed above");
+            if let Some(l) = lambdas {
+                crate::io::write_atomic(
+                    &chunks_dir.join(format!(
+                        "lambda-{}-{:012}-{:012}.npy",
+                        family.name(),
+                        at,
+                        hi
+                    )),
+                    &rates_npy((hi - at) as usize, np, &l),
+                )?;
+                run.lambdas.extend_from_slice(&l);
+            }
             save_counterexamples(config, family, at, &rates, &cx_dir, &mut run.saved)?;
             run.rates.extend_from_slice(&rates);
             done += hi - at;
@@ -248,6 +273,12 @@ pub fn run_sweep(
             &out.join(format!("rates-{}.npy", run.family.name())),
             &rates_npy(rows, np, &run.rates),
         )?;
+        if config.lambda_star {
+            crate::io::write_atomic(
+                &out.join(format!("lambda-{}.npy", run.family.name())),
+                &rates_npy(rows, np, &run.lambdas),
+            )?;
+        }
     }
     let summary = write_partial(config, &shard, range, &runs, planned, timing(done), &out)?;
     std::fs::remove_dir_all(&chunks_dir)
@@ -272,7 +303,13 @@ fn write_partial(
         .iter()
         .map(|r| {
             (
-                family_stats(config, r.family, r.lo, &r.rates),
+                family_stats_with(
+                    config,
+                    r.family,
+                    r.lo,
+                    &r.rates,
+                    config.lambda_star.then_some(&r.lambdas[..]),
+                ),
                 r.saved.len(),
             )
         })
@@ -307,13 +344,23 @@ pub fn read_summary(dir: &Path) -> Result<Summary> {
 fn config_difference(a: &SweepConfig, b: &SweepConfig) -> Option<String> {
     let (va, vb) = (serde_json::to_value(a).ok()?, serde_json::to_value(b).ok()?);
     let (oa, ob) = (va.as_object()?, vb.as_object()?);
-    oa.iter()
-        .find(|(k, v)| ob.get(*k) != Some(v))
-        .map(|(k, v)| format!("config.{k} is {v} here but {} in the first", ob[k]))
+    // Both ways: a field one config has and the other lacks (a variant) differs too.
+    let absent = serde_json::Value::String("absent".into());
+    oa.keys()
+        .chain(ob.keys())
+        .find(|k| oa.get(*k) != ob.get(*k))
+        .map(|k| {
+            format!(
+                "config.{k} is {} here but {} in the first",
+                oa.get(k).unwrap_or(&absent),
+                ob.get(k).unwrap_or(&absent)
+            )
+        })
 }
 
-fn read_rates(dir: &Path, family: Family, rows: u64, np: usize) -> Result<Vec<f64>> {
-    let path = dir.join(format!("rates-{}.npy", family.name()));
+/// `PREFIX-FAMILY.npy` of an output (`rates` or `lambda`), of the shape its summary says.
+fn read_rates(dir: &Path, prefix: &str, family: Family, rows: u64, np: usize) -> Result<Vec<f64>> {
+    let path = dir.join(format!("{prefix}-{}.npy", family.name()));
     let bytes = std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()))?;
     let arr: ndarray::Array2<f64> = ndarray_npy::ReadNpyExt::read_npy(&bytes[..])
         .map_err(|e| anyhow::anyhow!("{}: not a float64 2-D .npy: {e}", path.display()))?;
@@ -382,14 +429,14 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
     let mut index_all: Vec<Counterexample> = Vec::new();
     for &family in &config.families {
         let mut rates = Vec::new();
+        let mut lambdas = Vec::new();
         let mut saved: Vec<Counterexample> = Vec::new();
         for (dir, s) in &parts {
-            rates.extend(read_rates(
-                dir,
-                family,
-                s.index_range[1] - s.index_range[0],
-                np,
-            )?);
+            let rows = s.index_range[1] - s.index_range[0];
+            rates.extend(read_rates(dir, "rates", family, rows, np)?);
+            if config.lambda_star {
+                lambdas.extend(read_rates(dir, "lambda", family, rows, np)?);
+            }
             let index = dir.join("counterexamples").join("index.json");
             if index.exists() {
                 let text = std::fs::read_to_string(&index)
@@ -414,7 +461,17 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
             &out.join(format!("rates-{}.npy", family.name())),
             &rates_npy(rows, np, &rates),
         )?;
-        stats.push((family_stats(&config, family, range.0, &rates), saved.len()));
+        if config.lambda_star {
+            crate::io::write_atomic(
+                &out.join(format!("lambda-{}.npy", family.name())),
+                &rates_npy(rows, np, &lambdas),
+            )?;
+        }
+        let l = config.lambda_star.then_some(&lambdas[..]);
+        stats.push((
+            family_stats_with(&config, family, range.0, &rates, l),
+            saved.len(),
+        ));
         index_all.extend(saved);
         rates_all.push((family, rates));
     }

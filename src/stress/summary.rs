@@ -50,6 +50,51 @@ pub struct PointStats {
     pub rate_min: Option<f64>,
     pub rate_median: Option<f64>,
     pub rate_max: Option<f64>,
+    /// The distribution of λ* over the MDPs (only with `--lambda-star`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lambda_star: Option<LambdaStats>,
+}
+
+/// λ* of a point over a family's MDPs: how many need no ℓ2 (λ* = 0), some (finite
+/// λ* > 0), none suffices (+∞) or are undetermined (NaN: nothing visible moves), and
+/// nearest-rank quantiles over the determined ones, +∞ written as null.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LambdaStats {
+    pub zero: u64,
+    pub positive: u64,
+    pub infinite: u64,
+    pub undetermined: u64,
+    pub q50: Option<f64>,
+    pub q90: Option<f64>,
+    pub q95: Option<f64>,
+    pub q99: Option<f64>,
+    pub max: Option<f64>,
+}
+
+impl LambdaStats {
+    pub fn of(values: impl Iterator<Item = f64>) -> LambdaStats {
+        let all: Vec<f64> = values.collect();
+        let mut known: Vec<f64> = all.iter().copied().filter(|v| !v.is_nan()).collect();
+        known.sort_by(|a, b| a.partial_cmp(b).expect("NaN filtered"));
+        let q = |p: f64| -> Option<f64> {
+            if known.is_empty() {
+                return None;
+            }
+            let rank = ((p * known.len() as f64).ceil() as usize).clamp(1, known.len());
+            Some(known[rank - 1]).filter(|v| v.is_finite())
+        };
+        LambdaStats {
+            zero: known.iter().filter(|v| **v == 0.0).count() as u64,
+            positive: known.iter().filter(|v| v.is_finite() && **v > 0.0).count() as u64,
+            infinite: known.iter().filter(|v| v.is_infinite()).count() as u64,
+            undetermined: (all.len() - known.len()) as u64,
+            q50: q(0.5),
+            q90: q(0.9),
+            q95: q(0.95),
+            q99: q(0.99),
+            max: q(1.0),
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,6 +110,18 @@ pub struct FamilyStats {
 
 /// Statistics of `rates` (row-major MDP × point) of MDPs `lo..lo + rows`.
 pub fn family_stats(config: &SweepConfig, family: Family, lo: u64, rates: &[f64]) -> FamilyStats {
+    family_stats_with(config, family, lo, rates, None)
+}
+
+/// [`family_stats`], with the λ* distribution per point when `lambdas` (the same
+/// layout as `rates`) is given.
+pub fn family_stats_with(
+    config: &SweepConfig,
+    family: Family,
+    lo: u64,
+    rates: &[f64],
+    lambdas: Option<&[f64]>,
+) -> FamilyStats {
     let np = config.points.len();
     assert_eq!(
         rates.len() % np,
@@ -133,6 +190,7 @@ pub fn family_stats(config: &SweepConfig, family: Family, lo: u64, rates: &[f64]
                 rate_min: col.first().copied(),
                 rate_median: col.get(col.len() / 2).copied(),
                 rate_max: col.last().copied(),
+                lambda_star: lambdas.map(|l| LambdaStats::of((0..rows).map(|r| l[r * np + p]))),
             }
         })
         .collect();
@@ -209,8 +267,26 @@ pub fn table(summary: &Summary) -> String {
         "stabilizes",
         "destabilizes"
     ));
+    let with_lambda = summary
+        .families
+        .iter()
+        .any(|f| f.points.iter().any(|p| p.lambda_star.is_some()));
+    if with_lambda {
+        s.pop();
+        s.push_str(&format!(" {:>32}\n", "λ* q50 / q90 / q99 (n stable)"));
+    }
     for f in &summary.families {
         for p in &f.points {
+            let lambda = p.lambda_star.as_ref().map(|l| {
+                let v = |x: Option<f64>| x.map_or("∞".to_string(), |v| format!("{v:.2e}"));
+                format!(
+                    " {:>9} / {:>9} / {:>9} ({})",
+                    v(l.q50),
+                    v(l.q90),
+                    v(l.q99),
+                    l.zero
+                )
+            });
             let pct =
                 |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{:.2}%", 100.0 * v));
             s.push_str(&format!(
@@ -228,6 +304,11 @@ pub fn table(summary: &Summary) -> String {
                 p.destabilizes,
                 pct(p.destabilized_fraction),
             ));
+            if let Some(l) = lambda {
+                s.pop();
+                s.push_str(&l);
+                s.push('\n');
+            }
         }
         s.push_str(&format!(
             "{:<15} {} MDPs diverge at a normalized point\n",

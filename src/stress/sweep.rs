@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::families::{Family, FamilySpec, MdpSettings};
 use crate::linear::points::point_name;
-use crate::linear::{growth_rate, Problem, SolveSettings};
+use crate::linear::{growth_rate, lambda_star, mdp::MdpFile, Problem, SolveSettings, Variant};
 
 /// One recentering point `m = α E[φ] + β E[φ']`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -95,6 +95,13 @@ pub struct SweepConfig {
     pub points: Vec<Point>,
     /// Counterexample files written per family (the summary counts all of them).
     pub max_counterexamples: usize,
+    /// The feature and update variant (`--scale`, `--feature-norm`, `--norm-eps`,
+    /// `--l2`); None, and absent from summary.json, for the default.
+    #[serde(flatten, default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<Variant>,
+    /// Whether λ* (the least stabilizing ℓ2) is computed per MDP and point.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub lambda_star: bool,
 }
 
 impl SweepConfig {
@@ -103,6 +110,25 @@ impl SweepConfig {
             family,
             mdp: self.mdp,
         }
+    }
+
+    /// MDP `mdp` reduced under the config's variant: the problem the verdict is taken
+    /// on (layernorm, joint-std and ℓ2 applied), and, with `--lambda-star`, the one λ*
+    /// is computed on (without ℓ2). Errors name no file: the caller does.
+    pub fn problems(&self, mdp: &MdpFile) -> Result<(Problem, Option<Problem>), String> {
+        let Some(v) = &self.variant else {
+            let p = mdp.to_problem().map_err(|e| e.to_string())?;
+            return Ok(if self.lambda_star {
+                (p.clone(), Some(p))
+            } else {
+                (p, None)
+            });
+        };
+        let features = v.features_mdp(mdp).map_err(|e| e.to_string())?;
+        let run = v
+            .regularized(std::borrow::Cow::Borrowed(&features))
+            .into_owned();
+        Ok((run, self.lambda_star.then_some(features)))
     }
 
     pub fn solve_settings(&self) -> SolveSettings {
@@ -153,17 +179,39 @@ pub fn rates_of(problem: &Problem, points: &[Point], settings: &SolveSettings) -
 
 /// Rates of MDPs lo..hi of one family, row-major (MDP, point), in parallel over MDPs.
 pub fn run_range(config: &SweepConfig, family: Family, lo: u64, hi: u64) -> Vec<f64> {
+    run_range_full(config, family, lo, hi).0
+}
+
+/// Rates of MDPs lo..hi (as [`run_range`]) under the config's variant, and their λ*
+/// (same layout) when the config asks for it.
+pub fn run_range_full(
+    config: &SweepConfig,
+    family: Family,
+    lo: u64,
+    hi: u64,
+) -> (Vec<f64>, Option<Vec<f64>>) {
     let spec = config.spec(family);
     let settings = config.solve_settings();
-    let rows: Vec<Vec<f64>> = (lo..hi)
+    let rows: Vec<(Vec<f64>, Vec<f64>)> = (lo..hi)
         .into_par_iter()
         .map(|i| {
-            let problem = spec
-                .generate(config.seed, i)
-                .to_problem()
+            // Family MDPs are valid, and a validated variant applies to any MDP.
+            let (problem, base) = config
+                .problems(&spec.generate(config.seed, i))
                 .expect("family MDPs are valid");
-            rates_of(&problem, &config.points, &settings)
+            let lambdas = match base {
+                Some(base) => config
+                    .points
+                    .iter()
+                    .map(|p| lambda_star(&base, p.alpha, p.beta, &settings))
+                    .collect(),
+                None => Vec::new(),
+            };
+            (rates_of(&problem, &config.points, &settings), lambdas)
         })
         .collect();
-    rows.into_iter().flatten().collect()
+    let lambdas = config
+        .lambda_star
+        .then(|| rows.iter().flat_map(|r| r.1.iter().copied()).collect());
+    (rows.into_iter().flat_map(|r| r.0).collect(), lambdas)
 }

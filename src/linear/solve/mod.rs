@@ -53,7 +53,10 @@ use serde::{Deserialize, Serialize};
 use super::problem::Problem;
 use rate::{DroppedFeatures, Measured, Rule};
 
-pub use rate::{verdict_of, PixelResult, Verdict, AMBIGUOUS, LN_ZERO, VISIBLE_TOL, ZERO_TOL};
+pub use rate::{
+    lambda_star as lambda_star_of, verdict_of, PixelResult, Verdict, AMBIGUOUS, LN_ZERO,
+    VISIBLE_TOL, ZERO_TOL,
+};
 pub use scalar::{iterate_theta, Method};
 
 /// Pixels the batched path solves at once; grid work items are multiples of it.
@@ -111,6 +114,15 @@ pub fn growth_rate(
     (rate, raw, verdict_of(rate, settings.marginal_tol))
 }
 
+/// λ*(α, β): the smallest ℓ2 λ ≥ 0 for which the pixel converges, exact from the
+/// eigenvalues the rate rule counts ([`rate::lambda_star`]: 0 if it converges already,
+/// +∞ if no λ does, NaN if no eigenvalue counts). `problem` is the problem without ℓ2.
+pub fn lambda_star(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> f64 {
+    let m = problem.moments.mixture(alpha, beta);
+    let values = scalar::counted_eigenvalues(problem, &m, settings.eta);
+    rate::lambda_star(&values, settings.eta, settings.marginal_tol)
+}
+
 /// A problem prepared for many pixels: its inert features
 /// ([`Problem::inert_features`], e.g. ReLU units that never fire on a buffer) are
 /// dropped once. Each pixel's ln V̄, rate and verdict are those of the full problem
@@ -139,6 +151,33 @@ impl<'a> Prepared<'a> {
                 theta0_sq: drop.iter().map(|&j| problem.theta0[j].powi(2)).sum(),
             },
         }
+    }
+
+    /// The problem prepared, then given the ℓ2 term −λθ
+    /// ([`crate::linear::variant::with_l2`]) after its inert features were dropped (so
+    /// a buffer keeps the speed of the smaller system; they stay invisible).
+    pub fn with_l2(problem: &'a Problem, lambda: f64) -> Prepared<'a> {
+        let base = Prepared::new(problem);
+        if lambda == 0.0 {
+            return base;
+        }
+        Prepared {
+            problem: std::borrow::Cow::Owned(crate::linear::variant::with_l2(
+                &base.problem,
+                lambda,
+            )),
+            dropped: base.dropped,
+        }
+    }
+
+    /// The problem the pixels are solved on (inert features dropped).
+    pub fn problem(&self) -> &Problem {
+        &self.problem
+    }
+
+    /// λ*(α, β) of the prepared problem ([`lambda_star`]).
+    pub fn lambda_star(&self, alpha: f64, beta: f64, settings: &SolveSettings) -> f64 {
+        lambda_star(&self.problem, alpha, beta, settings)
     }
 
     /// How many inert features were dropped.

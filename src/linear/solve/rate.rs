@@ -48,6 +48,48 @@ pub struct PixelResult {
     pub verdict: Verdict,
 }
 
+/// λ*: the smallest λ ≥ 0 for which the update θ ← θ + η(Âθ + b̂ − λθ) converges by
+/// the verdict's rule, exactly, from the eigenvalues μ = a + ib of Â that the rule
+/// counts (visible, |μ| above the zero band). Â − λI has eigenvalues μ − λ, so each
+/// needs ln|1 + η(μ − λ)| < −tol, i.e. with R = e^(−2 tol) − η²b² and x = 1 + η(a − λ),
+/// x² < R: infeasible if R ≤ 0, else λ in the open interval
+///
+/// ```text
+/// ( a + (1 − √R)/η ,  a + (1 + √R)/η ),    1 − √R = (−expm1(−2 tol) + η²b²)/(1 + √R)
+/// ```
+///
+/// (the second form avoids cancelling 1 against √R ≈ 1). λ* is the infimum of the
+/// intersection with [0, ∞): 0 when λ = 0 already converges, +∞ when the intersection
+/// is empty (no λ stabilizes: an oscillating mode with |ηb| ≥ 1, or a mode that ℓ2
+/// pushes past −2/η before another is stable), NaN when no eigenvalue counts (nothing
+/// visible moves; the rate is 0 for every λ the rule can tell). At λ* itself the pixel
+/// is marginal; it converges for λ in (λ*, upper end).
+pub fn lambda_star(values: &[(f64, f64)], eta: f64, tol: f64) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
+    let shrink = -(-2.0 * tol).exp_m1();
+    for &(a, b) in values {
+        if a.is_nan() || b.is_nan() {
+            return f64::NAN;
+        }
+        let eb2 = (eta * b) * (eta * b);
+        let r = (-2.0 * tol).exp() - eb2;
+        if r <= 0.0 {
+            return f64::INFINITY;
+        }
+        let s = r.sqrt();
+        lo = lo.max(a + (shrink + eb2) / (1.0 + s) / eta);
+        hi = hi.min(a + (1.0 + s) / eta);
+    }
+    if lo < hi {
+        lo
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// converges if rate < −tol, diverges if rate > tol (or NaN), marginal otherwise.
 pub fn verdict_of(rate: f64, tol: f64) -> Verdict {
     if rate.is_nan() || rate > tol {

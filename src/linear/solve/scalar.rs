@@ -724,6 +724,28 @@ pub(super) fn rates(problem: &Problem, has_dropped: bool, m: &[f64], eta: f64) -
         .expect("built with output")
 }
 
+/// The eigenvalues of K that the rate rule counts at recentering m: |λ| above the zero
+/// band and, unless eigenvalues alone decide (and λ is outside the ambiguous band),
+/// an eigenvector that predictions see. Tested on every eigenvector of a full
+/// decomposition, the reference form of the rule ([`System::rates`]), whatever k.
+pub(super) fn counted_eigenvalues(problem: &Problem, m: &[f64], eta: f64) -> Vec<(f64, f64)> {
+    let sys = System::new(problem, m, eta, true);
+    let vis = visibility(problem, m);
+    let (zero, ambiguous) = zero_band(norm(&sys.k));
+    let Ok(evd) = sys.k_mat().eigen() else {
+        return vec![(f64::NAN, f64::NAN)];
+    };
+    let (u, s) = (evd.U(), evd.S());
+    let visible = sys.visible_eigenvectors(u, vis.gram.as_ref());
+    (0..sys.r)
+        .filter_map(|c| {
+            let size = s[c].re.hypot(s[c].im);
+            let seen = (vis.eigenvalues_suffice && size > ambiguous) || visible[c];
+            (size > zero && seen).then_some((s[c].re, s[c].im))
+        })
+        .collect()
+}
+
 /// (rate, raw_rate) of one pixel, building the output map H only if eigenvalues alone
 /// do not decide.
 pub(super) fn growth_rate(problem: &Problem, m: &[f64], eta: f64) -> (f64, f64) {
