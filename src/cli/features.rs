@@ -44,6 +44,14 @@ pub struct Args {
     /// Buffer rows per chunk through the networks.
     #[arg(long, default_value_t = 8192)]
     pub chunk: usize,
+    /// none, or layernorm: normalize each row's hidden features (mean 0, variance 1 across
+    /// them, no affine; the bias feature stays 1) while streaming, as `phase-diagram
+    /// --feature-norm layernorm` does to rows (a moments problem cannot be normalized later).
+    #[arg(long, value_enum, default_value_t = crate::linear::FeatureNorm::None)]
+    pub feature_norm: crate::linear::FeatureNorm,
+    /// eps of --feature-norm layernorm.
+    #[arg(long, default_value_t = crate::linear::variant::DEFAULT_EPS)]
+    pub norm_eps: f64,
     /// Output directory: problem.json and features.json.
     #[arg(long)]
     pub out: PathBuf,
@@ -62,6 +70,12 @@ fn obs_dim_of(actor: &Mlp<f32>) -> usize {
 
 pub fn run(args: Args) -> Result<()> {
     crate::io::check_out_dir(&args.out)?;
+    if !(args.norm_eps.is_finite() && args.norm_eps > 0.0) {
+        bail!(
+            "--norm-eps: value {} is invalid, expected a finite eps > 0",
+            args.norm_eps
+        );
+    }
     if args.eval_rows == 0 || args.chunk == 0 {
         bail!("--eval-rows and --chunk: expected positive integers");
     }
@@ -125,8 +139,12 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         trained
     };
-    let features =
+    let mut features =
         CriticFeatures::new(critic, actor).with_context(|| ckpt.display().to_string())?;
+    let layernorm = args.feature_norm == crate::linear::FeatureNorm::Layernorm;
+    if layernorm {
+        features = features.with_layer_norm(args.norm_eps);
+    }
     let options = FeatureOptions {
         chunk: args.chunk,
         eval_rows: args.eval_rows,
@@ -135,16 +153,17 @@ pub fn run(args: Args) -> Result<()> {
         gamma: args.gamma.unwrap_or(config.gamma),
     };
     let name = format!(
-        "{}-{}{}-k{}",
+        "{}-{}{}{}-k{}",
         state.run.env,
         args.critic,
         if args.untrained { "-untrained" } else { "" },
+        if layernorm { "-layernorm" } else { "" },
         features.k()
     );
     let (problem, stats) = critic_problem(&name, &buffer, &features, &options, &source)?;
     crate::io::create_out_dir(&args.out)?;
     crate::io::write_json(&args.out.join("problem.json"), &problem.to_json())?;
-    let meta = serde_json::json!({
+    let mut meta = serde_json::json!({
         "run": args.run,
         "buffer": source,
         "env": state.run.env,
@@ -163,6 +182,10 @@ pub fn run(args: Args) -> Result<()> {
         "mean_abs_q_eval": stats.mean_abs_q,
         "seconds": stats.seconds,
     });
+    if layernorm {
+        meta["feature_norm"] = serde_json::json!(args.feature_norm);
+        meta["norm_eps"] = serde_json::json!(args.norm_eps);
+    }
     crate::io::write_json(&args.out.join("features.json"), &meta)?;
     println!(
         "{}: {} rows → k = {} features in {:.2} s (mean |Q| on the evaluation sample {:.4})",

@@ -19,14 +19,14 @@ pub struct VariantArgs {
     #[arg(long, value_enum, default_value_t = Scale::None)]
     pub scale: Scale,
     /// eps of joint-std and layernorm: x / sqrt(σ² + eps).
-    #[arg(long, default_value_t = variant::DEFAULT_EPS)]
+    #[arg(long, default_value_t = variant::DEFAULT_EPS, allow_hyphen_values = true)]
     pub norm_eps: f64,
     /// Per-row normalization of the features before anything else: none, or layernorm
     /// (mean 0, variance 1 across each row's components; a bias feature is kept).
     #[arg(long, value_enum, default_value_t = FeatureNorm::None)]
     pub feature_norm: FeatureNorm,
     /// ℓ2 regularization λ ≥ 0: θ ← θ + η(Âθ + b̂ − λθ).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub l2: f64,
 }
 

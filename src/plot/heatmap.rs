@@ -398,7 +398,15 @@ where
             .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
             .map_err(draw_err)?
             .label(label)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], colour.filled()));
+            .legend(move |(x, y)| {
+                // White on the white legend box needs an outline to be seen.
+                let style = if colour == WHITE {
+                    BLACK.stroke_width(1)
+                } else {
+                    colour.filled()
+                };
+                Rectangle::new([(x, y - 6), (x + 20, y + 6)], style)
+            });
     }
     chart
         .configure_series_labels()

@@ -82,6 +82,10 @@ pub struct CriticFeatures<'a> {
     pub hidden: usize,
     /// Input width of the critic (obs + action).
     pub input: usize,
+    /// `features --feature-norm layernorm`: f is layer-normalized (mean 0, variance 1
+    /// across its `hidden` components, this eps, no affine) before the bias feature 1
+    /// is appended, which stays out of the statistics.
+    pub layer_norm_eps: Option<f64>,
 }
 
 impl<'a> CriticFeatures<'a> {
@@ -107,7 +111,16 @@ impl<'a> CriticFeatures<'a> {
             prefix: layers.len() - 1,
             hidden: last.in_features(),
             input: first.in_features(),
+            layer_norm_eps: None,
         })
+    }
+
+    /// The same features, layer-normalized with `eps` (see `layer_norm_eps`).
+    pub fn with_layer_norm(self, eps: f64) -> Self {
+        Self {
+            layer_norm_eps: Some(eps),
+            ..self
+        }
     }
 
     /// k = hidden + 1 (the bias feature).
@@ -130,13 +143,23 @@ impl<'a> CriticFeatures<'a> {
     /// [f(x), 1] in f64 for the rows of `x` (= cat(s, a)).
     pub fn phi(&self, x: MatRef<'_, f32>) -> Mat<f64> {
         let h = self.critic.forward_eval_prefix(x, self.prefix);
-        Mat::from_fn(h.nrows(), self.k(), |i, j| {
+        let mut phi = Mat::from_fn(h.nrows(), self.k(), |i, j| {
             if j < self.hidden {
                 h[(i, j)] as f64
             } else {
                 1.0
             }
-        })
+        });
+        if let Some(eps) = self.layer_norm_eps {
+            let bias: Vec<bool> = (0..self.k()).map(|j| j == self.hidden).collect();
+            let mut row = vec![0.0; self.k()];
+            for i in 0..phi.nrows() {
+                (0..self.k()).for_each(|j| row[j] = phi[(i, j)]);
+                crate::linear::variant::layer_norm_in_place(&mut row, &bias, eps);
+                (0..self.k()).for_each(|j| phi[(i, j)] = row[j]);
+            }
+        }
+        phi
     }
 
     /// φ and φ′ of buffer rows `rows` (row-major slices of the buffer's arrays).
