@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 
 use crate::rl::agent::Agent;
 use crate::rl::buffer::{Batch, ReplayBuffer};
-use crate::rl::presets::{self, Algo};
+use crate::rl::presets::{self, Algo, CriticNorm};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct UpdateArgs {
@@ -152,7 +152,11 @@ pub fn time_preset(
 /// both critics forward + backward, and every second update the actor step (actor
 /// forward + backward, critic 1 forward + backward); DDPG: one critic, actor every
 /// update.
-pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize) -> f64 {
+///
+/// With `concatenated` (CrossNorm and CrossRenorm without target networks) there is no
+/// target-critic pass: each critic runs forward and backward over the 2N rows
+/// [(s, a); (s′, a′)], the target half receiving gradient through the shared statistics.
+pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize, concatenated: bool) -> f64 {
     let b = batch as f64;
     let net = |input: usize, out: usize| {
         let sizes: Vec<f64> = [&[input][..], hidden, &[out]]
@@ -168,13 +172,73 @@ pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize) -> f64 {
         Algo::Td3 => (2.0, 2.0),
         _ => (1.0, 1.0),
     };
-    let critic_step = actor + critics * critic + critics * critic * 3.0;
+    let critic_step = if concatenated {
+        actor + critics * critic * 2.0 * 3.0
+    } else {
+        actor + critics * critic + critics * critic * 3.0
+    };
     let actor_step = actor * 3.0 + critic * 3.0;
     critic_step + actor_step / actor_every
 }
 
-/// One core's GEMM-bound limit used for the fraction reported (f32 AVX-512 FMA).
+/// One core's nominal GEMM-bound limit used for the fraction reported (f32 AVX-512 FMA).
 pub const CORE_GFLOPS: f64 = 250.0;
+
+/// faer's own single-thread f32 GEMM rate, GFLOP/s, measured here: (at 1024 × 1024 ×
+/// 1024, at the update's GEMM shapes). The second is the limit a trainer built on faer
+/// can reach at these sizes: every forward (N × in)·(in × out) and both backward
+/// products (xᵀ·G and G·Wᵀ) of each actor and critic layer, timed back to back.
+pub fn measured_gemm_limit(hidden: &[usize], batch: usize) -> (f64, f64) {
+    use faer::linalg::matmul::matmul;
+    use faer::{Accum, Mat, Par};
+    fn rate(shapes: &[(usize, usize, usize)], min_seconds: f64) -> f64 {
+        let mut mats: Vec<(Mat<f32>, Mat<f32>, Mat<f32>)> = shapes
+            .iter()
+            .map(|&(m, k, n)| {
+                (
+                    Mat::from_fn(m, k, |i, j| ((i * 7 + j * 3) % 11) as f32 * 0.1),
+                    Mat::from_fn(k, n, |i, j| ((i * 5 + j) % 13) as f32 * 0.1),
+                    Mat::zeros(m, n),
+                )
+            })
+            .collect();
+        let flops: f64 = shapes
+            .iter()
+            .map(|&(m, k, n)| 2.0 * (m * k * n) as f64)
+            .sum();
+        let round = |mats: &mut Vec<(Mat<f32>, Mat<f32>, Mat<f32>)>| {
+            for (a, b, c) in mats.iter_mut() {
+                matmul(
+                    c.as_mut(),
+                    Accum::Replace,
+                    a.as_ref(),
+                    b.as_ref(),
+                    1.0,
+                    Par::Seq,
+                );
+            }
+        };
+        round(&mut mats);
+        let (mut rounds, t) = (0usize, Instant::now());
+        while rounds < 3 || t.elapsed().as_secs_f64() < min_seconds {
+            round(&mut mats);
+            rounds += 1;
+        }
+        std::hint::black_box(&mats);
+        rounds as f64 * flops / t.elapsed().as_secs_f64() / 1e9
+    }
+    let mut shapes = Vec::new();
+    for (input, output) in [(OBS, ACT), (OBS + ACT, 1)] {
+        let sizes = [&[input][..], hidden, &[output]].concat();
+        for w in sizes.windows(2) {
+            let (i, o) = (w[0], w[1]);
+            shapes.push((batch, i, o)); // forward x·W
+            shapes.push((i, batch, o)); // dW = xᵀ·G
+            shapes.push((batch, o, i)); // dX = G·Wᵀ
+        }
+    }
+    (rate(&[(1024, 1024, 1024)], 1.0), rate(&shapes, 1.0))
+}
 
 pub fn run(a: UpdateArgs) -> Result<()> {
     let threads = rayon::current_num_threads();
@@ -189,6 +253,10 @@ pub fn run(a: UpdateArgs) -> Result<()> {
         a.batch_size,
         a.updates,
         a.repeat.max(1)
+    );
+    let (square, at_shapes) = measured_gemm_limit(&a.hidden, a.batch_size);
+    println!(
+        "faer f32 GEMM, 1 thread, measured now: {square:.1} GFLOP/s at 1024³, {at_shapes:.1} GFLOP/s at this update's layer shapes"
     );
     let mut reference: Option<(Algo, f64)> = None;
     for name in &a.preset {
@@ -206,21 +274,40 @@ pub fn run(a: UpdateArgs) -> Result<()> {
             .map(|c| format!(", {c:.1} per CPU-second"))
             .unwrap_or_default();
         if matches!(algo, Algo::Td3 | Algo::Ddpg) && (name == "td3" || name == "ddpg") {
-            let flops = gemm_flops(algo, &a.hidden, a.batch_size);
+            let flops = gemm_flops(algo, &a.hidden, a.batch_size, false);
             let gflops = r.wall * flops / 1e9;
             println!(
-                "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s GEMM limit of {threads} core(s))",
+                "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s GEMM limit of {threads} core(s), {:.0}% of faer's measured rate at these shapes on {threads} core(s))",
                 r.wall,
                 flops / 1e9,
                 100.0 * gflops / (CORE_GFLOPS * threads as f64),
-                CORE_GFLOPS * threads as f64
+                CORE_GFLOPS * threads as f64,
+                100.0 * gflops / (at_shapes * threads as f64),
             );
             if reference.is_none() {
                 reference = Some((algo, r.wall));
             }
         } else {
+            let preset = presets::preset(name)?;
+            let concatenated = !preset.target_networks
+                && preset.stats_batch.is_none()
+                && matches!(
+                    preset.critic_norm,
+                    CriticNorm::CrossNorm | CriticNorm::CrossRenorm | CriticNorm::CrossNormMeanOnly
+                );
+            // The ratio its GEMM flops allow: td3's flops over this preset's.
+            let bound = (concatenated && matches!(algo, Algo::Td3 | Algo::Ddpg)).then(|| {
+                gemm_flops(algo, &a.hidden, a.batch_size, false)
+                    / gemm_flops(algo, &a.hidden, a.batch_size, true)
+            });
             let rel = reference
-                .map(|(_, base)| format!("  ({:.2}x the first td3/ddpg row)", r.wall / base))
+                .map(|(ref_algo, base)| {
+                    let bound = bound
+                        .filter(|_| ref_algo == algo)
+                        .map(|b| format!("; its GEMM flops allow at most {b:.2}x"))
+                        .unwrap_or_default();
+                    format!("  ({:.2}x the first td3/ddpg row{bound})", r.wall / base)
+                })
                 .unwrap_or_default();
             println!("crossnorm {name:<22} {:8.1} updates/s{cpu}{rel}", r.wall);
         }

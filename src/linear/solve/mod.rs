@@ -56,7 +56,10 @@ use serde::{Deserialize, Serialize};
 use super::problem::Problem;
 use rate::{DroppedFeatures, Measured, Rule};
 
-pub use rate::{verdict_of, PixelResult, Verdict, AMBIGUOUS, LN_ZERO, VISIBLE_TOL, ZERO_TOL};
+pub use rate::{
+    lambda_star as lambda_star_of, verdict_of, PixelResult, Verdict, AMBIGUOUS, LN_ZERO,
+    VISIBLE_TOL, ZERO_TOL,
+};
 pub use scalar::{iterate_theta, Method};
 
 /// Pixels the batched path solves at once; grid work items are multiples of it.
@@ -114,6 +117,15 @@ pub fn growth_rate(
     (rate, raw, verdict_of(rate, settings.marginal_tol))
 }
 
+/// λ*(α, β): the smallest ℓ2 λ ≥ 0 for which the pixel converges, exact from the
+/// eigenvalues the rate rule counts ([`rate::lambda_star`]: 0 if it converges already,
+/// +∞ if no λ does, NaN if no eigenvalue counts). `problem` is the problem without ℓ2.
+pub fn lambda_star(problem: &Problem, alpha: f64, beta: f64, settings: &SolveSettings) -> f64 {
+    let m = problem.moments.mixture(alpha, beta);
+    let values = scalar::counted_eigenvalues(problem, &m, settings.eta);
+    rate::lambda_star(&values, settings.eta, settings.marginal_tol)
+}
+
 /// A problem prepared for many pixels: its inert features
 /// ([`Problem::inert_features`], e.g. ReLU units that never fire on a buffer) are
 /// dropped once. Each pixel's ln V̄, rate and verdict are those of the full problem
@@ -169,19 +181,26 @@ impl<'a> Prepared<'a> {
                 },
             )
         };
-        let p: &Problem = &prepared.problem;
-        // Only the full form (K = Â) has the rank-2 structure; the rank-n form of a
-        // tabular problem with fewer rows than features is small anyway.
+        prepared.choose_rate_path(path);
+        prepared
+    }
+
+    /// Builds the low-rank path's per-problem part if `path` asks for it and the
+    /// problem is in the full form: only there (K = Â) has K the rank-2 structure; the
+    /// rank-n form of a tabular problem with fewer rows than features is small anyway.
+    fn choose_rate_path(&mut self, path: RatePath) {
+        let p: &Problem = &self.problem;
         let full_form = p.rows.as_ref().is_none_or(|r| r.phi.nrows() >= p.k());
         let wanted = match path {
             RatePath::Full => false,
             RatePath::LowRank => true,
             RatePath::Auto => p.k() >= LOWRANK_MIN_K,
         };
-        if wanted && full_form {
-            prepared.lowrank = lowrank::LowRank::new(p);
-        }
-        prepared
+        self.lowrank = if wanted && full_form {
+            lowrank::LowRank::new(p)
+        } else {
+            None
+        };
     }
 
     fn plain(problem: std::borrow::Cow<'a, Problem>, dropped: DroppedFeatures) -> Prepared<'a> {
@@ -192,6 +211,33 @@ impl<'a> Prepared<'a> {
             certified: AtomicUsize::new(0),
             fell_back: AtomicUsize::new(0),
         }
+    }
+
+    /// The problem prepared, then given the ℓ2 term −λθ
+    /// ([`crate::linear::variant::with_l2`]) after its inert features were dropped (so
+    /// a buffer keeps the speed of the smaller system; they stay invisible).
+    pub fn with_l2(problem: &'a Problem, lambda: f64) -> Prepared<'a> {
+        let base = Prepared::new(problem);
+        if lambda == 0.0 {
+            return base;
+        }
+        // C + λI keeps Â(α, β) = A₀ − λI + P S Pᵀ: the low-rank path applies as before.
+        let mut prepared = Prepared::plain(
+            std::borrow::Cow::Owned(crate::linear::variant::with_l2(&base.problem, lambda)),
+            base.dropped,
+        );
+        prepared.choose_rate_path(RatePath::Auto);
+        prepared
+    }
+
+    /// The problem the pixels are solved on (inert features dropped).
+    pub fn problem(&self) -> &Problem {
+        &self.problem
+    }
+
+    /// λ*(α, β) of the prepared problem ([`lambda_star`]).
+    pub fn lambda_star(&self, alpha: f64, beta: f64, settings: &SolveSettings) -> f64 {
+        lambda_star(&self.problem, alpha, beta, settings)
     }
 
     /// How many inert features were dropped.
