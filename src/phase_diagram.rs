@@ -3,11 +3,13 @@
 //! run, or `merge` of its tiles) and by the Python module's `phase_diagram(out=…)`.
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use serde_json::{json, Value};
 
 use crate::linear::points::PAPER_POINTS;
-use crate::linear::{GridResult, Method, Prepared, Problem, SolveSettings, Verdict};
+use crate::linear::{
+    variant, Grid, GridResult, Method, Prepared, Problem, SolveSettings, Variant, Verdict,
+};
 
 /// What summary.json and the heatmap say besides the grid itself.
 #[derive(Clone, Debug)]
@@ -22,16 +24,21 @@ pub struct RunMeta {
     pub vmax: f64,
     /// The paper's named points, solved directly ([`paper_points`]).
     pub points: Vec<Value>,
+    /// The feature and update variant solved (recorded in summary.json unless default).
+    pub variant: Variant,
 }
 
 impl RunMeta {
     /// The meta of `problem` (`prepared` from it) solved with `settings`: its named
     /// points solved directly, and `vmax` defaulting to the start's ln V̄ + 30.
+    /// `problem` is the untransformed problem (its name, k, rows and θ₀), `prepared` the
+    /// one solved (under `variant`).
     pub fn new(
         problem: &Problem,
         prepared: &Prepared,
         settings: SolveSettings,
         vmax: Option<f64>,
+        variant: Variant,
     ) -> Self {
         Self {
             problem: problem.name.clone(),
@@ -41,6 +48,7 @@ impl RunMeta {
             vmax: vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0),
             points: paper_points(prepared, &settings),
             settings,
+            variant,
         }
     }
 }
@@ -61,14 +69,16 @@ pub fn paper_points(prepared: &Prepared, settings: &SolveSettings) -> Vec<Value>
         .collect()
 }
 
-/// summary.json of `result`; `threads` is the size of the pool that solved it.
+/// summary.json of `result`; `threads` is the size of the pool that solved it. A
+/// non-default variant adds `scale`, `feature_norm`, `norm_eps` and `l2`; the default's
+/// summary has none of them, so it stays as it was before the variants existed.
 pub fn summary_json(
     meta: &RunMeta,
     result: &GridResult,
     solve_seconds: f64,
     threads: usize,
 ) -> Value {
-    json!({
+    let mut summary = json!({
         "problem": meta.problem,
         "features": meta.features,
         "inert_features": result.inert_features,
@@ -90,7 +100,110 @@ pub fn summary_json(
         "points": meta.points,
         "vmax": meta.vmax,
         "crossnorm_version": env!("CARGO_PKG_VERSION"),
-    })
+    });
+    if !meta.variant.is_default() {
+        let v = &meta.variant;
+        summary["scale"] = json!(v.scale);
+        summary["feature_norm"] = json!(v.feature_norm);
+        summary["norm_eps"] = json!(v.norm_eps);
+        summary["l2"] = json!(v.l2);
+    }
+    summary
+}
+
+/// The variant recorded in a summary.json (the default where its fields are absent).
+/// Errors name the file and the field.
+pub fn variant_of(summary: &Value, file: &Path) -> Result<Variant> {
+    let mut v = Variant::default();
+    let field = |name: &str| summary.get(name).filter(|x| !x.is_null()).cloned();
+    let bad = |name: &str| format!("{}: field `{name}`", file.display());
+    if let Some(x) = field("scale") {
+        v.scale = serde_json::from_value(x).with_context(|| bad("scale"))?;
+    }
+    if let Some(x) = field("feature_norm") {
+        v.feature_norm = serde_json::from_value(x).with_context(|| bad("feature_norm"))?;
+    }
+    if let Some(x) = field("norm_eps") {
+        v.norm_eps = serde_json::from_value(x).with_context(|| bad("norm_eps"))?;
+    }
+    if let Some(x) = field("l2") {
+        v.l2 = serde_json::from_value(x).with_context(|| bad("l2"))?;
+    }
+    Ok(v)
+}
+
+/// λ* and the contraction flag per pixel, when asked for (row-major like the grid).
+#[derive(Clone, Debug, Default)]
+pub struct Extras {
+    pub lambda_star: Option<Vec<f64>>,
+    pub contraction: Option<Vec<bool>>,
+}
+
+impl Extras {
+    /// `want` = (λ*, contraction). λ* is computed on `features` (the variant without ℓ2:
+    /// λ* is the ℓ2 it would need), contraction on `run` (with the run's ℓ2).
+    pub fn compute(
+        want: (bool, bool),
+        grid: &Grid,
+        features: &Prepared,
+        run: &Prepared,
+        settings: &SolveSettings,
+    ) -> Extras {
+        Extras {
+            lambda_star: want
+                .0
+                .then(|| variant::lambda_star_grid(&grid.alpha, &grid.beta, features, settings)),
+            contraction: want.1.then(|| {
+                variant::contraction_grid(&grid.alpha, &grid.beta, run.problem(), settings)
+            }),
+        }
+    }
+
+    /// summary.json's account of them: how many pixels are stable without ℓ2, need some,
+    /// cannot be stabilized; and where the stable and contraction regions differ.
+    pub fn summarize(&self, result: &GridResult, summary: &mut Value) {
+        if let Some(ls) = &self.lambda_star {
+            let finite: Vec<f64> = ls
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .collect();
+            summary["lambda_star"] = json!({
+                "zero": ls.iter().filter(|v| **v == 0.0).count(),
+                "positive": finite.len(),
+                "infinite": ls.iter().filter(|v| v.is_infinite()).count(),
+                "undetermined": ls.iter().filter(|v| v.is_nan()).count(),
+                "max_finite": finite.iter().copied().fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))),
+            });
+        }
+        if let Some(c) = &self.contraction {
+            let stable = |i: usize| result.pixels[i].verdict == Verdict::Converges;
+            summary["contraction"] = json!({
+                "contracting": c.iter().filter(|v| **v).count(),
+                "converging_not_contracting": (0..c.len()).filter(|&i| stable(i) && !c[i]).count(),
+                "contracting_not_converging": (0..c.len()).filter(|&i| !stable(i) && c[i]).count(),
+            });
+        }
+    }
+}
+
+/// lambda_star.npy (float64; 0 stable already, inf no λ stabilizes, NaN no eigenvalue
+/// counts) and contraction.npy (float64 1/0), when computed.
+pub fn write_extras(out: &Path, nb: usize, na: usize, extras: &Extras) -> Result<()> {
+    if let Some(ls) = &extras.lambda_star {
+        crate::io::write_atomic(
+            &out.join("lambda_star.npy"),
+            &crate::io::npy_f64_2d(nb, na, ls),
+        )?;
+    }
+    if let Some(c) = &extras.contraction {
+        let v: Vec<f64> = c.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect();
+        crate::io::write_atomic(
+            &out.join("contraction.npy"),
+            &crate::io::npy_f64_2d(nb, na, &v),
+        )?;
+    }
+    Ok(())
 }
 
 /// problem.json's bytes: the problem as pretty JSON and a newline.
@@ -113,17 +226,43 @@ pub fn write_grids(out: &Path, result: &GridResult) -> Result<()> {
     )
 }
 
-/// grid.npy, rate.npy, problem.json, the heatmaps, then summary.json (last: its presence
-/// marks a complete result), each written to a temporary name and renamed.
+/// grid.npy, rate.npy, the extras (lambda_star.npy/.png, contraction.npy), problem.json,
+/// the heatmaps, then summary.json (last: its presence marks a complete result), each
+/// written to a temporary name and renamed.
 pub fn write_run(
     out: &Path,
     result: &GridResult,
     problem_json: &[u8],
     meta: &RunMeta,
+    extras: &Extras,
     summary: &Value,
 ) -> Result<()> {
     write_grids(out, result)?;
+    let (nb, na) = (result.beta.len(), result.alpha.len());
+    write_extras(out, nb, na, extras)?;
     crate::io::write_atomic(&out.join("problem.json"), problem_json)?;
+    let label = meta.variant.label();
+    let label = if label.is_empty() {
+        String::new()
+    } else {
+        format!(";  {label}")
+    };
+    if let Some(ls) = &extras.lambda_star {
+        crate::plot::heatmap::write_lambda_star(
+            &out.join("lambda_star.png"),
+            &result.alpha,
+            &result.beta,
+            ls,
+            &format!(
+                "{} — λ*, the least ℓ2 that makes each pixel converge, η = {}",
+                meta.problem, meta.settings.eta
+            ),
+            &format!(
+                "θ ← θ + η(Âθ + b̂ − λθ), exact from the visible eigenvalues of Â;  γ = {}, k = {}{label}",
+                meta.gamma, meta.features,
+            ),
+        )?;
+    }
     crate::plot::heatmap::write_heatmaps(
         out,
         result,
@@ -132,7 +271,7 @@ pub fn write_run(
                 "{} — ln V̄ after T = {} updates, η = {}",
                 meta.problem, meta.settings.iters, meta.settings.eta
             ),
-            subtitle: &format!(
+            subtitle: &(format!(
                 "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
                 meta.gamma,
                 meta.features,
@@ -140,8 +279,9 @@ pub fn write_run(
                     Method::Power => "power",
                     Method::Iterate => "iterate",
                 }
-            ),
+            ) + &label),
             vmax: Some(meta.vmax),
+            hatch: extras.contraction.as_deref(),
         },
     )?;
     crate::io::write_json(&out.join("summary.json"), summary)

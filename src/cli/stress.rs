@@ -92,6 +92,12 @@ pub struct SweepArgs {
     /// Hill-climbing steps per start (--search).
     #[arg(long, default_value_t = 2000)]
     pub steps: usize,
+    #[command(flatten)]
+    pub variant: crate::cli::phase_diagram::VariantArgs,
+    /// Also compute λ*, the least ℓ2 λ ≥ 0 that makes each MDP converge at each point
+    /// (lambda-FAMILY.npy, quantiles in summary.json and the table).
+    #[arg(long)]
+    pub lambda_star: bool,
     /// Output directory (created if absent).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
@@ -148,6 +154,8 @@ impl SweepArgs {
             marginal_tol: crate::linear::SolveSettings::default().marginal_tol,
             points,
             max_counterexamples: self.max_counterexamples,
+            variant: Some(self.variant.variant()?).filter(|v| !v.is_default()),
+            lambda_star: self.lambda_star,
         };
         for &f in &config.families {
             config.spec(f).validate().map_err(anyhow::Error::msg)?;
@@ -186,6 +194,10 @@ fn sweep(args: SweepArgs) -> Result<()> {
         .transpose()
         .map_err(anyhow::Error::msg)?;
     if args.search {
+        if config.lambda_star {
+            // The search maximizes a growth rate; λ* would be a second objective.
+            bail!("--search: not available with --lambda-star (the search climbs the growth rate at --search-point, under the variant flags if any)");
+        }
         if shard.is_some() {
             bail!("--shard: not available with --search (each search start is independent; run several seeds)");
         }

@@ -27,8 +27,12 @@ use super::{
     sweep::{Point, SweepConfig},
 };
 use crate::linear::{
-    growth_rate, load::load_file, mdp::MdpFile, random::FeatureDist, solve::verdict_of, Problem,
-    Verdict,
+    growth_rate,
+    load::{load_file, load_mdp},
+    mdp::MdpFile,
+    random::FeatureDist,
+    solve::verdict_of,
+    Problem, Verdict,
 };
 
 /// Descriptive statistics of one MDP, to compare found counterexamples with their starts.
@@ -210,8 +214,9 @@ pub fn run_search(
             let spec = config.spec(family);
             let mut rng = ChaCha8Rng::seed_from_u64(mdp_seed(config.seed ^ 0x5EA2_C4ED, index));
             let mut best = spec.generate(config.seed, index);
-            let rate_of = |m: &MdpFile| match m.to_problem() {
-                Ok(p) => growth_rate(&p, point.alpha, point.beta, &settings).0,
+            // The rate under the config's variant (recentering alone by default).
+            let rate_of = |m: &MdpFile| match config.problems(m) {
+                Ok((p, _)) => growth_rate(&p, point.alpha, point.beta, &settings).0,
                 Err(_) => f64::NEG_INFINITY,
             };
             let start_rate = rate_of(&best);
@@ -235,13 +240,20 @@ pub fn run_search(
     let mut results = Vec::new();
     for (family, index, mut mdp, start_rate, final_rate, accepted) in climbed {
         let start_mdp = config.spec(family).generate(config.seed, index);
+        let problem_of = |m: &MdpFile| -> Result<Problem> {
+            config
+                .problems(m)
+                .map(|(p, _)| p)
+                .map_err(|e| anyhow::anyhow!("MDP {index} of family {}: {e}", family.name()))
+        };
         let start = diagnostics(
             &start_mdp,
-            &start_mdp.to_problem()?,
+            &problem_of(&start_mdp)?,
             &config.points,
             &settings,
         );
-        let problem = mdp.to_problem()?;
+        let problem = problem_of(&mdp)?;
+        let flags = config.variant.map_or(String::new(), |v| v.flags());
         let diverges = verdict_of(final_rate, config.marginal_tol) == Verdict::Diverges;
         let mut file = None;
         if diverges {
@@ -250,7 +262,7 @@ pub fn run_search(
             mdp.comment = Some(format!(
                 "crossnorm stress --search counterexample: hill climbing ({steps} steps, {accepted} accepted) from MDP {index} \
                  of family {} ({}, {}, seed {}) to maximize the growth rate at {} \
-                 (α = {}, β = {}): {:.3e} → {:.3e} per update at η = {}. Draw it: crossnorm phase-diagram --problem THIS_FILE",
+                 (α = {}, β = {}){}: {:.3e} → {:.3e} per update at η = {}. Draw it: crossnorm phase-diagram --problem THIS_FILE{flags}",
                 family.name(),
                 config.mdp.sizes_text(),
                 config.mdp.features_text(),
@@ -258,6 +270,9 @@ pub fn run_search(
                 point.name,
                 point.alpha,
                 point.beta,
+                config
+                    .variant
+                    .map_or(String::new(), |v| format!(" under {}", v.label())),
                 start_rate,
                 final_rate,
                 config.eta
@@ -266,7 +281,11 @@ pub fn run_search(
                 .with_context(|| format!("{}: cannot create", cx_dir.display()))?;
             let path = cx_dir.join(&name);
             crate::io::write_json(&path, &mdp)?;
-            let reloaded = load_file(&path)?;
+            // The file as written, read back and reduced under the same variant.
+            let reloaded = match &config.variant {
+                None => load_file(&path)?,
+                Some(_) => problem_of(&load_mdp(&path)?)?,
+            };
             if growth_rate(&reloaded, point.alpha, point.beta, &settings).2 == Verdict::Diverges {
                 file = Some(name);
             } else {
