@@ -580,7 +580,7 @@ fn square_avx512(
 fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
     for k in 0..n.saturating_sub(2) {
         let mut nsq = [sum_init(); LANES];
-        for ai in a.iter().take(n).skip(k + 1) {
+        for ai in &a[k + 1..n] {
             for l in 0..LANES {
                 nsq[l] += ai[k][l].powi(2);
             }
@@ -589,8 +589,8 @@ fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
         let mut act = [false; LANES];
         let mut beta = ZERO;
         let mut vtv = [sum_init(); LANES];
-        for (i, vi) in v.iter_mut().enumerate().take(n).skip(k + 1) {
-            *vi = a[i][k];
+        for (vi, ai) in v[k + 1..n].iter_mut().zip(&a[k + 1..n]) {
+            *vi = ai[k];
         }
         for l in 0..LANES {
             let norm = nsq[l].sqrt();
@@ -599,7 +599,7 @@ fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
             v[k + 1][l] -= alpha;
             act[l] = norm != 0.0;
         }
-        for vi in v.iter().take(n).skip(k + 1) {
+        for vi in &v[k + 1..n] {
             for l in 0..LANES {
                 vtv[l] += vi[l] * vi[l];
             }
@@ -613,20 +613,20 @@ fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
         }
         // A ← (I − β v vᵀ) A.
         let mut w = [ZERO; N];
-        for (vi, ai) in v.iter().zip(a.iter()).take(n).skip(k + 1) {
-            for (wj, aij) in w.iter_mut().zip(ai).take(n) {
+        for (vi, ai) in v[k + 1..n].iter().zip(&a[k + 1..n]) {
+            for (wj, aij) in w[..n].iter_mut().zip(&ai[..n]) {
                 for l in 0..LANES {
                     wj[l] += vi[l] * aij[l];
                 }
             }
         }
-        for wj in w.iter_mut().take(n) {
+        for wj in &mut w[..n] {
             for l in 0..LANES {
                 wj[l] *= beta[l];
             }
         }
-        for (vi, ai) in v.iter().zip(a.iter_mut()).take(n).skip(k + 1) {
-            for (aij, wj) in ai.iter_mut().zip(&w).take(n) {
+        for (vi, ai) in v[k + 1..n].iter().zip(&mut a[k + 1..n]) {
+            for (aij, wj) in ai[..n].iter_mut().zip(&w[..n]) {
                 for l in 0..LANES {
                     let new = aij[l] - wj[l] * vi[l];
                     aij[l] = if act[l] { new } else { aij[l] };
@@ -634,9 +634,9 @@ fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
             }
         }
         // A ← A (I − β v vᵀ).
-        for ai in a.iter_mut().take(n) {
+        for ai in &mut a[..n] {
             let mut s = [sum_init(); LANES];
-            for (aij, vj) in ai.iter().zip(&v).take(n).skip(k + 1) {
+            for (aij, vj) in ai[k + 1..n].iter().zip(&v[k + 1..n]) {
                 for l in 0..LANES {
                     s[l] += aij[l] * vj[l];
                 }
@@ -644,14 +644,14 @@ fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
             for l in 0..LANES {
                 s[l] *= beta[l];
             }
-            for (aij, vj) in ai.iter_mut().zip(&v).take(n).skip(k + 1) {
+            for (aij, vj) in ai[k + 1..n].iter_mut().zip(&v[k + 1..n]) {
                 for l in 0..LANES {
                     let new = aij[l] - s[l] * vj[l];
                     aij[l] = if act[l] { new } else { aij[l] };
                 }
             }
         }
-        for ai in a.iter_mut().take(n).skip(k + 2) {
+        for ai in &mut a[(k + 2).min(n)..n] {
             for l in 0..LANES {
                 if act[l] {
                     ai[k][l] = 0.0;
