@@ -7,6 +7,7 @@
 use std::path::Path;
 
 use anyhow::Result;
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -52,11 +53,48 @@ pub fn colour_range(grid: &GridResult, vmax: Option<f64>) -> (f64, f64) {
     (lo, hi)
 }
 
-fn draw<DB: DrawingBackend>(
-    root: DrawingArea<DB, Shift>,
-    grid: &GridResult,
-    labels: &HeatmapLabels,
-) -> Result<()>
+/// Pixels are cells centred on the grid's values: half a cell along each axis, and the
+/// chart's ranges.
+#[derive(Clone, Copy)]
+struct Cells {
+    ha: f64,
+    hb: f64,
+    xa: f64,
+    xb: f64,
+    ya: f64,
+    yb: f64,
+}
+
+impl Cells {
+    fn of(alpha: &[f64], beta: &[f64]) -> Cells {
+        let half = |v: &[f64]| {
+            if v.len() > 1 {
+                (v[1] - v[0]) / 2.0
+            } else {
+                0.5
+            }
+        };
+        let (ha, hb) = (half(alpha), half(beta));
+        Cells {
+            ha,
+            hb,
+            xa: alpha[0] - ha,
+            xb: alpha[alpha.len() - 1] + ha,
+            ya: beta[0] - hb,
+            yb: beta[beta.len() - 1] + hb,
+        }
+    }
+}
+
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The page every (α, β) map shares: white, the title and subtitle on top; returns
+/// the areas of the map and of its colour bar.
+fn page<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    subtitle: &str,
+) -> Result<(DrawingArea<DB, Shift>, DrawingArea<DB, Shift>)>
 where
     DB::ErrorType: 'static,
 {
@@ -64,36 +102,35 @@ where
     let (header, body) = root.split_vertically(62);
     header
         .draw(&Text::new(
-            labels.title.to_string(),
+            title.to_string(),
             (20, 8),
             ("sans-serif", 21).into_font().color(&BLACK),
         ))
         .map_err(draw_err)?;
     header
         .draw(&Text::new(
-            labels.subtitle.to_string(),
+            subtitle.to_string(),
             (20, 36),
             ("sans-serif", 14).into_font().color(&BLACK.mix(0.7)),
         ))
         .map_err(draw_err)?;
     let (w, _h) = body.dim_in_pixel();
-    let (main, bar) = body.split_horizontally(w as i32 - 130);
-    let (na, nb) = (grid.alpha.len(), grid.beta.len());
-    let half = |v: &[f64]| {
-        if v.len() > 1 {
-            (v[1] - v[0]) / 2.0
-        } else {
-            0.5
-        }
-    };
-    let (ha, hb) = (half(&grid.alpha), half(&grid.beta));
-    let (xa, xb) = (grid.alpha[0] - ha, grid.alpha[na - 1] + ha);
-    let (ya, yb) = (grid.beta[0] - hb, grid.beta[nb - 1] + hb);
-    let mut chart = ChartBuilder::on(&main)
+    Ok(body.split_horizontally(w as i32 - 130))
+}
+
+/// The (α, β) chart over the cells, its axes labelled.
+fn map_chart<'a, DB: DrawingBackend>(
+    main: &'a DrawingArea<DB, Shift>,
+    cells: Cells,
+) -> Result<Chart<'a, DB>>
+where
+    DB::ErrorType: 'static,
+{
+    let mut chart = ChartBuilder::on(main)
         .margin(12)
         .x_label_area_size(48)
         .y_label_area_size(58)
-        .build_cartesian_2d(xa..xb, ya..yb)
+        .build_cartesian_2d(cells.xa..cells.xb, cells.ya..cells.yb)
         .map_err(draw_err)?;
     chart
         .configure_mesh()
@@ -104,6 +141,85 @@ where
         .axis_desc_style(("sans-serif", 16))
         .draw()
         .map_err(draw_err)?;
+    Ok(chart)
+}
+
+/// The legend box of a map's labelled series, upper right.
+fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(draw_err)?;
+    Ok(())
+}
+
+/// The viridis colour bar of [lo, hi], labelled `desc`.
+fn colour_bar<DB: DrawingBackend>(
+    bar: &DrawingArea<DB, Shift>,
+    (lo, hi): (f64, f64),
+    desc: &str,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let mut cb = ChartBuilder::on(bar)
+        .margin_top(20)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(60)
+        .right_y_label_area_size(0)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(draw_err)?;
+    cb.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc(desc)
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(draw_err)?;
+    let steps = 256;
+    cb.draw_series((0..steps).map(|i| {
+        let (a, b) = (
+            lo + (hi - lo) * i as f64 / steps as f64,
+            lo + (hi - lo) * (i + 1) as f64 / steps as f64,
+        );
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            viridis((i as f64 + 0.5) / steps as f64).filled(),
+        )
+    }))
+    .map_err(draw_err)?;
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    grid: &GridResult,
+    labels: &HeatmapLabels,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let (main, bar) = page(&root, labels.title, labels.subtitle)?;
+    let cells = Cells::of(&grid.alpha, &grid.beta);
+    let mut chart = map_chart(&main, cells)?;
+    let Cells {
+        ha,
+        hb,
+        xa,
+        xb,
+        ya,
+        yb,
+    } = cells;
+    let (na, nb) = (grid.alpha.len(), grid.beta.len());
     let (lo, hi) = colour_range(grid, labels.vmax);
     chart
         .draw_series(
@@ -228,48 +344,14 @@ where
             .label(format!("below float64 floor (ln V̄ < {:.1})", grid.floor()))
             .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], BELOW_FLOOR.filled()));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(draw_err)?;
-    // Colour bar.
+    legend(&mut chart)?;
     let saturated = grid.pixels.iter().any(|p| p.ln_vbar > hi);
-    let mut cb = ChartBuilder::on(&bar)
-        .margin_top(20)
-        .margin_bottom(60)
-        .margin_right(10)
-        .y_label_area_size(60)
-        .right_y_label_area_size(0)
-        .build_cartesian_2d(0.0..1.0, lo..hi)
-        .map_err(draw_err)?;
-    cb.configure_mesh()
-        .disable_mesh()
-        .disable_x_axis()
-        .y_desc(if saturated {
-            "ln V̄   (top: ≥)"
-        } else {
-            "ln V̄"
-        })
-        .label_style(("sans-serif", 13))
-        .axis_desc_style(("sans-serif", 16))
-        .draw()
-        .map_err(draw_err)?;
-    let steps = 256;
-    cb.draw_series((0..steps).map(|i| {
-        let (a, b) = (
-            lo + (hi - lo) * i as f64 / steps as f64,
-            lo + (hi - lo) * (i + 1) as f64 / steps as f64,
-        );
-        Rectangle::new(
-            [(0.0, a), (1.0, b)],
-            viridis((i as f64 + 0.5) / steps as f64).filled(),
-        )
-    }))
-    .map_err(draw_err)?;
+    let desc = if saturated {
+        "ln V̄   (top: ≥)"
+    } else {
+        "ln V̄"
+    };
+    colour_bar(&bar, (lo, hi), desc)?;
     root.present().map_err(draw_err)?;
     Ok(())
 }
@@ -319,35 +401,6 @@ fn draw_lambda<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    root.fill(&WHITE).map_err(draw_err)?;
-    let (header, body) = root.split_vertically(62);
-    header
-        .draw(&Text::new(
-            title.to_string(),
-            (20, 8),
-            ("sans-serif", 21).into_font().color(&BLACK),
-        ))
-        .map_err(draw_err)?;
-    header
-        .draw(&Text::new(
-            subtitle.to_string(),
-            (20, 36),
-            ("sans-serif", 14).into_font().color(&BLACK.mix(0.7)),
-        ))
-        .map_err(draw_err)?;
-    let (w, _h) = body.dim_in_pixel();
-    let (main, bar) = body.split_horizontally(w as i32 - 130);
-    let (na, nb) = (alpha.len(), beta.len());
-    let half = |v: &[f64]| {
-        if v.len() > 1 {
-            (v[1] - v[0]) / 2.0
-        } else {
-            0.5
-        }
-    };
-    let (ha, hb) = (half(alpha), half(beta));
-    let (xa, xb) = (alpha[0] - ha, alpha[na - 1] + ha);
-    let (ya, yb) = (beta[0] - hb, beta[nb - 1] + hb);
     let logs = values
         .iter()
         .filter(|v| v.is_finite() && **v > 0.0)
@@ -361,29 +414,18 @@ where
     if hi - lo < 1e-9 {
         (lo, hi) = (lo - 0.5, hi + 0.5);
     }
-    let mut chart = ChartBuilder::on(&main)
-        .margin(12)
-        .x_label_area_size(48)
-        .y_label_area_size(58)
-        .build_cartesian_2d(xa..xb, ya..yb)
-        .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("α  (weight of E[φ(s, a)], the replay batch)")
-        .y_desc("β  (weight of E[φ(s', π(s'))], the policy batch)")
-        .label_style(("sans-serif", 14))
-        .axis_desc_style(("sans-serif", 16))
-        .draw()
-        .map_err(draw_err)?;
+    let (main, bar) = page(&root, title, subtitle)?;
+    let c = Cells::of(alpha, beta);
+    let mut chart = map_chart(&main, c)?;
+    let na = alpha.len();
     chart
         .draw_series(
-            (0..nb)
+            (0..beta.len())
                 .flat_map(|ib| (0..na).map(move |ia| (ia, ib)))
                 .map(|(ia, ib)| {
                     let (a, b) = (alpha[ia], beta[ib]);
                     Rectangle::new(
-                        [(a - ha, b - hb), (a + ha, b + hb)],
+                        [(a - c.ha, b - c.hb), (a + c.ha, b + c.hb)],
                         lambda_colour(values[ib * na + ia], lo, hi).filled(),
                     )
                 }),
@@ -408,42 +450,8 @@ where
                 Rectangle::new([(x, y - 6), (x + 20, y + 6)], style)
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(draw_err)?;
-    let mut cb = ChartBuilder::on(&bar)
-        .margin_top(20)
-        .margin_bottom(60)
-        .margin_right(10)
-        .y_label_area_size(60)
-        .right_y_label_area_size(0)
-        .build_cartesian_2d(0.0..1.0, lo..hi)
-        .map_err(draw_err)?;
-    cb.configure_mesh()
-        .disable_mesh()
-        .disable_x_axis()
-        .y_desc("log₁₀ λ*")
-        .label_style(("sans-serif", 13))
-        .axis_desc_style(("sans-serif", 16))
-        .draw()
-        .map_err(draw_err)?;
-    let steps = 256;
-    cb.draw_series((0..steps).map(|i| {
-        let (a, b) = (
-            lo + (hi - lo) * i as f64 / steps as f64,
-            lo + (hi - lo) * (i + 1) as f64 / steps as f64,
-        );
-        Rectangle::new(
-            [(0.0, a), (1.0, b)],
-            viridis((i as f64 + 0.5) / steps as f64).filled(),
-        )
-    }))
-    .map_err(draw_err)?;
+    legend(&mut chart)?;
+    colour_bar(&bar, (lo, hi), "log₁₀ λ*")?;
     root.present().map_err(draw_err)?;
     Ok(())
 }
