@@ -495,7 +495,7 @@ fn search_climbs_the_variant_rate_and_its_counterexamples_reload_under_it() {
     // --lambda-star stays refused with --search, in one line, exit 2.
     let bad = t.path().join("bad");
     let assert = crossnorm()
-        .args(&a_search_lambda())
+        .args(a_search_lambda())
         .arg("--out")
         .arg(&bad)
         .assert()
