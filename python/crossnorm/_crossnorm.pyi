@@ -75,6 +75,8 @@ class PhaseDiagram:
     floor: float
     summary: Dict[str, Any]
     problem: Problem
+    lambda_star: Optional[npt.NDArray[np.float64]]
+    contraction: Optional[npt.NDArray[np.bool_]]
 
 class PointResult:
     alpha: float
@@ -110,10 +112,18 @@ def phase_diagram(
     threads: Optional[int] = None,
     vmax: Optional[float] = None,
     out: Optional[Path] = None,
+    scale: Optional[str] = None,
+    feature_norm: Optional[str] = None,
+    norm_eps: Optional[float] = None,
+    l2: Optional[float] = None,
+    lambda_star: bool = False,
+    contraction: bool = False,
 ) -> PhaseDiagram:
     """ln V-bar of expected TD(0) over an (alpha, beta) grid; None means the CLI's default
     (alpha = beta = "-1:2:201", iters 50 000, eta 1e-3, the problem's gamma, "power",
-    all cores). With out, the CLI's files are written there too."""
+    all cores, no variant). scale ("none"/"joint-std"), feature_norm
+    ("none"/"layernorm"), norm_eps, l2, lambda_star and contraction are the CLI's
+    variant flags. With out, the CLI's files are written there too."""
 
 def solve(
     problem: Problem,

@@ -26,10 +26,10 @@ use crossnorm::linear::load::{load_file, load_mdp, LoadError, ProblemSpec};
 use crossnorm::linear::random::FeatureDist;
 use crossnorm::linear::solve::iterate_theta;
 use crossnorm::linear::{
-    Axis, Grid, GridResult, Method, PixelResult, Prepared, Problem, ProblemError, Rows,
-    SolveSettings, Verdict,
+    Axis, FeatureNorm, Grid, GridResult, Method, PixelResult, Prepared, Problem, ProblemError,
+    Rows, Scale, SolveSettings, Verdict,
 };
-use crossnorm::phase_diagram::{problem_json, summary_json, write_run, RunMeta};
+use crossnorm::phase_diagram::{problem_json, summary_json, write_run, Extras, RunMeta};
 use crossnorm::stress::families::Family;
 use crossnorm::stress::summary::{family_stats, Summary, Timing, KIND};
 use crossnorm::stress::sweep::{run_range, SweepConfig};
@@ -430,6 +430,7 @@ fn flag_f64(v: f64) -> String {
 
 /// The CLI's phase-diagram arguments for the given options (None: the CLI's default).
 /// Flags go as `--flag=value`, so a negative value is a value, not a flag.
+#[allow(clippy::too_many_arguments)]
 fn phase_args(
     iters: Option<i64>,
     eta: Option<f64>,
@@ -437,8 +438,9 @@ fn phase_args(
     method: Option<&str>,
     vmax: Option<f64>,
     out: Option<&PathBuf>,
+    variant: &VariantKw,
 ) -> PyResult<PhaseArgs> {
-    let mut argv: Vec<String> = Vec::new();
+    let mut argv: Vec<String> = variant.argv()?;
     if let Some(i) = iters {
         argv.push(format!("--iters={i}"));
     }
@@ -461,6 +463,46 @@ fn phase_args(
         out.map_or_else(|| ".".into(), |p| p.to_string_lossy().into_owned())
     ));
     Ok(PhaseFlags::try_parse_from(argv).map_err(clap_error)?.args)
+}
+
+/// The variant keywords of `phase_diagram` (the CLI's --scale, --feature-norm,
+/// --norm-eps, --l2, --lambda-star, --contraction), passed through the CLI's parser so
+/// that their defaults and errors are the CLI's.
+#[derive(Default)]
+struct VariantKw<'a> {
+    scale: Option<&'a str>,
+    feature_norm: Option<&'a str>,
+    norm_eps: Option<f64>,
+    l2: Option<f64>,
+    lambda_star: bool,
+    contraction: bool,
+}
+
+impl VariantKw<'_> {
+    fn argv(&self) -> PyResult<Vec<String>> {
+        let mut argv = Vec::new();
+        if let Some(s) = self.scale {
+            parse_enum::<Scale>("scale", s)?;
+            argv.push(format!("--scale={s}"));
+        }
+        if let Some(f) = self.feature_norm {
+            parse_enum::<FeatureNorm>("feature_norm", f)?;
+            argv.push(format!("--feature-norm={f}"));
+        }
+        if let Some(e) = self.norm_eps {
+            argv.push(format!("--norm-eps={}", flag_f64(e)));
+        }
+        if let Some(l) = self.l2 {
+            argv.push(format!("--l2={}", flag_f64(l)));
+        }
+        if self.lambda_star {
+            argv.push("--lambda-star".into());
+        }
+        if self.contraction {
+            argv.push("--contraction".into());
+        }
+        Ok(argv)
+    }
 }
 
 /// An axis: a "LO:HI:COUNT" string (the CLI's form), or a 1-D array of finite, strictly
@@ -605,9 +647,19 @@ pub struct PyPhaseDiagram {
     /// The CLI's summary.json as a dict.
     #[pyo3(get)]
     summary: Py<PyDict>,
-    /// The problem solved (γ overridden if ``gamma`` was given).
+    /// The problem solved (γ overridden if ``gamma`` was given; its features as given,
+    /// before any ``scale``/``feature_norm``, as the CLI's problem.json).
     #[pyo3(get)]
     problem: Py<PyProblem>,
+    /// λ*(α, β), the least ℓ2 that makes each pixel converge (the CLI's
+    /// lambda_star.npy: 0 stable already, inf none does, NaN undetermined); None unless
+    /// ``lambda_star=True``.
+    #[pyo3(get)]
+    lambda_star: Option<Py<PyArray2<f64>>>,
+    /// Whether the update contracts on the visible subspace (bool; the CLI's
+    /// contraction.npy); None unless ``contraction=True``.
+    #[pyo3(get)]
+    contraction: Option<Py<PyArray2<bool>>>,
 }
 
 #[pymethods]
@@ -640,10 +692,14 @@ impl PyPhaseDiagram {
 /// 1e-3), gamma (default: the problem's own), method ("power" or "iterate"), threads
 /// (default: all cores; results do not depend on it), vmax and out are the CLI's options:
 /// with ``out`` the CLI's files (grid.npy, rate.npy, problem.json, heatmap.png/.svg,
-/// summary.json) are written there too. The GIL is released while solving; Ctrl-C
-/// interrupts (KeyboardInterrupt). Arrays equal the CLI's bit for bit.
+/// summary.json) are written there too. The variants are the CLI's flags: scale
+/// ("none" or "joint-std"), feature_norm ("none" or "layernorm"), norm_eps (default
+/// 1e-5), l2 (λ ≥ 0, default 0), lambda_star and contraction (bool: also compute
+/// λ* and the contraction flag per pixel, the ``lambda_star`` and ``contraction``
+/// attributes). The GIL is released while solving; Ctrl-C interrupts
+/// (KeyboardInterrupt). Arrays equal the CLI's bit for bit.
 #[pyfunction]
-#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, method = None, threads = None, vmax = None, out = None))]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, method = None, threads = None, vmax = None, out = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false, contraction = false))]
 #[allow(clippy::too_many_arguments)]
 fn phase_diagram(
     py: Python<'_>,
@@ -657,9 +713,24 @@ fn phase_diagram(
     threads: Option<usize>,
     vmax: Option<f64>,
     out: Option<PathBuf>,
+    scale: Option<&str>,
+    feature_norm: Option<&str>,
+    norm_eps: Option<f64>,
+    l2: Option<f64>,
+    lambda_star: bool,
+    contraction: bool,
 ) -> PyResult<PyPhaseDiagram> {
     // Validate everything before solving or touching `out`, as the CLI does.
-    let args = phase_args(iters, eta, gamma, method, vmax, out.as_ref())?;
+    let kw = VariantKw {
+        scale,
+        feature_norm,
+        norm_eps,
+        l2,
+        lambda_star,
+        contraction,
+    };
+    let args = phase_args(iters, eta, gamma, method, vmax, out.as_ref(), &kw)?;
+    let variant = args.variant.variant().map_err(|e| value_error(chain(&e)))?;
     if let Some(dir) = &out {
         crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
     }
@@ -676,10 +747,41 @@ fn phase_diagram(
         solved.gamma = g;
     }
 
+    // The variant's features (the CLI's `features_problem`; a tabular problem has its
+    // rows, so layernorm applies to them), ℓ2 added while preparing.
+    let features = variant
+        .features(&solved)
+        .map_err(|e| value_error(format!("problem {:?}: {e}", solved.name)))?
+        .into_owned();
+
     let t0 = Instant::now();
-    let prepared = py.detach(|| Prepared::new(&solved));
+    let prepared = py.detach(|| Prepared::with_l2(&features, variant.l2));
     let pixels = solve_grid(py, &prepared, &settings, &alpha, &beta, pool.as_ref())?;
     let solve_seconds = t0.elapsed().as_secs_f64();
+    let extras = if lambda_star || contraction {
+        let grid = Grid {
+            alpha: alpha.clone(),
+            beta: beta.clone(),
+        };
+        py.detach(|| {
+            let run = || {
+                let base = Prepared::new(&features);
+                Extras::compute(
+                    (lambda_star, contraction),
+                    &grid,
+                    &base,
+                    &prepared,
+                    &settings,
+                )
+            };
+            match &pool {
+                Some(p) => p.install(run),
+                None => run(),
+            }
+        })
+    } else {
+        Extras::default()
+    };
     let result = GridResult {
         alpha,
         beta,
@@ -691,14 +793,22 @@ fn phase_diagram(
         .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
     // The CLI's summary.json and, with `out`, its files, written by the same functions.
     let (meta, summary) = py.detach(|| {
-        let meta = RunMeta::new(&solved, &prepared, settings, args.vmax);
-        let summary = summary_json(&meta, &result, solve_seconds, threads_used);
+        let meta = RunMeta::new(&solved, &prepared, settings, args.vmax, variant);
+        let mut summary = summary_json(&meta, &result, solve_seconds, threads_used);
+        extras.summarize(&result, &mut summary);
         (meta, summary)
     });
     if let Some(dir) = &out {
         py.detach(|| -> anyhow::Result<()> {
             let out = crossnorm::io::create_out_dir(dir)?;
-            write_run(&out, &result, &problem_json(&solved)?, &meta, &summary)
+            write_run(
+                &out,
+                &result,
+                &problem_json(&solved)?,
+                &meta,
+                &extras,
+                &summary,
+            )
         })
         .map_err(|e| PyOSError::new_err(chain(&e)))?;
     }
@@ -738,6 +848,16 @@ fn phase_diagram(
         floor,
         summary,
         problem: Py::new(py, PyProblem { inner: solved })?,
+        lambda_star: extras
+            .lambda_star
+            .map(|ls| grid_to_py(py, nb, na, ls).unbind()),
+        contraction: extras.contraction.map(|c| {
+            let c: Vec<bool> = c;
+            Array2::from_shape_vec((nb, na), c)
+                .expect("one flag per pixel")
+                .into_pyarray(py)
+                .unbind()
+        }),
     })
 }
 
@@ -791,7 +911,7 @@ fn solve(
     method: Option<&str>,
     theta: bool,
 ) -> PyResult<PyPointResult> {
-    let args = phase_args(iters, eta, gamma, method, None, None)?;
+    let args = phase_args(iters, eta, gamma, method, None, None, &VariantKw::default())?;
     let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
     check_point(alpha, beta)?;
     let solved = with_gamma(&problem.get().inner, args.gamma)?;
@@ -849,7 +969,7 @@ fn growth_rate(
     eta: Option<f64>,
     gamma: Option<f64>,
 ) -> PyResult<(f64, f64, &'static str)> {
-    let args = phase_args(None, eta, gamma, None, None, None)?;
+    let args = phase_args(None, eta, gamma, None, None, None, &VariantKw::default())?;
     let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
     check_point(alpha, beta)?;
     let solved = with_gamma(&problem.get().inner, args.gamma)?;

@@ -9,10 +9,45 @@ use super::MergeArgs;
 use serde_json::json;
 
 use crate::linear::{
-    load::ProblemSpec, random::FeatureDist, solve::Prepared, Axis, Grid, GridResult, Method,
-    PixelResult, Problem, SolveSettings, Verdict,
+    load::ProblemSpec, random::FeatureDist, solve::Prepared, variant, Axis, FeatureNorm, Grid,
+    GridResult, Method, PixelResult, Problem, Scale, SolveSettings, Variant, Verdict,
 };
-use crate::phase_diagram::{problem_json, summary_json, write_grids, write_run, RunMeta};
+use crate::phase_diagram::{
+    problem_json, summary_json, variant_of, write_extras, write_grids, write_run, Extras, RunMeta,
+};
+
+/// The feature and update variants (shared by `phase-diagram` and `stress`).
+#[derive(ClapArgs, Debug, Clone)]
+pub struct VariantArgs {
+    /// Scaling of the recentered features: none, or joint-std (divide each feature by the
+    /// standard deviation of the joint off-/on-policy batch, as the CrossNorm layer does).
+    #[arg(long, value_enum, default_value_t = Scale::None)]
+    pub scale: Scale,
+    /// eps of joint-std and layernorm: x / sqrt(σ² + eps).
+    #[arg(long, default_value_t = variant::DEFAULT_EPS, allow_hyphen_values = true)]
+    pub norm_eps: f64,
+    /// Per-row normalization of the features before anything else: none, or layernorm
+    /// (mean 0, variance 1 across each row's components; a bias feature is kept).
+    #[arg(long, value_enum, default_value_t = FeatureNorm::None)]
+    pub feature_norm: FeatureNorm,
+    /// ℓ2 regularization λ ≥ 0: θ ← θ + η(Âθ + b̂ − λθ).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub l2: f64,
+}
+
+impl VariantArgs {
+    /// The variant, validated (a one-line error naming the flag and the value).
+    pub fn variant(&self) -> Result<Variant> {
+        let v = Variant {
+            scale: self.scale,
+            feature_norm: self.feature_norm,
+            norm_eps: self.norm_eps,
+            l2: self.l2,
+        };
+        v.validate().map_err(anyhow::Error::msg)?;
+        Ok(v)
+    }
+}
 
 /// Which problem: a built-in or a file (shared by every command that takes `--problem`).
 #[derive(ClapArgs, Debug, Clone)]
@@ -75,6 +110,16 @@ pub struct Args {
     /// `power` (repeated squaring, finite for divergent pixels) or `iterate` (the literal loop).
     #[arg(long, value_enum, default_value_t = Method::Power)]
     pub method: Method,
+    #[command(flatten)]
+    pub variant: VariantArgs,
+    /// Also compute λ*(α, β), the smallest ℓ2 λ ≥ 0 that makes each pixel converge
+    /// (lambda_star.npy, lambda_star.png): one full eigendecomposition per pixel.
+    #[arg(long)]
+    pub lambda_star: bool,
+    /// Also test whether the update contracts on the visible subspace, (Â + Âᵀ)/2 − λI
+    /// negative definite there (contraction.npy, hatched on the heatmap).
+    #[arg(long)]
+    pub contraction: bool,
     /// Top of the colour scale; larger ln V̄ saturate (default: ln V̄ at θ₀ + 30).
     #[arg(long)]
     pub vmax: Option<f64>,
@@ -124,6 +169,26 @@ pub fn load_problem(args: &Args) -> Result<Problem> {
         problem.gamma = g;
     }
     Ok(problem)
+}
+
+/// The problem's features under the variant (layernorm, joint-std; no ℓ2): an MDP
+/// source has its own feature vectors layer-normalized before the reduction, a problem
+/// file its rows. Errors name the `--problem` argument.
+pub fn features_problem<'a>(
+    args: &Args,
+    variant: &Variant,
+    problem: &'a Problem,
+) -> Result<std::borrow::Cow<'a, Problem>> {
+    let source = &args.source.problem;
+    let named = |e: variant::VariantError| anyhow::anyhow!("{source}: {e}");
+    if variant.feature_norm == FeatureNorm::Layernorm {
+        if let Some(mdp) = args.source.spec()?.mdp()? {
+            let mut p = variant.features_mdp(&mdp).map_err(named)?;
+            p.gamma = problem.gamma;
+            return Ok(std::borrow::Cow::Owned(p));
+        }
+    }
+    variant.features(problem).map_err(named)
 }
 
 /// Tile `I/N` of `rows` β rows: the half-open row range `[rows·I/N, rows·(I+1)/N)`.
@@ -213,7 +278,9 @@ pub fn run(args: Args) -> Result<()> {
         .map(|t| parse_tile(t, beta.count))
         .transpose()?;
     let settings = args.settings()?;
+    let variant = args.variant.variant()?;
     let problem = load_problem(&args)?;
+    let features = features_problem(&args, &variant, &problem)?;
     let mut grid = Grid::new(&alpha, &beta);
     let beta_all = grid.beta.clone();
     if let Some((_, _, lo, hi)) = tile {
@@ -230,18 +297,32 @@ pub fn run(args: Args) -> Result<()> {
     );
     bar.set_message(format!("phase-diagram {}", problem.name));
     let t0 = Instant::now();
-    let prepared = Prepared::new(&problem);
+    let prepared = Prepared::with_l2(&features, variant.l2);
     let result = grid.solve_prepared(&prepared, &settings, &|d| bar.set_position(d as u64));
     let solve_seconds = t0.elapsed().as_secs_f64();
+    let extras = if args.lambda_star || args.contraction {
+        bar.set_message("λ* / contraction");
+        let base = Prepared::new(&features);
+        Extras::compute(
+            (args.lambda_star, args.contraction),
+            &grid,
+            &base,
+            &prepared,
+            &settings,
+        )
+    } else {
+        Extras::default()
+    };
     bar.finish_and_clear();
 
-    let meta = RunMeta::new(&problem, &prepared, settings, args.vmax);
+    let meta = RunMeta::new(&problem, &prepared, settings, args.vmax, variant);
     let threads = rayon::current_num_threads();
     let mut summary = summary_json(&meta, &result, solve_seconds, threads);
+    extras.summarize(&result, &mut summary);
     let out = crate::io::create_out_dir(&out_dir)?;
     let problem_file = problem_json(&problem)?;
     match tile {
-        None => write_run(&out, &result, &problem_file, &meta, &summary)?,
+        None => write_run(&out, &result, &problem_file, &meta, &extras, &summary)?,
         Some((index, count, lo, hi)) => {
             // A tile: its rows, and per pixel what the merged heatmap and counts need.
             write_grids(&out, &result)?;
@@ -255,6 +336,7 @@ pub fn run(args: Args) -> Result<()> {
                 &out.join("pixels.npy"),
                 &crate::io::npy_f64_2d(nb * na, 3, &pixels),
             )?;
+            write_extras(&out, nb, na, &extras)?;
             crate::io::write_atomic(&out.join("problem.json"), &problem_file)?;
             summary["tile"] =
                 json!({"index": index, "count": count, "rows": [lo, hi], "beta_all": beta_all});
@@ -266,7 +348,7 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// The settings every tile of one diagram shares (summary.json keys).
-const SHARED_KEYS: [&str; 11] = [
+const SHARED_KEYS: [&str; 15] = [
     "problem",
     "features",
     "inert_features",
@@ -278,6 +360,10 @@ const SHARED_KEYS: [&str; 11] = [
     "method",
     "marginal_tol",
     "vmax",
+    "scale",
+    "feature_norm",
+    "norm_eps",
+    "l2",
 ];
 
 /// `phase-diagram merge`: the N tiles of one diagram into the files of one run, with
@@ -352,6 +438,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
     let mut solve_seconds = 0.0;
     let mut threads = 0;
     let mut next_row = 0usize;
+    // λ* and contraction: in every tile or in none (the first tile decides).
+    let optional = ["lambda_star.npy", "contraction.npy"];
+    let present: Vec<bool> = optional.iter().map(|f| d0.join(f).is_file()).collect();
+    let mut extra_values: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     for (d, s) in &tiles {
         let rows = f64s(&s["tile"]["rows"]);
         let (lo, hi) = (
@@ -372,6 +462,29 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
                 .with_context(|| format!("{}: cannot read as a float64 .npy array", p.display()))
         };
         let (grid, rate, px) = (read("grid.npy")?, read("rate.npy")?, read("pixels.npy")?);
+        for (i, name) in optional.iter().enumerate() {
+            if d.join(name).is_file() != present[i] {
+                bail!(
+                    "{}: {} in this tile but {} in {}; tiles of different diagrams cannot be merged",
+                    d.join(name).display(),
+                    if present[i] { "missing" } else { "present" },
+                    if present[i] { "present" } else { "absent" },
+                    d0.display()
+                );
+            }
+            if present[i] {
+                let a = read(name)?;
+                if a.shape() != [hi - lo, na] {
+                    bail!(
+                        "{}: shape {:?}, expected [{}, {na}]",
+                        d.join(name).display(),
+                        a.shape(),
+                        hi - lo
+                    );
+                }
+                extra_values[i].extend(a.iter().copied());
+            }
+        }
         let n = (hi - lo) * na;
         if grid.shape() != [hi - lo, na] || rate.shape() != [hi - lo, na] || px.shape() != [n, 3] {
             bail!(
@@ -429,13 +542,20 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
         settings,
         vmax: s0["vmax"].as_f64().unwrap_or_default(),
         points: s0["points"].as_array().cloned().unwrap_or_default(),
+        variant: variant_of(&s0, &d0.join("summary.json"))?,
+    };
+    let [lambda_values, contraction_values] = extra_values;
+    let extras = Extras {
+        lambda_star: present[0].then_some(lambda_values),
+        contraction: present[1].then(|| contraction_values.iter().map(|v| *v == 1.0).collect()),
     };
     let problem_json = std::fs::read(d0.join("problem.json"))
         .with_context(|| format!("{}: cannot read", d0.join("problem.json").display()))?;
     let mut summary = summary_json(&meta, &result, solve_seconds, threads);
+    extras.summarize(&result, &mut summary);
     summary["tiles"] = json!(count);
     let out = crate::io::create_out_dir(out)?;
-    write_run(&out, &result, &problem_json, &meta, &summary)?;
+    write_run(&out, &result, &problem_json, &meta, &extras, &summary)?;
     report(&result, &meta, solve_seconds, threads, &out);
     Ok(())
 }

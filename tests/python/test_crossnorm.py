@@ -93,6 +93,45 @@ def test_out_writes_the_clis_files(cli, tmp_path):
     assert not [f for f in os.listdir(tmp_path / "py") if ".tmp-" in f]
 
 
+@pytest.mark.parametrize("problem,flags,kw", [
+    ("baird", ["--scale", "joint-std", "--l2", "1e-3"], dict(scale="joint-std", l2=1e-3)),
+    ("baird", ["--feature-norm", "layernorm", "--norm-eps", "1e-4"],
+     dict(feature_norm="layernorm", norm_eps=1e-4)),
+])
+def test_variants_lambda_star_and_contraction_equal_cli(cli, tmp_path, problem, flags, kw):
+    # The variant keywords are the CLI's flags: the same grid, rate, λ*, contraction
+    # flags and summary, bit for bit.
+    axis = "-1:2:13"
+    cli("phase-diagram", "--problem", problem, "--alpha", axis, "--beta", axis, "--iters", "5000",
+        *flags, "--lambda-star", "--contraction", "--out", tmp_path / "cli")
+    res = cn.phase_diagram(cn.baird(), alpha=axis, beta=axis, iters=5000, lambda_star=True,
+                           contraction=True, out=tmp_path / "py", **kw)
+    d = tmp_path / "cli"
+    assert np.array_equal(bits(res.ln_v), bits(np.load(d / "grid.npy")))
+    assert np.array_equal(bits(res.rate), bits(np.load(d / "rate.npy")))
+    assert np.array_equal(bits(res.lambda_star), bits(np.load(d / "lambda_star.npy")))
+    assert res.contraction.dtype == np.bool_
+    assert np.array_equal(res.contraction.astype(np.float64), np.load(d / "contraction.npy"))
+    want = read_summary(d)
+    for key in set(want) - {"solve_seconds", "threads"}:
+        assert res.summary[key] == want[key], key
+    for name in ["grid.npy", "rate.npy", "lambda_star.npy", "contraction.npy", "problem.json"]:
+        assert (tmp_path / "py" / name).read_bytes() == (d / name).read_bytes(), name
+    # Without the keywords there is no variant and nothing extra.
+    plain = cn.phase_diagram(cn.baird(), alpha=axis, beta=axis, iters=5000)
+    assert plain.lambda_star is None and plain.contraction is None
+    assert "scale" not in plain.summary
+
+
+def test_variant_keywords_are_validated_with_cli_messages():
+    with pytest.raises(ValueError, match="--l2"):
+        cn.phase_diagram(cn.baird(), alpha="0:1:3", beta="0:1:3", l2=-1.0)
+    with pytest.raises(ValueError, match="scale"):
+        cn.phase_diagram(cn.baird(), alpha="0:1:3", beta="0:1:3", scale="std")
+    with pytest.raises(ValueError, match="--norm-eps"):
+        cn.phase_diagram(cn.baird(), alpha="0:1:3", beta="0:1:3", scale="joint-std", norm_eps=0.0)
+
+
 def test_thread_count_and_chunking_do_not_change_results():
     p = cn.random_baird(8, "gaussian", 3)
     a = cn.phase_diagram(p, alpha="-1:2:37", beta="-1:2:23", threads=1)
