@@ -183,6 +183,17 @@ fn env_steps(a: EnvArgs) -> Result<()> {
 
 /// Run a peer script and read `KEY value` from its stdout.
 pub fn run_peer(python: &str, script: &Path, args: &[String], key: &str) -> Result<f64> {
+    Ok(run_peer_keys(python, script, args, &[key])?[0])
+}
+
+/// [`run_peer`] for a peer that prints several `KEY VALUE` lines: the values of `keys`,
+/// in that order, each required.
+pub fn run_peer_keys(
+    python: &str,
+    script: &Path,
+    args: &[String],
+    keys: &[&str],
+) -> Result<Vec<f64>> {
     if !script.is_file() {
         bail!("peer {}: not found (pass --peer PATH)", script.display());
     }
@@ -200,10 +211,16 @@ pub fn run_peer(python: &str, script: &Path, args: &[String], key: &str) -> Resu
             err.lines().last().unwrap_or("(no output)")
         );
     }
-    stdout
-        .lines()
-        .find_map(|l| l.strip_prefix(key).and_then(|v| v.trim().parse().ok()))
-        .with_context(|| format!("peer {}: no `{key}` line in its output", script.display()))
+    keys.iter()
+        .map(|key| {
+            stdout
+                .lines()
+                .find_map(|l| l.strip_prefix(key).and_then(|v| v.trim().parse().ok()))
+                .with_context(|| {
+                    format!("peer {}: no `{key}` line in its output", script.display())
+                })
+        })
+        .collect()
 }
 
 fn phase(a: PhaseArgs) -> Result<()> {

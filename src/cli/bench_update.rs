@@ -227,6 +227,15 @@ pub fn measured_gemm_limit(hidden: &[usize], batch: usize) -> (f64, f64) {
         std::hint::black_box(&mats);
         rounds as f64 * flops / t.elapsed().as_secs_f64() / 1e9
     }
+    (
+        rate(&[(1024, 1024, 1024)], 1.0),
+        rate(&update_shapes(hidden, batch), 1.0),
+    )
+}
+
+/// The update's GEMM shapes (M, K, N): every forward (N × in)·(in × out) and both
+/// backward products (xᵀ·G and G·Wᵀ) of each actor and critic layer.
+pub fn update_shapes(hidden: &[usize], batch: usize) -> Vec<(usize, usize, usize)> {
     let mut shapes = Vec::new();
     for (input, output) in [(OBS, ACT), (OBS + ACT, 1)] {
         let sizes = [&[input][..], hidden, &[output]].concat();
@@ -237,7 +246,7 @@ pub fn measured_gemm_limit(hidden: &[usize], batch: usize) -> (f64, f64) {
             shapes.push((batch, o, i)); // dX = G·Wᵀ
         }
     }
-    (rate(&[(1024, 1024, 1024)], 1.0), rate(&shapes, 1.0))
+    shapes
 }
 
 pub fn run(a: UpdateArgs) -> Result<()> {
@@ -314,6 +323,22 @@ pub fn run(a: UpdateArgs) -> Result<()> {
     }
     let python = peer_python(&a.python);
     if python != "none" {
+        // The GEMM ceiling of a vendor BLAS on this CPU, next to faer's measured above.
+        let shapes = update_shapes(&a.hidden, a.batch_size)
+            .iter()
+            .map(|(m, k, n)| format!("{m},{k},{n}"))
+            .collect::<Vec<_>>()
+            .join(";");
+        let gemm = super::bench::run_peer_keys(
+            &python,
+            &a.peer_dir.join("gemm_torch.py"),
+            &["--shapes".to_string(), shapes],
+            &["gemm_square_gflops", "gemm_shapes_gflops"],
+        )?;
+        println!(
+            "peer gemm_torch.py (PyTorch f32 GEMM, 1 thread): {:.1} GFLOP/s at 1024³, {:.1} GFLOP/s at this update's layer shapes (faer: {square:.1}, {at_shapes:.1})",
+            gemm[0], gemm[1]
+        );
         let Some((algo, ours)) = reference else {
             bail!("--preset: the peer times td3 or ddpg; name one of them to compare");
         };
