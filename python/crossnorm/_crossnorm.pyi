@@ -93,6 +93,7 @@ class StressResult:
     points: List[str]
     point_values: npt.NDArray[np.float64]
     summary: Dict[str, Any]
+    lambda_star: Optional[Dict[str, npt.NDArray[np.float64]]]
 
 def baird() -> Problem:
     """Baird's counterexample: 7 states, 8 features, gamma 0.99."""
@@ -166,5 +167,11 @@ def stress(
     eta: Optional[float] = None,
     gamma: Optional[float] = None,
     threads: Optional[int] = None,
+    scale: Optional[str] = None,
+    feature_norm: Optional[str] = None,
+    norm_eps: Optional[float] = None,
+    l2: Optional[float] = None,
+    lambda_star: bool = False,
 ) -> StressResult:
-    """Random-MDP stress sweep: per-family growth rates [count, points] and the summary."""
+    """Random-MDP stress sweep: per-family growth rates [count, points] and the summary;
+    the variant keywords are the CLI's flags (lambda_star: λ* per family, MDP and point)."""

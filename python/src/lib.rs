@@ -31,8 +31,8 @@ use crossnorm::linear::{
 };
 use crossnorm::phase_diagram::{problem_json, summary_json, write_run, Extras, RunMeta};
 use crossnorm::stress::families::Family;
-use crossnorm::stress::summary::{family_stats, Summary, Timing, KIND};
-use crossnorm::stress::sweep::{run_range, SweepConfig};
+use crossnorm::stress::summary::{family_stats_with, Summary, Timing, KIND};
+use crossnorm::stress::sweep::{run_range_full, SweepConfig};
 
 /// The crossnorm crate's version (this crate's version is kept equal to it).
 const CROSSNORM_VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -992,6 +992,9 @@ pub struct PyStressResult {
     point_values: Py<PyArray2<f64>>,
     /// The CLI's summary.json as a dict.
     summary: Py<PyDict>,
+    /// family name → λ* per MDP and point, shape as `rates` (the CLI's
+    /// lambda-FAMILY.npy); None unless ``lambda_star=True``.
+    lambda_star: Option<Py<PyDict>>,
 }
 
 #[pymethods]
@@ -1035,9 +1038,11 @@ fn flag_list(obj: &Bound<'_, PyAny>, join_pairs: bool) -> PyResult<String> {
 /// family ("dense", "sparse", "star", "near-on-policy", a comma-separated string or a
 /// list), states, features, count, actions, seed, points ("α:β,α:β" or a list of (α, β)
 /// pairs; (0, 0) is always included), line, feature_kind, feature_dist, concentration,
-/// reach, mix, eta, gamma, threads. No files are written. Ctrl-C interrupts.
+/// reach, mix, eta, gamma, threads, and the variant flags scale, feature_norm,
+/// norm_eps, l2 and lambda_star (then ``lambda_star`` holds λ* per family, MDP and
+/// point, as the CLI's lambda-FAMILY.npy). No files are written. Ctrl-C interrupts.
 #[pyfunction]
-#[pyo3(signature = (family, states, features, count, *, actions = None, seed = None, points = None, line = None, feature_kind = None, feature_dist = None, concentration = None, reach = None, mix = None, eta = None, gamma = None, threads = None))]
+#[pyo3(signature = (family, states, features, count, *, actions = None, seed = None, points = None, line = None, feature_kind = None, feature_dist = None, concentration = None, reach = None, mix = None, eta = None, gamma = None, threads = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false))]
 #[allow(clippy::too_many_arguments)]
 fn stress(
     py: Python<'_>,
@@ -1057,6 +1062,11 @@ fn stress(
     eta: Option<f64>,
     gamma: Option<f64>,
     threads: Option<usize>,
+    scale: Option<&str>,
+    feature_norm: Option<&str>,
+    norm_eps: Option<f64>,
+    l2: Option<f64>,
+    lambda_star: bool,
 ) -> PyResult<PyStressResult> {
     // `--flag=value`, so negative values are values, not flags.
     let mut argv: Vec<String> = vec![
@@ -1083,15 +1093,26 @@ fn stress(
     opt("mix", mix.map(flag_f64));
     opt("eta", eta.map(flag_f64));
     opt("gamma", gamma.map(flag_f64));
+    argv.extend(
+        VariantKw {
+            scale,
+            feature_norm,
+            norm_eps,
+            l2,
+            lambda_star,
+            contraction: false,
+        }
+        .argv()?,
+    );
     let flags = StressFlags::try_parse_from(argv).map_err(clap_error)?;
     let config = flags.sweep.config().map_err(|e| value_error(chain(&e)))?;
     let pool = thread_pool(threads)?;
 
     let t0 = Instant::now();
-    let mut per_family: Vec<(Family, Vec<f64>)> = Vec::new();
+    let mut per_family: Vec<(Family, Vec<f64>, Option<Vec<f64>>)> = Vec::new();
     for &fam in &config.families {
-        let rates = sweep_family(py, &config, fam, pool.as_ref())?;
-        per_family.push((fam, rates));
+        let (rates, lambdas) = sweep_family(py, &config, fam, pool.as_ref())?;
+        per_family.push((fam, rates, lambdas));
     }
     let seconds = t0.elapsed().as_secs_f64();
     let threads_used = pool
@@ -1101,9 +1122,13 @@ fn stress(
 
     let np = config.points.len();
     let rates = PyDict::new(py);
-    for (fam, r) in per_family {
+    let lambdas = config.lambda_star.then(|| PyDict::new(py));
+    for (fam, r, l) in per_family {
         let rows = r.len() / np;
         rates.set_item(fam.name(), grid_to_py(py, rows, np, r))?;
+        if let (Some(d), Some(l)) = (&lambdas, l) {
+            d.set_item(fam.name(), grid_to_py(py, rows, np, l))?;
+        }
     }
     let names = PyList::new(py, config.points.iter().map(|p| p.name.clone()))?;
     let values = Array2::from_shape_fn((np, 2), |(i, j)| {
@@ -1121,6 +1146,7 @@ fn stress(
         points: names.unbind(),
         point_values: values.unbind(),
         summary: json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind(),
+        lambda_star: lambdas.map(Bound::unbind),
     })
 }
 
@@ -1132,33 +1158,37 @@ fn sweep_family(
     config: &SweepConfig,
     family: Family,
     pool: Option<&rayon::ThreadPool>,
-) -> PyResult<Vec<f64>> {
+) -> PyResult<(Vec<f64>, Option<Vec<f64>>)> {
     let mut rates = Vec::with_capacity(config.count as usize * config.points.len());
+    let mut lambdas = config.lambda_star.then(Vec::new);
     let (mut at, mut len) = (0u64, 64u64);
     while at < config.count {
         let hi = (at + len).min(config.count);
         let t = Instant::now();
-        let r = py.detach(|| in_pool(pool, || run_range(config, family, at, hi)));
+        let (r, l) = py.detach(|| in_pool(pool, || run_range_full(config, family, at, hi)));
         let seconds = t.elapsed().as_secs_f64();
         rates.extend(r);
+        if let (Some(all), Some(l)) = (&mut lambdas, l) {
+            all.extend(l);
+        }
         py.check_signals()?;
         len = next_chunk((hi - at) as usize, seconds, (config.count - hi) as usize) as u64;
         at = hi;
     }
-    Ok(rates)
+    Ok((rates, lambdas))
 }
 
 /// The CLI's stress summary.json for a whole (unsharded) sweep; no counterexample files
 /// are saved from Python, so `counterexamples_saved` is 0 (the counts are in `families`).
 fn stress_summary(
     config: &SweepConfig,
-    per_family: &[(Family, Vec<f64>)],
+    per_family: &[(Family, Vec<f64>, Option<Vec<f64>>)],
     seconds: f64,
     threads: usize,
 ) -> Summary {
     let families: Vec<_> = per_family
         .iter()
-        .map(|(f, r)| family_stats(config, *f, 0, r))
+        .map(|(f, r, l)| family_stats_with(config, *f, 0, r, l.as_deref()))
         .collect();
     let covered: u64 = families.iter().map(|f| f.mdps).sum();
     let planned = config.count * config.families.len() as u64;

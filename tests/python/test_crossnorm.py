@@ -157,6 +157,22 @@ def test_stress_rates_equal_cli(cli, tmp_path):
     assert res.summary["config"] == want["config"]
 
 
+def test_stress_variants_and_lambda_star_equal_cli(cli, tmp_path):
+    cli("stress", "--family", "dense,sparse", "--states", "5", "--features", "4", "--count", "60",
+        "--seed", "4", "--feature-norm", "layernorm", "--l2", "1e-3", "--lambda-star",
+        "--out", tmp_path)
+    res = cn.stress("dense,sparse", 5, 4, 60, seed=4, feature_norm="layernorm", l2=1e-3,
+                    lambda_star=True)
+    for fam in ["dense", "sparse"]:
+        assert np.array_equal(bits(res.rates[fam]), bits(np.load(tmp_path / f"rates-{fam}.npy")))
+        assert np.array_equal(bits(res.lambda_star[fam]),
+                              bits(np.load(tmp_path / f"lambda-{fam}.npy")))
+    want = read_summary(tmp_path)
+    assert res.summary["config"] == want["config"]
+    assert res.summary["families"] == want["families"]
+    assert cn.stress("dense", 5, 4, 10, seed=4).lambda_star is None
+
+
 def test_stress_and_options_validated_with_cli_messages():
     with pytest.raises(ValueError, match="--count: value 0 is invalid"):
         cn.stress("dense", 5, 3, 0)
