@@ -127,6 +127,20 @@ pub fn curves(runs: &[Run], window: usize) -> BTreeMap<String, Vec<Curve>> {
     out
 }
 
+/// A step-axis tick label: "0.4M" when the axis reaches a million steps, "40k" from
+/// ten thousand, the plain count below; 0 as "0".
+pub fn x_tick(x: f64, x_max: f64) -> String {
+    if x == 0.0 {
+        "0".into()
+    } else if x_max >= 1e6 {
+        format!("{:.1}M", x / 1e6)
+    } else if x_max >= 1e4 {
+        format!("{:.0}k", x / 1e3)
+    } else {
+        format!("{x:.0}")
+    }
+}
+
 /// Writes `curves-{env}.png` and `.svg` into `out` for every env; returns the paths.
 pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
@@ -139,13 +153,9 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
             .iter()
             .flat_map(|c| c.steps.last())
             .fold(1.0f64, |a, &b| a.max(b));
-        let x_label = |x: &f64| {
-            if x_max >= 1e5 {
-                format!("{:.1}M", x / 1e6)
-            } else {
-                format!("{x:.0}")
-            }
-        };
+        // Millions for the paper's 1M-step runs, thousands for the reduced ones (at 10⁵
+        // steps "{:.1}M" printed 0.0M and 0.1M for every tick).
+        let x_label = |x: &f64| x_tick(*x, x_max);
         let spec = BandChart {
             title: &env,
             title_size: 20,
@@ -184,6 +194,14 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn step_ticks_are_millions_thousands_or_counts() {
+        assert_eq!(x_tick(400_000.0, 1e6), "0.4M");
+        assert_eq!(x_tick(40_000.0, 1e5), "40k");
+        assert_eq!(x_tick(0.0, 1e5), "0");
+        assert_eq!(x_tick(2_500.0, 5e3), "2500");
+    }
 
     #[test]
     fn smoothing_is_a_centred_uniform_average() {
