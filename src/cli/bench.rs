@@ -182,6 +182,15 @@ fn env_steps(a: EnvArgs) -> Result<()> {
 }
 
 /// Run a peer script and read `KEY value` from its stdout.
+/// Hidden widths as the peers' `--hidden` flag takes them: "400,300".
+pub fn widths(hidden: &[usize]) -> String {
+    hidden
+        .iter()
+        .map(|h| h.to_string())
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
 pub fn run_peer(python: &str, script: &Path, args: &[String], key: &str) -> Result<f64> {
     Ok(run_peer_keys(python, script, args, &[key])?[0])
 }

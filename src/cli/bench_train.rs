@@ -89,12 +89,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let t = outcome.timings;
     let rate = t.steps as f64 / t.total;
     let pct = |v: f64| 100.0 * v / t.total;
-    let hidden = config
-        .critic_hidden
-        .iter()
-        .map(|h| h.to_string())
-        .collect::<Vec<_>>()
-        .join(",");
+    let hidden = super::bench::widths(&config.critic_hidden);
     let threads = rayon::current_num_threads();
     println!(
         "bench train: {} on {}, hidden {hidden}, batch {}, {} random steps then {} training steps, {threads} thread(s)",

@@ -251,12 +251,7 @@ pub fn update_shapes(hidden: &[usize], batch: usize) -> Vec<(usize, usize, usize
 
 pub fn run(a: UpdateArgs) -> Result<()> {
     let threads = rayon::current_num_threads();
-    let hidden_s = a
-        .hidden
-        .iter()
-        .map(|h| h.to_string())
-        .collect::<Vec<_>>()
-        .join(",");
+    let hidden_s = super::bench::widths(&a.hidden);
     println!(
         "bench update: hidden {hidden_s}, batch {}, {} updates, {threads} thread(s), best of {}",
         a.batch_size,
