@@ -17,6 +17,35 @@ fn run(args: &[&str], out: &Path) {
         .success();
 }
 
+/// `base` run in `n` parts (`--{flag}=i/n`, into `dir/{flag}{i}`), then merged with
+/// `{command} merge` into `dir/merged`: (the part directories, the merged one).
+fn run_parts_and_merge(
+    dir: &Path,
+    base: &[&str],
+    flag: &str,
+    n: usize,
+) -> (Vec<std::path::PathBuf>, std::path::PathBuf) {
+    let parts: Vec<_> = (0..n)
+        .map(|i| {
+            let d = dir.join(format!("{flag}{i}"));
+            let part = format!("--{flag}={i}/{n}");
+            let mut a = base.to_vec();
+            a.push(&part);
+            run(&a, &d);
+            d
+        })
+        .collect();
+    let merged = dir.join("merged");
+    crossnorm()
+        .args([base[0], "merge"])
+        .args(&parts)
+        .arg("--out")
+        .arg(&merged)
+        .assert()
+        .success();
+    (parts, merged)
+}
+
 fn npy(p: &Path) -> ndarray::Array2<f64> {
     ndarray_npy::read_npy(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
@@ -143,23 +172,7 @@ fn tiles_with_lambda_star_merge_like_one_run() {
     base.extend(GRID);
     let one = dir.path().join("one");
     run(&base, &one);
-    let mut tiles = Vec::new();
-    for i in 0..3 {
-        let t = dir.path().join(format!("t{i}"));
-        let tile = format!("--tile={i}/3");
-        let mut a = base.clone();
-        a.push(&tile);
-        run(&a, &t);
-        tiles.push(t);
-    }
-    let merged = dir.path().join("merged");
-    crossnorm()
-        .args(["phase-diagram", "merge"])
-        .args(&tiles)
-        .arg("--out")
-        .arg(&merged)
-        .assert()
-        .success();
+    let (tiles, merged) = run_parts_and_merge(dir.path(), &base, "tile", 3);
     for f in ["grid.npy", "rate.npy", "lambda_star.npy", "contraction.npy"] {
         assert_eq!(
             std::fs::read(merged.join(f)).unwrap(),
@@ -238,23 +251,7 @@ fn stress_variant_reports_lambda_star_and_shards_merge() {
             );
         }
     }
-    let mut parts = Vec::new();
-    for i in 0..2 {
-        let d = dir.path().join(format!("s{i}"));
-        let shard = format!("--shard={i}/2");
-        let mut b = a.clone();
-        b.push(&shard);
-        run(&b, &d);
-        parts.push(d);
-    }
-    let merged = dir.path().join("merged");
-    crossnorm()
-        .args(["stress", "merge"])
-        .args(&parts)
-        .arg("--out")
-        .arg(&merged)
-        .assert()
-        .success();
+    let (parts, merged) = run_parts_and_merge(dir.path(), &a, "shard", 2);
     for f in ["rates-dense.npy", "lambda-dense.npy", "lambda-star.npy"] {
         assert_eq!(
             std::fs::read(merged.join(f)).unwrap(),
