@@ -748,11 +748,11 @@ fn phase_diagram(
     }
 
     // The variant's features (the CLI's `features_problem`; a tabular problem has its
-    // rows, so layernorm applies to them), ℓ2 added while preparing.
+    // rows, so layernorm applies to them), ℓ2 added while preparing; borrowed (no copy)
+    // when there is no feature transformation.
     let features = variant
         .features(&solved)
-        .map_err(|e| value_error(format!("problem {:?}: {e}", solved.name)))?
-        .into_owned();
+        .map_err(|e| value_error(format!("problem {:?}: {e}", solved.name)))?;
 
     let t0 = Instant::now();
     let prepared = py.detach(|| Prepared::with_l2(&features, variant.l2));
