@@ -73,6 +73,33 @@ impl<T: Float> LayerNorm<T> {
         )
     }
 
+    /// Row statistics of `x`: μᵢ into `mean` and 1/sᵢ into `inv_std`.
+    ///
+    /// Accumulated column by column (columns are contiguous), so every row's sums run
+    /// over j in order whatever the SIMD width: the bits do not depend on it.
+    #[inline(always)]
+    fn row_stats(&self, x: MatRef<'_, T>, mean: &mut Vec<T>, inv_std: &mut Vec<T>) {
+        let (n, f) = x.shape();
+        let inv_f = T::from_f64(1.0 / f as f64);
+        mean.clear();
+        mean.resize(n, T::ZERO);
+        for j in 0..f {
+            mean.iter_mut().zip(col(x, j)).for_each(|(m, &v)| *m += v);
+        }
+        mean.iter_mut().for_each(|m| *m *= inv_f);
+        inv_std.clear();
+        inv_std.resize(n, T::ZERO);
+        for j in 0..f {
+            for ((s, &m), &v) in inv_std.iter_mut().zip(mean.iter()).zip(col(x, j)) {
+                *s += (v - m) * (v - m);
+            }
+        }
+        let eps = T::from_f64(self.config.eps);
+        inv_std
+            .iter_mut()
+            .for_each(|s| *s = T::ONE / (*s * inv_f + eps).sqrt());
+    }
+
     /// Writes x̂ into `normalized`, 1/sᵢ into `inv_std` and y into `y`.
     fn normalize(
         &self,
@@ -83,36 +110,57 @@ impl<T: Float> LayerNorm<T> {
     ) {
         assert_features("LayerNorm", self.features, x.ncols());
         let (n, f) = x.shape();
-        let inv_f = T::from_f64(1.0 / f as f64);
-        // Row statistics accumulated column by column (columns are contiguous).
-        let mut mean = vec![T::ZERO; n];
-        for j in 0..f {
-            mean.iter_mut().zip(col(x, j)).for_each(|(m, &v)| *m += v);
-        }
-        mean.iter_mut().for_each(|m| *m *= inv_f);
-        inv_std.clear();
-        inv_std.resize(n, T::ZERO);
-        for j in 0..f {
-            for ((s, &m), &v) in inv_std.iter_mut().zip(&mean).zip(col(x, j)) {
-                *s += (v - m) * (v - m);
-            }
-        }
-        let eps = T::from_f64(self.config.eps);
-        inv_std
-            .iter_mut()
-            .for_each(|s| *s = T::ONE / (*s * inv_f + eps).sqrt());
+        let mut mean = Vec::new();
         reshape(normalized, n, f);
         reshape(y, n, f);
-        for j in 0..f {
-            let (gamma, beta) = self.scale_shift(j);
-            let zj = normalized.col_as_slice_mut(j);
-            let yj = y.col_as_slice_mut(j);
-            let xj = col(x, j);
-            for i in 0..n {
-                zj[i] = (xj[i] - mean[i]) * inv_std[i];
-                yj[i] = gamma * zj[i] + beta;
-            }
-        }
+        // Element-wise over rows: the widest SIMD, same bits (see `widest_simd`).
+        super::widest_simd(
+            #[inline(always)]
+            || {
+                self.row_stats(x, &mut mean, inv_std);
+                for j in 0..f {
+                    let (gamma, beta) = self.scale_shift(j);
+                    let zj = normalized.col_as_slice_mut(j);
+                    let yj = y.col_as_slice_mut(j);
+                    let xj = col(x, j);
+                    for (((zv, yv), &v), (&m, &s)) in zj
+                        .iter_mut()
+                        .zip(yj.iter_mut())
+                        .zip(xj)
+                        .zip(mean.iter().zip(inv_std.iter()))
+                    {
+                        *zv = (v - m) * s;
+                        *yv = gamma * *zv + beta;
+                    }
+                }
+            },
+        );
+    }
+
+    /// y only, for eval passes: the same arithmetic as [`Self::normalize`] (x̂ is
+    /// rounded to T there too before γ multiplies it), without writing x̂ anywhere.
+    fn normalize_eval(&self, x: MatRef<'_, T>, y: &mut Mat<T>) {
+        assert_features("LayerNorm", self.features, x.ncols());
+        let (n, f) = x.shape();
+        let (mut mean, mut inv_std) = (Vec::new(), Vec::new());
+        reshape(y, n, f);
+        super::widest_simd(
+            #[inline(always)]
+            || {
+                self.row_stats(x, &mut mean, &mut inv_std);
+                for j in 0..f {
+                    let (gamma, beta) = self.scale_shift(j);
+                    let yj = y.col_as_slice_mut(j);
+                    let xj = col(x, j);
+                    for ((yv, &v), (&m, &s)) in
+                        yj.iter_mut().zip(xj).zip(mean.iter().zip(inv_std.iter()))
+                    {
+                        let z = (v - m) * s;
+                        *yv = gamma * z + beta;
+                    }
+                }
+            },
+        );
     }
 }
 
@@ -124,46 +172,115 @@ impl<T: Float> Module<T> for LayerNorm<T> {
     }
 
     fn forward_eval_into(&self, x: MatRef<'_, T>, y: &mut Mat<T>) {
-        self.normalize(x, &mut Mat::new(), &mut Vec::new(), y);
+        self.normalize_eval(x, y);
     }
 
     fn backward_into(&mut self, grad_out: MatRef<'_, T>, grad_in: &mut Mat<T>) {
         let (n, f) = self.cache.normalized.shape();
         assert_grad_shape("LayerNorm", grad_out.shape(), (n, f));
         let inv_f = T::from_f64(1.0 / f as f64);
-        let z = &self.cache.normalized;
-        // Per-sample means over features of g and g ⊙ x̂.
-        let mut mean_g = vec![T::ZERO; n];
-        let mut mean_gz = vec![T::ZERO; n];
-        for j in 0..f {
-            let (gamma, _) = self.scale_shift(j);
-            let dy = col(grad_out, j);
-            let zj = z.col_as_slice(j);
-            for i in 0..n {
-                let g = gamma * dy[i];
-                mean_g[i] += g;
-                mean_gz[i] += g * zj[i];
-            }
-            if self.config.elementwise_affine {
-                self.grads[j] += super::dot(dy, zj);
-                self.grads[f + j] += super::sum(dy);
-            }
-        }
-        mean_g
-            .iter_mut()
-            .chain(mean_gz.iter_mut())
-            .for_each(|m| *m *= inv_f);
+        let affine = self.config.elementwise_affine;
         reshape(grad_in, n, f);
-        for j in 0..f {
-            let (gamma, _) = self.scale_shift(j);
-            let dy = col(grad_out, j);
-            let zj = z.col_as_slice(j);
-            let dx = grad_in.col_as_slice_mut(j);
-            for i in 0..n {
-                dx[i] = self.cache.inv_std[i] * (gamma * dy[i] - mean_g[i] - zj[i] * mean_gz[i]);
-            }
-        }
+        let Self {
+            params,
+            grads,
+            cache,
+            ..
+        } = self;
+        let (z, inv_std) = (&cache.normalized, &cache.inv_std);
+        let gamma_of = |j: usize| scale_shift(params, f, affine, j).0;
+        // Element-wise over rows: the widest SIMD, same bits (see `widest_simd`).
+        super::widest_simd(
+            #[inline(always)]
+            || {
+                // Per-sample means over features of g and g ⊙ x̂.
+                let mut mean_g = vec![T::ZERO; n];
+                let mut mean_gz = vec![T::ZERO; n];
+                for j in 0..f {
+                    let gamma = gamma_of(j);
+                    let dy = col(grad_out, j);
+                    let zj = z.col_as_slice(j);
+                    for ((mg, mgz), (&d, &zv)) in mean_g
+                        .iter_mut()
+                        .zip(mean_gz.iter_mut())
+                        .zip(dy.iter().zip(zj))
+                    {
+                        let g = gamma * d;
+                        *mg += g;
+                        *mgz += g * zv;
+                    }
+                    if affine {
+                        grads[j] += super::dot(dy, zj);
+                        grads[f + j] += super::sum(dy);
+                    }
+                }
+                mean_g
+                    .iter_mut()
+                    .chain(mean_gz.iter_mut())
+                    .for_each(|m| *m *= inv_f);
+                for j in 0..f {
+                    let gamma = gamma_of(j);
+                    let dy = col(grad_out, j);
+                    let zj = z.col_as_slice(j);
+                    let dx = grad_in.col_as_slice_mut(j);
+                    for ((dxv, (&d, &zv)), ((&s, &mg), &mgz)) in dx
+                        .iter_mut()
+                        .zip(dy.iter().zip(zj))
+                        .zip(inv_std.iter().zip(&mean_g).zip(&mean_gz))
+                    {
+                        *dxv = s * (gamma * d - mg - zv * mgz);
+                    }
+                }
+            },
+        );
     }
 
     param_accessors!();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The eval pass (y only) and the train pass (x̂ kept for backward) must agree bit
+    /// for bit: the target critics of the no-target-network presets use the first, the
+    /// critic step the second. 37 rows exercise the SIMD loops' tails.
+    #[test]
+    fn eval_pass_equals_train_pass_bit_for_bit() {
+        let (n, f) = (37, 29);
+        let x = Mat::<f32>::from_fn(n, f, |i, j| ((i * 31 + j * 17) % 23) as f32 * 0.37 - 3.1);
+        let mut layer = LayerNorm::<f32>::new(f, LayerNormConfig::default());
+        for (k, p) in layer.params.iter_mut().enumerate() {
+            *p = 0.5 + 0.01 * k as f32;
+        }
+        let mut train = Mat::new();
+        layer.forward_into(x.as_ref(), Mode::Train, &mut train);
+        let mut eval = Mat::new();
+        layer.forward_eval_into(x.as_ref(), &mut eval);
+        assert_eq!(train.shape(), (n, f));
+        for j in 0..f {
+            for i in 0..n {
+                assert_eq!(
+                    train[(i, j)].to_bits(),
+                    eval[(i, j)].to_bits(),
+                    "({i}, {j})"
+                );
+            }
+        }
+        // And each row of the output is normalized (γ, β undone).
+        for i in 0..n {
+            let z: Vec<f64> = (0..f)
+                .map(|j| {
+                    let (g, b) = layer.scale_shift(j);
+                    ((train[(i, j)] - b) / g) as f64
+                })
+                .collect();
+            let mean = z.iter().sum::<f64>() / f as f64;
+            let var = z.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / f as f64;
+            assert!(
+                mean.abs() < 1e-5 && (var - 1.0).abs() < 1e-3,
+                "row {i}: {mean} {var}"
+            );
+        }
+    }
 }
