@@ -264,7 +264,8 @@ pub fn run(a: UpdateArgs) -> Result<()> {
     );
     let mut reference: Option<(Algo, f64)> = None;
     for name in &a.preset {
-        let algo = presets::preset(name)?.algo;
+        let preset = presets::preset(name)?;
+        let algo = preset.algo;
         let mut best: Option<Rate> = None;
         for _ in 0..a.repeat.max(1) {
             let r = time_preset(name, &a.hidden, a.batch_size, a.updates)?;
@@ -292,7 +293,6 @@ pub fn run(a: UpdateArgs) -> Result<()> {
                 reference = Some((algo, r.wall));
             }
         } else {
-            let preset = presets::preset(name)?;
             let concatenated = !preset.target_networks
                 && preset.stats_batch.is_none()
                 && matches!(
