@@ -96,9 +96,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
         a.preset, a.env, config.batch_size, a.start_steps, t.steps
     );
     println!(
-        "crossnorm {:<10} {rate:8.1} env steps/s  (env {:.1}%, sampling {:.1}%, updates {:.1}%, rest {:.1}%; outside the update {:.1}%)",
+        "crossnorm {:<10} {rate:8.1} env steps/s  (env {:.1}% (of which the policy's action {:.1}%), sampling {:.1}%, updates {:.1}%, rest {:.1}%; outside the update {:.1}%)",
         a.preset,
         pct(t.env),
+        pct(t.policy),
         pct(t.sample),
         pct(t.update),
         pct(t.rest()),

@@ -5,6 +5,11 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use serde::{Deserialize, Serialize};
 
+/// From this many outputs a 1-row forward runs as the transposed product (see
+/// `Linear::affine_one_row`); measured bit-identical from 48 outputs on for inputs
+/// 17 to 1024 wide, 64 keeps a margin.
+const ONE_ROW_TRANSPOSED_MIN_OUT: usize = 64;
+
 /// `Linear(in, out)`: y = x·W + 1·bᵀ for a batch x of shape N × in.
 ///
 /// Parameter layout ([`Module::params`]): `[W, b]` where W is the in × out matrix stored
@@ -90,11 +95,40 @@ impl<T: Float> Linear<T> {
     /// (one pass over y, no zero fill).
     pub(crate) fn affine_into(&self, x: MatRef<'_, T>, out: &mut Mat<T>) {
         assert_features("Linear", self.in_features, x.ncols());
+        if x.nrows() == 1 && self.out_features >= ONE_ROW_TRANSPOSED_MIN_OUT {
+            self.affine_one_row(x, out);
+            return;
+        }
         reshape(out, x.nrows(), self.out_features);
         for (j, &b) in self.bias().iter().enumerate() {
             out.col_as_slice_mut(j).fill(b);
         }
         matmul(out.as_mut(), Accum::Add, x, self.weight(), T::ONE, Par::Seq);
+    }
+
+    /// One row (an action for one observation): yᵀ = Wᵀ·xᵀ + b as a column.
+    ///
+    /// faer runs a 1 × in by in × out product through a GEMM microkernel of which one
+    /// row of 16 is used (≈ 250 µs for a 400 × 300 layer); the transposed product, out × 1,
+    /// fills its rows (≈ 60 µs). Both sum each output over the inputs in the same order, so
+    /// the bits are those of the 1-row product: `one_row_path_has_the_bits_of_the_row_product`
+    /// checks it at the networks' shapes. Below [`ONE_ROW_TRANSPOSED_MIN_OUT`] outputs
+    /// (the actor's last layer) faer takes other kernels whose sums differ, so those stay on
+    /// the row product; they cost ≈ 2 µs.
+    fn affine_one_row(&self, x: MatRef<'_, T>, out: &mut Mat<T>) {
+        let mut column = Mat::from_fn(self.out_features, 1, |i, _| self.bias()[i]);
+        matmul(
+            column.as_mut(),
+            Accum::Add,
+            self.weight().transpose(),
+            x.transpose(),
+            T::ONE,
+            Par::Seq,
+        );
+        reshape(out, 1, self.out_features);
+        for j in 0..self.out_features {
+            out[(0, j)] = column[(j, 0)];
+        }
     }
 
     /// Backward given the input `x` of the forward pass (so a network that keeps its
@@ -186,5 +220,46 @@ mod tests {
             spread > 0.2,
             "weights should fill U(−1/4, 1/4), max |w| = {spread}"
         );
+    }
+
+    /// The 1-row forward (an actor choosing one action) runs as the transposed product;
+    /// it must give the bits of faer's 1-row product, which every committed training run
+    /// used. Inputs of the envs' observation widths and the networks' hidden widths,
+    /// outputs of the hidden widths; a third of the inputs are exact zeros (ReLU).
+    #[test]
+    fn one_row_path_has_the_bits_of_the_row_product() {
+        use rand::Rng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for k in [11, 17, 27, 48, 64, 105, 256, 300, 348, 400] {
+            for n in [64, 256, 300, 400] {
+                let layer = Linear::<f32>::new(k, n, &mut rng);
+                for _ in 0..20 {
+                    let x = Mat::<f32>::from_fn(1, k, |_, _| {
+                        if rng.random_bool(0.3) {
+                            0.0
+                        } else {
+                            rng.random_range(-3.0f32..3.0)
+                        }
+                    });
+                    let fast = layer.forward_eval(x.as_ref());
+                    let mut row = Mat::from_fn(1, n, |_, j| layer.bias()[j]);
+                    matmul(
+                        row.as_mut(),
+                        Accum::Add,
+                        x.as_ref(),
+                        layer.weight(),
+                        1.0,
+                        Par::Seq,
+                    );
+                    for j in 0..n {
+                        assert_eq!(
+                            fast[(0, j)].to_bits(),
+                            row[(0, j)].to_bits(),
+                            "Linear({k}, {n}), output {j}"
+                        );
+                    }
+                }
+            }
+        }
     }
 }

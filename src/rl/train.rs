@@ -112,7 +112,8 @@ pub struct Outcome {
 
 /// Wall-clock seconds of the training steps (those after the random phase) of a run, by
 /// part: `total` from the first training step to the end of the loop; `env` the action
-/// choice and the env step; `sample` the minibatch draw; `update` the gradient updates;
+/// choice and the env step, of which `policy` is the action choice (the actor's forward
+/// on one observation and the exploration noise); `sample` the minibatch draw; `update` the gradient updates;
 /// `eval` the evaluations. The rest (`total` minus the parts) is the loop's own work:
 /// storing transitions, logs, checkpoints.
 #[derive(Clone, Copy, Debug, Default)]
@@ -120,6 +121,7 @@ pub struct Timings {
     pub steps: usize,
     pub total: f64,
     pub env: f64,
+    pub policy: f64,
     pub sample: f64,
     pub update: f64,
     pub eval: f64,
@@ -359,8 +361,10 @@ fn run_loop(
                 .agent
                 .explore(&obs, cfg.exploration_noise, &mut explore_rng)
         };
+        let chosen = Instant::now();
         let step = env.step(&to_env_action(&action, &low, &high))?;
         if training {
+            timings.policy += (chosen - clock).as_secs_f64();
             timings.env += clock.elapsed().as_secs_f64();
         }
         // The gymnasium bridge already rejects these; any other Env must not poison the buffer.
