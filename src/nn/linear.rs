@@ -225,20 +225,20 @@ mod tests {
     /// The 1-row forward (an actor choosing one action) runs as the transposed product;
     /// it must give the bits of faer's 1-row product, which every committed training run
     /// used. Inputs of the envs' observation widths and the networks' hidden widths,
-    /// outputs of the hidden widths; a third of the inputs are exact zeros (ReLU).
-    #[test]
-    fn one_row_path_has_the_bits_of_the_row_product() {
+    /// outputs of the hidden widths; a third of the inputs are exact zeros (ReLU). f32 is
+    /// the trainer's type; f64 is checked too, since the path serves both.
+    fn check_one_row_bits<T: Float>(bits: impl Fn(T) -> u64) {
         use rand::Rng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         for k in [11, 17, 27, 48, 64, 105, 256, 300, 348, 400] {
             for n in [64, 256, 300, 400] {
-                let layer = Linear::<f32>::new(k, n, &mut rng);
+                let layer = Linear::<T>::new(k, n, &mut rng);
                 for _ in 0..20 {
-                    let x = Mat::<f32>::from_fn(1, k, |_, _| {
+                    let x = Mat::<T>::from_fn(1, k, |_, _| {
                         if rng.random_bool(0.3) {
-                            0.0
+                            T::ZERO
                         } else {
-                            rng.random_range(-3.0f32..3.0)
+                            T::from_f64(rng.random_range(-3.0..3.0))
                         }
                     });
                     let fast = layer.forward_eval(x.as_ref());
@@ -248,18 +248,24 @@ mod tests {
                         Accum::Add,
                         x.as_ref(),
                         layer.weight(),
-                        1.0,
+                        T::ONE,
                         Par::Seq,
                     );
                     for j in 0..n {
                         assert_eq!(
-                            fast[(0, j)].to_bits(),
-                            row[(0, j)].to_bits(),
+                            bits(fast[(0, j)]),
+                            bits(row[(0, j)]),
                             "Linear({k}, {n}), output {j}"
                         );
                     }
                 }
             }
         }
+    }
+
+    #[test]
+    fn one_row_path_has_the_bits_of_the_row_product() {
+        check_one_row_bits::<f32>(|v| v.to_bits() as u64);
+        check_one_row_bits::<f64>(|v| v.to_bits());
     }
 }
