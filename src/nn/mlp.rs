@@ -139,14 +139,16 @@ impl<T> Default for Workspace<T> {
     }
 }
 
-/// Two matrices that eval-mode passes alternate between ([`Mlp::forward_eval_with`]):
-/// keep one per caller to run inference without allocating.
+/// The layer outputs of eval-mode passes ([`Mlp::forward_eval_with`]), one matrix per
+/// layer (a fused Linear + ReLU shares one): keep one per caller to run inference without
+/// allocating. Each buffer keeps its shape from pass to pass; two buffers alternating
+/// between a wide hidden layer and the 1-wide output were zero-filled again on every pass.
 #[derive(Clone, Debug)]
-pub struct EvalScratch<T>([Mat<T>; 2]);
+pub struct EvalScratch<T>(Vec<Mat<T>>);
 
 impl<T> Default for EvalScratch<T> {
     fn default() -> Self {
-        Self([Mat::new(), Mat::new()])
+        Self(Vec::new())
     }
 }
 
@@ -271,22 +273,31 @@ impl<T: Float> Mlp<T> {
         x: MatRef<'_, T>,
         scratch: &'s mut EvalScratch<T>,
     ) -> MatRef<'s, T> {
-        let [a, b] = &mut scratch.0;
-        store(a, x);
-        let (mut cur, mut next) = (a, b);
-        let mut k = 0;
+        let bufs = &mut scratch.0;
+        if self.layers.is_empty() {
+            bufs.resize_with(1, Mat::new);
+            store(&mut bufs[0], x);
+            return bufs[0].as_ref();
+        }
+        let (mut k, mut slot) = (0, 0);
         while k < self.layers.len() {
-            self.layers[k].forward_eval_into(cur.as_ref(), next);
+            if bufs.len() <= slot {
+                bufs.push(Mat::new());
+            }
+            let (done, rest) = bufs.split_at_mut(slot);
+            let input = done.last().map_or(x, |m| m.as_ref());
+            let out = &mut rest[0];
+            self.layers[k].forward_eval_into(input, out);
             if matches!(self.layers[k], Layer::Linear(_))
                 && matches!(self.layers.get(k + 1), Some(Layer::Relu(_)))
             {
-                relu_in_place(next);
+                relu_in_place(out);
                 k += 1;
             }
-            std::mem::swap(&mut cur, &mut next);
             k += 1;
+            slot += 1;
         }
-        cur.as_ref()
+        bufs[slot - 1].as_ref()
     }
 
     /// Eval-mode output of the first `layers` layers (e.g. the critic's last-layer
