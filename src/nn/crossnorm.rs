@@ -13,7 +13,7 @@
 //! * **Eval mode** ([`Mode::Eval`], or `forward_eval`) normalizes with the running
 //!   averages, e.g. for acting and for the actor loss through the critic.
 //! * **Statistics from a larger batch** (the "CrossNorm 2048" preset): call
-//!   [`CrossNorm::forward_stats`] (or [`crate::nn::Mlp::forward_stats`]) on the large
+//!   [`CrossNorm::forward_stats`] (or [`crate::nn::Mlp::forward_stats_with`]) on the large
 //!   `[off; on]` batch first. It computes the statistics (updating running averages and
 //!   the step counter) and holds them; the next train-mode `forward` — on the smaller
 //!   batch, which need not be concatenated — normalizes with those held statistics,
@@ -309,11 +309,17 @@ impl<T: Float> CrossNorm<T> {
     /// updates the running averages and the step counter, holds the statistics for the
     /// next train-mode [`Module::forward`] and returns this batch normalized with them.
     pub fn forward_stats(&mut self, x: MatRef<'_, T>) -> Mat<T> {
-        let norm = self.batch_normalization(x);
         let mut y = Mat::new();
-        self.apply(x, &norm, &mut Mat::new(), &mut y);
-        self.held = Some(norm);
+        self.forward_stats_into(x, &mut Mat::new(), &mut y);
         y
+    }
+
+    /// [`CrossNorm::forward_stats`] into `y`, with `z` (x̂) as scratch: no allocation once
+    /// the buffers have the shape.
+    pub fn forward_stats_into(&mut self, x: MatRef<'_, T>, z: &mut Mat<T>, y: &mut Mat<T>) {
+        let norm = self.batch_normalization(x);
+        self.apply(x, &norm, z, y);
+        self.held = Some(norm);
     }
 
     /// Batch statistics of `x = [off; on]`, with renorm's r, d; updates running

@@ -143,12 +143,13 @@ impl<T> Default for Workspace<T> {
 /// layer (a fused Linear + ReLU shares one): keep one per caller to run inference without
 /// allocating. Each buffer keeps its shape from pass to pass; two buffers alternating
 /// between a wide hidden layer and the 1-wide output were zero-filled again on every pass.
+/// The second field is the normalized x̂ of a CrossNorm layer in a statistics pass.
 #[derive(Clone, Debug)]
-pub struct EvalScratch<T>(Vec<Mat<T>>);
+pub struct EvalScratch<T>(Vec<Mat<T>>, Mat<T>);
 
 impl<T> Default for EvalScratch<T> {
     fn default() -> Self {
-        Self(Vec::new())
+        Self(Vec::new(), Mat::new())
     }
 }
 
@@ -317,25 +318,52 @@ impl<T: Float> Mlp<T> {
     }
 
     /// Statistics pass for CrossNorm layers (the "CrossNorm 2048" preset): runs the large
-    /// batch `x = [off; on]` through the network, each CrossNorm layer computing, holding
-    /// and applying its statistics ([`CrossNorm::forward_stats`]); the next
-    /// [`Mlp::forward_train`] — on the training batch — normalizes with them. Other layers
-    /// act as in eval mode (Linear, activations and LayerNorm are the same in both modes).
+    /// batch `x = [off; on]` through the network up to its last CrossNorm layer, each
+    /// CrossNorm layer computing, holding and applying its statistics
+    /// ([`CrossNorm::forward_stats`]); the next [`Mlp::forward_train`] — on the training
+    /// batch — normalizes with them. Other layers act as in eval mode (Linear, activations
+    /// and LayerNorm are the same in both modes); the layers after the last CrossNorm hold
+    /// no statistics and are not run.
+    ///
+    /// In `scratch`'s buffers, one per layer (Linear + ReLU fused, as in eval passes): at
+    /// 2 × 2048 rows every layer output is megabytes, and allocating them afresh (zero
+    /// fill and page faults) was a third of a td3-crossnorm-2048 update.
     ///
     /// Panics on BatchNorm layers: use CrossNorm with α = ½ for BatchNorm with a
     /// statistics pass.
-    pub fn forward_stats(&mut self, x: MatRef<'_, T>) -> Mat<T> {
-        let mut h = copy_of(x);
-        for layer in &mut self.layers {
-            h = match layer {
-                Layer::CrossNorm(cn) => cn.forward_stats(h.as_ref()),
+    pub fn forward_stats_with(&mut self, x: MatRef<'_, T>, scratch: &mut EvalScratch<T>) {
+        let Some(last) = self
+            .layers
+            .iter()
+            .rposition(|l| matches!(l, Layer::CrossNorm(_)))
+        else {
+            return;
+        };
+        let EvalScratch(bufs, z) = scratch;
+        let (mut k, mut slot) = (0, 0);
+        while k <= last {
+            if bufs.len() <= slot {
+                bufs.push(Mat::new());
+            }
+            let (done, rest) = bufs.split_at_mut(slot);
+            let input = done.last().map_or(x, |m| m.as_ref());
+            let out = &mut rest[0];
+            let fused = matches!(self.layers[k], Layer::Linear(_))
+                && matches!(self.layers.get(k + 1), Some(Layer::Relu(_)));
+            match &mut self.layers[k] {
+                Layer::CrossNorm(cn) => cn.forward_stats_into(input, z, out),
                 Layer::BatchNorm(_) => {
-                    panic!("Mlp::forward_stats: BatchNorm layers have no statistics pass; use CrossNorm with alpha 0.5")
+                    panic!("Mlp::forward_stats_with: BatchNorm layers have no statistics pass; use CrossNorm with alpha 0.5")
                 }
-                other => other.forward_eval(h.as_ref()),
-            };
+                other => other.forward_eval_into(input, out),
+            }
+            if fused {
+                relu_in_place(out);
+                k += 1;
+            }
+            k += 1;
+            slot += 1;
         }
-        h
     }
 
     /// Backward through all layers from dL/d(output); returns dL/d(input) and accumulates

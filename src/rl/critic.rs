@@ -236,14 +236,14 @@ impl Critics {
                 }
                 PassKind::Concatenated => {
                     if let Some(big) = big {
-                        net.forward_stats(big);
+                        net.forward_stats_with(big, scratch);
                     }
                     let out = net.forward_ref(joint, Mode::Train);
                     let q = column(out, 0, n);
                     let q_next = match target {
                         Some(t) => {
                             if let Some(big) = big {
-                                t.forward_stats(big);
+                                t.forward_stats_with(big, scratch);
                             }
                             column(t.forward_ref(joint, Mode::Train), n, n)
                         }
