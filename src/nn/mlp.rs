@@ -332,6 +332,10 @@ impl<T: Float> Mlp<T> {
     /// Panics on BatchNorm layers: use CrossNorm with α = ½ for BatchNorm with a
     /// statistics pass.
     pub fn forward_stats_with(&mut self, x: MatRef<'_, T>, scratch: &mut EvalScratch<T>) {
+        assert!(
+            !self.layers.iter().any(|l| matches!(l, Layer::BatchNorm(_))),
+            "Mlp::forward_stats_with: BatchNorm layers have no statistics pass; use CrossNorm with alpha 0.5"
+        );
         let Some(last) = self
             .layers
             .iter()
@@ -352,9 +356,7 @@ impl<T: Float> Mlp<T> {
                 && matches!(self.layers.get(k + 1), Some(Layer::Relu(_)));
             match &mut self.layers[k] {
                 Layer::CrossNorm(cn) => cn.forward_stats_into(input, z, out),
-                Layer::BatchNorm(_) => {
-                    panic!("Mlp::forward_stats_with: BatchNorm layers have no statistics pass; use CrossNorm with alpha 0.5")
-                }
+                Layer::BatchNorm(_) => unreachable!("checked above"),
                 other => other.forward_eval_into(input, out),
             }
             if fused {
@@ -657,5 +659,53 @@ mod tests {
             panic!("first layer is CrossNorm")
         };
         assert_eq!(cn.steps(), 1);
+    }
+
+    /// The statistics pass in reused buffers (fused Linear + ReLU, stopping at the last
+    /// CrossNorm) leaves the network in the state of the layer-by-layer pass: the next
+    /// train-mode forward and backward, and the running statistics, agree bit for bit.
+    /// Run twice, so that the second pass reuses the buffers of the first.
+    #[test]
+    fn stats_pass_in_buffers_equals_the_layer_by_layer_pass() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let cfg = config(Some(Norm::CrossNorm(CrossNormConfig::default())), true);
+        let mut fast = Mlp::<f32>::new(&cfg, &mut rng);
+        let mut slow = fast.clone();
+        let mut scratch = EvalScratch::default();
+        for round in 0..2 {
+            let big = Mat::<f32>::from_fn(64, 3, |i, j| {
+                ((i * 7 + j * 5 + round) % 11) as f32 * 0.3 - 1.4
+            });
+            let small =
+                Mat::<f32>::from_fn(8, 3, |i, j| ((i * 3 + j + round) % 5) as f32 * 0.5 - 1.0);
+            fast.forward_stats_with(big.as_ref(), &mut scratch);
+            let mut h = big.clone();
+            for layer in slow.layers.iter_mut() {
+                h = match layer {
+                    Layer::CrossNorm(cn) => cn.forward_stats(h.as_ref()),
+                    other => other.forward_eval(h.as_ref()),
+                };
+            }
+            let (yf, ys) = (
+                fast.forward_train(small.as_ref()),
+                slow.forward_train(small.as_ref()),
+            );
+            let g = Mat::<f32>::from_fn(8, 1, |i, _| i as f32 - 3.5);
+            let (gf, gs) = (fast.backward(g.as_ref()), slow.backward(g.as_ref()));
+            let bits = |m: &Mat<f32>| -> Vec<u32> {
+                (0..m.ncols())
+                    .flat_map(|j| (0..m.nrows()).map(move |i| (i, j)))
+                    .map(|(i, j)| m[(i, j)].to_bits())
+                    .collect()
+            };
+            assert_eq!(bits(&yf), bits(&ys), "round {round}: output");
+            assert_eq!(bits(&gf), bits(&gs), "round {round}: input gradient");
+            for (a, b) in fast.layers.iter().zip(&slow.layers) {
+                if let (Layer::CrossNorm(a), Layer::CrossNorm(b)) = (a, b) {
+                    assert_eq!(a.running_mean(), b.running_mean());
+                    assert_eq!(a.running_var(), b.running_var());
+                }
+            }
+        }
     }
 }
