@@ -181,7 +181,6 @@ fn env_steps(a: EnvArgs) -> Result<()> {
     Ok(())
 }
 
-/// Run a peer script and read `KEY value` from its stdout.
 /// Hidden widths as the peers' `--hidden` flag takes them: "400,300".
 pub fn widths(hidden: &[usize]) -> String {
     hidden
@@ -191,6 +190,7 @@ pub fn widths(hidden: &[usize]) -> String {
         .join(",")
 }
 
+/// Run a peer script and read `KEY value` from its stdout.
 pub fn run_peer(python: &str, script: &Path, args: &[String], key: &str) -> Result<f64> {
     Ok(run_peer_keys(python, script, args, &[key])?[0])
 }

@@ -230,8 +230,7 @@ impl<T: Float> Mlp<T> {
         let mut current: Option<usize> = None;
         let mut k = 0;
         while k < n {
-            let fuse = matches!(layers[k], Layer::Linear(_))
-                && matches!(layers.get(k + 1), Some(Layer::Relu(_)));
+            let fuse = fuses_relu(layers, k);
             let target = if fuse { k + 1 } else { k };
             let (done, rest) = work.outs.split_at_mut(target);
             let input = match current {
@@ -275,30 +274,18 @@ impl<T: Float> Mlp<T> {
         scratch: &'s mut EvalScratch<T>,
     ) -> MatRef<'s, T> {
         let bufs = &mut scratch.0;
-        if self.layers.is_empty() {
-            bufs.resize_with(1, Mat::new);
-            store(&mut bufs[0], x);
-            return bufs[0].as_ref();
-        }
-        let (mut k, mut slot) = (0, 0);
-        while k < self.layers.len() {
-            if bufs.len() <= slot {
-                bufs.push(Mat::new());
+        let layers = &self.layers;
+        let fused = |k: usize| fuses_relu(layers, k);
+        match buffered_pass(x, bufs, layers.len(), fused, |k, input, out| {
+            layers[k].forward_eval_into(input, out)
+        }) {
+            Some(last) => bufs[last].as_ref(),
+            None => {
+                bufs.resize_with(1, Mat::new);
+                store(&mut bufs[0], x);
+                bufs[0].as_ref()
             }
-            let (done, rest) = bufs.split_at_mut(slot);
-            let input = done.last().map_or(x, |m| m.as_ref());
-            let out = &mut rest[0];
-            self.layers[k].forward_eval_into(input, out);
-            if matches!(self.layers[k], Layer::Linear(_))
-                && matches!(self.layers.get(k + 1), Some(Layer::Relu(_)))
-            {
-                relu_in_place(out);
-                k += 1;
-            }
-            k += 1;
-            slot += 1;
         }
-        bufs[slot - 1].as_ref()
     }
 
     /// Eval-mode output of the first `layers` layers (e.g. the critic's last-layer
@@ -344,28 +331,19 @@ impl<T: Float> Mlp<T> {
             return;
         };
         let EvalScratch(bufs, z) = scratch;
-        let (mut k, mut slot) = (0, 0);
-        while k <= last {
-            if bufs.len() <= slot {
-                bufs.push(Mat::new());
-            }
-            let (done, rest) = bufs.split_at_mut(slot);
-            let input = done.last().map_or(x, |m| m.as_ref());
-            let out = &mut rest[0];
-            let fused = matches!(self.layers[k], Layer::Linear(_))
-                && matches!(self.layers.get(k + 1), Some(Layer::Relu(_)));
-            match &mut self.layers[k] {
+        let fused: Vec<bool> = (0..=last).map(|k| fuses_relu(&self.layers, k)).collect();
+        let layers = &mut self.layers;
+        buffered_pass(
+            x,
+            bufs,
+            last + 1,
+            |k| fused[k],
+            |k, input, out| match &mut layers[k] {
                 Layer::CrossNorm(cn) => cn.forward_stats_into(input, z, out),
                 Layer::BatchNorm(_) => unreachable!("checked above"),
                 other => other.forward_eval_into(input, out),
-            }
-            if fused {
-                relu_in_place(out);
-                k += 1;
-            }
-            k += 1;
-            slot += 1;
-        }
+            },
+        );
     }
 
     /// Backward through all layers from dL/d(output); returns dL/d(input) and accumulates
@@ -527,6 +505,42 @@ impl<T: Float> Mlp<T> {
             .zip(&source.layers)
             .for_each(|(d, s)| f(d, s));
     }
+}
+
+/// Layer k is a Linear followed by a ReLU, which then runs in place on its output.
+fn fuses_relu<T>(layers: &[Layer<T>], k: usize) -> bool {
+    matches!(layers[k], Layer::Linear(_)) && matches!(layers.get(k + 1), Some(Layer::Relu(_)))
+}
+
+/// The pass of [`Mlp::forward_eval_with`] and [`Mlp::forward_stats_with`]: layers
+/// `0..end`, each from the previous output (`x` first) into its own buffer of `bufs`, so
+/// that every buffer keeps its shape from pass to pass; `run(k, input, out)` does layer
+/// k, and a Linear that `fused(k)` pairs with its ReLU shares the buffer with it. Returns
+/// the buffer holding the last output (None when `end` is 0).
+fn buffered_pass<T: Float>(
+    x: MatRef<'_, T>,
+    bufs: &mut Vec<Mat<T>>,
+    end: usize,
+    fused: impl Fn(usize) -> bool,
+    mut run: impl FnMut(usize, MatRef<'_, T>, &mut Mat<T>),
+) -> Option<usize> {
+    let (mut k, mut slot) = (0, 0);
+    while k < end {
+        if bufs.len() <= slot {
+            bufs.push(Mat::new());
+        }
+        let (done, rest) = bufs.split_at_mut(slot);
+        let input = done.last().map_or(x, |m| m.as_ref());
+        let out = &mut rest[0];
+        run(k, input, out);
+        if fused(k) {
+            relu_in_place(out);
+            k += 1;
+        }
+        k += 1;
+        slot += 1;
+    }
+    slot.checked_sub(1)
 }
 
 #[cfg(test)]

@@ -113,8 +113,8 @@ pub struct Outcome {
 /// Wall-clock seconds of the training steps (those after the random phase) of a run, by
 /// part: `total` from the first training step to the end of the loop; `env` the action
 /// choice and the env step, of which `policy` is the action choice (the actor's forward
-/// on one observation and the exploration noise); `sample` the minibatch draw; `update` the gradient updates;
-/// `eval` the evaluations. The rest (`total` minus the parts) is the loop's own work:
+/// on one observation and the exploration noise); `sample` the minibatch draw; `update`
+/// the gradient updates; `eval` the evaluations. The rest (`total` minus the parts) is the loop's own work:
 /// storing transitions, logs, checkpoints.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Timings {
