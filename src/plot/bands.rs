@@ -29,6 +29,8 @@ pub struct BandChart<'a> {
     /// The x axis spans `0..x_max`.
     pub x_max: f64,
     pub x_label: &'a dyn Fn(&f64) -> String,
+    /// The y tick labels, or plotters' default format.
+    pub y_label: Option<&'a dyn Fn(&f64) -> String>,
     /// The y axis spans the bands with a margin of 5 % of their range above and below,
     /// but at least `min_pad`.
     pub min_pad: f64,
@@ -55,14 +57,15 @@ where
         .y_label_area_size(spec.y_label_area)
         .build_cartesian_2d(0.0..spec.x_max, (lo - pad)..(hi + pad))
         .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .x_desc(spec.x_desc)
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(spec.x_desc)
         .y_desc(spec.y_desc)
         .x_label_formatter(spec.x_label)
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(draw_err)?;
+        .label_style(("sans-serif", 13));
+    if let Some(y_label) = spec.y_label {
+        mesh.y_label_formatter(y_label);
+    }
+    mesh.draw().map_err(draw_err)?;
     for band in bands {
         let colour = band.colour;
         let rows = &band.points;

@@ -156,6 +156,15 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
         // Millions for the paper's 1M-step runs, thousands for the reduced ones (at 10⁵
         // steps "{:.1}M" printed 0.0M and 0.1M for every tick).
         let x_label = |x: &f64| x_tick(*x, x_max);
+        // Returns in whole numbers ("1600", not "1600.0") once the axis spans more
+        // than ten: the ticks are then at least one apart.
+        let span = cs
+            .iter()
+            .flat_map(|c| c.mean.iter().zip(&c.std))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (m, s)| {
+                (a.min(m - 0.5 * s), b.max(m + 0.5 * s))
+            });
+        let y_label = |y: &f64| y_tick(*y, span.1 - span.0);
         let spec = BandChart {
             title: &env,
             title_size: 20,
@@ -164,6 +173,7 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
             y_label_area: 64,
             x_max,
             x_label: &x_label,
+            y_label: Some(&y_label),
             min_pad: 1.0,
             legend: SeriesLabelPosition::LowerRight,
         };
@@ -191,9 +201,25 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
     Ok(written)
 }
 
+/// A return tick on an axis spanning `span`: whole numbers above a span of ten.
+fn y_tick(y: f64, span: f64) -> String {
+    if span > 10.0 {
+        format!("{y:.0}")
+    } else {
+        format!("{y:.1}")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn return_ticks_are_whole_on_wide_axes() {
+        assert_eq!(y_tick(1600.0, 1800.0), "1600");
+        assert_eq!(y_tick(-2.0, 700.0), "-2");
+        assert_eq!(y_tick(2.5, 6.0), "2.5");
+    }
 
     #[test]
     fn step_ticks_are_millions_thousands_or_counts() {

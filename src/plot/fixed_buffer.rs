@@ -45,6 +45,7 @@ pub fn write_figure(
         y_label_area: 60,
         x_max,
         x_label: &x_label,
+        y_label: None,
         min_pad: 0.5,
         legend: SeriesLabelPosition::UpperLeft,
     };
