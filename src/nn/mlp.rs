@@ -275,9 +275,9 @@ impl<T: Float> Mlp<T> {
     ) -> MatRef<'s, T> {
         let bufs = &mut scratch.0;
         let layers = &self.layers;
-        let fused = |k: usize| fuses_relu(layers, k);
-        match buffered_pass(x, bufs, layers.len(), fused, |k, input, out| {
-            layers[k].forward_eval_into(input, out)
+        match buffered_pass(x, bufs, layers.len(), |k, input, out| {
+            layers[k].forward_eval_into(input, out);
+            fuses_relu(layers, k)
         }) {
             Some(last) => bufs[last].as_ref(),
             None => {
@@ -331,19 +331,15 @@ impl<T: Float> Mlp<T> {
             return;
         };
         let EvalScratch(bufs, z) = scratch;
-        let fused: Vec<bool> = (0..=last).map(|k| fuses_relu(&self.layers, k)).collect();
         let layers = &mut self.layers;
-        buffered_pass(
-            x,
-            bufs,
-            last + 1,
-            |k| fused[k],
-            |k, input, out| match &mut layers[k] {
+        buffered_pass(x, bufs, last + 1, |k, input, out| {
+            match &mut layers[k] {
                 Layer::CrossNorm(cn) => cn.forward_stats_into(input, z, out),
                 Layer::BatchNorm(_) => unreachable!("checked above"),
                 other => other.forward_eval_into(input, out),
-            },
-        );
+            }
+            fuses_relu(layers, k)
+        });
     }
 
     /// Backward through all layers from dL/d(output); returns dL/d(input) and accumulates
@@ -515,14 +511,14 @@ fn fuses_relu<T>(layers: &[Layer<T>], k: usize) -> bool {
 /// The pass of [`Mlp::forward_eval_with`] and [`Mlp::forward_stats_with`]: layers
 /// `0..end`, each from the previous output (`x` first) into its own buffer of `bufs`, so
 /// that every buffer keeps its shape from pass to pass; `run(k, input, out)` does layer
-/// k, and a Linear that `fused(k)` pairs with its ReLU shares the buffer with it. Returns
-/// the buffer holding the last output (None when `end` is 0).
+/// k and returns whether it is a Linear fused with its ReLU ([`fuses_relu`]), which then
+/// runs in place in the same buffer. Returns the buffer holding the last output (None
+/// when `end` is 0).
 fn buffered_pass<T: Float>(
     x: MatRef<'_, T>,
     bufs: &mut Vec<Mat<T>>,
     end: usize,
-    fused: impl Fn(usize) -> bool,
-    mut run: impl FnMut(usize, MatRef<'_, T>, &mut Mat<T>),
+    mut run: impl FnMut(usize, MatRef<'_, T>, &mut Mat<T>) -> bool,
 ) -> Option<usize> {
     let (mut k, mut slot) = (0, 0);
     while k < end {
@@ -532,8 +528,7 @@ fn buffered_pass<T: Float>(
         let (done, rest) = bufs.split_at_mut(slot);
         let input = done.last().map_or(x, |m| m.as_ref());
         let out = &mut rest[0];
-        run(k, input, out);
-        if fused(k) {
+        if run(k, input, out) {
             relu_in_place(out);
             k += 1;
         }

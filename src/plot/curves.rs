@@ -156,27 +156,6 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
         // Millions for the paper's 1M-step runs, thousands for the reduced ones (at 10⁵
         // steps "{:.1}M" printed 0.0M and 0.1M for every tick).
         let x_label = |x: &f64| x_tick(*x, x_max);
-        // Returns in whole numbers ("1600", not "1600.0") once the axis spans more
-        // than ten: the ticks are then at least one apart.
-        let span = cs
-            .iter()
-            .flat_map(|c| c.mean.iter().zip(&c.std))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (m, s)| {
-                (a.min(m - 0.5 * s), b.max(m + 0.5 * s))
-            });
-        let y_label = |y: &f64| y_tick(*y, span.1 - span.0);
-        let spec = BandChart {
-            title: &env,
-            title_size: 20,
-            x_desc: "environment steps",
-            y_desc: "average return",
-            y_label_area: 64,
-            x_max,
-            x_label: &x_label,
-            y_label: Some(&y_label),
-            min_pad: 1.0,
-            legend: SeriesLabelPosition::LowerRight,
-        };
         let bands: Vec<Band> = cs
             .iter()
             .enumerate()
@@ -196,6 +175,27 @@ pub fn write_curves(out: &Path, runs: &[Run], window: usize) -> Result<Vec<PathB
                     .collect(),
             })
             .collect();
+        // Returns in whole numbers ("1600", not "1600.0") once the bands span more than
+        // ten: the ticks are then at least one apart.
+        let (lo, hi) = bands
+            .iter()
+            .flat_map(|b| &b.points)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                (a.min(p.2), b.max(p.3))
+            });
+        let y_label = |y: &f64| y_tick(*y, hi - lo);
+        let spec = BandChart {
+            title: &env,
+            title_size: 20,
+            x_desc: "environment steps",
+            y_desc: "average return",
+            y_label_area: 64,
+            x_max,
+            x_label: &x_label,
+            y_label: Some(&y_label),
+            min_pad: 1.0,
+            legend: SeriesLabelPosition::LowerRight,
+        };
         written.extend(write_band_chart(out, &stem, (800, 560), &spec, &bands)?);
     }
     Ok(written)

@@ -114,8 +114,8 @@ pub struct Outcome {
 /// part: `total` from the first training step to the end of the loop; `env` the action
 /// choice and the env step, of which `policy` is the action choice (the actor's forward
 /// on one observation and the exploration noise); `sample` the minibatch draw; `update`
-/// the gradient updates; `eval` the evaluations. The rest (`total` minus the parts) is the loop's own work:
-/// storing transitions, logs, checkpoints.
+/// the gradient updates; `eval` the evaluations. The rest (`total` minus the parts) is
+/// the loop's own work: storing transitions, logs, checkpoints.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Timings {
     pub steps: usize,
