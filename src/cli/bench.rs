@@ -103,34 +103,30 @@ fn lowrank(a: LowrankArgs) -> Result<()> {
         ..SolveSettings::default()
     };
     let threads = rayon::current_num_threads();
-    let (mut best_full, mut best_fast) = (f64::INFINITY, f64::INFINITY);
-    let (mut full, mut fast, mut counts) = (None, None, (0, 0));
+    // Full (the reference: dense power, dense eigenvalues), LowRank (dense power,
+    // low-rank rates) and Spectral (what `phase-diagram` runs at this k), alternated.
+    let paths = [RatePath::Full, RatePath::LowRank, RatePath::Spectral];
+    let mut best = [f64::INFINITY; 3];
+    let mut out: [Option<crate::linear::GridResult>; 3] = [None, None, None];
+    let mut counts = [(0usize, 0usize, 0usize); 3];
     for _ in 0..a.repeat.max(1) {
-        let t = Instant::now();
-        let prepared = Prepared::with_rate_path(&problem, RatePath::Full);
-        full = Some(grid.solve_prepared(&prepared, &settings, &|_| {}));
-        best_full = best_full.min(t.elapsed().as_secs_f64());
-        let t = Instant::now();
-        let prepared = Prepared::with_rate_path(&problem, RatePath::LowRank);
-        if !prepared.uses_lowrank() {
-            bail!(
-                "--problem {}: the low-rank path does not apply (a rank-n problem, or A₀'s \
-                 eigenvectors too ill-conditioned)",
-                a.source.problem
-            );
+        for (i, &path) in paths.iter().enumerate() {
+            let t = Instant::now();
+            let prepared = Prepared::with_rate_path(&problem, path);
+            if path != RatePath::Full && !prepared.uses_lowrank() {
+                bail!(
+                    "--problem {}: the low-rank path does not apply (a rank-n problem, or A₀'s \
+                     eigenvectors too ill-conditioned)",
+                    a.source.problem
+                );
+            }
+            out[i] = Some(grid.solve_prepared(&prepared, &settings, &|_| {}));
+            best[i] = best[i].min(t.elapsed().as_secs_f64());
+            let (c, f) = prepared.lowrank_counts();
+            counts[i] = (c, f, prepared.spectral_count());
         }
-        fast = Some(grid.solve_prepared(&prepared, &settings, &|_| {}));
-        best_fast = best_fast.min(t.elapsed().as_secs_f64());
-        counts = prepared.lowrank_counts();
     }
-    let (full, fast) = (full.expect("one run"), fast.expect("one run"));
-    let (mut d_rate, mut d_raw, mut d_ln, mut agree) = (0.0f64, 0.0f64, 0.0f64, 0usize);
-    for (f, q) in full.pixels.iter().zip(&fast.pixels) {
-        d_rate = d_rate.max((f.rate - q.rate).abs());
-        d_raw = d_raw.max((f.raw_rate - q.raw_rate).abs());
-        d_ln = d_ln.max((f.ln_vbar - q.ln_vbar).abs());
-        agree += usize::from(f.verdict == q.verdict);
-    }
+    let [full, low, spec] = out.map(|o| o.expect("one run"));
     let px = grid.len();
     println!(
         "phase-diagram {} (k = {}, {} after inert features) {}x{} T={} ({threads} threads)",
@@ -142,20 +138,37 @@ fn lowrank(a: LowrankArgs) -> Result<()> {
         a.iters
     );
     println!(
-        "full eigenvalue path: {best_full:.2} s, {:.0} pixels/s",
-        px as f64 / best_full
+        "full path (dense power, dense eigenvalues): {:.2} s, {:.0} pixels/s",
+        best[0],
+        px as f64 / best[0]
     );
-    println!(
-        "low-rank path: {best_fast:.2} s, {:.0} pixels/s ({} certified, {} fell back to the full path)",
-        px as f64 / best_fast,
-        counts.0,
-        counts.1
-    );
-    println!("ratio (full / low-rank): {:.2}x", best_full / best_fast);
-    println!(
-        "max |rate difference| {d_rate:.3e} per update, max |raw rate difference| {d_raw:.3e}, \
-         max |ln V̄ difference| {d_ln:.3e}; verdicts agree on {agree} of {px} pixels"
-    );
+    let names = [
+        "",
+        "low-rank path (dense power, low-rank rates)",
+        "spectral path (θ_T and every eigenvalue from A₀'s eigenbasis)",
+    ];
+    for (i, q) in [(1, &low), (2, &spec)] {
+        let (mut d_rate, mut d_raw, mut d_ln, mut agree) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+        for (f, q) in full.pixels.iter().zip(&q.pixels) {
+            d_rate = d_rate.max((f.rate - q.rate).abs());
+            d_raw = d_raw.max((f.raw_rate - q.raw_rate).abs());
+            d_ln = d_ln.max((f.ln_vbar - q.ln_vbar).abs());
+            agree += usize::from(f.verdict == q.verdict);
+        }
+        let (c, f, th) = counts[i];
+        println!(
+            "{}: {:.2} s, {:.0} pixels/s; rates certified {c}, fell back {f}; θ_T spectral {th} of {px}",
+            names[i],
+            best[i],
+            px as f64 / best[i],
+        );
+        println!(
+            "  ratio (full / this): {:.2}x; against the full path: max |rate difference| \
+             {d_rate:.3e} per update, max |raw rate difference| {d_raw:.3e}, max |ln V̄ \
+             difference| {d_ln:.3e}; verdicts agree on {agree} of {px} pixels",
+            best[0] / best[i]
+        );
+    }
     Ok(())
 }
 

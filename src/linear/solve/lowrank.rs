@@ -51,6 +51,9 @@ use faer::{c64, Mat};
 use super::super::problem::Problem;
 use super::qr;
 
+mod spectral;
+pub(super) use spectral::SpectralPixel;
+
 /// Leading eigenvectors of A₀ in the Ritz basis.
 const RITZ_POLES: usize = 8;
 /// Newton starts taken from the Ritz values, and from A₀'s eigenvalues.
@@ -77,6 +80,8 @@ pub(super) struct LowRank {
     w: usize,
     h0: Vec<f64>,
     q: Vec<f64>,
+    /// The spectral path's part: A₀'s eigenbasis, θ₀ and b in it.
+    basis: Option<spectral::Basis>,
 }
 
 type C4 = [c64; 4];
@@ -165,7 +170,7 @@ impl LowRank {
         let pc = Mat::<c64>::from_fn(k, 2, |i, j| c64::new(p[(i, j)], 0.0));
         let h = lu.solve(&pc); // V⁻¹ P̃ (k × 2)
         let g = pc.transpose() * v; // P̃ᵀ V (2 × k)
-        let coef = (0..k)
+        let coef: Vec<[f64; 8]> = (0..k)
             .map(|j| {
                 let mut c = [0.0; 8];
                 for (ab, (a, b)) in [(0, 0), (0, 1), (1, 0), (1, 1)].into_iter().enumerate() {
@@ -210,6 +215,17 @@ impl LowRank {
                 basis.push(c);
             }
         }
+        let to_c = |x: &[f64]| Mat::<c64>::from_fn(k, 1, |i, _| c64::new(x[i], 0.0));
+        let (y0, yb) = (lu.solve(to_c(&problem.theta0)), lu.solve(to_c(&mo.b)));
+        let col = |m: Mat<c64>| (0..k).map(|i| m[(i, 0)]).collect::<Vec<c64>>();
+        let spectral = spectral::Basis::new(
+            &lam,
+            &coef,
+            v,
+            h.as_ref(),
+            g.as_ref(),
+            (col(y0), col(yb), mo.rbar),
+        );
         let w = basis.len();
         let wm = Mat::<f64>::from_fn(k, w, |i, j| basis[j][i]);
         let h0m = wm.transpose() * (&a0 * &wm);
@@ -222,11 +238,12 @@ impl LowRank {
             w,
             h0: (0..w * w).map(|i| h0m[(i / w, i % w)]).collect(),
             q: (0..w * 2).map(|i| qm[(i / 2, i % 2)]).collect(),
+            basis: Some(spectral),
         })
     }
 
     /// S̃ = D S D for the pixel (α, β), row-major.
-    fn s_tilde(&self, alpha: f64, beta: f64) -> [f64; 4] {
+    pub(super) fn s_tilde(&self, alpha: f64, beta: f64) -> [f64; 4] {
         let g = self.gamma;
         let (u1, u2) = (1.0 - (1.0 - g) * alpha, -g - (1.0 - g) * beta);
         let s = [

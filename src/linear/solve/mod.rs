@@ -141,22 +141,32 @@ pub struct Prepared<'a> {
     /// Pixels whose rate the low-rank path certified, and those it handed back.
     certified: AtomicUsize,
     fell_back: AtomicUsize,
+    /// Whether θ_T is tried from the spectral expansion before the dense power, and
+    /// the pixels whose θ_T it gave.
+    spectral: bool,
+    theta_spectral: AtomicUsize,
 }
 
 /// Which way the rates of full-form pixels are computed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RatePath {
-    /// The low-rank path for problems with at least [`LOWRANK_MIN_K`] features (after
+    /// The spectral path for problems with at least [`LOWRANK_MIN_K`] features (after
     /// inert ones are dropped), the full eigenvalue path otherwise.
     Auto,
-    /// Every pixel's eigenvalues from its dense Â (the reference).
+    /// Every pixel's eigenvalues from its dense Â and θ_T from the dense power (the
+    /// reference).
     Full,
-    /// The low-rank path whatever k (falling back per pixel where it cannot certify).
+    /// The low-rank rates whatever k (falling back per pixel where they cannot be
+    /// certified), θ_T from the dense power.
     LowRank,
+    /// θ_T and every eigenvalue from A₀'s eigenbasis whatever k, falling back per
+    /// pixel to the dense power (θ_T) and to the low-rank then the full rates.
+    Spectral,
 }
 
-/// From this many features on, `RatePath::Auto` takes the low-rank path: measured
-/// crossover (docs/performance.md).
+/// From this many features on, `RatePath::Auto` takes the spectral path (with the
+/// low-rank rates as its first fallback); the size from which the full path switches
+/// to blocked QR (docs/performance.md).
 pub const LOWRANK_MIN_K: usize = 64;
 
 impl<'a> Prepared<'a> {
@@ -193,9 +203,10 @@ impl<'a> Prepared<'a> {
         let full_form = p.rows.as_ref().is_none_or(|r| r.phi.nrows() >= p.k());
         let wanted = match path {
             RatePath::Full => false,
-            RatePath::LowRank => true,
+            RatePath::LowRank | RatePath::Spectral => true,
             RatePath::Auto => p.k() >= LOWRANK_MIN_K,
         };
+        self.spectral = path != RatePath::LowRank;
         self.lowrank = if wanted && full_form {
             lowrank::LowRank::new(p)
         } else {
@@ -210,6 +221,8 @@ impl<'a> Prepared<'a> {
             lowrank: None,
             certified: AtomicUsize::new(0),
             fell_back: AtomicUsize::new(0),
+            spectral: false,
+            theta_spectral: AtomicUsize::new(0),
         }
     }
 
@@ -243,6 +256,11 @@ impl<'a> Prepared<'a> {
     /// How many inert features were dropped.
     pub fn dropped(&self) -> usize {
         self.dropped.count
+    }
+
+    /// Pixels solved so far whose θ_T came from the spectral expansion.
+    pub fn spectral_count(&self) -> usize {
+        self.theta_spectral.load(Ordering::Relaxed)
     }
 
     /// Whether the low-rank rate path is in use for this problem.
@@ -293,13 +311,16 @@ impl<'a> Prepared<'a> {
                 .collect()
         } else {
             let (eta, iters, method) = (settings.eta, settings.iters, settings.method);
-            let fast = self.lowrank.as_ref();
+            let fast = self.lowrank.as_ref().map(|lr| (lr, self.spectral));
             pts.iter()
                 .map(|&pt| {
-                    let (measured, certified) =
+                    let (measured, path) =
                         scalar::pixel(p, &self.dropped, pt, eta, iters, method, fast);
                     if fast.is_some() {
-                        let counter = if certified {
+                        if path.theta_spectral {
+                            self.theta_spectral.fetch_add(1, Ordering::Relaxed);
+                        }
+                        let counter = if path.rates_certified {
                             &self.certified
                         } else {
                             &self.fell_back

@@ -390,6 +390,88 @@ impl System {
         }
     }
 
+    /// (rate, raw rate) from the spectral path's whole spectrum, or None where it
+    /// cannot decide them: a value at the zero band's edge (where the full path's
+    /// rounding could put it on either side), a candidate's eigenvector failing its
+    /// residual check, or a value whose uncertainty exceeds [`SPECTRAL_RATE_TOL`] per
+    /// update unless even its upper bound lies below the rate (then where it is
+    /// exactly changes neither rate).
+    fn rates_from_spectrum(
+        &self,
+        eta: f64,
+        has_hidden_ones: bool,
+        vis: &Visibility,
+        sp: &super::lowrank::SpectralPixel,
+        lr: &LowRank,
+    ) -> Option<(f64, f64)> {
+        if !sp.certified {
+            return None;
+        }
+        let band = zero_band(norm(&self.k));
+        let zero = band.0;
+        let edge = sp
+            .values
+            .iter()
+            .zip(&sp.uncertainty)
+            .any(|(&(re, im), &u)| {
+                let size = re.hypot(im);
+                size + u > zero / 8.0 && size - u < 8.0 * zero
+            });
+        if edge {
+            return None;
+        }
+        let (rate, raw) = if vis.eigenvalues_suffice {
+            let (rate, raw, _) =
+                eigenvalue_rates(&sp.values, eta, band, raw_rate_floor(has_hidden_ones));
+            (rate, raw)
+        } else {
+            if self.h.is_empty() {
+                return None;
+            }
+            let vectors = sp.vectors.as_ref()?;
+            let raw = eigenvalue_rates(&sp.values, eta, band, raw_rate_floor(has_hidden_ones)).1;
+            let best = self.targeted_rate_by(eta, &sp.values, zero, vis, |i, re, im| {
+                let v = lr.in_problem_coordinates(&vectors[sp.value_root[i]])?;
+                // The conjugate's eigenvector for the value below the axis.
+                let v = if im < 0.0 {
+                    (v.0, v.1.iter().map(|x| -x).collect())
+                } else {
+                    v
+                };
+                let n = (norm(&v.0).powi(2) + norm(&v.1).powi(2)).sqrt();
+                let v = (
+                    v.0.iter().map(|x| x / n).collect(),
+                    v.1.iter().map(|x| x / n).collect(),
+                );
+                self.is_eigenvector(re, im, &v).then_some(v)
+            })?;
+            if best == f64::NEG_INFINITY {
+                return None;
+            }
+            (visible_rate(best), raw)
+        };
+        // A value not known to the tolerance must not be able to set either rate:
+        // its growth's upper bound below both (and the rate from a value, not the
+        // nothing-visible 0), or, inside the zero band (counted by the raw rate only),
+        // a growth within the tolerance of 0 whatever it is.
+        let level = rate.min(raw);
+        for (&(re, im), &u) in sp.values.iter().zip(&sp.uncertainty) {
+            if eta * u <= SPECTRAL_RATE_TOL {
+                continue;
+            }
+            let size = re.hypot(im);
+            if size + u <= zero / 8.0 && eta * (size + u) <= SPECTRAL_RATE_TOL {
+                continue;
+            }
+            let mag = (1.0 + eta * re).hypot(eta * im);
+            let upper = ln_growth(eta, re, im) + eta * u / (mag - eta * u).max(0.0);
+            if !(upper < level - SPECTRAL_RATE_TOL) || rate == 0.0 {
+                return None;
+            }
+        }
+        Some((rate, raw))
+    }
+
     /// The rate from eigenvalues alone plus one eigenvector per candidate: candidates
     /// (λ ≠ 0, one of each conjugate pair) in decreasing ln|1 + ηλ| get their
     /// eigenvector by inverse iteration until one is visible. The same rule as testing
@@ -405,21 +487,37 @@ impl System {
         zero: f64,
         vis: &Visibility,
     ) -> Option<f64> {
-        let mut cand: Vec<(f64, f64, f64)> = values
+        self.targeted_rate_by(eta, values, zero, vis, |_, re, im| {
+            self.inverse_iteration(re, im)
+        })
+    }
+
+    /// [`System::targeted_rate`] with the eigenvector of `values[i]` from `vector(i,
+    /// re, im)` (None: use every eigenvector).
+    fn targeted_rate_by(
+        &self,
+        eta: f64,
+        values: &[(f64, f64)],
+        zero: f64,
+        vis: &Visibility,
+        vector: impl Fn(usize, f64, f64) -> Option<(Vec<f64>, Vec<f64>)>,
+    ) -> Option<f64> {
+        let mut cand: Vec<(f64, f64, f64, usize)> = values
             .iter()
-            .filter(|&&(re, im)| re.hypot(im) > zero && im >= 0.0)
-            .map(|&(re, im)| (ln_growth(eta, re, im), re, im))
+            .enumerate()
+            .filter(|&(_, &(re, im))| re.hypot(im) > zero && im >= 0.0)
+            .map(|(i, &(re, im))| (ln_growth(eta, re, im), re, im, i))
             .collect();
         cand.sort_by(|a, b| b.0.total_cmp(&a.0));
         let trace = vis
             .gram
             .as_ref()
             .map(|g| (0..self.r).map(|i| g[(i, i)]).sum::<f64>());
-        for (tried, &(lr, re, im)) in cand.iter().enumerate() {
+        for (tried, &(lr, re, im, i)) in cand.iter().enumerate() {
             if tried >= TARGETED_TRIES {
                 return None;
             }
-            let (v_re, v_im) = self.inverse_iteration(re, im)?;
+            let (v_re, v_im) = vector(i, re, im)?;
             if self.vector_visible(&v_re, &v_im, vis.gram.as_ref(), trace) {
                 return Some(lr);
             }
@@ -432,21 +530,28 @@ impl System {
     /// A λ that makes K − λI exactly singular (an eigenvalue computed without error)
     /// is shifted by 10⁻¹⁴‖K‖_F, then 10⁻¹²‖K‖_F.
     fn inverse_iteration(&self, re: f64, im: f64) -> Option<(Vec<f64>, Vec<f64>)> {
-        let scale = norm(&self.k).max(1.0);
         [0.0, 1e-14, 1e-12].iter().find_map(|&d| {
-            let (v_re, v_im) = self.inverse_steps(re + d * scale, im)?;
-            let r = self.r;
-            let (k_re, k_im) = (matvec(&self.k, r, &v_re), matvec(&self.k, r, &v_im));
-            let res: f64 = (0..r)
-                .map(|i| {
-                    let d_re = k_re[i] - (re * v_re[i] - im * v_im[i]);
-                    let d_im = k_im[i] - (re * v_im[i] + im * v_re[i]);
-                    d_re * d_re + d_im * d_im
-                })
-                .sum::<f64>()
-                .sqrt();
-            (res <= 1e-10 * scale).then_some((v_re, v_im))
+            let scale = norm(&self.k).max(1.0);
+            let v = self.inverse_steps(re + d * scale, im)?;
+            self.is_eigenvector(re, im, &v).then_some(v)
         })
+    }
+
+    /// Whether unit v = re + i·im is an eigenvector of K for λ = (l_re, l_im): the
+    /// residual ‖Kv − λv‖ within 10⁻¹⁰ max(1, ‖K‖_F).
+    fn is_eigenvector(&self, l_re: f64, l_im: f64, (v_re, v_im): &(Vec<f64>, Vec<f64>)) -> bool {
+        let scale = norm(&self.k).max(1.0);
+        let r = self.r;
+        let (k_re, k_im) = (matvec(&self.k, r, v_re), matvec(&self.k, r, v_im));
+        let res: f64 = (0..r)
+            .map(|i| {
+                let d_re = k_re[i] - (l_re * v_re[i] - l_im * v_im[i]);
+                let d_im = k_im[i] - (l_re * v_im[i] + l_im * v_re[i]);
+                d_re * d_re + d_im * d_im
+            })
+            .sum::<f64>()
+            .sqrt();
+        res <= 1e-10 * scale
     }
 
     /// Three inverse-iteration steps with shift σ = re + i·im (real arithmetic for a
@@ -537,6 +642,10 @@ fn eigenvalues_large(a: MatRef<f64>) -> Option<Vec<(f64, f64)>> {
 const TARGETED_MIN_DIM: usize = 64;
 /// Invisible candidates tried before falling back to every eigenvector.
 const TARGETED_TRIES: usize = 4;
+
+/// The largest uncertainty of a spectral value, as η·u (an error of its rate per
+/// update), that it may have and still decide the rates.
+const SPECTRAL_RATE_TOL: f64 = 1e-13;
 
 impl System {
     /// Which eigenvectors (columns of `u`) predictions see ([`System::vector_visible`]).
@@ -717,13 +826,27 @@ pub(super) fn pixel(
     eta: f64,
     iters: u64,
     method: Method,
-    fast: Option<&LowRank>,
-) -> (Measured, bool) {
+    fast: Option<(&LowRank, bool)>,
+) -> (Measured, PixelPath) {
     let m = problem.moments.mixture(alpha, beta);
     let sys = System::new(problem, &m, eta, true);
-    let (ln_vbar, ln_theta) = match method {
-        Method::Power => sys.power(problem, eta, iters),
-        Method::Iterate => {
+    let full_form = sys.lift.is_none();
+    // The spectral path: θ_T and every eigenvalue from A₀'s eigenbasis.
+    let spectral = match fast {
+        Some((lr, true)) if full_form && method == Method::Power => {
+            lr.spectral(lr.s_tilde(alpha, beta), (alpha, beta), eta, iters)
+        }
+        _ => None,
+    };
+    let from_spectral = spectral
+        .as_ref()
+        .and_then(|sp| sp.theta.as_ref())
+        .map(|(theta, scale)| sys.evaluate(problem, theta, 1.0, *scale));
+    let theta_spectral = from_spectral.is_some();
+    let (ln_vbar, ln_theta) = match (from_spectral, method) {
+        (Some(v), _) => v,
+        (None, Method::Power) => sys.power(problem, eta, iters),
+        (None, Method::Iterate) => {
             let (theta, vbar) = iterate_theta(problem, alpha, beta, eta, iters);
             let ln_vbar = if vbar.is_finite() {
                 if vbar > 0.0 {
@@ -739,14 +862,20 @@ pub(super) fn pixel(
     };
     let vis = visibility(problem, &m);
     let hidden = sys.lift.is_some() || dropped.count > 0;
-    // The low-rank path: the certified leading eigenvalues in place of the dense
-    // spectrum, the same rule after them.
-    let quick = match fast {
-        Some(lr) if sys.lift.is_none() => lr
-            .leading(alpha, beta, eta, zero_band(norm(&sys.k)).0)
-            .and_then(|values| sys.rates_from_leading(eta, hidden, &vis, &values)),
+    let zero = zero_band(norm(&sys.k)).0;
+    // The certified spectrum, unless a root lies at the zero band's edge (where the
+    // full path's rounding could put it on either side); then the low-rank path's
+    // certified leading eigenvalues; the same rule after either.
+    let all_roots = match (spectral.as_ref(), fast) {
+        (Some(sp), Some((lr, _))) => sys.rates_from_spectrum(eta, hidden, &vis, sp, lr),
         _ => None,
     };
+    let quick = all_roots.or_else(|| match fast {
+        Some((lr, _)) if full_form => lr
+            .leading(alpha, beta, eta, zero)
+            .and_then(|values| sys.rates_from_leading(eta, hidden, &vis, &values)),
+        _ => None,
+    });
     let certified = quick.is_some();
     let rates = quick.unwrap_or_else(|| sys.rates(eta, hidden, &vis).expect("built with output"));
     (
@@ -756,8 +885,20 @@ pub(super) fn pixel(
             rates,
             max_phi: sys.max_phi,
         },
-        certified,
+        PixelPath {
+            rates_certified: certified,
+            theta_spectral,
+        },
     )
+}
+
+/// How a pixel of a problem with the low-rank part was solved.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct PixelPath {
+    /// Its rate came from certified eigenvalues (all of them, or the leading ones).
+    pub rates_certified: bool,
+    /// θ_T came from the spectral expansion (not the dense power).
+    pub theta_spectral: bool,
 }
 
 /// (rate, raw_rate) of one pixel, eigenvectors where needed (`has_dropped`: the
