@@ -25,9 +25,10 @@ pub enum Which {
     /// Environment steps/s through crossnorm's Env trait (gymnasium through pyo3, or
     /// the built-in PointMass-v0), fixed action, resets included. No peer.
     Env(EnvArgs),
-    /// One problem's N×N phase diagram with the low-rank rate path against the full
-    /// eigenvalue path (the peer), in one invocation: times, the largest rate
-    /// difference, verdict agreement, and how many pixels the low-rank path certified.
+    /// One problem's N×N phase diagram by the full eigenvalue path (the peer), the
+    /// low-rank rate path and the spectral path, in one invocation: times, the largest
+    /// rate and ln V̄ differences from the full path, verdict agreement, and how many
+    /// pixels each fast path decided itself.
     Lowrank(LowrankArgs),
 }
 
