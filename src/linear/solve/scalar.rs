@@ -430,21 +430,29 @@ impl System {
             }
             let vectors = sp.vectors.as_ref()?;
             let raw = eigenvalue_rates(&sp.values, eta, band, raw_rate_floor(has_hidden_ones)).1;
-            let best = self.targeted_rate_by(eta, &sp.values, zero, vis, |i, re, im| {
-                let v = lr.in_problem_coordinates(&vectors[sp.value_root[i]])?;
-                // The conjugate's eigenvector for the value below the axis.
-                let v = if im < 0.0 {
-                    (v.0, v.1.iter().map(|x| -x).collect())
-                } else {
-                    v
-                };
-                let n = (norm(&v.0).powi(2) + norm(&v.1).powi(2)).sqrt();
-                let v = (
-                    v.0.iter().map(|x| x / n).collect(),
-                    v.1.iter().map(|x| x / n).collect(),
-                );
-                self.is_eigenvector(re, im, &v).then_some(v)
-            })?;
+            // Every candidate may be tried: each eigenvector costs O(k²) here, not an LU.
+            let best =
+                self.targeted_rate_by(eta, &sp.values, zero, vis, usize::MAX, |i, re, im| {
+                    // In the ambiguous band (a zero that rounding may have split, e.g. a
+                    // defective one at ≈ √ε s) the eigenvector is ill-determined and its
+                    // visibility is left to the path the full one uses.
+                    if re.hypot(im) <= band.1 {
+                        return None;
+                    }
+                    let v = lr.in_problem_coordinates(&vectors[sp.value_root[i]])?;
+                    // The conjugate's eigenvector for the value below the axis.
+                    let v = if im < 0.0 {
+                        (v.0, v.1.iter().map(|x| -x).collect())
+                    } else {
+                        v
+                    };
+                    let n = (norm(&v.0).powi(2) + norm(&v.1).powi(2)).sqrt();
+                    let v = (
+                        v.0.iter().map(|x| x / n).collect(),
+                        v.1.iter().map(|x| x / n).collect(),
+                    );
+                    self.is_eigenvector(re, im, &v).then_some(v)
+                })?;
             if best == f64::NEG_INFINITY {
                 return None;
             }
@@ -487,19 +495,20 @@ impl System {
         zero: f64,
         vis: &Visibility,
     ) -> Option<f64> {
-        self.targeted_rate_by(eta, values, zero, vis, |_, re, im| {
+        self.targeted_rate_by(eta, values, zero, vis, TARGETED_TRIES, |_, re, im| {
             self.inverse_iteration(re, im)
         })
     }
 
     /// [`System::targeted_rate`] with the eigenvector of `values[i]` from `vector(i,
-    /// re, im)` (None: use every eigenvector).
+    /// re, im)` (None: use every eigenvector), trying at most `tries` candidates.
     fn targeted_rate_by(
         &self,
         eta: f64,
         values: &[(f64, f64)],
         zero: f64,
         vis: &Visibility,
+        tries: usize,
         vector: impl Fn(usize, f64, f64) -> Option<(Vec<f64>, Vec<f64>)>,
     ) -> Option<f64> {
         let mut cand: Vec<(f64, f64, f64, usize)> = values
@@ -514,7 +523,7 @@ impl System {
             .as_ref()
             .map(|g| (0..self.r).map(|i| g[(i, i)]).sum::<f64>());
         for (tried, &(lr, re, im, i)) in cand.iter().enumerate() {
-            if tried >= TARGETED_TRIES {
+            if tried >= tries {
                 return None;
             }
             let (v_re, v_im) = vector(i, re, im)?;
