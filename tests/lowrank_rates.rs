@@ -1,8 +1,9 @@
-//! The low-rank rate path against the full eigenvalue path on buffer-like problems
-//! built here: rates and raw rates equal to 1e-12 per update, identical verdicts, and
-//! ln V̄ untouched (both paths run the same power).
+//! The low-rank and spectral paths against the full eigenvalue path on buffer-like
+//! problems built here: rates and raw rates equal to 1e-12 per update, identical
+//! verdicts, ln V̄ untouched by the low-rank path (both run the same power) and within
+//! 1e-7 on the spectral path.
 use crossnorm::linear::{
-    Axis, Grid, Moments, Prepared, Problem, RatePath, Rows, SolveSettings, Verdict,
+    Axis, Grid, GridResult, Moments, Prepared, Problem, RatePath, Rows, SolveSettings, Verdict,
 };
 use faer::{Mat, Par};
 use rand::{Rng, SeedableRng};
@@ -59,9 +60,8 @@ fn critic_like(
     Problem::from_moments(format!("critic-like-k{k}"), 0.99, moments, eval, theta0).unwrap()
 }
 
-/// Solves the grid both ways and checks the low-rank path's rates; returns how many
-/// pixels it certified.
-fn compare(p: &Problem, n: usize, eta: f64) -> usize {
+/// The n × n grid over [−1, 2]², its settings (T = 5 000) and the full path's result.
+fn full_grid(p: &Problem, n: usize, eta: f64) -> (Grid, SolveSettings, GridResult) {
     let axis = Axis {
         lo: -1.0,
         hi: 2.0,
@@ -78,6 +78,13 @@ fn compare(p: &Problem, n: usize, eta: f64) -> usize {
         &settings,
         &|_| {},
     );
+    (grid, settings, full)
+}
+
+/// Solves the grid both ways and checks the low-rank path's rates; returns how many
+/// pixels it certified.
+fn compare(p: &Problem, n: usize, eta: f64) -> usize {
+    let (grid, settings, full) = full_grid(p, n, eta);
     let fast_prepared = Prepared::with_rate_path(p, RatePath::LowRank);
     assert!(
         fast_prepared.uses_lowrank(),
@@ -162,22 +169,7 @@ fn spectral_path_equals_the_full_path() {
         (critic_like(48, 400, 120, 0.9, Some(5), 1), 1e-3, 0.0),
         (critic_like(60, 500, 150, 0.7, None, 2), 1e-2, 0.5),
     ] {
-        let axis = Axis {
-            lo: -1.0,
-            hi: 2.0,
-            count: 13,
-        };
-        let grid = Grid::new(&axis, &axis);
-        let settings = SolveSettings {
-            eta,
-            iters: 5_000,
-            ..SolveSettings::default()
-        };
-        let full = grid.solve_prepared(
-            &Prepared::with_rate_path(&p, RatePath::Full),
-            &settings,
-            &|_| {},
-        );
+        let (grid, settings, full) = full_grid(&p, 13, eta);
         let prepared = Prepared::with_rate_path(&p, RatePath::Spectral);
         assert!(prepared.uses_lowrank(), "{}: the path must apply", p.name);
         let spec = grid.solve_prepared(&prepared, &settings, &|_| {});

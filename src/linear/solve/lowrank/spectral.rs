@@ -86,13 +86,10 @@ pub(super) struct Basis {
     lam_im: Vec<f64>,
     /// cⱼ's entries (11, 12, 21, 22) as re, im: eight columns of length k.
     c: [Vec<f64>; 8],
-    /// Rows of Ũ = V⁻¹P̃ and columns of W̃ = P̃ᵀV.
-    u: Vec<[c64; 2]>,
-    w: Vec<[c64; 2]>,
     /// V (k × k row-major, split).
     v_re: Vec<f64>,
     v_im: Vec<f64>,
-    /// The same, split: Ũ's columns and W̃'s rows.
+    /// Ũ = V⁻¹P̃'s columns and W̃ = P̃ᵀV's rows, split.
     u_re: [Vec<f64>; 2],
     u_im: [Vec<f64>; 2],
     w_re: [Vec<f64>; 2],
@@ -136,8 +133,6 @@ impl Basis {
             lam_re: lam.iter().map(|l| l.re).collect(),
             lam_im: lam.iter().map(|l| l.im).collect(),
             c,
-            u: (0..k).map(|j| [u[(j, 0)], u[(j, 1)]]).collect(),
-            w: (0..k).map(|j| [w[(0, j)], w[(1, j)]]).collect(),
             v_re: (0..k * k).map(|i| v[(i / k, i % k)].re).collect(),
             v_im: (0..k * k).map(|i| v[(i / k, i % k)].im).collect(),
             u_re: std::array::from_fn(|a| (0..k).map(|j| u[(j, a)].re).collect()),
@@ -664,7 +659,8 @@ impl LowRank {
             value_root = (0..k).collect();
             uncertainty = unc.clone();
         }
-        let (theta, vectors) = self.expand(
+        let mut vectors = Vec::with_capacity(k);
+        let theta = self.expand(
             b,
             &s,
             (alpha, beta),
@@ -672,7 +668,10 @@ impl LowRank {
             iters,
             (&zr, &zi),
             (&near, &m_reg),
+            &mut vectors,
         );
+        // Every root's eigenvector, or none (the expansion stopped part-way).
+        let vectors = (vectors.len() == k).then_some(vectors);
         Some(SpectralPixel {
             values,
             value_root,
@@ -683,7 +682,8 @@ impl LowRank {
         })
     }
 
-    /// θ_T from the roots (see the module's doc), or None when its check fails.
+    /// θ_T from the roots (see the module's doc), or None when its check fails;
+    /// pushes each root's right eigenvector to `vectors` as it goes.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn expand(
@@ -695,35 +695,7 @@ impl LowRank {
         iters: u64,
         (zr, zi): (&[f64], &[f64]),
         (near, m_reg): (&[usize], &[[c64; 4]]),
-    ) -> (Option<(Vec<f64>, f64)>, Option<Vec<Vector>>) {
-        let mut vectors = Vec::with_capacity(zr.len());
-        let theta = self.expand_in(
-            b,
-            s,
-            (alpha, beta),
-            eta,
-            iters,
-            (zr, zi),
-            (near, m_reg),
-            &mut vectors,
-        );
-        let vectors = (vectors.len() == zr.len()).then_some(vectors);
-        (theta, vectors)
-    }
-
-    /// [`LowRank::expand`]'s work; pushes each root's eigenvector as it goes.
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn expand_in(
-        &self,
-        b: &Basis,
-        s: &[f64; 4],
-        (alpha, beta): (f64, f64),
-        eta: f64,
-        iters: u64,
-        (zr, zi): (&[f64], &[f64]),
-        (near, m_reg): (&[usize], &[[c64; 4]]),
-        vectors: &mut Vec<(Vec<f64>, Vec<f64>)>,
+        vectors: &mut Vec<Vector>,
     ) -> Option<(Vec<f64>, f64)> {
         let k = zr.len();
         let one = c64::new(1.0, 0.0);
@@ -1048,8 +1020,9 @@ fn start_vectors(
     // τₛ = 1 at the pole itself.
     {
         let j = sk;
-        let (u0, u1) = (b.u[j][0], b.u[j][1]);
-        let (w0, w1) = (b.w[j][0], b.w[j][1]);
+        let cx = |re: &[Vec<f64>; 2], im: &[Vec<f64>; 2], a: usize| c64::new(re[a][j], im[a][j]);
+        let (u0, u1) = (cx(&b.u_re, &b.u_im, 0), cx(&b.u_re, &b.u_im, 1));
+        let (w0, w1) = (cx(&b.w_re, &b.w_im, 0), cx(&b.w_re, &b.w_im, 1));
         let rv = u0 * q[0] + u1 * q[1];
         let lv = h[0] * w0 + h[1] * w1;
         (r.re[j], r.im[j], l.re[j], l.im[j]) = (rv.re, rv.im, lv.re, lv.im);
