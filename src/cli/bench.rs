@@ -46,6 +46,10 @@ pub struct LowrankArgs {
     /// Repetitions of each path, alternating (the best time of each is reported).
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
+    /// Also time each path's phases (summed over threads, from its last repetition)
+    /// and count its fallbacks.
+    #[arg(long)]
+    pub phases: bool,
 }
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -110,8 +114,10 @@ fn lowrank(a: LowrankArgs) -> Result<()> {
     let mut best = [f64::INFINITY; 3];
     let mut out: [Option<crate::linear::GridResult>; 3] = [None, None, None];
     let mut counts = [(0usize, 0usize, 0usize); 3];
+    let mut phases: [Option<String>; 3] = [None, None, None];
     for _ in 0..a.repeat.max(1) {
         for (i, &path) in paths.iter().enumerate() {
+            crate::linear::solve::phases::enable(a.phases);
             let t = Instant::now();
             let prepared = Prepared::with_rate_path(&problem, path);
             if path != RatePath::Full && !prepared.uses_lowrank() {
@@ -125,6 +131,10 @@ fn lowrank(a: LowrankArgs) -> Result<()> {
             best[i] = best[i].min(t.elapsed().as_secs_f64());
             let (c, f) = prepared.lowrank_counts();
             counts[i] = (c, f, prepared.spectral_count());
+            if a.phases {
+                phases[i] = Some(phase_table(grid.len()));
+            }
+            crate::linear::solve::phases::enable(false);
         }
     }
     let [full, low, spec] = out.map(|o| o.expect("one run"));
@@ -143,6 +153,9 @@ fn lowrank(a: LowrankArgs) -> Result<()> {
         best[0],
         px as f64 / best[0]
     );
+    if let Some(t) = &phases[0] {
+        print!("{t}");
+    }
     let names = [
         "",
         "low-rank path (dense power, low-rank rates)",
@@ -169,8 +182,42 @@ fn lowrank(a: LowrankArgs) -> Result<()> {
              difference| {d_ln:.3e}; verdicts agree on {agree} of {px} pixels",
             best[0] / best[i]
         );
+        if let Some(t) = &phases[i] {
+            print!("{t}");
+        }
     }
     Ok(())
+}
+
+/// The phase totals of the run just made, per pixel of `px`, and the counters.
+fn phase_table(px: usize) -> String {
+    let (phases, counts) = crate::linear::solve::phases::totals();
+    let total: f64 = phases.iter().map(|p| p.seconds).sum();
+    let mut out = format!(
+        "  phases (seconds summed over threads: {total:.2} s, {:.3} ms per pixel):\n",
+        total * 1e3 / px as f64
+    );
+    for p in phases.iter().filter(|p| p.calls > 0) {
+        // Padded by displayed width (a combining macron takes no column).
+        let width = p.name.chars().filter(|&c| c != '\u{304}').count();
+        out += &format!(
+            "    {}{} {:>8} calls {:>9.3} ms per pixel {:>5.1} %\n",
+            p.name,
+            " ".repeat(30usize.saturating_sub(width)),
+            p.calls,
+            p.seconds * 1e3 / px as f64,
+            100.0 * p.seconds / total.max(f64::MIN_POSITIVE)
+        );
+    }
+    let events: Vec<String> = counts
+        .iter()
+        .filter(|c| c.2 > 0)
+        .map(|(_, name, n)| format!("{name} {n}"))
+        .collect();
+    if !events.is_empty() {
+        out += &format!("    counts: {}\n", events.join("; "));
+    }
+    out
 }
 
 fn env_steps(a: EnvArgs) -> Result<()> {

@@ -5,6 +5,8 @@
 //! helpers, hence the `dead_code` allowance.
 #![allow(dead_code)]
 
+pub mod critic;
+
 use std::ffi::OsString;
 use std::path::Path;
 

@@ -44,6 +44,7 @@
 mod arith;
 mod lanes;
 mod lowrank;
+pub mod phases;
 mod qr;
 mod rate;
 mod scalar;

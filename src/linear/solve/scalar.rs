@@ -526,6 +526,7 @@ impl System {
             if tried >= tries {
                 return None;
             }
+            super::phases::count(super::phases::Count::CandidatesTried, 1);
             let (v_re, v_im) = vector(i, re, im)?;
             if self.vector_visible(&v_re, &v_im, vis.gram.as_ref(), trace) {
                 return Some(lr);
@@ -837,8 +838,9 @@ pub(super) fn pixel(
     method: Method,
     fast: Option<(&LowRank, bool)>,
 ) -> (Measured, PixelPath) {
+    use super::phases::{count, time, Count, Phase};
     let m = problem.moments.mixture(alpha, beta);
-    let sys = System::new(problem, &m, eta, true);
+    let sys = time(Phase::System, || System::new(problem, &m, eta, true));
     let full_form = sys.lift.is_none();
     // The spectral path: θ_T and every eigenvalue from A₀'s eigenbasis.
     let spectral = match fast {
@@ -850,11 +852,11 @@ pub(super) fn pixel(
     let from_spectral = spectral
         .as_ref()
         .and_then(|sp| sp.theta.as_ref())
-        .map(|(theta, scale)| sys.evaluate(problem, theta, 1.0, *scale));
+        .map(|(theta, scale)| time(Phase::Value, || sys.evaluate(problem, theta, 1.0, *scale)));
     let theta_spectral = from_spectral.is_some();
     let (ln_vbar, ln_theta) = match (from_spectral, method) {
         (Some(v), _) => v,
-        (None, Method::Power) => sys.power(problem, eta, iters),
+        (None, Method::Power) => time(Phase::Power, || sys.power(problem, eta, iters)),
         (None, Method::Iterate) => {
             let (theta, vbar) = iterate_theta(problem, alpha, beta, eta, iters);
             let ln_vbar = if vbar.is_finite() {
@@ -869,24 +871,33 @@ pub(super) fn pixel(
             (ln_vbar, norm(&theta).ln())
         }
     };
-    let vis = visibility(problem, &m);
+    let vis = time(Phase::Visibility, || visibility(problem, &m));
+    count(
+        Count::EigenvaluesSuffice,
+        u64::from(vis.eigenvalues_suffice),
+    );
     let hidden = sys.lift.is_some() || dropped.count > 0;
     let zero = zero_band(norm(&sys.k)).0;
     // The certified spectrum, unless a root lies at the zero band's edge (where the
     // full path's rounding could put it on either side); then the low-rank path's
     // certified leading eigenvalues; the same rule after either.
     let all_roots = match (spectral.as_ref(), fast) {
-        (Some(sp), Some((lr, _))) => sys.rates_from_spectrum(eta, hidden, &vis, sp, lr),
+        (Some(sp), Some((lr, _))) => time(Phase::SpectrumRates, || {
+            sys.rates_from_spectrum(eta, hidden, &vis, sp, lr)
+        }),
         _ => None,
     };
     let quick = all_roots.or_else(|| match fast {
-        Some((lr, _)) if full_form => lr
-            .leading(alpha, beta, eta, zero)
-            .and_then(|values| sys.rates_from_leading(eta, hidden, &vis, &values)),
+        Some((lr, _)) if full_form => time(Phase::LeadingRates, || {
+            lr.leading(alpha, beta, eta, zero)
+                .and_then(|values| sys.rates_from_leading(eta, hidden, &vis, &values))
+        }),
         _ => None,
     });
     let certified = quick.is_some();
-    let rates = quick.unwrap_or_else(|| sys.rates(eta, hidden, &vis).expect("built with output"));
+    let rates = quick.unwrap_or_else(|| {
+        time(Phase::FullRates, || sys.rates(eta, hidden, &vis)).expect("built with output")
+    });
     (
         Measured {
             ln_vbar,

@@ -48,6 +48,7 @@ use std::sync::{Arc, Mutex};
 
 use faer::c64;
 
+use super::super::phases::{self, count, Count, Phase};
 use super::{x_of, LowRank};
 
 /// Aberth sweeps before the pixel is handed back.
@@ -423,6 +424,10 @@ fn aberth(
     let mut step = vec![c64::new(0.0, 0.0); k];
     let mut converged = false;
     for _ in 0..MAX_SWEEPS {
+        count(
+            Count::RootUpdates,
+            done.iter().filter(|&&d| !d).count() as u64,
+        );
         for i in 0..k {
             if done[i] {
                 step[i] = c64::new(0.0, 0.0);
@@ -505,7 +510,12 @@ impl LowRank {
             None
         } else {
             let (r, i) = cold_starts(b);
-            aberth(b, &s, r, i).map(|(r, i)| Arc::new((r, i)))
+            // (Timed by start/add, not a closure: the closure would not inherit the
+            // caller's vector width, see `spectral`.)
+            let started = phases::start();
+            let roots = aberth(b, &s, r, i).map(|(r, i)| Arc::new((r, i)));
+            phases::add(Phase::Anchor, started);
+            roots
         };
         // Another thread may have put the same (bit-identical) roots in meanwhile.
         b.anchors
@@ -550,18 +560,22 @@ impl LowRank {
         // function of (α, β), so the pixel's bits do not depend on the grid or the
         // threads); cold starts next to the poles where there is none or it fails.
         let anchor = self.anchor_roots(b, alpha, beta);
+        let started = phases::start();
         let warm = match anchor.as_ref() {
             Some(a) => aberth(b, &s, a.0.clone(), a.1.clone()),
             None => None,
         };
-        let (zr, zi) = match warm {
-            Some(w) => w,
+        let roots = match warm {
+            Some(w) => Some(w),
             None => {
                 let (r, i) = cold_starts(b);
-                aberth(b, &s, r, i)?
+                aberth(b, &s, r, i)
             }
         };
+        phases::add(Phase::Roots, started);
+        let (zr, zi) = roots?;
         // Final sums at each root: the certificate and the eigenvectors need them.
+        let certificate = phases::start();
         let mut near = vec![0usize; k];
         let mut m_reg = vec![[c64::new(0.0, 0.0); 4]; k];
         let mut radius = vec![0.0f64; k];
@@ -659,7 +673,9 @@ impl LowRank {
             value_root = (0..k).collect();
             uncertainty = unc.clone();
         }
+        phases::add(Phase::Certificate, certificate);
         let mut vectors = Vec::with_capacity(k);
+        let started = phases::start();
         let theta = self.expand(
             b,
             &s,
@@ -670,6 +686,7 @@ impl LowRank {
             (&near, &m_reg),
             &mut vectors,
         );
+        phases::add(Phase::Expansion, started);
         // Every root's eigenvector, or none (the expansion stopped part-way).
         let vectors = (vectors.len() == k).then_some(vectors);
         Some(SpectralPixel {
@@ -840,14 +857,17 @@ impl LowRank {
                 .sum::<f64>()
                 .sqrt();
             if !(d0.norm() <= SPAN_TOL * y0n && dc.norm() <= SPAN_TOL * cv.norm()) {
+                count(Count::SpanRefused, 1);
                 return None;
             }
         }
         if clustered {
+            count(Count::ClusterRefused, 1);
             return None;
         }
         let yn = y.norm();
         if !(yn > 0.0 && (terms / yn) * kappa <= CANCEL_MAX) {
+            count(Count::CancelRefused, 1);
             return None;
         }
         // θ = Re(V y).
