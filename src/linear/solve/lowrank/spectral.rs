@@ -423,16 +423,15 @@ fn aberth(
     let mut prev = vec![f64::INFINITY; k];
     let mut step = vec![c64::new(0.0, 0.0); k];
     let mut converged = false;
+    // Root evaluations, for `bench lowrank --phases` (counted once, at the exit).
+    let mut updates = 0u64;
     for _ in 0..MAX_SWEEPS {
-        count(
-            Count::RootUpdates,
-            done.iter().filter(|&&d| !d).count() as u64,
-        );
         for i in 0..k {
             if done[i] {
                 step[i] = c64::new(0.0, 0.0);
                 continue;
             }
+            updates += 1;
             let z = c64::new(zr[i], zi[i]);
             let skip = nearest_pole(b, z);
             let sums = sums_without::<true>(b, z, skip);
@@ -446,6 +445,7 @@ fn aberth(
             let ab = aberth_sum(z, &zr, &zi, i);
             let corr = newton / (c64::new(1.0, 0.0) - newton * ab);
             if !(corr.re.is_finite() && corr.im.is_finite()) {
+                count(Count::RootUpdates, updates);
                 return None;
             }
             step[i] = corr;
@@ -469,6 +469,7 @@ fn aberth(
             break;
         }
     }
+    count(Count::RootUpdates, updates);
     if !converged {
         return None;
     }
@@ -510,8 +511,8 @@ impl LowRank {
             None
         } else {
             let (r, i) = cold_starts(b);
-            // (Timed by start/add, not a closure: the closure would not inherit the
-            // caller's vector width, see `spectral`.)
+            // (Timed by start/add, not a closure: a closure that is not
+            // `#[inline(always)]` loses the vector width of `crate::nn::widest_simd`.)
             let started = phases::start();
             let roots = aberth(b, &s, r, i).map(|(r, i)| Arc::new((r, i)));
             phases::add(Phase::Anchor, started);
