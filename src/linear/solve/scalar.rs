@@ -740,6 +740,24 @@ fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     // With G = LLᵀ, λ_min(G) = 1/‖L⁻¹‖₂² ≥ 1/‖L⁻¹‖_F², a safe lower bound that costs
     // one triangular inverse (k³/3) instead of eigenvectors (≈ 25 k³).
     let trace: f64 = (0..k).map(|i| g[(i, i)]).sum();
+    // Two features constant over the evaluation rows (values cᵢ, cⱼ) leave the
+    // direction (cⱼ − mⱼ)eᵢ − (cᵢ − mᵢ)eⱼ unseen at every m: G is singular, whatever
+    // its rounding, so not every eigenvector can be taken as visible (a trained
+    // critic's bias feature and a unit that is off on every evaluation state do it).
+    // O(k) for a problem without such columns: each test stops at its first change.
+    let constant = (0..k)
+        .filter(|&j| {
+            let col = problem.eval_phi.col(j);
+            col.nrows() > 0 && col.iter().all(|&v| v == col[0])
+        })
+        .take(2)
+        .count();
+    if constant == 2 {
+        return Visibility {
+            eigenvalues_suffice: false,
+            gram: Some(g),
+        };
+    }
     let full_rank = match g.llt(faer::Side::Lower) {
         Ok(llt) => {
             let mut inv = Mat::<f64>::identity(k, k);
@@ -1017,6 +1035,61 @@ mod tests {
         let eval = rows.phi.as_ref().subrows(0, ne).to_owned();
         let theta0 = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
         Problem::from_moments("hidden-mode", 0.99, moments, eval, theta0).unwrap()
+    }
+
+    /// A random buffer problem whose evaluation rows hold `constant` of its columns
+    /// fixed (values 1, 1.5, …); the buffer rows stay random.
+    fn eval_constant_problem(constant: usize) -> Problem {
+        let (n, k, ne) = (200, 20, 60);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let rows = Rows {
+            weights: vec![1.0 / n as f64; n],
+            phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0)),
+            next_phi: Mat::from_fn(n, k, |_, _| rng.random_range(-1.0..1.0)),
+            reward: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+        };
+        let moments = Moments::from_rows(&rows, Par::Seq);
+        let mut eval = Mat::from_fn(ne, k, |_, _| rng.random_range(-1.0..1.0));
+        for c in 0..constant {
+            let j = 3 + 4 * c;
+            for i in 0..ne {
+                eval[(i, j)] = 1.0 + 0.5 * c as f64;
+            }
+        }
+        let theta0 = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+        Problem::from_moments("eval-constant", 0.9, moments, eval, theta0).unwrap()
+    }
+
+    /// Two columns constant over the evaluation rows make the Gram matrix singular at
+    /// every m (so no eigenvalue may be taken as visible by default); one does not, and
+    /// then the Cholesky bound decides as before.
+    #[test]
+    fn two_eval_constant_features_leave_a_direction_unseen() {
+        let two = eval_constant_problem(2);
+        let one = eval_constant_problem(1);
+        for (alpha, beta) in [(0.0, 0.0), (0.5, 0.5), (1.3, -0.4)] {
+            let m = two.moments.mixture(alpha, beta);
+            let vis = visibility(&two, &m);
+            assert!(!vis.eigenvalues_suffice);
+            let g = vis.gram.expect("buffer problems keep the Gram matrix");
+            let trace: f64 = (0..g.nrows()).map(|i| g[(i, i)]).sum();
+            let lam = g.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
+            let min = lam.iter().copied().fold(f64::INFINITY, f64::min);
+            assert!(
+                min.abs() <= 1e-12 * trace,
+                "λ_min {min} against tr G {trace}"
+            );
+            let m = one.moments.mixture(alpha, beta);
+            let vis = visibility(&one, &m);
+            let g = vis.gram.as_ref().unwrap();
+            let lam = g.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
+            let min = lam.iter().copied().fold(f64::INFINITY, f64::min);
+            assert!(
+                min > 1e-6,
+                "one constant column keeps G definite: λ_min {min}"
+            );
+            assert!(vis.eigenvalues_suffice);
+        }
     }
 
     const PIXELS: [(f64, f64); 6] = [

@@ -57,6 +57,8 @@ const MAX_SWEEPS: usize = 80;
 const STEP_TOL: f64 = 1e-14;
 /// ... or when its step stopped shrinking (halving) while below this.
 const STALL_TOL: f64 = 1e-9;
+/// ... or when its steps shrink cubically below this (see `aberth`).
+const CUBIC_TOL: f64 = 1e-6;
 /// The largest cancellation × condition number accepted for θ_T: with the
 /// eigenbasis rounded to ≈ 10⁻¹⁵ relative, an error of θ_T below ≈ 10⁻⁹ relative.
 pub(super) const CANCEL_MAX: f64 = 1e6;
@@ -459,7 +461,19 @@ fn aberth(
             zi[i] -= corr.im;
             let size = corr.norm();
             let scale = c64::new(zr[i], zi[i]).norm().max(zs);
-            if size <= STEP_TOL * scale || (size <= STALL_TOL * scale && size > 0.5 * prev[i]) {
+            // Done when the step is at rounding level, when it stopped shrinking, or
+            // when the last two steps show the cubic convergence that makes the next
+            // one below STEP_TOL: with sₙ ≈ C sₙ₋₁³, the next is ≈ sₙ⁴/sₙ₋₁³ (relative
+            // sizes; only once sₙ ≤ CUBIC_TOL, in the asymptotic regime). That saves
+            // the update that would only confirm it; the certificate bounds the rest.
+            let (rel, rel_prev) = (size / scale, prev[i] / scale);
+            let cubic = rel <= CUBIC_TOL
+                && rel_prev.is_finite()
+                && rel.powi(4) <= STEP_TOL * rel_prev.powi(3);
+            if size <= STEP_TOL * scale
+                || (size <= STALL_TOL * scale && size > 0.5 * prev[i])
+                || cubic
+            {
                 done[i] = true;
             }
             prev[i] = size;
@@ -615,8 +629,19 @@ impl LowRank {
             i
         }
         if certified {
-            for i in 0..k {
-                for l in i + 1..k {
+            // Overlapping discs overlap on the real axis too: a sweep over the discs
+            // by left edge tests only pairs whose real extents meet (with a margin
+            // for the edges' rounding), instead of all k²/2. Each component's root is
+            // its smallest index whatever the order of the unions.
+            let mut order: Vec<usize> = (0..k).collect();
+            order.sort_by(|&a, &c| (zr[a] - radius[a]).total_cmp(&(zr[c] - radius[c])));
+            for (p, &i) in order.iter().enumerate() {
+                let right = zr[i] + radius[i];
+                let reach = right + 1e-9 * (right.abs() + radius[i] + b.zscale);
+                for &l in &order[p + 1..] {
+                    if zr[l] - radius[l] > reach {
+                        break;
+                    }
                     let (dr, di) = (zr[i] - zr[l], zi[i] - zi[l]);
                     let r = radius[i] + radius[l];
                     if dr * dr + di * di <= r * r {
@@ -724,8 +749,16 @@ impl LowRank {
         // those of the leading roots, and the residual check rejects bad ones.)
         let gap = CLUSTER_GAP * b.zscale;
         let mut clustered = false;
-        'pairs: for i in 0..k {
-            for l in i + 1..k {
+        // Pairs within the gap in the plane are within it on the real axis: a sweep
+        // by real part (a margin for rounding) instead of all k²/2 pairs.
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by(|&a, &c| zr[a].total_cmp(&zr[c]));
+        'pairs: for (p, &i) in order.iter().enumerate() {
+            let reach = zr[i] + gap + 1e-9 * (zr[i].abs() + gap);
+            for &l in &order[p + 1..] {
+                if zr[l] > reach {
+                    break;
+                }
                 let (dr, di) = (zr[i] - zr[l], zi[i] - zi[l]);
                 if dr * dr + di * di < gap * gap {
                     clustered = true;
@@ -1203,35 +1236,65 @@ fn ln_ratio(b: &Basis, zr: &[f64], zi: &[f64], i: usize, skip: usize) -> Option<
     Some(ln_prod(z, &b.lam_re, &b.lam_im, skip)? - ln_prod(z, zr, zi, i)?)
 }
 
-/// ½ ln Π_{j≠leave} |z − xⱼ|² over L lanes of partial products (each renormalized
-/// by its logarithm when it leaves [10⁻²⁰⁰, 10²⁰⁰]), or None if a factor is outside
-/// [10⁻³⁰, 10³⁰].
+/// ½ ln Π_{j≠leave} |z − xⱼ|², or None if a factor is outside [10⁻³⁰, 10³⁰]: the
+/// factors before and after `leave` in two runs of L lanes of partial products, each
+/// renormalized by its logarithm when it leaves [10⁻²⁰⁰, 10²⁰⁰] (no index test in
+/// the vector loop).
 #[inline(always)]
 fn ln_prod(z: c64, re: &[f64], im: &[f64], leave: usize) -> Option<f64> {
     let n = re.len();
     let (re, im) = (&re[..n], &im[..n]);
-    let body = n - n % L;
     let mut p = [1.0f64; L];
     let mut ln = [0.0f64; L];
+    let mut q = 1.0f64;
+    let mut q_ln = 0.0f64;
+    let (lo, hi) = if leave < n {
+        (leave, leave + 1)
+    } else {
+        (n, n)
+    };
+    for (a, e) in [(&re[..lo], &im[..lo]), (&re[hi..], &im[hi..])] {
+        ln_prod_run(z, a, e, &mut p, &mut ln, &mut q, &mut q_ln)?;
+    }
+    let mut total = 0.0f64;
+    for l in 0..L {
+        total += ln[l] + p[l].ln();
+    }
+    Some(0.5 * (total + q_ln + q.ln()))
+}
+
+/// One run of [`ln_prod`]: whole blocks into the lanes, the rest into q (both
+/// renormalized by their logarithms when they leave [10⁻²⁰⁰, 10²⁰⁰]).
+#[inline(always)]
+fn ln_prod_run(
+    z: c64,
+    re: &[f64],
+    im: &[f64],
+    p: &mut [f64; L],
+    ln: &mut [f64; L],
+    q: &mut f64,
+    q_ln: &mut f64,
+) -> Option<()> {
+    let n = re.len();
+    let im = &im[..n];
+    let body = n - n % L;
+    let mut bad = false;
     for c in (0..body).step_by(L) {
         let a: &[f64; L] = re[c..c + L].try_into().expect("L lanes");
         let e: &[f64; L] = im[c..c + L].try_into().expect("L lanes");
         let mut d = [0.0f64; L];
-        let mut bad = false;
         for l in 0..L {
             let (dr, di) = (z.re - a[l], z.im - e[l]);
-            let x = dr * dr + di * di;
-            let x = if c + l == leave { 1.0 } else { x };
-            bad |= !(1e-30..=1e30).contains(&x);
-            d[l] = x;
-        }
-        if bad {
-            return None;
+            d[l] = dr * dr + di * di;
         }
         let mut out = false;
         for l in 0..L {
+            bad |= !(1e-30..=1e30).contains(&d[l]);
             p[l] *= d[l];
             out |= !(1e-200..=1e200).contains(&p[l]);
+        }
+        if bad {
+            return None;
         }
         if out {
             for l in 0..L {
@@ -1240,20 +1303,16 @@ fn ln_prod(z: c64, re: &[f64], im: &[f64], leave: usize) -> Option<f64> {
             }
         }
     }
-    let mut total = 0.0f64;
-    let mut q = 1.0f64;
     for j in body..n {
-        if j == leave {
-            continue;
-        }
         let d = (z.re - re[j]) * (z.re - re[j]) + (z.im - im[j]) * (z.im - im[j]);
         if !(1e-30..=1e30).contains(&d) {
             return None;
         }
-        q *= d;
+        *q *= d;
+        if !(1e-200..=1e200).contains(q) {
+            *q_ln += q.ln();
+            *q = 1.0;
+        }
     }
-    for l in 0..L {
-        total += ln[l] + p[l].ln();
-    }
-    Some(0.5 * (total + q.ln()))
+    Some(())
 }
