@@ -975,6 +975,8 @@ impl CVec {
                 acc[l] += a[l] * a[l] + b[l] * b[l];
             }
         }
+        // See `cdot`.
+        let mut acc = std::hint::black_box(acc);
         for j in body..n {
             acc[j - body] += re[j] * re[j] + im[j] * im[j];
         }
@@ -1117,6 +1119,9 @@ fn cdot(xr: &[f64], xi: &[f64], yr: &[f64], yi: &[f64]) -> c64 {
             ai[l] += a[l] * e[l] + b[l] * d[l];
         }
     }
+    // Opaque to the optimizer (the identity): otherwise LLVM's SLP vectorizer packs
+    // ar and ai as complex pairs and shuffles them in every block.
+    let (mut ar, mut ai) = (std::hint::black_box(ar), std::hint::black_box(ai));
     for j in body..n {
         ar[j - body] += xr[j] * yr[j] - xi[j] * yi[j];
         ai[j - body] += xr[j] * yi[j] + xi[j] * yr[j];
