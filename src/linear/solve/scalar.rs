@@ -735,11 +735,6 @@ fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     let g = Mat::from_fn(k, k, |i, j| {
         c_e[(i, j)] - mu_e[i] * m[j] - m[i] * mu_e[j] + m[i] * m[j]
     });
-    // Every eigenvector passes the test of `visible_eigenvectors` when
-    // v*Gv > VISIBLE_TOL²·tr G·‖v‖² for every v, i.e. λ_min(G) > VISIBLE_TOL²·tr G.
-    // With G = LLᵀ, λ_min(G) = 1/‖L⁻¹‖₂² ≥ 1/‖L⁻¹‖_F², a safe lower bound that costs
-    // one triangular inverse (k³/3) instead of eigenvectors (≈ 25 k³).
-    let trace: f64 = (0..k).map(|i| g[(i, i)]).sum();
     // Two features constant over the evaluation rows (values cᵢ, cⱼ) leave the
     // direction (cⱼ − mⱼ)eᵢ − (cᵢ − mᵢ)eⱼ unseen at every m: G is singular, whatever
     // its rounding, so not every eigenvector can be taken as visible (a trained
@@ -758,6 +753,11 @@ fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
             gram: Some(g),
         };
     }
+    // Every eigenvector passes the test of `visible_eigenvectors` when
+    // v*Gv > VISIBLE_TOL²·tr G·‖v‖² for every v, i.e. λ_min(G) > VISIBLE_TOL²·tr G.
+    // With G = LLᵀ, λ_min(G) = 1/‖L⁻¹‖₂² ≥ 1/‖L⁻¹‖_F², a safe lower bound that costs
+    // one triangular inverse (k³/3) instead of eigenvectors (≈ 25 k³).
+    let trace: f64 = (0..k).map(|i| g[(i, i)]).sum();
     let full_rank = match g.llt(faer::Side::Lower) {
         Ok(llt) => {
             let mut inv = Mat::<f64>::identity(k, k);
