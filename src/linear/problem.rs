@@ -169,6 +169,25 @@ pub struct Problem {
     /// For buffer-sized problems: (μₑ, Cₑ) = (Σ wₑ φₑ, Σ wₑ φₑφₑᵀ) of the evaluation
     /// rows, so a pixel can test in O(k³/3) whether every direction reaches V.
     pub eval_moments: Option<(Vec<f64>, Mat<f64>)>,
+    /// X and C row-major, made on first use (a pixel builds Â row by row from them).
+    pub(crate) row_major: RowMajorMoments,
+}
+
+/// The cache behind [`Problem::row_major_moments`]. A clone starts empty: a clone may
+/// have its moments changed (ℓ2, the variants) before it is solved.
+#[derive(Default)]
+pub(crate) struct RowMajorMoments(std::sync::OnceLock<(Vec<f64>, Vec<f64>)>);
+
+impl Clone for RowMajorMoments {
+    fn clone(&self) -> Self {
+        RowMajorMoments::default()
+    }
+}
+
+impl std::fmt::Debug for RowMajorMoments {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RowMajorMoments")
+    }
 }
 
 /// Streams rows (φ, φ', r) in chunks into [`Moments`] with uniform weights 1/n, so a
@@ -369,6 +388,7 @@ impl Problem {
             eval_phi: rows.phi.clone(),
             rows: Some(rows),
             eval_moments: None,
+            row_major: RowMajorMoments::default(),
         })
     }
 
@@ -464,6 +484,7 @@ impl Problem {
             eval_phi,
             rows: None,
             eval_moments: Some((mu_e, c_e)),
+            row_major: RowMajorMoments::default(),
         })
     }
 
@@ -536,7 +557,26 @@ impl Problem {
                 .eval_moments
                 .as_ref()
                 .map(|(mu_e, c_e)| (pick(mu_e), sub(c_e))),
+            row_major: RowMajorMoments::default(),
         }
+    }
+
+    /// (X, C) row-major (k × k each), computed once per problem.
+    pub(crate) fn row_major_moments(&self) -> &(Vec<f64>, Vec<f64>) {
+        self.row_major.0.get_or_init(|| {
+            let mo = &self.moments;
+            let k = mo.k();
+            let rows = |m: &Mat<f64>| -> Vec<f64> {
+                let mut out = vec![0.0; k * k];
+                for j in 0..k {
+                    for i in 0..k {
+                        out[i * k + j] = m[(i, j)];
+                    }
+                }
+                out
+            };
+            (rows(&mo.x), rows(&mo.c))
+        })
     }
 
     /// The reduced problem as `problem.json` (the format `--problem` reads back).
@@ -728,6 +768,25 @@ mod tests {
     }
 
     /// Â from the moment formula equals Σ dᵢ φ̂ᵢ (γ φ̂'ᵢ − φ̂ᵢ)ᵀ computed row by row.
+    #[test]
+    fn row_major_moments_are_the_moments_and_a_clone_recomputes_them() {
+        let rows = random_rows(9, 5, 3);
+        let p = Problem::from_rows("t", 0.9, rows, vec![0.0; 5]).expect("problem");
+        let (x, c) = p.row_major_moments().clone();
+        for i in 0..5 {
+            for j in 0..5 {
+                assert_eq!(x[i * 5 + j], p.moments.x[(i, j)]);
+                assert_eq!(c[i * 5 + j], p.moments.c[(i, j)]);
+            }
+        }
+        // A clone whose moments change afterwards (as ℓ2 does) must not see the
+        // original's cached copy ([7] is entry (1, 2)).
+        let mut q = p.clone();
+        q.moments.c[(1, 2)] += 1.0;
+        assert_eq!(q.row_major_moments().1[7], c[7] + 1.0);
+        assert_eq!(p.row_major_moments().1[7], c[7]);
+    }
+
     #[test]
     fn recentered_matches_rowwise_definition() {
         for (n, k) in [(5, 3), (7, 8), (20, 20)] {

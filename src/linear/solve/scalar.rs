@@ -115,26 +115,36 @@ impl System {
                 // Â and b̂ as in `Moments::recentered` (the same arithmetic), written
                 // straight into row-major K.
                 let (mo, gamma) = (&problem.moments, problem.gamma);
+                // X and C row by row from their row-major copies (contiguous, so the
+                // loop vectorizes; the same expression per entry, so the same bits).
+                let (xr, cr) = problem.row_major_moments();
                 let mut k = vec![0.0; kf * kf];
                 for (i, row) in k.chunks_exact_mut(kf).enumerate() {
                     let (mu_i, m_i) = (mo.mu[i], m[i]);
+                    let (xi, ci) = (&xr[i * kf..(i + 1) * kf], &cr[i * kf..(i + 1) * kf]);
+                    let (mu, mun) = (&mo.mu[..kf], &mo.mu_next[..kf]);
                     for (j, out) in row.iter_mut().enumerate() {
                         let mm = m_i * m[j];
-                        let x = mo.x[(i, j)] - mu_i * m[j] - m_i * mo.mu_next[j] + mm;
-                        let c = mo.c[(i, j)] - mu_i * m[j] - m_i * mo.mu[j] + mm;
+                        let x = xi[j] - mu_i * m[j] - m_i * mun[j] + mm;
+                        let c = ci[j] - mu_i * m[j] - m_i * mu[j] + mm;
                         *out = gamma * x - c;
                     }
                 }
                 let ne = problem.eval_phi.nrows();
-                // H = Φₑ − 1mᵀ, column-major; row norms accumulate in the order of a
-                // row-wise sum.
-                let mut h = vec![0.0; ne * kf];
+                // H = Φₑ − 1mᵀ, column-major (written once, not zeroed first); row norms
+                // accumulate in the order of a row-wise sum.
+                let mut h = Vec::with_capacity(ne * kf);
                 let mut row_sq = vec![0.0; ne];
-                for (j, col) in h.chunks_exact_mut(ne).enumerate() {
-                    let src = problem.eval_phi.col(j);
-                    for (i, out) in col.iter_mut().enumerate() {
-                        *out = src[i] - m[j];
-                        row_sq[i] += *out * *out;
+                for j in 0..kf {
+                    let col = problem.eval_phi.col(j);
+                    let mj = m[j];
+                    let start = h.len();
+                    match col.try_as_col_major() {
+                        Some(c) => h.extend(c.as_slice().iter().map(|v| v - mj)),
+                        None => h.extend(col.iter().map(|v| v - mj)),
+                    }
+                    for (sq, d) in row_sq.iter_mut().zip(&h[start..]) {
+                        *sq += *d * *d;
                     }
                 }
                 System {
@@ -732,9 +742,31 @@ fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
         };
     };
     let k = m.len();
-    let g = Mat::from_fn(k, k, |i, j| {
-        c_e[(i, j)] - mu_e[i] * m[j] - m[i] * mu_e[j] + m[i] * m[j]
-    });
+    // Gₑ column by column (contiguous; the same expression per entry as an element-wise
+    // build, so the same bits).
+    let mut g = Mat::<f64>::zeros(k, k);
+    let (mu_e, m) = (&mu_e[..k], &m[..k]);
+    for j in 0..k {
+        let (mu_j, m_j) = (mu_e[j], m[j]);
+        let (src, dst) = (c_e.col(j), g.col_mut(j));
+        match (src.try_as_col_major(), dst.try_as_col_major_mut()) {
+            (Some(src), Some(dst)) => {
+                for ((out, c), (mu_i, m_i)) in dst
+                    .as_slice_mut()
+                    .iter_mut()
+                    .zip(src.as_slice())
+                    .zip(mu_e.iter().zip(m))
+                {
+                    *out = c - mu_i * m_j - m_i * mu_j + m_i * m_j;
+                }
+            }
+            _ => {
+                for i in 0..k {
+                    g[(i, j)] = c_e[(i, j)] - mu_e[i] * m_j - m[i] * mu_j + m[i] * m_j;
+                }
+            }
+        }
+    }
     // Two features constant over the evaluation rows (values cᵢ, cⱼ) leave the
     // direction (cⱼ − mⱼ)eᵢ − (cᵢ − mᵢ)eⱼ unseen at every m: G is singular, whatever
     // its rounding, so not every eigenvector can be taken as visible (a trained

@@ -51,6 +51,8 @@ use faer::c64;
 use super::super::phases::{self, count, Count, Phase};
 use super::{x_of, LowRank};
 
+mod fused;
+
 /// Aberth sweeps before the pixel is handed back.
 const MAX_SWEEPS: usize = 80;
 /// A root is final when its step is below this times max(|z|, the pole scale).
@@ -109,6 +111,8 @@ pub(super) struct Basis {
     zscale: f64,
     /// Roots at the anchors solved so far (None where they did not converge).
     anchors: Anchors,
+    /// The expansion's pole arrays, padded to whole lane blocks.
+    pad: fused::Padded,
 }
 
 type Roots = (Vec<f64>, Vec<f64>);
@@ -132,7 +136,7 @@ impl Basis {
         let k = lam.len();
         let c = std::array::from_fn(|e| coef.iter().map(|c| c[e]).collect());
         let lmax = lam.iter().map(|l| l.norm()).fold(0.0f64, f64::max);
-        Basis {
+        let mut basis = Basis {
             lam_re: lam.iter().map(|l| l.re).collect(),
             lam_im: lam.iter().map(|l| l.im).collect(),
             c,
@@ -152,7 +156,10 @@ impl Basis {
             rbar,
             zscale: 1e-4 * lmax.max(1e-300),
             anchors: Mutex::new(HashMap::new()),
-        }
+            pad: fused::Padded::empty(),
+        };
+        basis.pad = fused::Padded::new(&basis);
+        basis
     }
 }
 
@@ -776,18 +783,16 @@ impl LowRank {
         }
         let e_neg = (-scale).exp();
         let da = [self.scale[0] * alpha, self.scale[1] * beta];
-        let st = [s[0], s[2], s[1], s[3]]; // S̃ᵀ
-        let mut y = CVec::zeros(k);
-        let mut dinv = CVec::zeros(k);
-        let mut r = CVec::zeros(k);
-        let mut l = CVec::zeros(k);
-        let mut work = CVec::zeros(k);
-        let mut ud = CVec::zeros(k);
+        let pad = &b.pad;
+        let kp = pad.kp;
+        let mut y = CVec::zeros(kp);
+        let mut w = fused::Work::new(kp);
+        let mut ud = fused::Parts::zeros(kp);
         fill_ud(b, da, &mut ud);
         // The same expansion at T = 0 must give back y₀ and c = η(yb − r̄ ud): a check
         // that the eigenvectors span (an incomplete or ill-conditioned set fails it).
-        let mut rec0 = CVec::zeros(k);
-        let mut recc = CVec::zeros(k);
+        let mut rec0 = CVec::zeros(kp);
+        let mut recc = CVec::zeros(kp);
         let mut kappa = 0.0f64;
         let mut terms = 0.0f64;
         let floor = 1e-13 * b.zscale;
@@ -820,16 +825,34 @@ impl LowRank {
                     (bm[3], -bm[1])
                 };
             let q = [g0 * s[0] + g1 * s[1], g0 * s[2] + g1 * s[3]];
-            let m_sig = start_vectors(b, z, t, sk, floor, (q, [h0, h1]), &mut dinv, &mut r, &mut l);
-            // One inverse-iteration step each, (L − z) x = v and (L − z)ᵀ x = v, by
-            // Sherman–Morrison–Woodbury: L = Λ + Ũ S̃ W̃ is diagonal plus rank 2.
-            smw(b, &dinv, s, &m_sig, &mut r, &mut work, false)?;
-            vectors.push((r.re.clone(), r.im.clone()));
-            if clustered {
+            let h = [h0, h1];
+            // The pole's own entries (τₛ = 1).
+            let cx =
+                |re: &[Vec<f64>; 2], im: &[Vec<f64>; 2], a: usize| c64::new(re[a][sk], im[a][sk]);
+            let (u0, u1) = (cx(&b.u_re, &b.u_im, 0), cx(&b.u_re, &b.u_im, 1));
+            let (w0, w1) = (cx(&b.w_re, &b.w_im, 0), cx(&b.w_re, &b.w_im, 1));
+            let at_pole = (u0 * q[0] + u1 * q[1], h[0] * w0 + h[1] * w1);
+            // The start vectors, one inverse-iteration step each, (L − z) x = v and
+            // (L − z)ᵀ x = v, by Sherman–Morrison–Woodbury (L = Λ + Ũ S̃ W̃ is diagonal
+            // plus rank 2), and the left vector's inner products, in four passes.
+            let dots = fused::root_vectors(
+                pad,
+                s,
+                z,
+                t,
+                sk,
+                floor,
+                (q, h),
+                at_pole,
+                &ud,
+                clustered,
+                &mut w,
+            )?;
+            vectors.push((w.r.re[..k].to_vec(), w.r.im[..k].to_vec()));
+            let Some([den, a0, ab, ar]) = dots else {
                 continue;
-            }
-            smw(b, &dinv, &st, &m_sig, &mut l, &mut work, true)?;
-            let [den, a0, ab, ar] = coefficients(b, &l, &r, &ud);
+            };
+            let r = &w.r;
             if den == zero {
                 return None;
             }
@@ -984,124 +1007,6 @@ impl CVec {
     }
 }
 
-/// dⱼ⁻¹ = 1/(λⱼ − z) (held off the pole by `floor`), the start vectors r̃ and l̃ (unit
-/// norm, plus a small generic part, so that one inverse step finds the eigenvector
-/// even where the formula's vectors are rounding: a root on a nearly decoupled pole),
-/// and M(z) = −Σ cⱼ dⱼ⁻¹.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn start_vectors(
-    b: &Basis,
-    z: c64,
-    t: c64,
-    sk: usize,
-    floor: f64,
-    (q, h): ([c64; 2], [c64; 2]),
-    dinv: &mut CVec,
-    r: &mut CVec,
-    l: &mut CVec,
-) -> [c64; 4] {
-    let k = b.lam_re.len();
-    let f2 = floor * floor;
-    // One pole's entries: dⱼ⁻¹, r̃ⱼ, l̃ⱼ (before the normalization) as re, im.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn one(
-        z: c64,
-        t: c64,
-        floor: f64,
-        f2: f64,
-        (q, h): ([c64; 2], [c64; 2]),
-        (lr, li): (f64, f64),
-        u: [f64; 4],
-        w: [f64; 4],
-    ) -> [f64; 6] {
-        let (mut dr, mut di) = (lr - z.re, li - z.im);
-        let small = dr * dr + di * di < f2;
-        dr = if small { floor } else { dr };
-        di = if small { floor } else { di };
-        let inv = 1.0 / (dr * dr + di * di);
-        let (ir, ii) = (dr * inv, -di * inv);
-        // τⱼ = −t dⱼ⁻¹.
-        let (tr, ti) = (-(t.re * ir - t.im * ii), -(t.re * ii + t.im * ir));
-        let [u0r, u0i, u1r, u1i] = u;
-        let [w0r, w0i, w1r, w1i] = w;
-        let pr = u0r * q[0].re - u0i * q[0].im + u1r * q[1].re - u1i * q[1].im;
-        let pi = u0r * q[0].im + u0i * q[0].re + u1r * q[1].im + u1i * q[1].re;
-        let hr = h[0].re * w0r - h[0].im * w0i + h[1].re * w1r - h[1].im * w1i;
-        let hi = h[0].re * w0i + h[0].im * w0r + h[1].re * w1i + h[1].im * w1r;
-        [
-            ir,
-            ii,
-            tr * pr - ti * pi,
-            tr * pi + ti * pr,
-            tr * hr - ti * hi,
-            tr * hi + ti * hr,
-        ]
-    }
-    {
-        let (lr, li) = (&b.lam_re[..k], &b.lam_im[..k]);
-        let (u0r, u0i, u1r, u1i) = (
-            &b.u_re[0][..k],
-            &b.u_im[0][..k],
-            &b.u_re[1][..k],
-            &b.u_im[1][..k],
-        );
-        let (w0r, w0i, w1r, w1i) = (
-            &b.w_re[0][..k],
-            &b.w_im[0][..k],
-            &b.w_re[1][..k],
-            &b.w_im[1][..k],
-        );
-        let (dre, dim) = (&mut dinv.re[..k], &mut dinv.im[..k]);
-        let (rre, rim) = (&mut r.re[..k], &mut r.im[..k]);
-        let (lre, lim) = (&mut l.re[..k], &mut l.im[..k]);
-        for j in 0..k {
-            let o = one(
-                z,
-                t,
-                floor,
-                f2,
-                (q, h),
-                (lr[j], li[j]),
-                [u0r[j], u0i[j], u1r[j], u1i[j]],
-                [w0r[j], w0i[j], w1r[j], w1i[j]],
-            );
-            (dre[j], dim[j], rre[j], rim[j], lre[j], lim[j]) = (o[0], o[1], o[2], o[3], o[4], o[5]);
-        }
-    }
-    // M(z) = −Σ cⱼ dⱼ⁻¹.
-    let m: [c64; 4] =
-        std::array::from_fn(|e| -cdot(&b.c[2 * e], &b.c[2 * e + 1], &dinv.re, &dinv.im));
-    // τₛ = 1 at the pole itself.
-    {
-        let j = sk;
-        let cx = |re: &[Vec<f64>; 2], im: &[Vec<f64>; 2], a: usize| c64::new(re[a][j], im[a][j]);
-        let (u0, u1) = (cx(&b.u_re, &b.u_im, 0), cx(&b.u_re, &b.u_im, 1));
-        let (w0, w1) = (cx(&b.w_re, &b.w_im, 0), cx(&b.w_re, &b.w_im, 1));
-        let rv = u0 * q[0] + u1 * q[1];
-        let lv = h[0] * w0 + h[1] * w1;
-        (r.re[j], r.im[j], l.re[j], l.im[j]) = (rv.re, rv.im, lv.re, lv.im);
-    }
-    let (rn, ln) = (r.norm().max(1e-300), l.norm().max(1e-300));
-    let (irn, iln) = (1.0 / rn, 1.0 / ln);
-    let gen = &b.generic[..k];
-    let (rre, rim, lre, lim) = (
-        &mut r.re[..k],
-        &mut r.im[..k],
-        &mut l.re[..k],
-        &mut l.im[..k],
-    );
-    for j in 0..k {
-        let g = gen[j] * 1e-3;
-        rre[j] = rre[j] * irn + g;
-        rim[j] *= irn;
-        lre[j] = lre[j] * iln + g;
-        lim[j] *= iln;
-    }
-    m
-}
-
 /// Σⱼ xⱼyⱼ for complex x, y given as parts, in L partial sums.
 #[inline(always)]
 fn cdot(xr: &[f64], xi: &[f64], yr: &[f64], yi: &[f64]) -> c64 {
@@ -1132,8 +1037,8 @@ fn cdot(xr: &[f64], xi: &[f64], yr: &[f64], yi: &[f64]) -> c64 {
 
 /// ud = Ũ (‖μ‖α, ‖μ′‖β), the recentering's part of b̂ in A₀'s eigenbasis.
 #[inline(always)]
-fn fill_ud(b: &Basis, da: [f64; 2], ud: &mut CVec) {
-    let k = ud.re.len();
+fn fill_ud(b: &Basis, da: [f64; 2], ud: &mut fused::Parts) {
+    let k = b.lam_re.len();
     let (u0r, u1r, u0i, u1i) = (
         &b.u_re[0][..k],
         &b.u_re[1][..k],
@@ -1145,92 +1050,6 @@ fn fill_ud(b: &Basis, da: [f64; 2], ud: &mut CVec) {
         dr[j] = u0r[j] * da[0] + u1r[j] * da[1];
         di[j] = u0i[j] * da[0] + u1i[j] * da[1];
     }
-}
-
-/// lᵀr, lᵀy₀, lᵀyb and lᵀud, ud = Ũ (‖μ‖α, ‖μ′‖β) ([`fill_ud`]).
-#[inline(always)]
-fn coefficients(b: &Basis, l: &CVec, r: &CVec, ud: &CVec) -> [c64; 4] {
-    [
-        cdot(&l.re, &l.im, &r.re, &r.im),
-        cdot(&l.re, &l.im, &b.y0_re, &b.y0_im),
-        cdot(&l.re, &l.im, &b.yb_re, &b.yb_im),
-        cdot(&l.re, &l.im, &ud.re, &ud.im),
-    ]
-}
-
-/// x ← (L − z)⁻¹ x (or (L − z)⁻ᵀ x with `left`, S̃ᵀ passed as `s`), normalized:
-/// with D = Λ − z, L − z = D + Ũ S̃ W̃ and
-/// (D + Ũ S̃ W̃)⁻¹ = D⁻¹ − D⁻¹ Ũ (I − S̃ M(z))⁻¹ S̃ W̃ D⁻¹ (W̃ D⁻¹ Ũ = −M(z));
-/// the transpose swaps Ũ and W̃ᵀ. None when the result is not finite.
-#[inline(always)]
-fn smw(
-    b: &Basis,
-    dinv: &CVec,
-    s: &[f64; 4],
-    m: &[c64; 4],
-    x: &mut CVec,
-    work: &mut CVec,
-    left: bool,
-) -> Option<()> {
-    let k = x.re.len();
-    let zero = c64::new(0.0, 0.0);
-    let one = c64::new(1.0, 0.0);
-    // Right solves go out through W̃ and back through Ũ; left solves the other way.
-    let (or_, oi, br, bi) = if left {
-        (&b.u_re, &b.u_im, &b.w_re, &b.w_im)
-    } else {
-        (&b.w_re, &b.w_im, &b.u_re, &b.u_im)
-    };
-    let mt = if left { [m[0], m[2], m[1], m[3]] } else { *m };
-    {
-        let (dre, dim) = (&dinv.re[..k], &dinv.im[..k]);
-        let (xr, xi) = (&x.re[..k], &x.im[..k]);
-        let (wr, wi) = (&mut work.re[..k], &mut work.im[..k]);
-        for j in 0..k {
-            let (dr, di) = (dre[j], dim[j]);
-            wr[j] = dr * xr[j] - di * xi[j];
-            wi[j] = dr * xi[j] + di * xr[j];
-        }
-    }
-    let w2 = [
-        cdot(&or_[0], &oi[0], &work.re, &work.im),
-        cdot(&or_[1], &oi[1], &work.re, &work.im),
-    ];
-    let sw = [w2[0] * s[0] + w2[1] * s[1], w2[0] * s[2] + w2[1] * s[3]];
-    let n = s_times(s, &mt);
-    let a = [one - n[0], -n[1], -n[2], one - n[3]];
-    let mut det = det2(&a);
-    if det == zero {
-        // Exactly singular at an exact root: any tiny det gives the eigenvector's
-        // direction (x is normalized).
-        let size = a[0].norm() * a[3].norm() + a[1].norm() * a[2].norm();
-        det = c64::new(f64::EPSILON * size.max(1e-300), 0.0);
-    }
-    let y2 = [
-        (a[3] * sw[0] - a[1] * sw[1]) / det,
-        (a[0] * sw[1] - a[2] * sw[0]) / det,
-    ];
-    {
-        let (b0r, b0i, b1r, b1i) = (&br[0][..k], &bi[0][..k], &br[1][..k], &bi[1][..k]);
-        let (dre, dim) = (&dinv.re[..k], &dinv.im[..k]);
-        let (wr, wi) = (&work.re[..k], &work.im[..k]);
-        let (xr, xi) = (&mut x.re[..k], &mut x.im[..k]);
-        for j in 0..k {
-            let vr = b0r[j] * y2[0].re - b0i[j] * y2[0].im + b1r[j] * y2[1].re - b1i[j] * y2[1].im;
-            let vi = b0r[j] * y2[0].im + b0i[j] * y2[0].re + b1r[j] * y2[1].im + b1i[j] * y2[1].re;
-            let (dr, di) = (dre[j], dim[j]);
-            xr[j] = wr[j] - (dr * vr - di * vi);
-            xi[j] = wi[j] - (dr * vi + di * vr);
-        }
-    }
-    let nx = x.norm();
-    if !(nx > 0.0 && nx.is_finite()) {
-        return None;
-    }
-    let inv = 1.0 / nx;
-    x.re[..k].iter_mut().for_each(|v| *v *= inv);
-    x.im[..k].iter_mut().for_each(|v| *v *= inv);
-    Some(())
 }
 
 /// ln(Π_{j≠skip}|zᵢ − λⱼ| / Π_{l≠i}|zᵢ − z_l|), or None if a factor is outside
