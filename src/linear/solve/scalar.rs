@@ -12,7 +12,7 @@ use faer::{Accum, Mat, MatRef, Par};
 use serde::{Deserialize, Serialize};
 
 use super::super::problem::Problem;
-use super::arith::{dot, norm};
+use super::arith::{dot, norm, sum_init};
 use super::lowrank::LowRank;
 use super::qr;
 use super::rate::{
@@ -39,6 +39,8 @@ struct System {
     lift: Option<Vec<f64>>,
     /// max over evaluation rows of ‖φₑ − m‖ (for the floor).
     max_phi: f64,
+    /// ‖K‖_F, on first use ([`System::k_norm`]).
+    k_norm: std::cell::OnceCell<f64>,
 }
 
 fn matvec(a: &[f64], cols: usize, x: &[f64]) -> Vec<f64> {
@@ -109,6 +111,7 @@ impl System {
                         f64::NAN
                     },
                     lift: Some(phi_h),
+                    k_norm: Default::default(),
                 }
             }
             _ => {
@@ -156,6 +159,7 @@ impl System {
                     max_phi: row_sq.iter().fold(0.0f64, |a, v| a.max(v.sqrt())),
                     h,
                     lift: None,
+                    k_norm: Default::default(),
                 }
             }
         }
@@ -178,6 +182,12 @@ impl System {
 
     fn dim(&self) -> usize {
         self.r
+    }
+
+    /// ‖K‖_F: a sequential sum over r² entries, which a pixel needs up to four times
+    /// (zero band, rates, each eigenvector's residual), so it is summed once.
+    fn k_norm(&self) -> f64 {
+        *self.k_norm.get_or_init(|| norm(&self.k))
     }
 
     /// ln V̄ and ln‖θ‖ for a state given as e^scale · (x, last), where `last` is the
@@ -312,7 +322,7 @@ impl System {
     /// None: eigenvectors are needed but the system was built without its output map.
     fn rates(&self, eta: f64, has_hidden_ones: bool, vis: &Visibility) -> Option<(f64, f64)> {
         let r = self.dim();
-        let band = zero_band(norm(&self.k));
+        let band = zero_band(self.k_norm());
         let zero = band.0;
         let raw_floor = raw_rate_floor(has_hidden_ones);
         let mut ev = None;
@@ -383,7 +393,7 @@ impl System {
         vis: &Visibility,
         values: &[(f64, f64)],
     ) -> Option<(f64, f64)> {
-        let band = zero_band(norm(&self.k));
+        let band = zero_band(self.k_norm());
         let (rate, raw, _clear) =
             eigenvalue_rates(values, eta, band, raw_rate_floor(has_hidden_ones));
         // `clear` only picks how the full path finds the same maximum when every
@@ -417,7 +427,7 @@ impl System {
         if !sp.certified {
             return None;
         }
-        let band = zero_band(norm(&self.k));
+        let band = zero_band(self.k_norm());
         let zero = band.0;
         let edge = sp
             .values
@@ -551,7 +561,7 @@ impl System {
     /// is shifted by 10⁻¹⁴‖K‖_F, then 10⁻¹²‖K‖_F.
     fn inverse_iteration(&self, re: f64, im: f64) -> Option<(Vec<f64>, Vec<f64>)> {
         [0.0, 1e-14, 1e-12].iter().find_map(|&d| {
-            let scale = norm(&self.k).max(1.0);
+            let scale = self.k_norm().max(1.0);
             let v = self.inverse_steps(re + d * scale, im)?;
             self.is_eigenvector(re, im, &v).then_some(v)
         })
@@ -560,7 +570,7 @@ impl System {
     /// Whether unit v = re + i·im is an eigenvector of K for λ = (l_re, l_im): the
     /// residual ‖Kv − λv‖ within 10⁻¹⁰ max(1, ‖K‖_F).
     fn is_eigenvector(&self, l_re: f64, l_im: f64, (v_re, v_im): &(Vec<f64>, Vec<f64>)) -> bool {
-        let scale = norm(&self.k).max(1.0);
+        let scale = self.k_norm().max(1.0);
         let r = self.r;
         let (k_re, k_im) = (matvec(&self.k, r, v_re), matvec(&self.k, r, v_im));
         let res: f64 = (0..r)
@@ -696,10 +706,33 @@ impl System {
         let v_sq = dot(re, re) + dot(im, im);
         match (gram, trace) {
             (Some(g), Some(trace)) => {
+                // xᵀGx = Σᵢ xᵢ (Σⱼ g(j, i) xⱼ), each inner sum in order over j as an
+                // iterator's sum; eight columns side by side, so eight independent
+                // sums share the loop instead of one waiting on its own additions (the
+                // same bits).
+                let cols: Vec<&[f64]> = (0..r)
+                    .map(|i| {
+                        g.col(i)
+                            .try_as_col_major()
+                            .expect("a Mat's columns are contiguous")
+                            .as_slice()
+                    })
+                    .collect();
                 let quad = |x: &[f64]| -> f64 {
-                    (0..r)
-                        .map(|i| x[i] * (0..r).map(|j| g[(j, i)] * x[j]).sum::<f64>())
-                        .sum()
+                    let x = &x[..r];
+                    let mut inner = vec![0.0f64; r];
+                    for i0 in (0..r).step_by(8) {
+                        let n = (r - i0).min(8);
+                        let mut acc = [sum_init(); 8];
+                        let c = &cols[i0..i0 + n];
+                        for (j, &xj) in x.iter().enumerate() {
+                            for l in 0..n {
+                                acc[l] += c[l][j] * xj;
+                            }
+                        }
+                        inner[i0..i0 + n].copy_from_slice(&acc[..n]);
+                    }
+                    x.iter().zip(&inner).map(|(a, b)| a * b).sum()
                 };
                 quad(re) + quad(im) > VISIBLE_TOL * VISIBLE_TOL * trace * v_sq
             }
@@ -927,7 +960,7 @@ pub(super) fn pixel(
         u64::from(vis.eigenvalues_suffice),
     );
     let hidden = sys.lift.is_some() || dropped.count > 0;
-    let zero = zero_band(norm(&sys.k)).0;
+    let zero = zero_band(sys.k_norm()).0;
     // The certified spectrum, unless a root lies at the zero band's edge (where the
     // full path's rounding could put it on either side); then the low-rank path's
     // certified leading eigenvalues; the same rule after either.
@@ -987,7 +1020,7 @@ pub(super) fn rates(problem: &Problem, has_dropped: bool, m: &[f64], eta: f64) -
 pub(super) fn counted_eigenvalues(problem: &Problem, m: &[f64], eta: f64) -> Vec<(f64, f64)> {
     let sys = System::new(problem, m, eta, true);
     let vis = visibility(problem, m);
-    let (zero, ambiguous) = zero_band(norm(&sys.k));
+    let (zero, ambiguous) = zero_band(sys.k_norm());
     let Ok(evd) = sys.k_mat().eigen() else {
         return vec![(f64::NAN, f64::NAN)];
     };
@@ -1146,7 +1179,7 @@ mod tests {
                 let (rate, raw) = sys.rates(eta, false, &vis).unwrap();
                 let evd = sys.k_mat().eigen().unwrap();
                 let visible = sys.visible_eigenvectors(evd.U(), vis.gram.as_ref());
-                let zero = ZERO_TOL * norm(&sys.k).max(1.0);
+                let zero = ZERO_TOL * sys.k_norm().max(1.0);
                 let (mut want, mut want_raw) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
                 for (c, &seen) in visible.iter().enumerate() {
                     let lam = evd.S()[c];
