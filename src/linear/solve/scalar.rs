@@ -707,9 +707,10 @@ impl System {
         match (gram, trace) {
             (Some(g), Some(trace)) => {
                 // xᵀGx = Σᵢ xᵢ (Σⱼ g(j, i) xⱼ), each inner sum in order over j as an
-                // iterator's sum; eight columns side by side, so eight independent
-                // sums share the loop instead of one waiting on its own additions (the
-                // same bits).
+                // iterator's sum. G's rows, copied out once, let every i's sum advance
+                // by one j per pass (independent sums side by side, vectorized over i;
+                // the same bits), for both parts in the same pass.
+                // (In 16 × 16 tiles: a plain transpose writes a cache line per entry.)
                 let cols: Vec<&[f64]> = (0..r)
                     .map(|i| {
                         g.col(i)
@@ -718,23 +719,29 @@ impl System {
                             .as_slice()
                     })
                     .collect();
-                let quad = |x: &[f64]| -> f64 {
-                    let x = &x[..r];
-                    let mut inner = vec![0.0f64; r];
-                    for i0 in (0..r).step_by(8) {
-                        let n = (r - i0).min(8);
-                        let mut acc = [sum_init(); 8];
-                        let c = &cols[i0..i0 + n];
-                        for (j, &xj) in x.iter().enumerate() {
-                            for l in 0..n {
-                                acc[l] += c[l][j] * xj;
-                            }
+                let mut rows = vec![0.0f64; r * r];
+                for j0 in (0..r).step_by(16) {
+                    let j1 = (j0 + 16).min(r);
+                    for (i, col) in cols.iter().enumerate() {
+                        for (j, v) in col[j0..j1].iter().enumerate() {
+                            rows[(j0 + j) * r + i] = *v;
                         }
-                        inner[i0..i0 + n].copy_from_slice(&acc[..n]);
                     }
-                    x.iter().zip(&inner).map(|(a, b)| a * b).sum()
+                }
+                let (re, im) = (&re[..r], &im[..r]);
+                let mut in_re = vec![sum_init(); r];
+                let mut in_im = vec![sum_init(); r];
+                for (j, row) in rows.chunks_exact(r).enumerate() {
+                    let (xr, xi) = (re[j], im[j]);
+                    for ((a, b), g) in in_re.iter_mut().zip(in_im.iter_mut()).zip(row) {
+                        *a += g * xr;
+                        *b += g * xi;
+                    }
+                }
+                let quad = |x: &[f64], inner: &[f64]| -> f64 {
+                    x.iter().zip(inner).map(|(a, b)| a * b).sum()
                 };
-                quad(re) + quad(im) > VISIBLE_TOL * VISIBLE_TOL * trace * v_sq
+                quad(re, &in_re) + quad(im, &in_im) > VISIBLE_TOL * VISIBLE_TOL * trace * v_sq
             }
             _ => {
                 let hv = norm(&self.h_mul(re)).hypot(norm(&self.h_mul(im)));
