@@ -894,6 +894,12 @@ impl LowRank {
                 ci_[j] += qc.re * ri[j] + qc.im * rr[j];
             }
         }
+        // A cluster first: its pixels form no left vectors, so the span check below
+        // would refuse them too and count them as its own.
+        if clustered {
+            count(Count::ClusterRefused, 1);
+            return None;
+        }
         {
             let mut d0 = CVec::zeros(k);
             let mut dc = CVec::zeros(k);
@@ -917,10 +923,6 @@ impl LowRank {
                 count(Count::SpanRefused, 1);
                 return None;
             }
-        }
-        if clustered {
-            count(Count::ClusterRefused, 1);
-            return None;
         }
         let yn = y.norm();
         if !(yn > 0.0 && (terms / yn) * kappa <= CANCEL_MAX) {
