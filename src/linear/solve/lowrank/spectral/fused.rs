@@ -223,8 +223,9 @@ fn start_pass(
             blk(&p.w_re[1], c),
             blk(&p.w_im[1], c),
         );
-        // One lane-wise array operation per line (written as one loop per quantity,
-        // LLVM's SLP vectorizer packs re/im pairs into xmm instead of 8 lanes).
+        // One loop per quantity, each one lane-wise array operation: with a lane's
+        // whole formula in one loop, LLVM's SLP vectorizer packed re/im pairs into xmm
+        // registers instead of using 8 lanes, and the pass ran at half the speed.
         let mut dr = [0.0f64; L];
         let mut di = [0.0f64; L];
         for l in 0..L {
