@@ -225,7 +225,7 @@ fn start_pass(
         );
         // One loop per quantity, each one lane-wise array operation: with a lane's
         // whole formula in one loop, LLVM's SLP vectorizer packed re/im pairs into xmm
-        // registers instead of using 8 lanes, and the pass ran at half the speed.
+        // registers instead of using 8 lanes (the expansion: 4.4 ms per pixel, not 2.4).
         let mut dr = [0.0f64; L];
         let mut di = [0.0f64; L];
         for l in 0..L {
