@@ -156,7 +156,7 @@ impl Basis {
             rbar,
             zscale: 1e-4 * lmax.max(1e-300),
             anchors: Mutex::new(HashMap::new()),
-            pad: fused::Padded::empty(),
+            pad: fused::Padded::default(),
         };
         basis.pad = fused::Padded::new(&basis);
         basis

@@ -22,7 +22,8 @@ use super::{det2, s_times, Basis, L};
 const PAD_POLE: f64 = 1e150;
 
 /// The pole arrays of [`Basis`] the expansion reads, padded to `kp` = a multiple of
-/// [`L`].
+/// [`L`] (the default is empty: a placeholder until the basis it pads is built).
+#[derive(Default)]
 pub(super) struct Padded {
     pub(super) kp: usize,
     lam_re: Vec<f64>,
@@ -33,33 +34,13 @@ pub(super) struct Padded {
     w_im: [Vec<f64>; 2],
     c: [Vec<f64>; 8],
     generic: Vec<f64>,
-    pub(super) y0_re: Vec<f64>,
-    pub(super) y0_im: Vec<f64>,
-    pub(super) yb_re: Vec<f64>,
-    pub(super) yb_im: Vec<f64>,
+    y0_re: Vec<f64>,
+    y0_im: Vec<f64>,
+    yb_re: Vec<f64>,
+    yb_im: Vec<f64>,
 }
 
 impl Padded {
-    /// A placeholder until the basis it pads is built.
-    pub(super) fn empty() -> Padded {
-        let e = || Vec::new();
-        Padded {
-            kp: 0,
-            lam_re: e(),
-            lam_im: e(),
-            u_re: [e(), e()],
-            u_im: [e(), e()],
-            w_re: [e(), e()],
-            w_im: [e(), e()],
-            c: std::array::from_fn(|_| e()),
-            generic: e(),
-            y0_re: e(),
-            y0_im: e(),
-            yb_re: e(),
-            yb_im: e(),
-        }
-    }
-
     pub(super) fn new(b: &Basis) -> Padded {
         let k = b.lam_re.len();
         let kp = k.div_ceil(L) * L;
@@ -324,44 +305,45 @@ fn step_out<const BOTH: bool>(
 ) -> ([c64; 2], [c64; 2]) {
     let kp = p.kp;
     let mut acc = [[0.0f64; L]; 8];
-    for c in (0..kp).step_by(L) {
-        let (dr, di) = (blk(&w.dinv.re, c), blk(&w.dinv.im, c));
-        let g = blk(&p.generic, c);
-        let (rr, ri) = (blk(&w.r.re, c), blk(&w.r.im, c));
+    /// One side's block: x = v·inv + 10⁻³g (real part), D⁻¹x, and its inner products
+    /// with the two rows `o` into `acc`.
+    #[inline(always)]
+    fn side(
+        c: usize,
+        (vr, vi): (&[f64; L], &[f64; L]),
+        inv: f64,
+        g: &[f64; L],
+        (dr, di): (&[f64; L], &[f64; L]),
+        (o_re, o_im): (&[Vec<f64>; 2], &[Vec<f64>; 2]),
+        acc: &mut [[f64; L]],
+    ) -> ([f64; L], [f64; L]) {
         let mut xr = [0.0f64; L];
         let mut xi = [0.0f64; L];
         for l in 0..L {
             let gl = g[l] * 1e-3;
-            let (a, e) = (rr[l] * irn + gl, ri[l] * irn);
+            let (a, e) = (vr[l] * inv + gl, vi[l] * inv);
             xr[l] = dr[l] * a - di[l] * e;
             xi[l] = dr[l] * e + di[l] * a;
         }
         for a in 0..2 {
-            let (or, oi) = (blk(&p.w_re[a], c), blk(&p.w_im[a], c));
+            let (or, oi) = (blk(&o_re[a], c), blk(&o_im[a], c));
             for l in 0..L {
                 acc[2 * a][l] += or[l] * xr[l] - oi[l] * xi[l];
                 acc[2 * a + 1][l] += or[l] * xi[l] + oi[l] * xr[l];
             }
         }
+        (xr, xi)
+    }
+    for c in (0..kp).step_by(L) {
+        let d = (blk(&w.dinv.re, c), blk(&w.dinv.im, c));
+        let g = blk(&p.generic, c);
+        let v = (blk(&w.r.re, c), blk(&w.r.im, c));
+        let (xr, xi) = side(c, v, irn, g, d, (&p.w_re, &p.w_im), &mut acc[..4]);
         *blk_mut(&mut w.wr.re, c) = xr;
         *blk_mut(&mut w.wr.im, c) = xi;
         if BOTH {
-            let (lr, li) = (blk(&w.l.re, c), blk(&w.l.im, c));
-            let mut yr = [0.0f64; L];
-            let mut yi = [0.0f64; L];
-            for l in 0..L {
-                let gl = g[l] * 1e-3;
-                let (a, e) = (lr[l] * iln + gl, li[l] * iln);
-                yr[l] = dr[l] * a - di[l] * e;
-                yi[l] = dr[l] * e + di[l] * a;
-            }
-            for a in 0..2 {
-                let (or, oi) = (blk(&p.u_re[a], c), blk(&p.u_im[a], c));
-                for l in 0..L {
-                    acc[4 + 2 * a][l] += or[l] * yr[l] - oi[l] * yi[l];
-                    acc[4 + 2 * a + 1][l] += or[l] * yi[l] + oi[l] * yr[l];
-                }
-            }
+            let v = (blk(&w.l.re, c), blk(&w.l.im, c));
+            let (yr, yi) = side(c, v, iln, g, d, (&p.u_re, &p.u_im), &mut acc[4..]);
             *blk_mut(&mut w.wl.re, c) = yr;
             *blk_mut(&mut w.wl.im, c) = yi;
         }
