@@ -139,13 +139,13 @@ impl System {
                 let mut h = Vec::with_capacity(ne * kf);
                 let mut row_sq = vec![0.0; ne];
                 for j in 0..kf {
-                    let col = problem.eval_phi.col(j);
                     let mj = m[j];
                     let start = h.len();
-                    match col.try_as_col_major() {
-                        Some(c) => h.extend(c.as_slice().iter().map(|v| v - mj)),
-                        None => h.extend(col.iter().map(|v| v - mj)),
-                    }
+                    h.extend(
+                        crate::nn::col(problem.eval_phi.as_ref(), j)
+                            .iter()
+                            .map(|v| v - mj),
+                    );
                     for (sq, d) in row_sq.iter_mut().zip(&h[start..]) {
                         *sq += *d * *d;
                     }
@@ -711,14 +711,7 @@ impl System {
                 // by one j per pass (independent sums side by side, vectorized over i;
                 // the same bits), for both parts in the same pass.
                 // (In 16 × 16 tiles: a plain transpose writes a cache line per entry.)
-                let cols: Vec<&[f64]> = (0..r)
-                    .map(|i| {
-                        g.col(i)
-                            .try_as_col_major()
-                            .expect("a Mat's columns are contiguous")
-                            .as_slice()
-                    })
-                    .collect();
+                let cols: Vec<&[f64]> = (0..r).map(|i| crate::nn::col(g.as_ref(), i)).collect();
                 let mut rows = vec![0.0f64; r * r];
                 for j0 in (0..r).step_by(16) {
                     let j1 = (j0 + 16).min(r);
@@ -788,23 +781,18 @@ fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     let (mu_e, m) = (&mu_e[..k], &m[..k]);
     for j in 0..k {
         let (mu_j, m_j) = (mu_e[j], m[j]);
-        let (src, dst) = (c_e.col(j), g.col_mut(j));
-        match (src.try_as_col_major(), dst.try_as_col_major_mut()) {
-            (Some(src), Some(dst)) => {
-                for ((out, c), (mu_i, m_i)) in dst
-                    .as_slice_mut()
-                    .iter_mut()
-                    .zip(src.as_slice())
-                    .zip(mu_e.iter().zip(m))
-                {
-                    *out = c - mu_i * m_j - m_i * mu_j + m_i * m_j;
-                }
-            }
-            _ => {
-                for i in 0..k {
-                    g[(i, j)] = c_e[(i, j)] - mu_e[i] * m_j - m[i] * mu_j + m[i] * m_j;
-                }
-            }
+        let src = crate::nn::col(c_e.as_ref(), j);
+        let dst = g
+            .col_mut(j)
+            .try_as_col_major_mut()
+            .expect("a Mat's columns are contiguous");
+        for ((out, c), (mu_i, m_i)) in dst
+            .as_slice_mut()
+            .iter_mut()
+            .zip(src)
+            .zip(mu_e.iter().zip(m))
+        {
+            *out = c - mu_i * m_j - m_i * mu_j + m_i * m_j;
         }
     }
     // Two features constant over the evaluation rows (values cᵢ, cⱼ) leave the
