@@ -1,13 +1,19 @@
 //! The figure scripts (experiments/fig*.sh) end to end on the pure-Rust toy env with a
 //! few hundred steps: every (env, preset, seed) trained in parallel into
 //! RESULTS/FIGURE/ENV/PRESET/sK/, the curves and the report drawn; a second call skips
-//! every finished run; a run interrupted after its last checkpoint is resumed and ends
+//! every finished run; with TRAIN=0 nothing is trained and the figure is drawn from the
+//! finished runs alone; a run interrupted after its last checkpoint is resumed and ends
 //! where the uninterrupted run did.
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs `experiments/NAME` with the toy-env knobs and `steps`.
 fn figure(name: &str, root: &Path, steps: &str) -> Output {
+    figure_with(name, root, steps, "1")
+}
+
+/// [`figure`] with the TRAIN knob.
+fn figure_with(name: &str, root: &Path, steps: &str, train: &str) -> Output {
     let script = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("experiments")
         .join(name);
@@ -18,6 +24,7 @@ fn figure(name: &str, root: &Path, steps: &str) -> Output {
         .env("SEEDS", "2")
         .env("ENVS", "PointMass-v0")
         .env("JOBS", "2")
+        .env("TRAIN", train)
         .env("REPS", "2000")
         .env("RESULTS", root.join("results"))
         .env("FIG_OUT", root.join("figures"))
@@ -105,6 +112,25 @@ fn fig1_script_trains_resumes_skips_and_reports() {
     let d = run_dir("ddpg-layernorm", 1);
     let before = read(&d.join("evaluations.csv"));
     std::fs::remove_file(d.join("finished")).unwrap();
+
+    // TRAIN=0 draws from the five finished runs, lists the unfinished one as missing and
+    // trains nothing.
+    let figs_csv = figs.join("report.csv");
+    std::fs::remove_file(&figs_csv).unwrap();
+    let drawn = String::from_utf8(figure_with("fig1.sh", root, "600", "0").stdout).unwrap();
+    assert!(
+        drawn.contains(&format!("missing {}", d.display())),
+        "{drawn}"
+    );
+    assert!(drawn.contains("drawing 5 of 6 runs"), "{drawn}");
+    assert!(
+        !drawn.contains("start   ") && !drawn.contains("resume  ") && !drawn.contains("skip    "),
+        "{drawn}"
+    );
+    assert!(!d.join("finished").exists(), "TRAIN=0 trained {}", d.display());
+    let csv = read(&figs_csv);
+    assert!(csv.contains("ddpg-layernorm,PointMass-v0,final,1,"), "{csv}");
+    assert!(csv.contains("ddpg-batchnorm,PointMass-v0,final,2,"), "{csv}");
     let third = String::from_utf8(figure("fig1.sh", root, "600").stdout).unwrap();
     assert!(
         third.contains(&format!("resume   {}", d.display())),
@@ -149,4 +175,23 @@ fn every_figure_script_lists_the_presets_of_its_figure() {
         want.sort_unstable();
         assert_eq!(listed, want, "fig{fig}.sh");
     }
+}
+
+/// A bad knob is one line naming it and its value, exit code 2, before anything runs.
+#[test]
+fn a_bad_train_knob_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig2.sh");
+    let out = Command::new("bash")
+        .arg(&script)
+        .env("CROSSNORM", env!("CARGO_BIN_EXE_crossnorm"))
+        .env("TRAIN", "yes")
+        .env("RESULTS", dir.path().join("results"))
+        .env("FIG_OUT", dir.path().join("figures"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim(), "fig2: TRAIN=yes: expected 0 or 1", "{err}");
+    assert!(!dir.path().join("results").exists());
 }

@@ -16,6 +16,10 @@
 #   REPS=10000      bootstrap resamples of the report
 #   TRAIN_ARGS=""   extra `crossnorm train` flags for new runs (e.g. smaller networks)
 #   CROSSNORM=...   the binary (default: built here with --features python)
+#   TRAIN=1         TRAIN=0 trains nothing: the figure and the report are drawn from the
+#                   runs that have finished (at least STEPS steps) and the others are
+#                   listed as missing, so a sweep that takes days can be looked at
+#                   while it runs
 #
 # Re-running continues: a run directory with a `finished` marker (the step count it
 # reached) of at least STEPS is skipped; one with a checkpoint is resumed
@@ -33,6 +37,11 @@ RESULTS=${RESULTS:-experiments/results}
 FIG_OUT=${FIG_OUT:-figures/$figure}
 REPS=${REPS:-10000}
 TRAIN_ARGS=${TRAIN_ARGS:-}
+TRAIN=${TRAIN:-1}
+if [ "$TRAIN" != 0 ] && [ "$TRAIN" != 1 ]; then
+  echo "$figure: TRAIN=$TRAIN: expected 0 or 1" >&2
+  exit 2
+fi
 for knob in STEPS SEEDS JOBS REPS; do
   if ! [[ ${!knob} =~ ^[1-9][0-9]*$ ]]; then
     echo "$figure: $knob=${!knob}: expected a positive integer" >&2
@@ -93,12 +102,30 @@ for ((seed = 0; seed < SEEDS; seed++)); do
     done
   done
 done
-echo "$figure: ${#jobs[@]} runs (${presets[*]}) on $ENVS, $SEEDS seeds, $STEPS steps, $JOBS in parallel"
-status=0
-printf '%s\n' "${jobs[@]}" | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _ || status=$?
-if [ "$status" -ne 0 ]; then
-  echo "$figure: some runs failed (above); rerun this script to continue them" >&2
-  exit 1
+if [ "$TRAIN" = 1 ]; then
+  echo "$figure: ${#jobs[@]} runs (${presets[*]}) on $ENVS, $SEEDS seeds, $STEPS steps, $JOBS in parallel"
+  status=0
+  printf '%s\n' "${jobs[@]}" | xargs -P "$JOBS" -L 1 bash -c 'run_one "$@"' _ || status=$?
+  if [ "$status" -ne 0 ]; then
+    echo "$figure: some runs failed (above); rerun this script to continue them" >&2
+    exit 1
+  fi
+else
+  # Draw only: keep the runs that reached STEPS, list the rest.
+  finished=()
+  for d in "${dirs[@]}"; do
+    if [ -f "$d/finished" ] && [ "$(cat "$d/finished")" -ge "$STEPS" ]; then
+      finished+=("$d")
+    else
+      echo "missing $d"
+    fi
+  done
+  echo "$figure: TRAIN=0: drawing ${#finished[@]} of ${#dirs[@]} runs (the finished ones)"
+  if [ "${#finished[@]}" -eq 0 ]; then
+    echo "$figure: TRAIN=0: no run of ${presets[*]} on $ENVS has finished $STEPS steps under $RESULTS/$figure" >&2
+    exit 1
+  fi
+  dirs=("${finished[@]}")
 fi
 
 mkdir -p "$FIG_OUT"
