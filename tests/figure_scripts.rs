@@ -127,10 +127,20 @@ fn fig1_script_trains_resumes_skips_and_reports() {
         !drawn.contains("start   ") && !drawn.contains("resume  ") && !drawn.contains("skip    "),
         "{drawn}"
     );
-    assert!(!d.join("finished").exists(), "TRAIN=0 trained {}", d.display());
+    assert!(
+        !d.join("finished").exists(),
+        "TRAIN=0 trained {}",
+        d.display()
+    );
     let csv = read(&figs_csv);
-    assert!(csv.contains("ddpg-layernorm,PointMass-v0,final,1,"), "{csv}");
-    assert!(csv.contains("ddpg-batchnorm,PointMass-v0,final,2,"), "{csv}");
+    assert!(
+        csv.contains("ddpg-layernorm,PointMass-v0,final,1,"),
+        "{csv}"
+    );
+    assert!(
+        csv.contains("ddpg-batchnorm,PointMass-v0,final,2,"),
+        "{csv}"
+    );
     let third = String::from_utf8(figure("fig1.sh", root, "600").stdout).unwrap();
     assert!(
         third.contains(&format!("resume   {}", d.display())),
