@@ -56,10 +56,16 @@ export CROSSNORM STEPS TRAIN_ARGS
 # One thread per run: the parallelism is across runs.
 export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
+# Whether the run in $1 has finished at least STEPS steps (its `finished` marker).
+finished_run() {
+  [ -f "$1/finished" ] && [ "$(cat "$1/finished")" -ge "$STEPS" ]
+}
+export -f finished_run
+
 # One (env, preset, seed): skip, resume or start; prints what it did.
 run_one() {
   local env=$1 preset=$2 seed=$3 dir=$4
-  if [ -f "$dir/finished" ] && [ "$(cat "$dir/finished")" -ge "$STEPS" ]; then
+  if finished_run "$dir"; then
     echo "skip    $dir (finished at $(cat "$dir/finished") steps)"
     return 0
   fi
@@ -114,7 +120,7 @@ else
   # Draw only: keep the runs that reached STEPS, list the rest.
   finished=()
   for d in "${dirs[@]}"; do
-    if [ -f "$d/finished" ] && [ "$(cat "$d/finished")" -ge "$STEPS" ]; then
+    if finished_run "$d"; then
       finished+=("$d")
     else
       echo "missing $d"
