@@ -459,7 +459,8 @@ impl System {
                     if re.hypot(im) <= band.1 {
                         return None;
                     }
-                    let v = lr.in_problem_coordinates(&vectors[sp.value_root[i]])?;
+                    let v = lr.root_vector(vectors, sp.value_root[i])?;
+                    let v = lr.in_problem_coordinates(&v)?;
                     // The conjugate's eigenvector for the value below the axis.
                     let v = if im < 0.0 {
                         (v.0, v.1.iter().map(|x| -x).collect())

@@ -79,9 +79,28 @@ pub(in crate::linear::solve) struct SpectralPixel {
     pub certified: bool,
     /// θ_T = e^scale · theta, or None when the expansion failed its check.
     pub theta: Option<(Vec<f64>, f64)>,
-    /// Each root's right eigenvector in A₀'s eigenbasis (re, im, unit norm), where the
-    /// expansion computed them.
-    pub vectors: Option<Vec<Vector>>,
+    /// What each root's right eigenvector is formed from, where the expansion formed
+    /// them all ([`LowRank::root_vector`] forms one again, bit for bit): only the
+    /// rates' candidates need theirs, so the expansion keeps none of its k vectors.
+    pub vectors: Option<RootVectors>,
+}
+
+/// The inputs of [`fused::root_vectors`] for every root of a pixel.
+pub(in crate::linear::solve) struct RootVectors {
+    s: [f64; 4],
+    floor: f64,
+    clustered: bool,
+    ud: fused::Parts,
+    roots: Vec<RootInputs>,
+}
+
+/// One root's inputs: z, t = z − λₛ, s, (q, h) and the pole's own entries.
+struct RootInputs {
+    z: c64,
+    t: c64,
+    sk: usize,
+    qh: ([c64; 2], [c64; 2]),
+    at_pole: (c64, c64),
 }
 
 /// The per-problem part of the spectral path (built with [`LowRank`]).
@@ -708,6 +727,7 @@ impl LowRank {
         }
         phases::add(Phase::Certificate, certificate);
         let mut vectors = Vec::with_capacity(k);
+        let mut inputs = None;
         let started = phases::start();
         let theta = self.expand(
             b,
@@ -717,11 +737,20 @@ impl LowRank {
             iters,
             (&zr, &zi),
             (&near, &m_reg),
-            &mut vectors,
+            (&mut vectors, &mut inputs),
         );
         phases::add(Phase::Expansion, started);
         // Every root's eigenvector, or none (the expansion stopped part-way).
-        let vectors = (vectors.len() == k).then_some(vectors);
+        let vectors = match inputs {
+            Some((floor, clustered, ud)) if vectors.len() == k => Some(RootVectors {
+                s,
+                floor,
+                clustered,
+                ud,
+                roots: vectors,
+            }),
+            _ => None,
+        };
         Some(SpectralPixel {
             values,
             value_root,
@@ -733,7 +762,8 @@ impl LowRank {
     }
 
     /// θ_T from the roots (see the module's doc), or None when its check fails;
-    /// pushes each root's right eigenvector to `vectors` as it goes.
+    /// pushes what each root's right eigenvector is formed from to `vectors` as it goes
+    /// (and the per-pixel rest of it to `pixel`).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn expand(
@@ -745,7 +775,7 @@ impl LowRank {
         iters: u64,
         (zr, zi): (&[f64], &[f64]),
         (near, m_reg): (&[usize], &[[c64; 4]]),
-        vectors: &mut Vec<Vector>,
+        (vectors, pixel): (&mut Vec<RootInputs>, &mut Option<(f64, bool, fused::Parts)>),
     ) -> Option<(Vec<f64>, f64)> {
         let k = zr.len();
         let one = c64::new(1.0, 0.0);
@@ -848,7 +878,13 @@ impl LowRank {
                 clustered,
                 &mut w,
             )?;
-            vectors.push((w.r.re[..k].to_vec(), w.r.im[..k].to_vec()));
+            vectors.push(RootInputs {
+                z,
+                t,
+                sk,
+                qh: (q, h),
+                at_pole,
+            });
             let Some([den, a0, ab, ar]) = dots else {
                 continue;
             };
@@ -894,6 +930,7 @@ impl LowRank {
                 ci_[j] += qc.re * ri[j] + qc.im * rr[j];
             }
         }
+        *pixel = Some((floor, clustered, ud.clone()));
         // A cluster first: its pixels form no left vectors, so the span check below
         // would refuse them too and count them as its own.
         if clustered {
@@ -943,6 +980,39 @@ impl LowRank {
 }
 
 impl LowRank {
+    /// Root `i`'s right eigenvector in A₀'s eigenbasis (re, im, unit norm), formed
+    /// again from the inputs the expansion kept: the same passes on the same inputs,
+    /// so the same bits as the vector the expansion formed.
+    pub(in crate::linear::solve) fn root_vector(
+        &self,
+        rv: &RootVectors,
+        i: usize,
+    ) -> Option<Vector> {
+        let b = self.basis.as_ref()?;
+        let k = b.lam_re.len();
+        let r = rv.roots.get(i)?;
+        crate::nn::widest_simd(
+            #[inline(always)]
+            || {
+                let mut w = fused::Work::new(b.pad.kp);
+                fused::root_vectors(
+                    &b.pad,
+                    &rv.s,
+                    r.z,
+                    r.t,
+                    r.sk,
+                    rv.floor,
+                    r.qh,
+                    r.at_pole,
+                    &rv.ud,
+                    rv.clustered,
+                    &mut w,
+                )?;
+                Some((w.r.re[..k].to_vec(), w.r.im[..k].to_vec()))
+            },
+        )
+    }
+
     /// V x: a vector of A₀'s eigenbasis in the problem's coordinates (re, im).
     pub(in crate::linear::solve) fn in_problem_coordinates(
         &self,
@@ -968,7 +1038,13 @@ impl LowRank {
 }
 
 /// The largest relative error of the T = 0 expansion of y₀ and c accepted for θ_T.
-const SPAN_TOL: f64 = 1e-9;
+///
+/// 10⁻⁸, not 10⁻⁹: on the Walker2d critic's 101 × 101 diagram the refused pixels'
+/// errors are mostly 10⁻⁹–10⁻⁸ (897 of 1 368), each refusal costs a dense power
+/// (≈ 8 ms, a tenth of the grid's time at 10⁻⁹), and ln V̄ then stays within 10⁻⁷ of
+/// the full path (9.9·10⁻⁸ measured; there, one 8-bit colour step of the heatmap is
+/// ≈ 0.2 in ln V̄). Rates never depend on it.
+const SPAN_TOL: f64 = 1e-8;
 
 /// Two roots closer than this times the pole scale hand θ_T to the dense power.
 const CLUSTER_GAP: f64 = 1e-3;
