@@ -21,16 +21,23 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/fig6b-critics}; grid=${2:-11}
 runs=${3:-"td3-fig4:20000 td3-crossrenorm:8000 ddpg-crossnorm:8000"}
+# SEED (default 0): the training seed; a seed other than 0 is part of each tag
+# (PRESET-STEPS-sSEED), so its runs and figures sit beside seed 0's.
+seed=${SEED:-0}
+if ! [[ $seed =~ ^[0-9]+$ ]]; then
+  echo "fig6b-critics.sh: SEED=$seed: expected a non-negative integer" >&2
+  exit 2
+fi
 cargo build --release --quiet --features python
 bin=target/release/crossnorm
 mkdir -p figures/fig6b-critics
 for spec in $runs; do
   preset=${spec%%:*}; steps=${spec##*:}
-  tag="$preset-$steps"; run="$out/runs/$tag"
+  tag="$preset-$steps"; [ "$seed" = 0 ] || tag="$tag-s$seed"; run="$out/runs/$tag"
   if [ ! -f "$run/checkpoint.bin" ] || [ ! -d "$run/buffer" ]; then
     ckpt=$(( steps / 10 < 10000 ? steps / 10 : 10000 ))
     nice -n 10 $bin train --preset "$preset" --critic-hidden 256,256 --actor-hidden 256,256 \
-      --env Walker2d-v5 --steps "$steps" --seed 0 --checkpoint-every "$ckpt" \
+      --env Walker2d-v5 --steps "$steps" --seed "$seed" --checkpoint-every "$ckpt" \
       --eval-every $(( steps / 2 )) --save-buffer --quiet --out "$run"
   fi
   $bin features --run "$run" --out "$out/$tag/features"
