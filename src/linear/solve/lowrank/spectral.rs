@@ -94,7 +94,8 @@ pub(in crate::linear::solve) struct RootVectors {
     roots: Vec<RootInputs>,
 }
 
-/// One root's inputs: z, t = z − λₛ, s, (q, h) and the pole's own entries.
+/// One root's inputs: z, t = z − λₛ, the index of its nearest pole s, (q, h) and
+/// that pole's own entries.
 struct RootInputs {
     z: c64,
     t: c64,
@@ -1041,9 +1042,9 @@ impl LowRank {
 ///
 /// 10⁻⁸, not 10⁻⁹: on the Walker2d critic's 101 × 101 diagram the refused pixels'
 /// errors are mostly 10⁻⁹–10⁻⁸ (897 of 1 368), each refusal costs a dense power
-/// (≈ 8 ms, a tenth of the grid's time at 10⁻⁹), and ln V̄ then stays within 10⁻⁷ of
-/// the full path (9.9·10⁻⁸ measured; there, one 8-bit colour step of the heatmap is
-/// ≈ 0.2 in ln V̄). Rates never depend on it.
+/// (≈ 8 ms; those 897 were about a tenth of the grid's time), and ln V̄ then stays
+/// within 10⁻⁷ of the full path (9.9·10⁻⁸ measured; there, one 8-bit colour step of
+/// the heatmap is ≈ 0.2 in ln V̄). Rates never depend on it.
 const SPAN_TOL: f64 = 1e-8;
 
 /// Two roots closer than this times the pole scale hand θ_T to the dense power.
