@@ -85,12 +85,12 @@ pub(in crate::linear::solve) struct SpectralPixel {
     pub vectors: Option<RootVectors>,
 }
 
-/// The inputs of [`fused::root_vectors`] for every root of a pixel.
+/// The inputs of [`fused::root_vectors`] for every root of a pixel (u_d from `da` by
+/// [`fill_ud`], the floor from the basis).
 pub(in crate::linear::solve) struct RootVectors {
     s: [f64; 4],
-    floor: f64,
+    da: [f64; 2],
     clustered: bool,
-    ud: fused::Parts,
     roots: Vec<RootInputs>,
 }
 
@@ -133,6 +133,14 @@ pub(super) struct Basis {
     anchors: Anchors,
     /// The expansion's pole arrays, padded to whole lane blocks.
     pad: fused::Padded,
+}
+
+impl Basis {
+    /// How close to its pole a root's start vector is held (the `floor` of
+    /// [`fused::root_vectors`]).
+    fn vector_floor(&self) -> f64 {
+        1e-13 * self.zscale
+    }
 }
 
 type Roots = (Vec<f64>, Vec<f64>);
@@ -728,30 +736,27 @@ impl LowRank {
         }
         phases::add(Phase::Certificate, certificate);
         let mut vectors = Vec::with_capacity(k);
-        let mut inputs = None;
+        let mut clustered = false;
+        let da = [self.scale[0] * alpha, self.scale[1] * beta];
         let started = phases::start();
         let theta = self.expand(
             b,
             &s,
-            (alpha, beta),
+            da,
             eta,
             iters,
             (&zr, &zi),
             (&near, &m_reg),
-            (&mut vectors, &mut inputs),
+            (&mut vectors, &mut clustered),
         );
         phases::add(Phase::Expansion, started);
         // Every root's eigenvector, or none (the expansion stopped part-way).
-        let vectors = match inputs {
-            Some((floor, clustered, ud)) if vectors.len() == k => Some(RootVectors {
-                s,
-                floor,
-                clustered,
-                ud,
-                roots: vectors,
-            }),
-            _ => None,
-        };
+        let vectors = (vectors.len() == k).then_some(RootVectors {
+            s,
+            da,
+            clustered,
+            roots: vectors,
+        });
         Some(SpectralPixel {
             values,
             value_root,
@@ -764,19 +769,19 @@ impl LowRank {
 
     /// θ_T from the roots (see the module's doc), or None when its check fails;
     /// pushes what each root's right eigenvector is formed from to `vectors` as it goes
-    /// (and the per-pixel rest of it to `pixel`).
+    /// and sets `clustered_out` to the cluster test's result.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn expand(
         &self,
         b: &Basis,
         s: &[f64; 4],
-        (alpha, beta): (f64, f64),
+        da: [f64; 2],
         eta: f64,
         iters: u64,
         (zr, zi): (&[f64], &[f64]),
         (near, m_reg): (&[usize], &[[c64; 4]]),
-        (vectors, pixel): (&mut Vec<RootInputs>, &mut Option<(f64, bool, fused::Parts)>),
+        (vectors, clustered_out): (&mut Vec<RootInputs>, &mut bool),
     ) -> Option<(Vec<f64>, f64)> {
         let k = zr.len();
         let one = c64::new(1.0, 0.0);
@@ -804,6 +809,7 @@ impl LowRank {
                 }
             }
         }
+        *clustered_out = clustered;
         let tf = iters as f64;
         let ln_mag: Vec<f64> = (0..k)
             .map(|i| 0.5 * tf * x_of(eta, c64::new(zr[i], zi[i])).ln_1p())
@@ -813,7 +819,6 @@ impl LowRank {
             return None;
         }
         let e_neg = (-scale).exp();
-        let da = [self.scale[0] * alpha, self.scale[1] * beta];
         let pad = &b.pad;
         let kp = pad.kp;
         let mut y = CVec::zeros(kp);
@@ -826,7 +831,7 @@ impl LowRank {
         let mut recc = CVec::zeros(kp);
         let mut kappa = 0.0f64;
         let mut terms = 0.0f64;
-        let floor = 1e-13 * b.zscale;
+        let floor = b.vector_floor();
         for i in 0..k {
             let z = c64::new(zr[i], zi[i]);
             let sk = near[i];
@@ -931,7 +936,6 @@ impl LowRank {
                 ci_[j] += qc.re * ri[j] + qc.im * rr[j];
             }
         }
-        *pixel = Some((floor, clustered, ud.clone()));
         // A cluster first: its pixels form no left vectors, so the span check below
         // would refuse them too and count them as its own.
         if clustered {
@@ -996,16 +1000,18 @@ impl LowRank {
             #[inline(always)]
             || {
                 let mut w = fused::Work::new(b.pad.kp);
+                let mut ud = fused::Parts::zeros(b.pad.kp);
+                fill_ud(b, rv.da, &mut ud);
                 fused::root_vectors(
                     &b.pad,
                     &rv.s,
                     r.z,
                     r.t,
                     r.sk,
-                    rv.floor,
+                    b.vector_floor(),
                     r.qh,
                     r.at_pole,
-                    &rv.ud,
+                    &ud,
                     rv.clustered,
                     &mut w,
                 )?;

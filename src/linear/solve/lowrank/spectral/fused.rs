@@ -70,7 +70,6 @@ impl Padded {
 }
 
 /// A complex vector as parts, padded like [`Padded`].
-#[derive(Clone)]
 pub(super) struct Parts {
     pub(super) re: Vec<f64>,
     pub(super) im: Vec<f64>,
