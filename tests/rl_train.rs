@@ -222,6 +222,32 @@ fn assert_exit_2(assert: assert_cmd::assert::Assert, needle: &str) {
     );
 }
 
+/// The other reading of the 2048 preset (the gradient through the statistics batch)
+/// runs end to end, is recorded in config.json, and trains differently from the
+/// preset's held statistics on the same seed.
+#[test]
+fn stats_grad_reading_runs_and_differs_from_held_statistics() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = ["--batch-size", "64", "--stats-batch", "256"];
+    let (held, through) = (dir.path().join("held"), dir.path().join("through"));
+    train(&held, "td3-crossnorm-2048", 500, &small).success();
+    let grad = [&small[..], &["--stats-grad", "true"]].concat();
+    train(&through, "td3-crossnorm-2048", 500, &grad).success();
+    let config = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&read(&d.join("config.json"))).unwrap()
+    };
+    assert_eq!(config(&held)["config"]["stats_grad"], false);
+    assert_eq!(config(&through)["config"]["stats_grad"], true);
+    let (e_held, e_through) = (evaluations(&held), evaluations(&through));
+    assert!(e_through.iter().all(|e| e.1.is_finite() && e.2.is_finite()));
+    let last = |e: &[(usize, f64, f64)]| e.last().unwrap().1;
+    assert_ne!(
+        last(&e_held),
+        last(&e_through),
+        "the two readings gave the same run"
+    );
+}
+
 #[test]
 fn bad_input_is_a_one_line_error_with_exit_2() {
     let dir = tempfile::tempdir().unwrap();
@@ -243,6 +269,10 @@ fn bad_input_is_a_one_line_error_with_exit_2() {
         "a rejected run must not create its directory"
     );
     assert_exit_2(train(&out, "td3", 100, &["--tau", "0"]), "`tau` = 0");
+    assert_exit_2(
+        train(&out, "td3-crossnorm", 100, &["--stats-grad", "true"]),
+        "`stats_grad` = true",
+    );
 
     // A checkpoint from another preset is refused and left intact.
     train(&out, "td3", 600, &["--checkpoint-every", "100"]).success();

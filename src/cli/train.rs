@@ -41,6 +41,11 @@ pub struct Overrides {
     /// CrossNorm statistics from a pass over this many transitions (0: off).
     #[arg(long)]
     pub stats_batch: Option<usize>,
+    /// With --stats-batch: the gradient flows through those statistics (the training
+    /// rows' loss inside one train-mode pass over the statistics batch) instead of
+    /// holding them as constants (false, every preset).
+    #[arg(long)]
+    pub stats_grad: Option<bool>,
     #[arg(long)]
     pub norm_eps: Option<f64>,
     #[arg(long)]
@@ -111,7 +116,8 @@ impl Overrides {
             sac_autotune,
             eval_every,
             eval_episodes,
-            buffer_capacity
+            buffer_capacity,
+            stats_grad
         );
         if let Some(m) = self.stats_batch {
             c.stats_batch = (m > 0).then_some(m);

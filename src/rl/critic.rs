@@ -99,9 +99,18 @@ pub struct Critics {
     /// `None` without target networks: targets come from `nets` with stop-gradient.
     pub targets: Option<Vec<Mlp<f32>>>,
     kind: PassKind,
+    /// With a statistics batch: the training rows' loss inside one train-mode pass over
+    /// it, the gradient through its statistics ([`Config::stats_grad`]). Absent from
+    /// older checkpoints, which mean `false`.
+    #[serde(default)]
+    stats_grad: bool,
     /// Rows N of the last [`Critics::q_train`] (the off-policy half).
     #[serde(skip)]
     rows: usize,
+    /// Rows of the last train-mode pass whose backward [`Critics::backward`] runs: N
+    /// (row-wise, separate), 2N (concatenated) or 2M (statistics batch with gradient).
+    #[serde(skip)]
+    pass_rows: usize,
     /// Reused inputs and per-critic eval buffers (no allocation per update).
     #[serde(skip)]
     work: Work,
@@ -158,7 +167,9 @@ impl Critics {
             nets,
             targets,
             kind,
+            stats_grad: config.stats_grad,
             rows: 0,
+            pass_rows: 0,
             work: Work::default(),
         }
     }
@@ -192,7 +203,11 @@ impl Critics {
     /// Train-mode pass for the critic loss: returns, per critic, Q(s, a) (cached for
     /// [`Critics::backward`]) and the stop-gradient Q(s′, a′) of the target (or current)
     /// critic. `stats`, for CrossNorm critics only, is a larger `([s, a], [s′, a′])`
-    /// pair whose statistics the layers compute first and then apply to this batch.
+    /// pair of M rows each whose statistics normalize this batch. By default the layers
+    /// compute them in a pass of their own and hold them as constants for this batch's
+    /// pass. With [`Config::stats_grad`] this batch replaces rows `0..N` of each half of
+    /// `stats`, and Q(s, a) and Q(s′, a′) are rows `0..N` and `M..M + N` of one
+    /// train-mode pass over all 2M rows, so the gradient flows through the statistics.
     pub fn q_train(
         &mut self,
         sa: MatRef<'_, f32>,
@@ -207,10 +222,29 @@ impl Critics {
             scratch,
         } = &mut self.work;
         let kind = self.kind;
+        let grad_through = self.stats_grad && kind == PassKind::Concatenated && stats.is_some();
+        let m = stats.map_or(0, |(s, _)| s.nrows());
+        self.pass_rows = match kind {
+            _ if grad_through => 2 * m,
+            PassKind::Concatenated => 2 * n,
+            PassKind::RowWise | PassKind::Separate => n,
+        };
         if kind == PassKind::Concatenated {
-            vcat_into(sa, sa_next, joint);
+            if !grad_through {
+                vcat_into(sa, sa_next, joint);
+            }
             if let Some((s, s_next)) = stats {
+                assert!(
+                    m >= n,
+                    "Critics::q_train: statistics batch of {m} rows < {n}"
+                );
                 vcat_into(s, s_next, big);
+                if grad_through {
+                    // This batch is rows 0..N of each half, with its own a′ (and so its
+                    // own log π(a′|s′) in SAC's target).
+                    big.as_mut().subrows_mut(0, n).copy_from(sa);
+                    big.as_mut().subrows_mut(m, n).copy_from(sa_next);
+                }
             }
         }
         let (joint, big) = (joint.as_ref(), stats.map(|_| big.as_ref()));
@@ -233,6 +267,16 @@ impl Critics {
                         None => column(net.forward_ref(sa_next, Mode::Train), 0, n),
                     };
                     (column(net.forward_ref(sa, Mode::Train), 0, n), q_next)
+                }
+                PassKind::Concatenated if grad_through => {
+                    let big = big.expect("grad_through implies a statistics batch");
+                    let out = net.forward_ref(big, Mode::Train);
+                    let q = column(out, 0, n);
+                    let q_next = match target {
+                        Some(t) => column(t.forward_ref(big, Mode::Train), m, n),
+                        None => column(out, m, n),
+                    };
+                    (q, q_next)
                 }
                 PassKind::Concatenated => {
                     if let Some(big) = big {
@@ -259,12 +303,7 @@ impl Critics {
     /// Backward of the critic loss from dL/dQ(s, a) per critic (the target half, if
     /// any, gets zero gradient). Zeroes the gradients first.
     pub fn backward(&mut self, dq: &[Vec<f32>]) {
-        let n = self.rows;
-        let rows = if self.kind == PassKind::Concatenated {
-            2 * n
-        } else {
-            n
-        };
+        let (n, rows) = (self.rows, self.pass_rows);
         let mut nets: Vec<(&mut Mlp<f32>, &Vec<f32>)> = self.nets.iter_mut().zip(dq).collect();
         let run = |(net, dq): (&mut Mlp<f32>, &Vec<f32>)| {
             net.zero_grad();

@@ -122,6 +122,16 @@ pub struct Config {
     /// Statistics of CrossNorm layers from a separate pass over this many transitions
     /// (the "TD3 CrossNorm 2048" row); the update itself trains on `batch_size` of them.
     pub stats_batch: Option<usize>,
+    /// With `stats_batch`, how the training batch (the statistics batch's first
+    /// `batch_size` rows) uses those statistics. `false` (every preset): they are held as
+    /// constants, with no gradient through them, as eval-mode BatchNorm after a
+    /// momentum-1 statistics pass. `true`: the loss of the training rows is taken inside
+    /// one train-mode pass over the whole statistics batch, with the gradient through its
+    /// statistics. Table 1's note ("a forward pass of batch size 2048 only to get the
+    /// mean and variance") reads as the first; the second is the other reading, kept to
+    /// test it. Absent from older config.json files, which mean `false`.
+    #[serde(default)]
+    pub stats_grad: bool,
     /// Normalization layers: eps added to the variance.
     pub norm_eps: f64,
     /// Normalization layers: running-average momentum (PyTorch convention).
@@ -170,6 +180,7 @@ impl Default for Config {
             critic_norm: CriticNorm::None,
             cross_alpha: 0.5,
             stats_batch: None,
+            stats_grad: false,
             norm_eps: 1e-5,
             norm_momentum: 0.1,
             renorm_start: 5000,
@@ -288,6 +299,13 @@ impl Config {
                     "unset unless critic_norm is crossnorm, crossrenorm or crossnorm-mean-only",
                 );
             }
+        }
+        if self.stats_grad && self.stats_batch.is_none() {
+            return bad(
+                "stats_grad",
+                "true".into(),
+                "false unless stats_batch is set",
+            );
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return bad("gamma", self.gamma.to_string(), "a number in [0, 1]");
