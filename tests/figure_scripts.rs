@@ -205,3 +205,119 @@ fn a_bad_train_knob_is_refused() {
     assert_eq!(err.trim(), "fig2: TRAIN=yes: expected 0 or 1", "{err}");
     assert!(!dir.path().join("results").exists());
 }
+
+/// experiments/fig3-2048-readings.sh with `results` and `fig3` under `root`.
+fn readings(root: &Path, fig3: &Path) -> String {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig3-2048-readings.sh");
+    let out = Command::new("bash")
+        .arg(&script)
+        .env("CROSSNORM", env!("CARGO_BIN_EXE_crossnorm"))
+        .env("STEPS", "600")
+        .env("SEEDS", "2")
+        .env("ENVS", "PointMass-v0")
+        .env("JOBS", "2")
+        .env("RESULTS", root.join("results"))
+        .env("FIG3", fig3)
+        .env("OUT", root.join("readings.md"))
+        .env(
+            "TRAIN_ARGS",
+            "--actor-hidden 16,16 --critic-hidden 16,16 --batch-size 32 --start-steps 100 \
+             --eval-every 200 --eval-episodes 1 --log-every 200 --checkpoint-every 200",
+        )
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// The four readings of the 2048 statistics batch: each trained with its own flags,
+/// skipped on a second call, one table row per run; a Fig. 3 run that has logged the
+/// steps is used instead of training its variant again.
+#[test]
+fn readings_script_trains_each_variant_with_its_flags_and_reuses_fig3_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("a");
+    let none = dir.path().join("no-fig3");
+    let first = readings(&root, &none);
+    let run =
+        |v: &str, s: u32| root.join(format!("results/fig3-2048-readings/PointMass-v0/{v}/s{s}"));
+    let config = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&read(&d.join("config.json"))).unwrap()
+    };
+    for (v, preset, stats_batch, stats_grad) in [
+        ("grad-256", "td3-crossnorm", serde_json::Value::Null, false),
+        ("held-256", "td3-crossnorm-2048", 256.into(), false),
+        ("held-2048", "td3-crossnorm-2048", 2048.into(), false),
+        ("grad-2048", "td3-crossnorm-2048", 2048.into(), true),
+    ] {
+        for s in 0..2 {
+            let d = run(v, s);
+            assert!(
+                first.contains(&format!("start   {}", d.display())),
+                "{first}"
+            );
+            let c = config(&d);
+            assert_eq!(c["config"]["preset"], preset, "{v}");
+            assert_eq!(c["config"]["stats_batch"], stats_batch, "{v}");
+            assert_eq!(c["config"]["stats_grad"], stats_grad, "{v}");
+            assert!(
+                first.contains(&format!("| PointMass-v0 | {v} | {s} | ")),
+                "{first}"
+            );
+        }
+    }
+    let table = read(&root.join("readings.md"));
+    assert_eq!(table.lines().count(), 2 + 8, "{table}");
+    let second = readings(&root, &none);
+    assert_eq!(second.matches("skip    ").count(), 8, "{second}");
+    assert!(!second.contains("start   "), "{second}");
+
+    // A Fig. 3 directory with grad-256's seed-0 run (as td3-crossnorm) and one of too
+    // few steps for held-2048's seed 0 (as td3-crossnorm-2048).
+    let fig3 = dir.path().join("fig3");
+    let copy = |from: &Path, to: &Path| {
+        std::fs::create_dir_all(to).unwrap();
+        for f in ["config.json", "evaluations.csv", "log.csv", "finished"] {
+            std::fs::copy(from.join(f), to.join(f)).unwrap();
+        }
+    };
+    copy(
+        &run("grad-256", 0),
+        &fig3.join("PointMass-v0/td3-crossnorm/s0"),
+    );
+    let short = fig3.join("PointMass-v0/td3-crossnorm-2048/s0");
+    copy(&run("held-2048", 0), &short);
+    let log = read(&short.join("log.csv"));
+    let cut: Vec<&str> = log.lines().filter(|l| !l.starts_with("600,")).collect();
+    std::fs::write(short.join("log.csv"), cut.join("\n") + "\n").unwrap();
+    let other = dir.path().join("b");
+    let third = readings(&other, &fig3);
+    assert_eq!(third.matches("start   ").count(), 7, "{third}");
+    assert!(
+        third.contains(&format!(
+            "| PointMass-v0 | grad-256 | 0 | {}",
+            table
+                .lines()
+                .find(|l| l.starts_with("| PointMass-v0 | grad-256 | 0 | "))
+                .unwrap()
+                .trim_start_matches("| PointMass-v0 | grad-256 | 0 | ")
+                .rsplit_once(" | `")
+                .unwrap()
+                .0
+        )),
+        "the reused run's row differs from the run it copies:\n{third}"
+    );
+    assert!(third.contains(&format!(
+        "`{}`",
+        fig3.join("PointMass-v0/td3-crossnorm/s0").display()
+    )));
+    assert!(
+        !third.contains(&format!("`{}`", short.display())),
+        "{third}"
+    );
+}

@@ -56,38 +56,9 @@ export CROSSNORM STEPS TRAIN_ARGS
 # One thread per run: the parallelism is across runs.
 export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-# Whether the run in $1 has finished at least STEPS steps (its `finished` marker).
-finished_run() {
-  [ -f "$1/finished" ] && [ "$(cat "$1/finished")" -ge "$STEPS" ]
-}
-export -f finished_run
-
-# One (env, preset, seed): skip, resume or start; prints what it did.
-run_one() {
-  local env=$1 preset=$2 seed=$3 dir=$4
-  if finished_run "$dir"; then
-    echo "skip    $dir (finished at $(cat "$dir/finished") steps)"
-    return 0
-  fi
-  mkdir -p "$dir"
-  local how
-  if [ -f "$dir/checkpoint.bin" ]; then
-    how=resume
-    rm -f "$dir/finished"
-    "$CROSSNORM" --threads 1 train --quiet --resume "$dir" --steps "$STEPS" >"$dir/train.out" 2>&1 || {
-      echo "FAILED  $dir (resume; see $dir/train.out)"; return 1; }
-  else
-    how=start
-    rm -f "$dir/finished"
-    # shellcheck disable=SC2086  # TRAIN_ARGS is a list of flags
-    "$CROSSNORM" --threads 1 train --quiet --preset "$preset" --env "$env" --steps "$STEPS" \
-      --seed "$seed" --out "$dir" $TRAIN_ARGS >"$dir/train.out" 2>&1 || {
-      echo "FAILED  $dir (start; see $dir/train.out)"; return 1; }
-  fi
-  echo "$STEPS" >"$dir/finished.tmp" && mv "$dir/finished.tmp" "$dir/finished"
-  echo "$how   $dir"
-}
-export -f run_one
+# The working directory is the repository root (above).
+# shellcheck source=runs.sh
+source experiments/lib/runs.sh
 
 # Runs are started seed by seed (seed 0 of every env and preset, then seed 1, ...), so
 # that a sweep stopped early has a first look at every curve rather than all seeds of

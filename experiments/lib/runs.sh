@@ -1,0 +1,45 @@
+# The run functions shared by the experiment scripts (sourced, not run). They read
+# CROSSNORM (the binary), STEPS and TRAIN_ARGS from the environment and are exported
+# for `xargs ... bash -c`.
+
+# Whether the run in $1 has finished at least STEPS steps (its `finished` marker).
+finished_run() {
+  [ -f "$1/finished" ] && [ "$(cat "$1/finished")" -ge "$STEPS" ]
+}
+export -f finished_run
+
+# One (env, preset, seed): skip, resume or start; prints what it did.
+run_one() {
+  local env=$1 preset=$2 seed=$3 dir=$4
+  if finished_run "$dir"; then
+    echo "skip    $dir (finished at $(cat "$dir/finished") steps)"
+    return 0
+  fi
+  mkdir -p "$dir"
+  local how
+  if [ -f "$dir/checkpoint.bin" ]; then
+    how=resume
+    rm -f "$dir/finished"
+    "$CROSSNORM" --threads 1 train --quiet --resume "$dir" --steps "$STEPS" >"$dir/train.out" 2>&1 || {
+      echo "FAILED  $dir (resume; see $dir/train.out)"; return 1; }
+  else
+    how=start
+    rm -f "$dir/finished"
+    # shellcheck disable=SC2086  # TRAIN_ARGS is a list of flags
+    "$CROSSNORM" --threads 1 train --quiet --preset "$preset" --env "$env" --steps "$STEPS" \
+      --seed "$seed" --out "$dir" $TRAIN_ARGS >"$dir/train.out" 2>&1 || {
+      echo "FAILED  $dir (start; see $dir/train.out)"; return 1; }
+  fi
+  echo "$STEPS" >"$dir/finished.tmp" && mv "$dir/finished.tmp" "$dir/finished"
+  echo "$how   $dir"
+}
+export -f run_one
+
+# run_one with the flags after its four arguments as TRAIN_ARGS (one job line per run:
+# `ENV PRESET SEED DIR FLAG...`).
+run_with_flags() {
+  local env=$1 preset=$2 seed=$3 dir=$4
+  shift 4
+  TRAIN_ARGS="$*" run_one "$env" "$preset" "$seed" "$dir"
+}
+export -f run_with_flags
