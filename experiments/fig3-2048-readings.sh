@@ -82,7 +82,9 @@ done
 if [ "${#jobs[@]}" -gt 0 ]; then
   echo "fig3-2048-readings: ${#jobs[@]} runs to train or check, $STEPS steps, $JOBS in parallel"
   status=0
-  printf '%s\n' "${jobs[@]}" | xargs -P "$JOBS" -L 1 bash -c 'run_with_flags "$@"' _ || status=$?
+  # No trailing blank: xargs -L would join such a line with the next.
+  printf '%s\n' "${jobs[@]}" | sed 's/[[:space:]]*$//' |
+    xargs -P "$JOBS" -L 1 bash -c 'run_with_flags "$@"' _ || status=$?
   if [ "$status" -ne 0 ]; then
     echo "fig3-2048-readings: some runs failed (above); rerun this script to continue them" >&2
     exit 1
