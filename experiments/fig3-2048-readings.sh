@@ -14,9 +14,9 @@
 #              train-mode pass over the 2 × 2048 rows, gradient through the statistics
 #
 # grad-256 and held-2048 are Fig. 3 presets: where a Fig. 3 run of the same env and seed
-# has logged at least STEPS steps (FIG3=experiments/results/fig3), its first STEPS steps
-# are used, which is the run this script would train (a run does not depend on its
-# total steps); otherwise it is trained here.
+# has finished at least STEPS steps (its `finished` marker; FIG3=experiments/results/fig3),
+# its first STEPS steps are used, which is the run this script would train (a run does
+# not depend on its total steps); otherwise it is trained here.
 #
 # Knobs: STEPS=20000, SEEDS=2, ENVS=Hopper-v5, JOBS=$(nproc), RESULTS (runs go to
 # RESULTS/fig3-2048-readings/ENV/VARIANT/sK/), FIG3, OUT=figures/fig3-2048-readings.md,
@@ -57,10 +57,6 @@ flags_of() {
     *) echo "" ;;
   esac
 }
-# Whether log.csv in $1 has a row at step STEPS or later.
-logged_to() {
-  [ -f "$1/log.csv" ] && awk -F, -v s="$STEPS" 'NR > 1 && $1 >= s { f = 1 } END { exit !f }' "$1/log.csv"
-}
 
 # The run directory of each (env, variant, seed), and the jobs to train.
 declare -A dir_of
@@ -69,7 +65,7 @@ for env in $ENVS; do
   for v in "${variants[@]}"; do
     for ((seed = 0; seed < SEEDS; seed++)); do
       fig3_dir=$FIG3/$env/$(preset_of "$v")/s$seed
-      if [[ $v == grad-256 || $v == held-2048 ]] && logged_to "$fig3_dir"; then
+      if [[ $v == grad-256 || $v == held-2048 ]] && finished_run "$fig3_dir"; then
         dir_of[$env/$v/$seed]=$fig3_dir
         continue
       fi

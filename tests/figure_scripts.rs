@@ -277,8 +277,8 @@ fn readings_script_trains_each_variant_with_its_flags_and_reuses_fig3_runs() {
     assert_eq!(second.matches("skip    ").count(), 8, "{second}");
     assert!(!second.contains("start   "), "{second}");
 
-    // A Fig. 3 directory with grad-256's seed-0 run (as td3-crossnorm) and one of too
-    // few steps for held-2048's seed 0 (as td3-crossnorm-2048).
+    // A Fig. 3 directory with grad-256's seed-0 run (as td3-crossnorm) and, for
+    // held-2048's seed 0 (as td3-crossnorm-2048), a run that has not finished the steps.
     let fig3 = dir.path().join("fig3");
     let copy = |from: &Path, to: &Path| {
         std::fs::create_dir_all(to).unwrap();
@@ -292,9 +292,7 @@ fn readings_script_trains_each_variant_with_its_flags_and_reuses_fig3_runs() {
     );
     let short = fig3.join("PointMass-v0/td3-crossnorm-2048/s0");
     copy(&run("held-2048", 0), &short);
-    let log = read(&short.join("log.csv"));
-    let cut: Vec<&str> = log.lines().filter(|l| !l.starts_with("600,")).collect();
-    std::fs::write(short.join("log.csv"), cut.join("\n") + "\n").unwrap();
+    std::fs::write(short.join("finished"), "400\n").unwrap();
     let other = dir.path().join("b");
     let third = readings(&other, &fig3);
     assert_eq!(third.matches("start   ").count(), 7, "{third}");
