@@ -33,20 +33,10 @@ RESULTS=${RESULTS:-experiments/results}
 FIG3=${FIG3:-$RESULTS/fig3}
 OUT=${OUT:-figures/fig3-2048-readings.md}
 TRAIN_ARGS=${TRAIN_ARGS:-}
-for knob in STEPS SEEDS JOBS; do
-  if ! [[ ${!knob} =~ ^[1-9][0-9]*$ ]]; then
-    echo "fig3-2048-readings: $knob=${!knob}: expected a positive integer" >&2
-    exit 2
-  fi
-done
-if [ -z "${CROSSNORM:-}" ]; then
-  cargo build --release --quiet --features python
-  CROSSNORM=target/release/crossnorm
-fi
-export CROSSNORM STEPS
-export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 # shellcheck source=lib/runs.sh
 source experiments/lib/runs.sh
+require_positive fig3-2048-readings STEPS SEEDS JOBS
+setup_runs
 
 variants=(grad-256 held-256 held-2048 grad-2048)
 preset_of() { case $1 in grad-256) echo td3-crossnorm ;; *) echo td3-crossnorm-2048 ;; esac; }
@@ -65,7 +55,8 @@ for env in $ENVS; do
   for v in "${variants[@]}"; do
     for ((seed = 0; seed < SEEDS; seed++)); do
       fig3_dir=$FIG3/$env/$(preset_of "$v")/s$seed
-      if [[ $v == grad-256 || $v == held-2048 ]] && finished_run "$fig3_dir"; then
+      # A variant without flags of its own is a Fig. 3 preset.
+      if [ -z "$(flags_of "$v")" ] && finished_run "$fig3_dir"; then
         dir_of[$env/$v/$seed]=$fig3_dir
         continue
       fi

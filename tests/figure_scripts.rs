@@ -4,6 +4,7 @@
 //! every finished run; with TRAIN=0 nothing is trained and the figure is drawn from the
 //! finished runs alone; a run interrupted after its last checkpoint is resumed and ends
 //! where the uninterrupted run did.
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -14,25 +15,36 @@ fn figure(name: &str, root: &Path, steps: &str) -> Output {
 
 /// [`figure`] with the TRAIN knob.
 fn figure_with(name: &str, root: &Path, steps: &str, train: &str) -> Output {
+    toy_script(
+        name,
+        &[
+            ("STEPS", steps.as_ref()),
+            ("TRAIN", train.as_ref()),
+            ("REPS", "2000".as_ref()),
+            ("RESULTS", root.join("results").as_os_str()),
+            ("FIG_OUT", root.join("figures").as_os_str()),
+        ],
+    )
+}
+
+/// Runs `experiments/NAME` on the toy env (2 seeds of PointMass-v0, 2 jobs, tiny
+/// networks and schedules) with the knobs `vars`, and checks that it succeeds.
+fn toy_script(name: &str, vars: &[(&str, &OsStr)]) -> Output {
     let script = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("experiments")
         .join(name);
     let out = Command::new("bash")
         .arg(&script)
         .env("CROSSNORM", env!("CARGO_BIN_EXE_crossnorm"))
-        .env("STEPS", steps)
         .env("SEEDS", "2")
         .env("ENVS", "PointMass-v0")
         .env("JOBS", "2")
-        .env("TRAIN", train)
-        .env("REPS", "2000")
-        .env("RESULTS", root.join("results"))
-        .env("FIG_OUT", root.join("figures"))
         .env(
             "TRAIN_ARGS",
             "--actor-hidden 16,16 --critic-hidden 16,16 --batch-size 32 --start-steps 100 \
              --eval-every 200 --eval-episodes 1 --log-every 200 --checkpoint-every 200",
         )
+        .envs(vars.iter().copied())
         .output()
         .unwrap();
     assert!(
@@ -206,37 +218,23 @@ fn a_bad_train_knob_is_refused() {
     assert!(!dir.path().join("results").exists());
 }
 
-/// experiments/fig3-2048-readings.sh with `results` and `fig3` under `root`.
+/// experiments/fig3-2048-readings.sh with `results` and the table under `root`, and
+/// the Fig. 3 runs in `fig3`.
 fn readings(root: &Path, fig3: &Path) -> String {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig3-2048-readings.sh");
-    let out = Command::new("bash")
-        .arg(&script)
-        .env("CROSSNORM", env!("CARGO_BIN_EXE_crossnorm"))
-        .env("STEPS", "600")
-        .env("SEEDS", "2")
-        .env("ENVS", "PointMass-v0")
-        .env("JOBS", "2")
-        .env("RESULTS", root.join("results"))
-        .env("FIG3", fig3)
-        .env("OUT", root.join("readings.md"))
-        .env(
-            "TRAIN_ARGS",
-            "--actor-hidden 16,16 --critic-hidden 16,16 --batch-size 32 --start-steps 100 \
-             --eval-every 200 --eval-episodes 1 --log-every 200 --checkpoint-every 200",
-        )
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    let out = toy_script(
+        "fig3-2048-readings.sh",
+        &[
+            ("STEPS", "600".as_ref()),
+            ("RESULTS", root.join("results").as_os_str()),
+            ("FIG3", fig3.as_os_str()),
+            ("OUT", root.join("readings.md").as_os_str()),
+        ],
     );
     String::from_utf8(out.stdout).unwrap()
 }
 
 /// The four readings of the 2048 statistics batch: each trained with its own flags,
-/// skipped on a second call, one table row per run; a Fig. 3 run that has logged the
+/// skipped on a second call, one table row per run; a Fig. 3 run that has finished the
 /// steps is used instead of training its variant again.
 #[test]
 fn readings_script_trains_each_variant_with_its_flags_and_reuses_fig3_runs() {

@@ -42,23 +42,11 @@ if [ "$TRAIN" != 0 ] && [ "$TRAIN" != 1 ]; then
   echo "$figure: TRAIN=$TRAIN: expected 0 or 1" >&2
   exit 2
 fi
-for knob in STEPS SEEDS JOBS REPS; do
-  if ! [[ ${!knob} =~ ^[1-9][0-9]*$ ]]; then
-    echo "$figure: $knob=${!knob}: expected a positive integer" >&2
-    exit 2
-  fi
-done
-if [ -z "${CROSSNORM:-}" ]; then
-  cargo build --release --quiet --features python
-  CROSSNORM=target/release/crossnorm
-fi
-export CROSSNORM STEPS TRAIN_ARGS
-# One thread per run: the parallelism is across runs.
-export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
-
 # The working directory is the repository root (above).
 # shellcheck source=runs.sh
 source experiments/lib/runs.sh
+require_positive "$figure" STEPS SEEDS JOBS REPS
+setup_runs
 
 # Runs are started seed by seed (seed 0 of every env and preset, then seed 1, ...), so
 # that a sweep stopped early has a first look at every curve rather than all seeds of

@@ -1,6 +1,31 @@
-# The run functions shared by the experiment scripts (sourced, not run). They read
-# CROSSNORM (the binary), STEPS and TRAIN_ARGS from the environment and are exported
-# for `xargs ... bash -c`.
+# The run functions shared by the experiment scripts (sourced, not run, from the
+# repository root). The run functions read CROSSNORM (the binary), STEPS and TRAIN_ARGS
+# from the environment and are exported for `xargs ... bash -c`.
+
+# Exits 2 with "SCRIPT: KNOB=value: expected a positive integer" unless every knob named
+# after SCRIPT ($1) holds one.
+require_positive() {
+  local script=$1 knob
+  shift
+  for knob in "$@"; do
+    if ! [[ ${!knob} =~ ^[1-9][0-9]*$ ]]; then
+      echo "$script: $knob=${!knob}: expected a positive integer" >&2
+      exit 2
+    fi
+  done
+}
+
+# The binary (CROSSNORM; built here with --features python when unset), exported with
+# STEPS and TRAIN_ARGS for the runs, and one thread per run: the parallelism is across
+# runs.
+setup_runs() {
+  if [ -z "${CROSSNORM:-}" ]; then
+    cargo build --release --quiet --features python
+    CROSSNORM=target/release/crossnorm
+  fi
+  export CROSSNORM STEPS TRAIN_ARGS
+  export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
+}
 
 # Whether the run in $1 has finished at least STEPS steps (its `finished` marker).
 finished_run() {
