@@ -248,6 +248,59 @@ fn stats_grad_reading_runs_and_differs_from_held_statistics() {
     );
 }
 
+/// DIR/log.csv without its wall-clock column (`updates_per_s`), the only column that
+/// may differ between two runs of the same seed.
+fn log_without_timing(dir: &Path) -> String {
+    let text = read(&dir.join("log.csv"));
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "updates_per_s")
+        .expect("log.csv has an updates_per_s column");
+    text.lines()
+        .map(|l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            f.remove(col);
+            f.join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// Same seed, same run at one and two threads: the twin critics (and the 2048 preset's
+/// statistics pass) run on two threads when there are two, and each critic's arithmetic
+/// is its own, so the files are the same bit for bit. The reduced reproduction relies
+/// on it when it resumes a run with `--threads 2` on a core left free.
+#[test]
+fn thread_count_does_not_change_a_run() {
+    let cases: [(&str, &[&str]); 4] = [
+        ("td3", &[]),
+        (
+            "td3-crossnorm-2048",
+            &["--batch-size", "64", "--stats-batch", "256"],
+        ),
+        ("td3-crossrenorm", &["--renorm-start", "300"]),
+        ("sac", &[]),
+    ];
+    for (preset, extra) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let (one, two) = (dir.path().join("one"), dir.path().join("two"));
+        let flags = |t: &'static str| [extra, &["--seed", "5", "--threads", t]].concat();
+        train(&one, preset, 700, &flags("1")).success();
+        train(&two, preset, 700, &flags("2")).success();
+        assert_eq!(
+            read(&one.join("evaluations.csv")),
+            read(&two.join("evaluations.csv")),
+            "{preset}: evaluations differ between 1 and 2 threads"
+        );
+        assert_eq!(
+            log_without_timing(&one),
+            log_without_timing(&two),
+            "{preset}: log.csv differs between 1 and 2 threads"
+        );
+    }
+}
+
 #[test]
 fn bad_input_is_a_one_line_error_with_exit_2() {
     let dir = tempfile::tempdir().unwrap();
