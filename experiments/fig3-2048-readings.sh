@@ -18,10 +18,11 @@
 # its first STEPS steps are used, which is the run this script would train (a run does
 # not depend on its total steps); otherwise it is trained here.
 #
-# Knobs: STEPS=20000, SEEDS=2, ENVS=Hopper-v5, JOBS=$(nproc), RESULTS (runs go to
-# RESULTS/fig3-2048-readings/ENV/VARIANT/sK/), FIG3, OUT=figures/fig3-2048-readings.md,
-# TRAIN_ARGS (extra flags for every run trained here), CROSSNORM. Re-running skips
-# finished runs and resumes interrupted ones, as the figure scripts do.
+# Knobs: STEPS=20000, SEEDS=2, ENVS=Hopper-v5, JOBS=$(nproc), THREADS=1 (per run),
+# RESULTS (runs go to RESULTS/fig3-2048-readings/ENV/VARIANT/sK/), FIG3,
+# OUT=figures/fig3-2048-readings.md, TRAIN_ARGS (extra flags for every run trained
+# here), CROSSNORM. Re-running skips finished runs and resumes interrupted ones, as the
+# figure scripts do.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -29,13 +30,14 @@ STEPS=${STEPS:-20000}
 SEEDS=${SEEDS:-2}
 ENVS=${ENVS:-Hopper-v5}
 JOBS=${JOBS:-$(nproc)}
+THREADS=${THREADS:-1}
 RESULTS=${RESULTS:-experiments/results}
 FIG3=${FIG3:-$RESULTS/fig3}
 OUT=${OUT:-figures/fig3-2048-readings.md}
 TRAIN_ARGS=${TRAIN_ARGS:-}
 # shellcheck source=lib/runs.sh
 source experiments/lib/runs.sh
-require_positive fig3-2048-readings STEPS SEEDS JOBS
+require_positive fig3-2048-readings STEPS SEEDS JOBS THREADS
 setup_runs
 
 variants=(grad-256 held-256 held-2048 grad-2048)

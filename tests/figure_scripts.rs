@@ -10,16 +10,17 @@ use std::process::{Command, Output};
 
 /// Runs `experiments/NAME` with the toy-env knobs and `steps`.
 fn figure(name: &str, root: &Path, steps: &str) -> Output {
-    figure_with(name, root, steps, "1")
+    figure_with(name, root, steps, "1", "1")
 }
 
-/// [`figure`] with the TRAIN knob.
-fn figure_with(name: &str, root: &Path, steps: &str, train: &str) -> Output {
+/// [`figure`] with the TRAIN and THREADS knobs.
+fn figure_with(name: &str, root: &Path, steps: &str, train: &str, threads: &str) -> Output {
     toy_script(
         name,
         &[
             ("STEPS", steps.as_ref()),
             ("TRAIN", train.as_ref()),
+            ("THREADS", threads.as_ref()),
             ("REPS", "2000".as_ref()),
             ("RESULTS", root.join("results").as_os_str()),
             ("FIG_OUT", root.join("figures").as_os_str()),
@@ -129,7 +130,7 @@ fn fig1_script_trains_resumes_skips_and_reports() {
     // trains nothing.
     let figs_csv = figs.join("report.csv");
     std::fs::remove_file(&figs_csv).unwrap();
-    let drawn = String::from_utf8(figure_with("fig1.sh", root, "600", "0").stdout).unwrap();
+    let drawn = String::from_utf8(figure_with("fig1.sh", root, "600", "0", "1").stdout).unwrap();
     assert!(
         drawn.contains(&format!("missing {}", d.display())),
         "{drawn}"
@@ -153,7 +154,9 @@ fn fig1_script_trains_resumes_skips_and_reports() {
         csv.contains("ddpg-batchnorm,PointMass-v0,final,2,"),
         "{csv}"
     );
-    let third = String::from_utf8(figure("fig1.sh", root, "600").stdout).unwrap();
+    // With THREADS=2 (passed on as `train --threads 2`; tests/rl_train.rs checks that the
+    // thread count does not change a run).
+    let third = String::from_utf8(figure_with("fig1.sh", root, "600", "1", "2").stdout).unwrap();
     assert!(
         third.contains(&format!("resume   {}", d.display())),
         "{third}"
@@ -202,20 +205,29 @@ fn every_figure_script_lists_the_presets_of_its_figure() {
 /// A bad knob is one line naming it and its value, exit code 2, before anything runs.
 #[test]
 fn a_bad_train_knob_is_refused() {
-    let dir = tempfile::tempdir().unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig2.sh");
-    let out = Command::new("bash")
-        .arg(&script)
-        .env("CROSSNORM", env!("CARGO_BIN_EXE_crossnorm"))
-        .env("TRAIN", "yes")
-        .env("RESULTS", dir.path().join("results"))
-        .env("FIG_OUT", dir.path().join("figures"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(err.trim(), "fig2: TRAIN=yes: expected 0 or 1", "{err}");
-    assert!(!dir.path().join("results").exists());
+    for (knob, value, want) in [
+        ("TRAIN", "yes", "fig2: TRAIN=yes: expected 0 or 1"),
+        (
+            "THREADS",
+            "0",
+            "fig2: THREADS=0: expected a positive integer",
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/fig2.sh");
+        let out = Command::new("bash")
+            .arg(&script)
+            .env("CROSSNORM", env!("CARGO_BIN_EXE_crossnorm"))
+            .env(knob, value)
+            .env("RESULTS", dir.path().join("results"))
+            .env("FIG_OUT", dir.path().join("figures"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{knob}={value}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim(), want, "{err}");
+        assert!(!dir.path().join("results").exists());
+    }
 }
 
 /// experiments/fig3-2048-readings.sh with `results` and the table under `root`, and

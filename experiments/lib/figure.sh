@@ -11,6 +11,8 @@
 #   SEEDS=10        seeds 0..SEEDS-1
 #   ENVS="HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5"
 #   JOBS=$(nproc)   runs in parallel
+#   THREADS=1       threads per run (JOBS=1 THREADS=2 for a last run on two cores; the
+#                   run is the same bit for bit at any thread count)
 #   RESULTS=experiments/results   runs go to RESULTS/FIGURE/ENV/PRESET/sK/
 #   FIG_OUT=figures/FIGURE        curves-ENV.png/.svg, report.{csv,md,json}, intervals.png/.svg
 #   REPS=10000      bootstrap resamples of the report
@@ -33,6 +35,7 @@ STEPS=${STEPS:-1000000}
 SEEDS=${SEEDS:-10}
 ENVS=${ENVS:-"HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5"}
 JOBS=${JOBS:-$(nproc)}
+THREADS=${THREADS:-1}
 RESULTS=${RESULTS:-experiments/results}
 FIG_OUT=${FIG_OUT:-figures/$figure}
 REPS=${REPS:-10000}
@@ -45,7 +48,7 @@ fi
 # The working directory is the repository root (above).
 # shellcheck source=runs.sh
 source experiments/lib/runs.sh
-require_positive "$figure" STEPS SEEDS JOBS REPS
+require_positive "$figure" STEPS SEEDS JOBS THREADS REPS
 setup_runs
 
 # Runs are started seed by seed (seed 0 of every env and preset, then seed 1, ...), so

@@ -1,6 +1,6 @@
 # The run functions shared by the experiment scripts (sourced, not run, from the
-# repository root). The run functions read CROSSNORM (the binary), STEPS and TRAIN_ARGS
-# from the environment and are exported for `xargs ... bash -c`.
+# repository root). The run functions read CROSSNORM (the binary), STEPS, THREADS and
+# TRAIN_ARGS from the environment and are exported for `xargs ... bash -c`.
 
 # Exits 2 with "SCRIPT: KNOB=value: expected a positive integer" unless every knob named
 # after SCRIPT ($1) holds one.
@@ -16,14 +16,16 @@ require_positive() {
 }
 
 # The binary (CROSSNORM; built here with --features python when unset), exported with
-# STEPS and TRAIN_ARGS for the runs, and one thread per run: the parallelism is across
-# runs.
+# STEPS, THREADS and TRAIN_ARGS for the runs. THREADS (default 1) is each run's
+# `--threads`: the parallelism is across runs, but with fewer runs left than cores
+# (JOBS=1 THREADS=2) a run's twin critics take a thread each. A run is the same bit for
+# bit at any thread count (tests/rl_train.rs), so a run may be resumed with another.
 setup_runs() {
   if [ -z "${CROSSNORM:-}" ]; then
     cargo build --release --quiet --features python
     CROSSNORM=target/release/crossnorm
   fi
-  export CROSSNORM STEPS TRAIN_ARGS
+  export CROSSNORM STEPS THREADS TRAIN_ARGS
   export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 }
 
@@ -45,13 +47,13 @@ run_one() {
   if [ -f "$dir/checkpoint.bin" ]; then
     how=resume
     rm -f "$dir/finished"
-    "$CROSSNORM" --threads 1 train --quiet --resume "$dir" --steps "$STEPS" >"$dir/train.out" 2>&1 || {
+    "$CROSSNORM" --threads "$THREADS" train --quiet --resume "$dir" --steps "$STEPS" >"$dir/train.out" 2>&1 || {
       echo "FAILED  $dir (resume; see $dir/train.out)"; return 1; }
   else
     how=start
     rm -f "$dir/finished"
     # shellcheck disable=SC2086  # TRAIN_ARGS is a list of flags
-    "$CROSSNORM" --threads 1 train --quiet --preset "$preset" --env "$env" --steps "$STEPS" \
+    "$CROSSNORM" --threads "$THREADS" train --quiet --preset "$preset" --env "$env" --steps "$STEPS" \
       --seed "$seed" --out "$dir" $TRAIN_ARGS >"$dir/train.out" 2>&1 || {
       echo "FAILED  $dir (start; see $dir/train.out)"; return 1; }
   fi
