@@ -9,7 +9,6 @@
 //! saturated actor gets no gradient from the critic, so its policy stops changing.
 use anyhow::{bail, Context, Result};
 use crossnorm::nn::rows_to_mat;
-use crossnorm::rl::agent::Agent;
 use crossnorm::rl::buffer::ReplayBuffer;
 use crossnorm::rl::checkpoint;
 use crossnorm::rl::train::TrainState;
@@ -28,11 +27,10 @@ fn main() -> Result<()> {
         None => None,
     };
     let (state, buffer): (TrainState, ReplayBuffer) = checkpoint::load(&run)?;
-    let actor = match &state.agent {
-        Agent::Ddpg(a) => &a.core.actor,
-        Agent::Td3(a) => &a.core.actor,
-        Agent::Sac(_) => bail!("{}: a SAC run (no deterministic actor)", run.display()),
+    let Some(core) = state.agent.deterministic_core() else {
+        bail!("{}: a SAC run (no deterministic actor)", run.display())
     };
+    let actor = &core.actor;
     let (dim, n) = (buffer.obs_dim(), buffer.len());
     let from = n - last.unwrap_or(n).min(n);
     let obs = &buffer.obs()[from * dim..n * dim];

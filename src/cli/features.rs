@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args as ClapArgs;
 
 use crate::nn::{Layer, Mlp};
-use crate::rl::agent::{critic_config, Agent};
+use crate::rl::agent::critic_config;
 use crate::rl::buffer::ReplayBuffer;
 use crate::rl::checkpoint;
 use crate::rl::features::{critic_problem, CriticFeatures, FeatureOptions, RewardMode};
@@ -88,14 +88,13 @@ pub fn run(args: Args) -> Result<()> {
     }
     let (state, ckpt_buffer): (TrainState, ReplayBuffer) = checkpoint::load(&args.run)?;
     let config = state.run.config.clone();
-    let (actor, critics) = match &state.agent {
-        Agent::Ddpg(a) => (&a.core.actor, &a.core.critics),
-        Agent::Td3(a) => (&a.core.actor, &a.core.critics),
-        Agent::Sac(_) => bail!(
+    let Some(core) = state.agent.deterministic_core() else {
+        bail!(
             "{}: a SAC run; features need a deterministic actor (DDPG or TD3)",
             ckpt.display()
-        ),
+        )
     };
+    let (actor, critics) = (&core.actor, &core.critics);
     let index = if args.critic == "q2" { 1 } else { 0 };
     let Some(trained) = critics.nets.get(index) else {
         bail!(

@@ -254,6 +254,15 @@ impl Agent {
         }
     }
 
+    /// The networks of a DDPG or TD3 agent, whose actor is the deterministic tanh policy
+    /// s → a; `None` for SAC (a Gaussian policy net).
+    pub fn deterministic_core(&self) -> Option<&Core> {
+        match self {
+            Agent::Ddpg(Ddpg { core }) | Agent::Td3(Td3 { core, .. }) => Some(core),
+            Agent::Sac(_) => None,
+        }
+    }
+
     /// The exploration action in [−1, 1]: Gaussian noise of std `noise` around the
     /// deterministic action (DDPG, TD3), or a sample of the policy (SAC).
     pub fn explore(&self, obs: &[f32], noise: f64, rng: &mut impl rand::Rng) -> Vec<f32> {
