@@ -36,6 +36,50 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// Remove the temporary files that a killed writer left in `dir`: names of the form
+/// `.NAME.tmp-PID` (what [`write_atomic`] and the checkpoint writer use) whose process
+/// PID no longer runs. A live PID's file is another writer's, and is kept. Called by
+/// every command before it writes into a directory, so a kill mid-write (or a full
+/// disk) leaves nothing behind for long. Errors listing `dir` are ignored (a fresh
+/// `--out` does not exist yet).
+pub fn remove_stale_temps(dir: &Path) {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(pid) = stale_temp_pid(&name.to_string_lossy()) else {
+            continue;
+        };
+        if !process_alive(pid) {
+            let _ = fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// The PID of a temporary name `.NAME.tmp-PID`, else None.
+fn stale_temp_pid(name: &str) -> Option<i32> {
+    let rest = name.strip_prefix('.')?;
+    let (_, pid) = rest.rsplit_once(".tmp-")?;
+    if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    pid.parse().ok()
+}
+
+/// Whether a process with this PID exists (signal 0 probes without sending).
+fn process_alive(pid: i32) -> bool {
+    if pid <= 0 {
+        return false;
+    }
+    if pid as u32 == std::process::id() {
+        return true;
+    }
+    // SAFETY: kill with signal 0 only checks for existence and permission.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
 /// Serialize `value` as pretty JSON and write it atomically.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut bytes = serde_json::to_vec_pretty(value)?;
@@ -104,6 +148,24 @@ mod tests {
         write_atomic(&p, b"two").unwrap();
         assert_eq!(fs::read(&p).unwrap(), b"two");
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn stale_temps_of_dead_writers_are_removed_live_ones_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        // PID 2^22 + 1 is above Linux's pid_max limit (2^22), so no process has it.
+        let dead = dir.path().join(".heatmap.png.tmp-4194305");
+        let live = dir.path().join(format!(".grid.npy.tmp-{}", std::process::id()));
+        let other = dir.path().join("grid.npy");
+        for p in [&dead, &live, &other] {
+            fs::write(p, b"x").unwrap();
+        }
+        remove_stale_temps(dir.path());
+        assert!(!dead.exists());
+        assert!(live.exists() && other.exists());
+        assert_eq!(stale_temp_pid(".a.tmp-12"), Some(12));
+        assert_eq!(stale_temp_pid("a.tmp-12"), None);
+        assert_eq!(stale_temp_pid(".a.tmp-"), None);
     }
 
     #[test]

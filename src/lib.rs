@@ -7,6 +7,7 @@
 pub mod cli;
 pub mod env;
 pub mod io;
+pub mod limits;
 pub mod linear;
 pub mod nn;
 pub mod phase_diagram;
