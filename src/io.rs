@@ -52,7 +52,13 @@ pub fn remove_stale_temps(dir: &Path) {
             continue;
         };
         if !process_alive(pid) {
-            let _ = fs::remove_file(entry.path());
+            let path = entry.path();
+            // A staging directory ([`Staging`]) or a temporary file.
+            let _ = if path.is_dir() {
+                fs::remove_dir_all(&path)
+            } else {
+                fs::remove_file(&path)
+            };
         }
     }
 }
@@ -128,12 +134,81 @@ pub fn check_out_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Create the output directory (after all input has been validated).
+/// Create the output directory (after all input has been validated), and remove the
+/// temporaries that a killed writer left there ([`remove_stale_temps`]).
 pub fn create_out_dir(dir: &Path) -> Result<PathBuf> {
     check_out_dir(dir)?;
     fs::create_dir_all(dir)
         .with_context(|| format!("--out {}: cannot create directory", dir.display()))?;
+    remove_stale_temps(dir);
     Ok(dir.to_path_buf())
+}
+
+/// A result set written as a whole: every file goes first into a staging directory
+/// `OUT/.staged.tmp-PID/`, and only once all of them are written does [`Staging::publish`]
+/// move them into OUT. A failure while writing (a full disk, a kill) leaves OUT as it
+/// was, an earlier complete result included; the staging directory is removed on drop,
+/// or by the next run into OUT if the process was killed.
+pub struct Staging {
+    out: PathBuf,
+    dir: PathBuf,
+}
+
+impl Staging {
+    /// Create OUT (if absent) and its staging directory.
+    pub fn new(out: &Path) -> Result<Staging> {
+        let out = create_out_dir(out)?;
+        let dir = out.join(format!(".staged.tmp-{}", std::process::id()));
+        if dir.exists() {
+            fs::remove_dir_all(&dir)
+                .with_context(|| format!("{}: cannot remove", dir.display()))?;
+        }
+        fs::create_dir(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        Ok(Staging { out, dir })
+    }
+
+    /// Where to write the files of the set.
+    pub fn path(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Make the staged set OUT's result: first `marker` (the file whose presence says a
+    /// result is complete, e.g. summary.json) and every name in `owned` (all the files
+    /// such a run may write) are removed from OUT, so no file of an earlier run is left
+    /// beside the new ones; then the staged files are renamed into OUT, `marker` last.
+    /// Files of OUT that are not in `owned` are left alone.
+    pub fn publish(self, owned: &[&str], marker: &str) -> Result<()> {
+        let gone = |name: &str| -> Result<()> {
+            let p = self.out.join(name);
+            match fs::remove_file(&p) {
+                Ok(()) => Ok(()),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+                Err(e) => Err(e).with_context(|| format!("{}: cannot remove", p.display())),
+            }
+        };
+        gone(marker)?;
+        for name in owned {
+            gone(name)?;
+        }
+        let mut names: Vec<std::ffi::OsString> = fs::read_dir(&self.dir)
+            .with_context(|| format!("{}: cannot list", self.dir.display()))?
+            .map(|e| e.map(|e| e.file_name()))
+            .collect::<std::io::Result<_>>()
+            .with_context(|| format!("{}: cannot list", self.dir.display()))?;
+        // The marker last; the rest in name order, so a run publishes the same way each time.
+        names.sort_by_key(|n| (n == marker, n.clone()));
+        for name in names {
+            let (from, to) = (self.dir.join(&name), self.out.join(&name));
+            fs::rename(&from, &to).with_context(|| format!("{}: cannot write", to.display()))?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.dir);
+    }
 }
 
 #[cfg(test)]

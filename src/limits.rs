@@ -24,6 +24,10 @@ pub const MAX_PROBLEM_BYTES: u128 = 8 << 30;
 /// `random_baird(k)`): a dense 10⁴-state MDP's transition matrix is 0.8 GB.
 pub const MAX_MDP_DIM: usize = 10_000;
 
+/// Features k of one problem: the solver keeps a few k × k float64 matrices per
+/// thread (134 MB each at the limit).
+pub const MAX_FEATURES: usize = 4096;
+
 /// Random MDPs of one stress sweep (`--count`) and points of one `--line`.
 pub const MAX_COUNT: u64 = 1_000_000_000;
 
@@ -39,6 +43,23 @@ pub const MAX_HIDDEN_UNITS: usize = 65_536;
 
 /// Bytes one network's weights may take: 4 GiB of f32.
 pub const MAX_NETWORK_BYTES: u128 = 4 << 30;
+
+/// Largest magnitude of any number in a problem (features, next features, rewards,
+/// θ₀, moments, weights). The solver multiplies a handful of such numbers together
+/// (moments are products of two features, a squaring of I + ηÂ multiplies two moments,
+/// V̄ multiplies a feature by θ): at 10⁵⁰ each such product stays below float64's
+/// 1.8·10³⁰⁸, so the rescaled power path never meets an infinity. A θ₀ entry of 10³⁰⁰
+/// made V̄(θ₀) overflow, every pixel −708 and the heatmap's range infinite.
+pub const MAX_PROBLEM_MAGNITUDE: f64 = 1e50;
+
+/// The thread count of `--threads` (Python `threads=`) if it is valid: 1 to
+/// [`MAX_THREADS`].
+pub fn check_threads(t: usize) -> Result<usize> {
+    if t == 0 {
+        bail!("--threads: value 0 is invalid, expected a positive integer");
+    }
+    at_most("--threads", t, MAX_THREADS)
+}
 
 /// `value` of `flag` is at most `max`, else the one-line error
 /// "FLAG: value V exceeds the limit of MAX (docs/cli.md, Limits)".

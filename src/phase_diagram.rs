@@ -226,10 +226,65 @@ pub fn write_grids(out: &Path, result: &GridResult) -> Result<()> {
     )
 }
 
+/// Every file a phase-diagram run or tile may write into its `--out`: a new run
+/// removes them all before its own set appears, so no file of an earlier run (a stale
+/// lambda_star.npy, a tile's pixels.npy) is left beside it.
+pub const RUN_FILES: [&str; 10] = [
+    "grid.npy",
+    "rate.npy",
+    "pixels.npy",
+    "lambda_star.npy",
+    "lambda_star.png",
+    "contraction.npy",
+    "problem.json",
+    "heatmap.png",
+    "heatmap.svg",
+    "summary.json",
+];
+
 /// grid.npy, rate.npy, the extras (lambda_star.npy/.png, contraction.npy), problem.json,
-/// the heatmaps, then summary.json (last: its presence marks a complete result), each
-/// written to a temporary name and renamed.
+/// the heatmaps and summary.json, all written into a staging directory and then moved
+/// into `out` at once (summary.json last: its presence marks a complete result), so a
+/// failed run leaves `out` as it was and a new one leaves nothing of an old one.
 pub fn write_run(
+    out: &Path,
+    result: &GridResult,
+    problem_json: &[u8],
+    meta: &RunMeta,
+    extras: &Extras,
+    summary: &Value,
+) -> Result<()> {
+    let staging = crate::io::Staging::new(out)?;
+    write_run_files(staging.path(), result, problem_json, meta, extras, summary)?;
+    staging.publish(&RUN_FILES, "summary.json")
+}
+
+/// A tile's files (grid.npy, rate.npy, pixels.npy, the extras, problem.json,
+/// summary.json), staged and published like [`write_run`]'s. `pixels` holds per pixel
+/// (raw rate, floor, verdict code), what the merged heatmap and counts need.
+pub fn write_tile(
+    out: &Path,
+    result: &GridResult,
+    pixels: &[f64],
+    problem_json: &[u8],
+    extras: &Extras,
+    summary: &Value,
+) -> Result<()> {
+    let staging = crate::io::Staging::new(out)?;
+    let dir = staging.path();
+    write_grids(dir, result)?;
+    let (nb, na) = (result.beta.len(), result.alpha.len());
+    crate::io::write_atomic(
+        &dir.join("pixels.npy"),
+        &crate::io::npy_f64_2d(nb * na, 3, pixels),
+    )?;
+    write_extras(dir, nb, na, extras)?;
+    crate::io::write_atomic(&dir.join("problem.json"), problem_json)?;
+    crate::io::write_json(&dir.join("summary.json"), summary)?;
+    staging.publish(&RUN_FILES, "summary.json")
+}
+
+fn write_run_files(
     out: &Path,
     result: &GridResult,
     problem_json: &[u8],

@@ -85,15 +85,30 @@ fn as_f64<'py>(
     obj: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let np = py.import("numpy")?;
+    let not_real = |e: String| {
+        value_error(format!(
+            "field \"{field}\": not an array of real numbers ({e})"
+        ))
+    };
+    // First as it is, to see its dtype: a cast to float64 would drop an imaginary part
+    // (with only a NumPy warning) and turn objects into whatever float() makes of them.
+    let raw = np
+        .call_method1("asarray", (obj,))
+        .map_err(|e| not_real(e.to_string()))?;
+    let dtype = raw.getattr("dtype")?;
+    let kind: String = dtype.getattr("kind")?.extract()?;
+    // b bool, i signed, u unsigned integer, f float: the real dtypes.
+    if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {
+        return Err(not_real(format!(
+            "dtype {} is not real, expected bool, integer or float",
+            dtype.str()?
+        )));
+    }
     let kwargs = PyDict::new(py);
     kwargs.set_item("dtype", np.getattr("float64")?)?;
     let arr = np
-        .call_method("asarray", (obj,), Some(&kwargs))
-        .map_err(|e| {
-            value_error(format!(
-                "field \"{field}\": not an array of real numbers ({e})"
-            ))
-        })?;
+        .call_method("asarray", (raw,), Some(&kwargs))
+        .map_err(|e| not_real(e.to_string()))?;
     Ok(arr.cast_into::<PyArrayDyn<f64>>()?)
 }
 
@@ -391,11 +406,7 @@ fn parse_enum<T: ValueEnum>(param: &str, s: &str) -> PyResult<T> {
 #[pyfunction]
 #[pyo3(signature = (k = 8, dist = "gaussian", seed = 0))]
 fn random_baird(k: usize, dist: &str, seed: u64) -> PyResult<PyProblem> {
-    if k == 0 {
-        return Err(value_error(
-            "--features: value 0 is invalid, expected a positive number of features",
-        ));
-    }
+    crossnorm::linear::random::check_features(k).map_err(value_error)?;
     let spec = ProblemSpec::RandomBaird {
         features: k,
         dist: parse_enum::<FeatureDist>("dist", dist)?,
@@ -554,11 +565,11 @@ fn axis_values(
 }
 
 fn thread_pool(threads: Option<usize>) -> PyResult<Option<rayon::ThreadPool>> {
+    if let Some(t) = threads {
+        crossnorm::limits::check_threads(t).map_err(|e| value_error(chain(&e)))?;
+    }
     match threads {
         None => Ok(None),
-        Some(0) => Err(value_error(
-            "--threads: value 0 is invalid, expected a positive integer",
-        )),
         Some(t) => rayon::ThreadPoolBuilder::new()
             .num_threads(t)
             .build()
@@ -736,6 +747,13 @@ fn phase_diagram(
     }
     let alpha = axis_values(py, "alpha", alpha, &args.alpha)?;
     let beta = axis_values(py, "beta", beta, &args.beta)?;
+    crossnorm::limits::product_at_most(
+        "alpha/beta",
+        "the grid (α × β)",
+        &[alpha.len(), beta.len()],
+        crossnorm::limits::MAX_GRID_PIXELS,
+    )
+    .map_err(|e| value_error(chain(&e)))?;
     let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
     let pool = thread_pool(threads)?;
     let mut solved = problem.get().inner.clone();

@@ -74,9 +74,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     // One level of parallelism: rayon over pixels / MDPs, faer inside sequential.
     faer::set_global_parallelism(faer::Par::Seq);
     if let Some(t) = cli.threads {
-        if t == 0 {
-            anyhow::bail!("--threads: value 0 is invalid, expected a positive integer");
-        }
+        crate::limits::check_threads(t)?;
         rayon::ThreadPoolBuilder::new()
             .num_threads(t)
             .build_global()

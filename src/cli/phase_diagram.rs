@@ -13,7 +13,7 @@ use crate::linear::{
     GridResult, Method, PixelResult, Problem, Scale, SolveSettings, Variant, Verdict,
 };
 use crate::phase_diagram::{
-    problem_json, summary_json, variant_of, write_extras, write_grids, write_run, Extras, RunMeta,
+    problem_json, summary_json, variant_of, write_run, write_tile, Extras, RunMeta,
 };
 
 /// The feature and update variants (shared by `phase-diagram` and `stress`).
@@ -71,9 +71,8 @@ impl ProblemArgs {
         Ok(match self.problem.as_str() {
             "baird" => ProblemSpec::Baird,
             "random-baird" => {
-                if self.features == 0 {
-                    bail!("--features: value 0 is invalid, expected a positive number of features");
-                }
+                crate::linear::random::check_features(self.features)
+                    .map_err(anyhow::Error::msg)?;
                 ProblemSpec::RandomBaird {
                     features: self.features,
                     dist: self.feature_dist,
@@ -149,6 +148,9 @@ impl Args {
                 "--eta: value {} is invalid, expected a finite step size > 0",
                 self.eta
             );
+        }
+        if let Some(v) = self.vmax.filter(|v| !v.is_finite()) {
+            bail!("--vmax: value {v} is invalid, expected a finite top of the colour scale");
         }
         Ok(SolveSettings {
             eta: self.eta,
@@ -272,6 +274,12 @@ pub fn run(args: Args) -> Result<()> {
     crate::io::check_out_dir(&out_dir)?;
     let alpha = Axis::parse("--alpha", &args.alpha).map_err(anyhow::Error::msg)?;
     let beta = Axis::parse("--beta", &args.beta).map_err(anyhow::Error::msg)?;
+    crate::limits::product_at_most(
+        "--alpha/--beta",
+        "the grid (α × β)",
+        &[alpha.count, beta.count],
+        crate::limits::MAX_GRID_PIXELS,
+    )?;
     let tile = args
         .tile
         .as_deref()
@@ -319,28 +327,20 @@ pub fn run(args: Args) -> Result<()> {
     let threads = rayon::current_num_threads();
     let mut summary = summary_json(&meta, &result, solve_seconds, threads);
     extras.summarize(&result, &mut summary);
-    let out = crate::io::create_out_dir(&out_dir)?;
+    let out = out_dir;
     let problem_file = problem_json(&problem)?;
     match tile {
         None => write_run(&out, &result, &problem_file, &meta, &extras, &summary)?,
         Some((index, count, lo, hi)) => {
             // A tile: its rows, and per pixel what the merged heatmap and counts need.
-            write_grids(&out, &result)?;
-            let (nb, na) = (result.beta.len(), result.alpha.len());
             let pixels: Vec<f64> = result
                 .pixels
                 .iter()
                 .flat_map(|p| [p.raw_rate, p.floor, verdict_code(p.verdict)])
                 .collect();
-            crate::io::write_atomic(
-                &out.join("pixels.npy"),
-                &crate::io::npy_f64_2d(nb * na, 3, &pixels),
-            )?;
-            write_extras(&out, nb, na, &extras)?;
-            crate::io::write_atomic(&out.join("problem.json"), &problem_file)?;
             summary["tile"] =
                 json!({"index": index, "count": count, "rows": [lo, hi], "beta_all": beta_all});
-            crate::io::write_json(&out.join("summary.json"), &summary)?;
+            write_tile(&out, &result, &pixels, &problem_file, &extras, &summary)?;
         }
     }
     report(&result, &meta, solve_seconds, threads, &out);

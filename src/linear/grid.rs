@@ -50,6 +50,12 @@ impl Axis {
         if count == 0 {
             return Err(bad("the range is empty"));
         }
+        if count > crate::limits::MAX_AXIS_POINTS {
+            return Err(format!(
+                "{name} {s:?}: COUNT {count} exceeds the limit of {} points per axis (docs/cli.md, Limits)",
+                crate::limits::MAX_AXIS_POINTS
+            ));
+        }
         if count == 1 && lo != hi {
             return Err(bad("COUNT 1 needs LO = HI"));
         }

@@ -100,12 +100,72 @@ pub fn load_file(path: &Path) -> Result<Problem, LoadError> {
         path: path.into(),
         cause,
     };
+    match file_kind(&value) {
+        Some(FileKind::Mdp) => {
+            let mdp: MdpFile = serde_json::from_value(value).map_err(json)?;
+            mdp.to_problem().map_err(invalid)
+        }
+        Some(FileKind::Problem) => {
+            let file: ProblemFile = serde_json::from_value(value).map_err(json)?;
+            file.into_problem().map_err(invalid)
+        }
+        None => Err(invalid(kind_error(&value))),
+    }
+}
+
+/// The two kinds of problem file.
+enum FileKind {
+    Mdp,
+    Problem,
+}
+
+/// Fields only an MDP file has, and only a reduced problem file has.
+const MDP_FIELDS: [&str; 6] = [
+    "transitions",
+    "states",
+    "actions",
+    "rewards",
+    "target_policy",
+    "behaviour_policy",
+];
+const PROBLEM_FIELDS: [&str; 4] = ["phi", "next_phi", "moments", "eval_phi"];
+
+/// Which kind a JSON object is: by `transitions` (an MDP) or `phi` / `moments` (a
+/// problem); None when it has neither, and [`kind_error`] says which field is missing.
+fn file_kind(value: &serde_json::Value) -> Option<FileKind> {
     if value.get("transitions").is_some() {
-        let mdp: MdpFile = serde_json::from_value(value).map_err(json)?;
-        mdp.to_problem().map_err(invalid)
+        Some(FileKind::Mdp)
+    } else if value.get("phi").is_some() || value.get("moments").is_some() {
+        Some(FileKind::Problem)
     } else {
-        let file: ProblemFile = serde_json::from_value(value).map_err(json)?;
-        file.into_problem().map_err(invalid)
+        None
+    }
+}
+
+/// The error of a file that is neither kind: the field its other fields call for.
+fn kind_error(value: &serde_json::Value) -> ProblemError {
+    let has = |names: &[&str]| names.iter().any(|f| value.get(*f).is_some());
+    if !value.is_object() {
+        return super::problem::invalid(
+            "(top level)",
+            "is not a JSON object, expected an MDP file or a problem file",
+        );
+    }
+    if has(&MDP_FIELDS) {
+        super::problem::invalid(
+            "transitions",
+            "is missing, expected P(s'|s, a) for every state and action (an MDP file)",
+        )
+    } else if has(&PROBLEM_FIELDS) {
+        super::problem::invalid(
+            "phi",
+            "is missing (and so is `moments`), expected the feature rows of a problem file",
+        )
+    } else {
+        super::problem::invalid(
+            "transitions",
+            "is missing, and so are `phi` and `moments`: expected an MDP file (with `transitions`) or a problem file (with `phi` or `moments`)",
+        )
     }
 }
 

@@ -95,6 +95,38 @@ fn check_finite_rows(
                 format!("value {v} is not finite"),
             ));
         }
+        if let Some((j, v)) = r
+            .iter()
+            .enumerate()
+            .find(|(_, v)| v.abs() > crate::limits::MAX_PROBLEM_MAGNITUDE)
+        {
+            return Err(invalid(
+                format!("{f}[{j}]"),
+                super::problem::magnitude_detail(*v),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Every entry of a vector finite and within the magnitude limit; the error names
+/// `field[j]`.
+fn check_finite_vec(field: &str, v: &[f64]) -> Result<(), ProblemError> {
+    if let Some((j, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        return Err(invalid(
+            format!("{field}[{j}]"),
+            format!("value {x} is not finite"),
+        ));
+    }
+    if let Some((j, x)) = v
+        .iter()
+        .enumerate()
+        .find(|(_, x)| x.abs() > crate::limits::MAX_PROBLEM_MAGNITUDE)
+    {
+        return Err(invalid(
+            format!("{field}[{j}]"),
+            super::problem::magnitude_detail(*x),
+        ));
     }
     Ok(())
 }
@@ -141,7 +173,7 @@ impl MdpFile {
                 "is empty, expected one entry per feature",
             ));
         }
-        check_finite_rows("theta0", std::slice::from_ref(&self.theta0), k, "features")?;
+        check_finite_vec("theta0", &self.theta0)?;
         match (&self.state_features, &self.state_action_features) {
             (Some(f), None) => {
                 check_len("state_features", f, n, "states")?;

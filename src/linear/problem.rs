@@ -280,8 +280,34 @@ fn check_finite(field: &str, values: impl Iterator<Item = f64>) -> Result<(), Pr
                 format!("value {v} is not finite, expected a finite number"),
             ));
         }
+        if v.abs() > crate::limits::MAX_PROBLEM_MAGNITUDE {
+            return Err(invalid(format!("{field}[{i}]"), magnitude_detail(v)));
+        }
     }
     Ok(())
+}
+
+/// At most [`crate::limits::MAX_FEATURES`] features.
+fn check_feature_count(field: &str, k: usize) -> Result<(), ProblemError> {
+    if k > crate::limits::MAX_FEATURES {
+        return Err(invalid(
+            field,
+            format!(
+                "has {k} features, above the limit of {} (docs/cli.md, Limits)",
+                crate::limits::MAX_FEATURES
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Why a number above [`crate::limits::MAX_PROBLEM_MAGNITUDE`] is refused.
+pub(crate) fn magnitude_detail(v: f64) -> String {
+    format!(
+        "value {v:e} is above the magnitude limit {:e} (products of such numbers overflow float64), expected |x| ≤ {:e}",
+        crate::limits::MAX_PROBLEM_MAGNITUDE,
+        crate::limits::MAX_PROBLEM_MAGNITUDE
+    )
 }
 
 /// Tolerance on Σd = 1 and on probability rows.
@@ -335,6 +361,7 @@ impl Problem {
         if k == 0 {
             return Err(invalid("phi", "has 0 features, expected at least one"));
         }
+        check_feature_count("phi", k)?;
         if rows.next_phi.nrows() != n || rows.next_phi.ncols() != k {
             return Err(invalid(
                 "next_phi",
@@ -409,6 +436,7 @@ impl Problem {
                 "has 0 features, expected at least one",
             ));
         }
+        check_feature_count("moments.mu", k)?;
         if eval_phi.ncols() != k || eval_phi.nrows() == 0 {
             return Err(invalid(
                 "eval_phi",

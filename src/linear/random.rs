@@ -49,6 +49,21 @@ impl FeatureDist {
     }
 }
 
+/// The random-baird feature count `k` if it is valid (1 ≤ k ≤
+/// [`crate::limits::MAX_FEATURES`]), else the one-line error naming `--features`.
+pub fn check_features(k: usize) -> Result<usize, String> {
+    if k == 0 {
+        return Err("--features: value 0 is invalid, expected a positive number of features".into());
+    }
+    if k > crate::limits::MAX_FEATURES {
+        return Err(format!(
+            "--features: value {k} exceeds the limit of {} features (docs/cli.md, Limits)",
+            crate::limits::MAX_FEATURES
+        ));
+    }
+    Ok(k)
+}
+
 /// Baird's MDP with k seeded random features per state.
 pub fn random_baird(k: usize, dist: FeatureDist, seed: u64) -> MdpFile {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

@@ -33,21 +33,23 @@ pub fn colour_range(grid: &GridResult, vmax: Option<f64>) -> (f64, f64) {
     let vals = grid
         .pixels
         .iter()
-        .filter(|p| p.ln_vbar.is_finite() && p.ln_vbar >= p.floor)
+        .filter(|p| p.ln_vbar.is_finite() && !(p.ln_vbar < p.floor))
         .map(|p| p.ln_vbar);
     let (mut lo, mut hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
         (a.min(v), b.max(v))
     });
     if !lo.is_finite() {
-        (lo, hi) = (floor, floor + 1.0);
+        // Nothing to colour: a unit range at the floor, or at 0 without a finite floor.
+        let base = if floor.is_finite() { floor } else { 0.0 };
+        (lo, hi) = (base, base + 1.0);
     }
     if floor.is_finite() {
         lo = lo.max(floor);
     }
-    if let Some(v) = vmax {
+    if let Some(v) = vmax.filter(|v| v.is_finite()) {
         hi = hi.min(v);
     }
-    if hi - lo < 1e-9 {
+    if !(hi - lo >= 1e-9) {
         hi = lo + 1.0;
     }
     (lo, hi)
@@ -100,13 +102,7 @@ where
 {
     root.fill(&WHITE).map_err(draw_err)?;
     let (header, body) = root.split_vertically(62);
-    header
-        .draw(&Text::new(
-            title.to_string(),
-            (20, 8),
-            ("sans-serif", 21).into_font().color(&BLACK),
-        ))
-        .map_err(draw_err)?;
+    overlined_text(&header, title, (20, 8), 21, &BLACK)?;
     header
         .draw(&Text::new(
             subtitle.to_string(),
@@ -116,6 +112,54 @@ where
         .map_err(draw_err)?;
     let (w, _h) = body.dim_in_pixel();
     Ok(body.split_horizontally(w as i32 - 130))
+}
+
+/// Draw `text` at `pos` (its top left) with every "V̄" drawn as a V with a bar over it.
+/// The font has no precomposed V̄, and its combining macron (U+0304) is drawn beside
+/// the V rather than above it, with no advance ("ln V̄after"): so the text is drawn in
+/// pieces and the bar is a line over the V, as wide as the V.
+pub fn overlined_text<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    text: &str,
+    (x, y): (i32, i32),
+    size: u32,
+    colour: &RGBColor,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let font = ("sans-serif", size).into_font().color(colour);
+    let width = |s: &str| -> Result<i32> {
+        if s.is_empty() {
+            return Ok(0);
+        }
+        Ok(area.estimate_text_size(s, &font).map_err(draw_err)?.0 as i32)
+    };
+    let mut x = x;
+    let mut pieces = text.split("V\u{304}").peekable();
+    while let Some(piece) = pieces.next() {
+        if !piece.is_empty() {
+            area.draw(&Text::new(piece.to_string(), (x, y), font.clone()))
+                .map_err(draw_err)?;
+            // Trailing spaces count: estimate through a visible end mark.
+            x += width(&format!("{piece}|"))? - width("|")?;
+        }
+        if pieces.peek().is_some() {
+            area.draw(&Text::new("V".to_string(), (x, y), font.clone()))
+                .map_err(draw_err)?;
+            let w = width("V")?;
+            // plotters puts a text's cap height about 0.1 em above `y` (measured on the
+            // PNG: a size-21 V spans y − 2 to y + 10); the bar goes 2–3 px above it.
+            let bar_y = y - (size as f64 * 0.22).round() as i32;
+            area.draw(&PathElement::new(
+                vec![(x + 1, bar_y), (x + w - 1, bar_y)],
+                colour.stroke_width((size / 12).max(1)),
+            ))
+            .map_err(draw_err)?;
+            x += w;
+        }
+    }
+    Ok(())
 }
 
 /// The (α, β) chart over the cells, its axes labelled.
@@ -160,17 +204,29 @@ where
     Ok(())
 }
 
-/// The viridis colour bar of [lo, hi], labelled `desc`.
+/// The viridis colour bar of [lo, hi], labelled `desc` (above the bar, read
+/// horizontally, V̄ drawn by [`overlined_text`]) and, when values above `hi` take the
+/// top colour, `note` under the label (e.g. "top: ≥ 30.0").
 fn colour_bar<DB: DrawingBackend>(
     bar: &DrawingArea<DB, Shift>,
     (lo, hi): (f64, f64),
     desc: &str,
+    note: Option<&str>,
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
+    overlined_text(bar, desc, (14, 8), 16, &BLACK)?;
+    if let Some(note) = note {
+        bar.draw(&Text::new(
+            note.to_string(),
+            (14, 28),
+            ("sans-serif", 12).into_font().color(&BLACK.mix(0.7)),
+        ))
+        .map_err(draw_err)?;
+    }
     let mut cb = ChartBuilder::on(bar)
-        .margin_top(20)
+        .margin_top(50)
         .margin_bottom(60)
         .margin_right(10)
         .y_label_area_size(60)
@@ -180,9 +236,7 @@ where
     cb.configure_mesh()
         .disable_mesh()
         .disable_x_axis()
-        .y_desc(desc)
         .label_style(("sans-serif", 13))
-        .axis_desc_style(("sans-serif", 16))
         .draw()
         .map_err(draw_err)?;
     let steps = 256;
@@ -341,23 +395,28 @@ where
         chart
             .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
             .map_err(draw_err)?
-            .label(format!("below float64 floor (ln V̄ < {:.1})", grid.floor()))
+            .label(format!("below the float64 floor ({:.1})", grid.floor()))
             .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], BELOW_FLOOR.filled()));
     }
     legend(&mut chart)?;
     let saturated = grid.pixels.iter().any(|p| p.ln_vbar > hi);
-    let desc = if saturated {
-        "ln V̄   (top: ≥)"
-    } else {
-        "ln V̄"
-    };
-    colour_bar(&bar, (lo, hi), desc)?;
+    let note = saturated.then(|| format!("top colour: ≥ {hi:.1}"));
+    colour_bar(&bar, (lo, hi), "ln V̄", note.as_deref())?;
     root.present().map_err(draw_err)?;
     Ok(())
 }
 
 /// Draw `heatmap.png` and `heatmap.svg` (each written to a temporary name, then renamed).
 pub fn write_heatmaps(dir: &Path, grid: &GridResult, labels: &HeatmapLabels) -> Result<()> {
+    // plotters' key-point search never ends on a non-finite or absurd range: refuse one
+    // rather than hang (colour_range keeps it finite for any grid; this is the guard).
+    let (lo, hi) = colour_range(grid, labels.vmax);
+    if !(lo.is_finite() && hi.is_finite() && lo.abs() < 1e12 && hi.abs() < 1e12 && hi > lo) {
+        anyhow::bail!(
+            "{}: colour range [{lo}, {hi}] of ln V̄ cannot be drawn, expected finite values below 1e12",
+            dir.join("heatmap.png").display()
+        );
+    }
     init_font();
     let (w, h) = (900u32, 760u32);
     let mut rgb = vec![0u8; (w * h * 3) as usize];
@@ -451,7 +510,7 @@ where
             });
     }
     legend(&mut chart)?;
-    colour_bar(&bar, (lo, hi), "log₁₀ λ*")?;
+    colour_bar(&bar, (lo, hi), "log₁₀ λ*", None)?;
     root.present().map_err(draw_err)?;
     Ok(())
 }
