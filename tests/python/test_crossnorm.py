@@ -292,6 +292,42 @@ def test_nan_and_wrong_dimensions_raise_value_error():
     assert str(e.value) == 'field "next_phi": is 6×3, expected 6×4 like phi'
 
 
+def test_complex_object_and_string_arrays_raise_value_error():
+    # Issue 34 (13): complex arrays lost their imaginary part with only a NumPy warning.
+    rows = random_rows()
+    for bad, dtype in [
+        (rows["phi"] + 1j, "complex128"),
+        (rows["phi"].astype(object), "object"),
+        (rows["phi"].astype(str), "<U"),
+    ]:
+        with pytest.raises(ValueError) as e:
+            cn.Problem(**{**rows, "phi": bad})
+        assert str(e.value).startswith('field "phi": not an array of real numbers (dtype ' + dtype), str(e.value)
+    with pytest.raises(ValueError, match=r'field "theta0": not an array of real numbers \(dtype complex64'):
+        cn.Problem(**{**rows, "theta0": rows["theta0"].astype(np.complex64)})
+    # Real dtypes of every kind are accepted: bool, integers, float32.
+    cn.Problem(**{**rows, "phi": (rows["phi"] > 0), "theta0": np.arange(4, dtype=np.int16),
+                  "reward": rows["reward"].astype(np.float32)})
+    with pytest.raises(ValueError, match="not an array of real numbers"):
+        cn.phase_diagram(cn.baird(), alpha=np.array([0.0, 0.5]) + 0j, beta=[0.0], iters=10)
+
+
+def test_limits_raise_value_error_not_abort():
+    # Issue 34 (2, 12): sizes and values that aborted or were written as null.
+    with pytest.raises(ValueError, match=r"^--features: value 100000000000 exceeds the limit of 4096"):
+        cn.random_baird(100000000000)
+    with pytest.raises(ValueError, match=r"^--threads: value 100000 exceeds the limit of 1024"):
+        cn.phase_diagram(cn.baird(), alpha=[0.0], beta=[0.0], iters=10, threads=100000)
+    for v in [float("nan"), float("inf")]:
+        with pytest.raises(ValueError, match="--vmax: value .* is invalid, expected a finite top"):
+            cn.phase_diagram(cn.baird(), alpha=[0.0], beta=[0.0], iters=10, vmax=v)
+    with pytest.raises(ValueError, match=r"COUNT 100000000000 exceeds the limit of 100000 points"):
+        cn.phase_diagram(cn.baird(), alpha="0:1:100000000000", beta=[0.0], iters=10)
+    rows = random_rows()
+    with pytest.raises(ValueError, match=r'field "theta0\[1\]": value 1e300 is above the magnitude limit'):
+        cn.Problem(**{**rows, "theta0": np.r_[0.0, 1e300, 0.0, 0.0]})
+
+
 def test_mdp_probabilities_not_summing_to_one_raise_the_clis_message(cli, tmp_path):
     mdp = json.loads((cn_root() / "mdps" / "baird.json").read_text())
     mdp["transitions"][2][0][0] += 0.05
