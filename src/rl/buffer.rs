@@ -52,6 +52,15 @@ pub enum BufferError {
     /// From [`crate::io::write_atomic`], whose message already names the file.
     #[error("{0:#}")]
     Write(anyhow::Error),
+    /// [`ReplayBuffer::try_new`] could not reserve the storage.
+    #[error(
+        "cannot reserve {bytes} bytes for a replay buffer of {capacity} transitions: {reason}"
+    )]
+    Reserve {
+        bytes: u128,
+        capacity: usize,
+        reason: String,
+    },
 }
 
 /// Everything about a buffer except its rows: what a checkpoint records so that a
@@ -142,6 +151,50 @@ impl ReplayBuffer {
             next_obs: Vec::with_capacity(capacity * obs_dim),
             not_done: Vec::with_capacity(capacity),
         }
+    }
+
+    /// Bytes that a buffer of `capacity` transitions of these widths reserves:
+    /// `capacity × (2·obs_dim + action_dim + 2) × 4`.
+    pub fn bytes_for(obs_dim: usize, action_dim: usize, capacity: usize) -> u128 {
+        capacity as u128 * (2 * obs_dim as u128 + action_dim as u128 + 2) * 4
+    }
+
+    /// [`ReplayBuffer::new`] whose reservation failing (too little memory, or the
+    /// kernel refusing to overcommit) is an error instead of an abort. The storage is
+    /// the same: each array reserved for exactly `capacity` rows.
+    pub fn try_new(
+        obs_dim: usize,
+        action_dim: usize,
+        capacity: usize,
+    ) -> Result<Self, BufferError> {
+        let bytes = Self::bytes_for(obs_dim, action_dim, capacity);
+        let fail = |reason: String| BufferError::Reserve {
+            bytes,
+            capacity,
+            reason,
+        };
+        if capacity == 0 || obs_dim == 0 {
+            return Err(fail("capacity and obs_dim must be positive".into()));
+        }
+        let mut arrays: [Vec<f32>; 5] = Default::default();
+        for (v, width) in arrays.iter_mut().zip([obs_dim, action_dim, 1, obs_dim, 1]) {
+            let n = capacity
+                .checked_mul(width)
+                .ok_or_else(|| fail("the size overflows".into()))?;
+            v.try_reserve_exact(n).map_err(|e| fail(e.to_string()))?;
+        }
+        let [obs, action, reward, next_obs, not_done] = arrays;
+        Ok(Self {
+            obs_dim,
+            action_dim,
+            capacity,
+            position: 0,
+            obs,
+            action,
+            reward,
+            next_obs,
+            not_done,
+        })
     }
 
     pub fn obs_dim(&self) -> usize {
