@@ -38,6 +38,7 @@ pub fn run(which: Which) -> Result<()> {
                 .map(|d| curves::read_run(d))
                 .collect::<Result<Vec<_>>>()?;
             crate::io::create_out_dir(&a.out)?;
+            crate::io::remove_stale_temps(&a.out);
             for p in curves::write_curves(&a.out, &runs, a.smooth)? {
                 println!("{}", p.display());
             }

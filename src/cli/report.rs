@@ -45,6 +45,7 @@ pub fn run(args: Args) -> Result<()> {
             _ => bail!("--pair {p}: expected two preset names as A:B (e.g. td3-crossrenorm:td3)"),
         }
     }
+    crate::limits::at_most("--reps", args.reps, crate::limits::MAX_REPS)?;
     if args.at_step == Some(0) {
         bail!("--at-step 0: expected a positive step");
     }
@@ -66,6 +67,7 @@ pub fn run(args: Args) -> Result<()> {
         },
     )?;
     crate::io::create_out_dir(&args.out)?;
+    crate::io::remove_stale_temps(&args.out);
     for p in report::write(&args.out, &report)? {
         println!("{}", p.display());
     }

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use plotters::chart::SeriesLabelPosition;
 
 use super::bands::{write_band_chart, Band, BandChart};
@@ -21,7 +21,8 @@ pub struct Run {
     pub evals: Vec<(usize, f64)>,
 }
 
-/// Reads `config.json` and `evaluations.csv` of a run directory.
+/// Reads `config.json` and `evaluations.csv` of a run directory (the latter with
+/// [`crate::rl::evaluations::read`], which checks it).
 pub fn read_run(dir: &Path) -> Result<Run> {
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).with_context(|| {
@@ -42,30 +43,9 @@ pub fn read_run(dir: &Path) -> Result<Run> {
     let seed = cfg["seed"]
         .as_u64()
         .with_context(|| format!("{}: missing `seed`", cfg_path.display()))?;
-    let ev_path = dir.join("evaluations.csv");
-    let text = std::fs::read_to_string(&ev_path)
-        .with_context(|| format!("{}: cannot read", ev_path.display()))?;
-    let mut evals = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let mut f = line.split(',');
-        let (Some(s), Some(m)) = (f.next(), f.next()) else {
-            bail!(
-                "{}: line {}: expected step,mean_return,std_return",
-                ev_path.display(),
-                i + 1
-            )
-        };
-        let step = s
-            .parse()
-            .with_context(|| format!("{}: line {}: step `{s}`", ev_path.display(), i + 1))?;
-        let mean = m
-            .parse()
-            .with_context(|| format!("{}: line {}: mean_return `{m}`", ev_path.display(), i + 1))?;
-        evals.push((step, mean));
-    }
-    if evals.is_empty() {
-        bail!("{}: no evaluations", ev_path.display());
-    }
+    // The one reader of evaluations.csv: columns by name, finite returns, increasing
+    // steps from 0.
+    let evals = crate::rl::evaluations::read(&dir.join(crate::rl::evaluations::FILE))?;
     Ok(Run {
         dir: dir.to_path_buf(),
         preset,

@@ -144,30 +144,17 @@ pub fn score(run: &Run, at_step: Option<usize>) -> Result<RunScore> {
         None => run.evals.clone(),
     };
     let path = || run.dir.join("evaluations.csv");
-    if evals[0].0 != 0 {
+    // Steps from 0, increasing, finite returns: checked by the reader
+    // (crate::rl::evaluations::read); a Run made otherwise must hold to it too.
+    if evals.is_empty()
+        || evals[0].0 != 0
+        || evals.windows(2).any(|w| w[1].0 <= w[0].0)
+        || evals.iter().any(|e| !e.1.is_finite())
+    {
         bail!(
-            "{}: first evaluation at step {}, expected step 0",
-            path().display(),
-            evals[0].0
+            "{}: expected finite returns at increasing steps from step 0 (read it with crate::rl::evaluations::read)",
+            path().display()
         );
-    }
-    for w in evals.windows(2) {
-        if w[1].0 <= w[0].0 {
-            bail!(
-                "{}: step {} follows step {}; expected increasing steps",
-                path().display(),
-                w[1].0,
-                w[0].0
-            );
-        }
-    }
-    for &(step, r) in &evals {
-        if !r.is_finite() {
-            bail!(
-                "{}: mean_return at step {step} is {r}; expected a finite number",
-                path().display()
-            );
-        }
     }
     let t = evals.last().expect("read_run rejects empty files").0;
     if t == 0 {
@@ -213,6 +200,7 @@ pub fn build(runs: &[Run], options: Options) -> Result<Report> {
             options.reps
         );
     }
+    crate::limits::at_most("--reps", options.reps, crate::limits::MAX_REPS)?;
     let scores = runs
         .iter()
         .map(|r| score(r, options.at_step))

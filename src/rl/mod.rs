@@ -7,6 +7,7 @@ pub mod checkpoint;
 pub mod critic;
 pub mod ddpg;
 pub mod eval;
+pub mod evaluations;
 pub mod features;
 pub mod fixed_buffer;
 pub mod presets;
