@@ -62,6 +62,23 @@ pub fn product_at_most(flag: &str, what: &str, dims: &[usize], max: usize) -> Re
     Ok(n as usize)
 }
 
+/// Rows of one minibatch (`train --batch-size`, `--stats-batch`).
+pub const MAX_BATCH_ROWS: usize = 1 << 20;
+
+/// Activations of one layer for one minibatch (rows, twice the batch for a CrossNorm
+/// pass, × the widest hidden layer): 2³⁰ f32 are 4 GiB, and a pass keeps a few layers.
+pub const MAX_ACTIVATIONS: usize = 1 << 30;
+
+/// Bytes one replay buffer may reserve (capacity × (2 obs + action + 2) f32): 64 GiB.
+pub const MAX_BUFFER_BYTES: u128 = 64 << 30;
+
+/// Runs of one `fixed-buffer` study (variants × `--seeds`).
+pub const MAX_STUDY_RUNS: u128 = 100_000;
+
+/// Logged points of one `fixed-buffer` study (runs × (`--updates` / `--log-every` + 1)):
+/// 10⁸ points are 2.4 GB.
+pub const MAX_LOG_POINTS: u128 = 100_000_000;
+
 #[cfg(test)]
 mod tests {
     use super::*;

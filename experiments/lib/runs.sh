@@ -51,7 +51,9 @@ run_one() {
       echo "FAILED  $dir (resume; see $dir/train.out)"; return 1; }
   else
     how=start
-    rm -f "$dir/finished"
+    # No checkpoint and not finished: nothing to keep. `train --out` refuses a directory
+    # that holds a run, so the files of the one that stopped early go first.
+    rm -f "$dir/finished" "$dir/config.json" "$dir/evaluations.csv" "$dir/log.csv"
     # shellcheck disable=SC2086  # TRAIN_ARGS is a list of flags
     "$CROSSNORM" --threads "$THREADS" train --quiet --preset "$preset" --env "$env" --steps "$STEPS" \
       --seed "$seed" --out "$dir" $TRAIN_ARGS >"$dir/train.out" 2>&1 || {

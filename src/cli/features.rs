@@ -161,6 +161,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     let (problem, stats) = critic_problem(&name, &buffer, &features, &options, &source)?;
     crate::io::create_out_dir(&args.out)?;
+    crate::io::remove_stale_temps(&args.out);
     crate::io::write_json(&args.out.join("problem.json"), &problem.to_json())?;
     let mut meta = serde_json::json!({
         "run": args.run,

@@ -7,7 +7,7 @@ use anyhow::Result;
 use clap::Args as ClapArgs;
 
 use crate::rl::buffer::ReplayBuffer;
-use crate::rl::fixed_buffer::{aggregate, run_study, StudyOptions, Variant};
+use crate::rl::fixed_buffer::{aggregate, check_options, run_study, StudyOptions, Variant};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
@@ -47,7 +47,6 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     crate::io::check_out_dir(&args.out)?;
-    let buffer = ReplayBuffer::load(&args.buffer, None, None)?;
     let mut variants = args.variants.clone();
     variants.dedup();
     let options = StudyOptions {
@@ -59,10 +58,14 @@ pub fn run(args: Args) -> Result<()> {
         eval_seed: args.eval_seed,
         critic_hidden: args.critic_hidden.clone(),
     };
+    // Before the buffer is read (the input width is checked again with it, in run_study).
+    check_options(&options, 0)?;
+    let buffer = ReplayBuffer::load(&args.buffer, None, None)?;
     let start = std::time::Instant::now();
     let runs = run_study(&buffer, &options)?;
     let seconds = start.elapsed().as_secs_f64();
     crate::io::create_out_dir(&args.out)?;
+    crate::io::remove_stale_temps(&args.out);
     let mut csv = String::from("variant,seed,update,ln_mean_abs_q,critic_loss\n");
     for r in &runs {
         for p in &r.points {

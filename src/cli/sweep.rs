@@ -349,7 +349,7 @@ fn train_tasks(p: &Parsed) -> Result<Vec<Task>> {
         if a.steps.is_none() {
             bail!("sweep train: --steps is required");
         }
-        if a.checkpoint_every == 0 || a.log_every == 0 {
+        if a.checkpoint_every == Some(0) || a.log_every == Some(0) {
             bail!("--checkpoint-every and --log-every: expected positive integers");
         }
         let env = a.env.clone().expect("set above");

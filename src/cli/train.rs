@@ -2,7 +2,7 @@
 //! the files of a run directory).
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args as ClapArgs;
 
 use crate::rl::presets::{self, Algo, Config, CriticNorm, OptimizerKind};
@@ -138,22 +138,23 @@ pub struct Args {
     /// Environment id: a gymnasium id (needs `--features python`) or PointMass-v0.
     #[arg(long)]
     pub env: Option<String>,
-    /// Total env steps.
+    /// Total env steps (with --resume: may extend the run).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Root seed of everything.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Checkpoint at the first episode end after every N steps.
-    #[arg(long, default_value_t = 10_000)]
-    pub checkpoint_every: usize,
-    /// Training-log row every N steps.
-    #[arg(long, default_value_t = 1000)]
-    pub log_every: usize,
+    /// Root seed of everything [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Checkpoint at the first episode end after every N steps [default: 10000].
+    #[arg(long)]
+    pub checkpoint_every: Option<usize>,
+    /// Training-log row every N steps [default: 1000].
+    #[arg(long)]
+    pub log_every: Option<usize>,
     /// Write the replay buffer as .npy arrays to OUT/buffer at the end.
     #[arg(long)]
     pub save_buffer: bool,
-    /// Continue the run in DIR from its checkpoint (the run's settings come from it).
+    /// Continue the run in DIR from its checkpoint (the run's settings come from it; a
+    /// setting given that differs from the checkpoint's is refused; --steps may extend).
     #[arg(long, value_name = "DIR", conflicts_with = "out")]
     pub resume: Option<PathBuf>,
     /// Run directory.
@@ -174,11 +175,12 @@ pub fn run(args: Args) -> Result<()> {
         ..TrainOptions::default()
     };
     if let Some(dir) = &args.resume {
-        let expect = match &args.preset {
-            Some(p) => Some(args.overrides.apply(presets::resolve(p, &run_env(dir)?)?)),
-            None => None,
-        };
-        let outcome = train::resume(dir, args.steps, expect.as_ref(), &options)?;
+        let outcome = train::resume(
+            dir,
+            args.steps,
+            |run| same_settings(&args, run, dir),
+            &options,
+        )?;
         report(&outcome, dir);
         return Ok(());
     }
@@ -194,7 +196,9 @@ pub fn run(args: Args) -> Result<()> {
     let Some(out) = &args.out else {
         bail!("--out DIR is required")
     };
-    if args.checkpoint_every == 0 || args.log_every == 0 {
+    let checkpoint_every = args.checkpoint_every.unwrap_or(10_000);
+    let log_every = args.log_every.unwrap_or(1000);
+    if checkpoint_every == 0 || log_every == 0 {
         bail!("--checkpoint-every and --log-every: expected positive integers");
     }
     // Per-env values first (Humanoid's learning rate), so that explicit flags win.
@@ -202,11 +206,11 @@ pub fn run(args: Args) -> Result<()> {
     config.validate()?;
     let run = RunConfig {
         env: env.clone(),
-        seed: args.seed,
+        seed: args.seed.unwrap_or(0),
         steps,
         start_steps: config.start_steps_for(env),
-        checkpoint_every: args.checkpoint_every,
-        log_every: args.log_every,
+        checkpoint_every,
+        log_every,
         save_buffer: args.save_buffer,
         config,
     };
@@ -215,17 +219,89 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// The env of the run in `dir`, from its config.json (to resolve `--preset` for the
-/// comparison with the checkpoint).
-fn run_env(dir: &std::path::Path) -> Result<String> {
-    let path = dir.join("config.json");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("{}: cannot read (is it a run directory?)", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    match value["env"].as_str() {
-        Some(env) => Ok(env.to_owned()),
-        None => bail!("{}: field `env` missing or not a string", path.display()),
+/// `--resume`: every setting given on the command line must equal the checkpoint's
+/// (`run`), since a resumed run keeps the settings it started with. Only `--steps`
+/// (extending the run), `--quiet` and the global `--threads` (which changes no result)
+/// may differ.
+fn same_settings(args: &Args, run: &RunConfig, dir: &std::path::Path) -> Result<()> {
+    let refuse = |flag: &str, given: String, saved: String| -> Result<()> {
+        bail!(
+            "--resume {}: {flag} {given} differs from the checkpoint's {saved}; a resumed run \
+             keeps its settings (omit {flag}, or start a new run with another --out)",
+            dir.display()
+        )
+    };
+    if let Some(p) = &args.preset {
+        if *p != run.config.preset {
+            bail!(
+                "--resume {}: the checkpoint is from preset `{}`, not `{p}`; resume without \
+                 --preset or use another --out",
+                dir.display(),
+                run.config.preset
+            );
+        }
+    }
+    if let Some(env) = &args.env {
+        if *env != run.env {
+            refuse("--env", env.clone(), run.env.clone())?;
+        }
+    }
+    let given = [
+        (
+            "--seed",
+            args.seed.map(|v| v.to_string()),
+            run.seed.to_string(),
+        ),
+        (
+            "--checkpoint-every",
+            args.checkpoint_every.map(|v| v.to_string()),
+            run.checkpoint_every.to_string(),
+        ),
+        (
+            "--log-every",
+            args.log_every.map(|v| v.to_string()),
+            run.log_every.to_string(),
+        ),
+        (
+            "--save-buffer",
+            args.save_buffer.then(|| "true".to_string()),
+            run.save_buffer.to_string(),
+        ),
+        (
+            "--start-steps",
+            args.overrides.start_steps.map(|v| v.to_string()),
+            run.start_steps.to_string(),
+        ),
+    ];
+    for (flag, given, saved) in given {
+        if let Some(given) = given.filter(|g| *g != saved) {
+            refuse(flag, given, saved)?;
+        }
+    }
+    // The preset overrides: applied to the checkpoint's settings, any field that changes
+    // was given with another value (start_steps is compared resolved, above).
+    let mut applied = args.overrides.apply(run.config.clone());
+    applied.start_steps = run.config.start_steps;
+    if applied != run.config {
+        let a = serde_json::to_value(&applied)?;
+        let b = serde_json::to_value(&run.config)?;
+        if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
+            if let Some((field, value)) = a.iter().find(|(k, v)| b.get(k.as_str()) != Some(*v)) {
+                let flag = format!("--{}", field.replace('_', "-"));
+                refuse(&flag, shown(value), shown(&b[field]))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A setting's JSON value as it would be typed: strings bare, lists comma-separated.
+fn shown(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::String(s) => s.clone(),
+        serde_json::Value::Array(xs) => xs.iter().map(shown).collect::<Vec<_>>().join(","),
+        serde_json::Value::Null => "none".into(),
+        v => v.to_string(),
     }
 }
 

@@ -189,6 +189,45 @@ pub fn run_one(
     }
 }
 
+/// Checks `options` before anything is allocated: positive counts, the critic's hidden
+/// widths (the shared [`presets::check_hidden`], for critics taking `input` values), and
+/// the study's size against the stated limits (docs/cli.md, Limits): runs (variants ×
+/// seeds) and logged points (runs × (updates / log_every + 1)).
+pub fn check_options(options: &StudyOptions, input: usize) -> Result<()> {
+    use crate::limits::{MAX_LOG_POINTS, MAX_STUDY_RUNS};
+    if options.variants.is_empty()
+        || options.seeds == 0
+        || options.updates == 0
+        || options.log_every == 0
+    {
+        bail!("--variants, --seeds, --updates and --log-every must all be non-empty / positive");
+    }
+    if options.eval_rows == 0 {
+        bail!("--eval-rows: value 0 is invalid, expected a positive number of rows");
+    }
+    if let Some(h) = &options.critic_hidden {
+        presets::check_hidden("--critic-hidden", h, input, 1)?;
+    }
+    let runs = options.variants.len() as u128 * options.seeds as u128;
+    if runs > MAX_STUDY_RUNS {
+        bail!(
+            "--seeds: value {} makes {runs} runs ({} variants × {} seeds), above the limit of {MAX_STUDY_RUNS} (docs/cli.md, Limits)",
+            options.seeds,
+            options.variants.len(),
+            options.seeds
+        );
+    }
+    let points = runs * (options.updates / options.log_every + 2) as u128;
+    if points > MAX_LOG_POINTS {
+        bail!(
+            "--updates: value {} with --log-every {} logs {points} points over {runs} runs, above the limit of {MAX_LOG_POINTS} (docs/cli.md, Limits)",
+            options.updates,
+            options.log_every
+        );
+    }
+    Ok(())
+}
+
 /// Runs every (variant, seed) of `options` on `buffer`, in parallel.
 pub fn run_study(buffer: &ReplayBuffer, options: &StudyOptions) -> Result<Vec<RunLog>> {
     if buffer.len() < 2 {
@@ -197,13 +236,7 @@ pub fn run_study(buffer: &ReplayBuffer, options: &StudyOptions) -> Result<Vec<Ru
             buffer.len()
         );
     }
-    if options.variants.is_empty()
-        || options.seeds == 0
-        || options.updates == 0
-        || options.log_every == 0
-    {
-        bail!("--variants, --seeds, --updates and --log-every must all be non-empty / positive");
-    }
+    check_options(options, buffer.obs_dim() + buffer.action_dim())?;
     let jobs: Vec<(Variant, u64)> = options
         .variants
         .iter()

@@ -215,6 +215,60 @@ pub enum ConfigError {
         value: String,
         expected: &'static str,
     },
+    /// A size above the stated limits (docs/cli.md, Limits), or a hidden-layer list that
+    /// cannot build a network; the message names the flag and the value.
+    #[error("{0}")]
+    Size(String),
+}
+
+/// Checks a list of hidden-layer widths given by `flag` (`--actor-hidden`,
+/// `--critic-hidden`): one or more widths, each in 1..=[`MAX_HIDDEN_UNITS`], and the
+/// weights of the network `input` → widths → `output` within [`MAX_NETWORK_BYTES`]
+/// (`input` and `output` 0 where not known yet: the hidden-to-hidden weights dominate).
+/// The one check of such lists: [`Config::validate`] (train, sweeps) and `fixed-buffer`
+/// call it, before any network is allocated.
+///
+/// [`MAX_HIDDEN_UNITS`]: crate::limits::MAX_HIDDEN_UNITS
+/// [`MAX_NETWORK_BYTES`]: crate::limits::MAX_NETWORK_BYTES
+pub fn check_hidden(
+    flag: &str,
+    widths: &[usize],
+    input: usize,
+    output: usize,
+) -> Result<(), ConfigError> {
+    use crate::limits::{MAX_HIDDEN_UNITS, MAX_NETWORK_BYTES};
+    let shown = widths
+        .iter()
+        .map(|w| w.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    if widths.is_empty() || widths.contains(&0) {
+        return Err(ConfigError::Size(format!(
+            "{flag}: value `{shown}` is invalid, expected one or more positive widths, \
+             comma-separated (e.g. 400,300)"
+        )));
+    }
+    if let Some(&w) = widths.iter().find(|&&w| w > MAX_HIDDEN_UNITS) {
+        return Err(ConfigError::Size(format!(
+            "{flag}: value `{shown}`: width {w} exceeds the limit of {MAX_HIDDEN_UNITS} units \
+             per layer (docs/cli.md, Limits)"
+        )));
+    }
+    // Weights and biases of every Linear layer, in f32.
+    let mut params: u128 = 0;
+    let mut prev = input as u128;
+    for &w in widths.iter().chain(std::iter::once(&output)) {
+        params += (prev + 1) * w as u128;
+        prev = w as u128;
+    }
+    let bytes = params * 4;
+    if bytes > MAX_NETWORK_BYTES {
+        return Err(ConfigError::Size(format!(
+            "{flag}: value `{shown}` makes a network of {bytes} bytes, above the limit of \
+             {MAX_NETWORK_BYTES} bytes (docs/cli.md, Limits)"
+        )));
+    }
+    Ok(())
 }
 
 impl Config {
@@ -242,6 +296,45 @@ impl Config {
         self
     }
 
+    /// The sizes of this config against the stated limits (docs/cli.md, Limits), before
+    /// anything is allocated: the replay capacity, the minibatch rows and their
+    /// activations through the widest hidden layer. Part of [`Config::validate`].
+    pub fn check_sizes(&self) -> Result<(), ConfigError> {
+        use crate::limits::{
+            at_most, product_at_most, MAX_ACTIVATIONS, MAX_BATCH_ROWS, MAX_BUFFER_CAPACITY,
+        };
+        let size = |e: anyhow::Error| ConfigError::Size(e.to_string());
+        at_most(
+            "--buffer-capacity",
+            self.buffer_capacity,
+            MAX_BUFFER_CAPACITY,
+        )
+        .map_err(size)?;
+        at_most("--batch-size", self.batch_size, MAX_BATCH_ROWS).map_err(size)?;
+        if let Some(m) = self.stats_batch {
+            at_most("--stats-batch", m, MAX_BATCH_ROWS).map_err(size)?;
+        }
+        let widest = self
+            .actor_hidden
+            .iter()
+            .chain(&self.critic_hidden)
+            .copied()
+            .max()
+            .unwrap_or(0);
+        let (flag, rows) = match self.stats_batch {
+            Some(m) => ("--stats-batch", m),
+            None => ("--batch-size", self.batch_size),
+        };
+        product_at_most(
+            flag,
+            "one layer's activations (2 × rows × widest hidden layer)",
+            &[2, rows, widest],
+            MAX_ACTIVATIONS,
+        )
+        .map_err(size)?;
+        Ok(())
+    }
+
     /// Whether the critic runs one concatenated pass over [(s, a); (s′, a′)].
     pub fn cross(&self) -> bool {
         matches!(
@@ -258,20 +351,8 @@ impl Config {
                 expected,
             })
         };
-        if self.actor_hidden.is_empty() || self.actor_hidden.contains(&0) {
-            return bad(
-                "actor_hidden",
-                format!("{:?}", self.actor_hidden),
-                "one or more positive widths",
-            );
-        }
-        if self.critic_hidden.is_empty() || self.critic_hidden.contains(&0) {
-            return bad(
-                "critic_hidden",
-                format!("{:?}", self.critic_hidden),
-                "one or more positive widths",
-            );
-        }
+        check_hidden("--actor-hidden", &self.actor_hidden, 0, 0)?;
+        check_hidden("--critic-hidden", &self.critic_hidden, 0, 0)?;
         for (field, v) in [
             ("actor_lr", self.actor_lr),
             ("critic_lr", self.critic_lr),
@@ -358,6 +439,7 @@ impl Config {
         if self.buffer_capacity == 0 {
             return bad("buffer_capacity", "0".into(), "a positive integer");
         }
+        self.check_sizes()?;
         if self.critic_norm == CriticNorm::BatchRenorm && !self.batch_size.is_multiple_of(2) {
             return bad(
                 "batch_size",

@@ -27,7 +27,6 @@
 //! averages since the previous row), `checkpoint.bin`, and with `save_buffer` the
 //! buffer as `buffer/{obs,action,reward,next_obs,not_done}.npy` + `buffer.json`.
 
-use std::fmt::Write as _;
 use std::fs;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -42,7 +41,7 @@ use super::agent::{to_env_action, Agent};
 use super::buffer::{Batch, ReplayBuffer};
 use super::checkpoint;
 use super::eval::evaluate;
-use super::presets::Config;
+use super::presets::{check_hidden, Config};
 use crate::env::{make_env, Env};
 
 /// Everything that defines a run (written to `config.json`).
@@ -75,6 +74,22 @@ pub struct TrainState {
     explore_pos: String,
     sample_pos: String,
     pub evaluations: Vec<(usize, f64, f64)>,
+    /// The sums of the log row in progress, so that the row spanning a resume is the
+    /// uninterrupted run's.
+    log: LogWindow,
+}
+
+/// The sums of one log row so far (the updates since the previous row), as a
+/// checkpoint keeps them: floats as their IEEE bits, so that they come back exactly
+/// (and a NaN survives JSON).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+struct LogWindow {
+    updates: u64,
+    critic_loss: u64,
+    mean_q: u64,
+    actor_updates: u64,
+    actor_loss: u64,
+    alpha: Option<u64>,
 }
 
 const STREAM_INIT: u64 = 0;
@@ -144,11 +159,8 @@ pub struct TrainOptions {
 }
 
 fn write_evaluations(dir: &Path, evals: &[(usize, f64, f64)]) -> Result<()> {
-    let mut s = String::from("step,mean_return,std_return\n");
-    for (step, mean, std) in evals {
-        writeln!(s, "{step},{mean},{std}").unwrap();
-    }
-    crate::io::write_atomic(&dir.join("evaluations.csv"), s.as_bytes())
+    let text = super::evaluations::format(evals);
+    crate::io::write_atomic(&dir.join(super::evaluations::FILE), text.as_bytes())
 }
 
 /// Evaluates the agent at `state.step` ([`evaluate`] on the evaluation env, reset with
@@ -197,26 +209,85 @@ struct LogAcc {
     since: Option<Instant>,
 }
 
-/// Starts a new run in `out` (created; must not hold a checkpoint already).
+impl LogAcc {
+    /// The sums of a checkpoint's row in progress (the clock starts again).
+    fn restore(w: &LogWindow) -> Self {
+        Self {
+            updates: w.updates,
+            critic_loss: f64::from_bits(w.critic_loss),
+            mean_q: f64::from_bits(w.mean_q),
+            actor_updates: w.actor_updates,
+            actor_loss: f64::from_bits(w.actor_loss),
+            alpha: w.alpha.map(f64::from_bits),
+            since: None,
+        }
+    }
+
+    /// The sums, for a checkpoint.
+    fn window(&self) -> LogWindow {
+        LogWindow {
+            updates: self.updates,
+            critic_loss: self.critic_loss.to_bits(),
+            mean_q: self.mean_q.to_bits(),
+            actor_updates: self.actor_updates,
+            actor_loss: self.actor_loss.to_bits(),
+            alpha: self.alpha.map(f64::to_bits),
+        }
+    }
+}
+
+/// Files whose presence marks `dir` as holding a run (of this build or another):
+/// a new run is never started over them.
+pub const RUN_FILES: [&str; 5] = [
+    checkpoint::FILE,
+    "config.json",
+    "evaluations.csv",
+    "log.csv",
+    "finished",
+];
+
+/// Starts a new run in `out` (created; must not hold a run already: none of
+/// [`RUN_FILES`]).
 pub fn start(run: RunConfig, out: &Path, options: &TrainOptions) -> Result<Outcome> {
     run.config.validate()?;
     crate::io::check_out_dir(out)?;
-    if out.join(checkpoint::FILE).exists() {
+    if let Some(found) = RUN_FILES.iter().find(|f| out.join(f).exists()) {
         bail!(
-            "--out {}: already holds a run (checkpoint.bin); use --resume {} or another --out",
+            "--out {}: already holds a run ({found}); use --resume {} if it has a checkpoint, or another --out",
             out.display(),
             out.display()
         );
     }
     let env = make_env(&run.env, run.seed)?;
     let eval_env = make_env(&run.env, eval_seed(run.seed))?;
-    crate::io::create_out_dir(out)?;
-    crate::io::write_json(&out.join("config.json"), &run)?;
-    let mut init = stream(run.seed, STREAM_INIT);
-    let agent = Agent::new(&run.config, env.obs_dim(), env.action_dim(), &mut init);
+    let (obs_dim, action_dim) = (env.obs_dim(), env.action_dim());
+    let cfg = &run.config;
+    check_hidden("--actor-hidden", &cfg.actor_hidden, obs_dim, action_dim)?;
+    check_hidden(
+        "--critic-hidden",
+        &cfg.critic_hidden,
+        obs_dim + action_dim,
+        1,
+    )?;
+    let bytes = ReplayBuffer::bytes_for(obs_dim, action_dim, cfg.buffer_capacity);
+    if bytes > crate::limits::MAX_BUFFER_BYTES {
+        bail!(
+            "--buffer-capacity: value {} makes a replay buffer of {bytes} bytes on {} (obs {obs_dim}, action {action_dim}), above the limit of {} bytes (docs/cli.md, Limits)",
+            cfg.buffer_capacity,
+            run.env,
+            crate::limits::MAX_BUFFER_BYTES
+        );
+    }
     // Full capacity even for short runs, so that a resumed, extended run stores what an
-    // uninterrupted one would (the reservation is not resident until filled).
-    let buffer = ReplayBuffer::new(env.obs_dim(), env.action_dim(), run.config.buffer_capacity);
+    // uninterrupted one would (the reservation is not resident until filled). Reserved
+    // before anything is written, so a refused reservation leaves no directory behind.
+    let buffer = ReplayBuffer::try_new(obs_dim, action_dim, cfg.buffer_capacity)
+        .with_context(|| format!("--buffer-capacity {}", cfg.buffer_capacity))?;
+    let mut init = stream(run.seed, STREAM_INIT);
+    let agent = Agent::new(&run.config, obs_dim, action_dim, &mut init);
+    crate::io::create_out_dir(out)?;
+    crate::io::remove_stale_temps(out);
+    crate::io::write_json(&out.join("config.json"), &run)?;
     let state = TrainState {
         run,
         agent,
@@ -226,45 +297,23 @@ pub fn start(run: RunConfig, out: &Path, options: &TrainOptions) -> Result<Outco
         explore_pos: "0".into(),
         sample_pos: "0".into(),
         evaluations: Vec::new(),
+        log: LogWindow::default(),
     };
-    fs::write(out.join("log.csv"), LOG_HEADER)
-        .with_context(|| format!("{}: cannot write", out.join("log.csv").display()))?;
+    crate::io::write_atomic(&out.join("log.csv"), LOG_HEADER.as_bytes())?;
     run_loop(state, buffer, env, eval_env, out, options)
 }
 
 /// Resumes the run in `dir` from its checkpoint; `steps`, if given, replaces the total.
-/// `expect`, if given, must equal the checkpoint's settings (a checkpoint of another
-/// preset or other settings is an error).
+/// `check` sees the checkpoint's settings first (verified by its checksum) and may
+/// refuse them: the caller's way to reject settings given that differ from the run's.
 pub fn resume(
     dir: &Path,
     steps: Option<usize>,
-    expect: Option<&Config>,
+    check: impl FnOnce(&RunConfig) -> Result<()>,
     options: &TrainOptions,
 ) -> Result<Outcome> {
     let (mut state, buffer): (TrainState, ReplayBuffer) = checkpoint::load(dir)?;
-    if let Some(expect) = expect {
-        if expect.preset != state.run.config.preset {
-            bail!(
-                "--resume {}: the checkpoint is from preset `{}`, not `{}`; resume without --preset or use another --out",
-                dir.display(),
-                state.run.config.preset,
-                expect.preset
-            );
-        }
-        if expect != &state.run.config {
-            let a = serde_json::to_value(expect)?;
-            let b = serde_json::to_value(&state.run.config)?;
-            let field = a
-                .as_object()
-                .and_then(|a| {
-                    a.iter()
-                        .find(|(k, v)| b.get(k.as_str()) != Some(*v))
-                        .map(|(k, _)| k.clone())
-                })
-                .unwrap_or_default();
-            bail!("--resume {}: setting `{field}` differs from the checkpoint's ({} vs {}); resume without overrides", dir.display(), a[&field], b[&field]);
-        }
-    }
+    check(&state.run)?;
     if let Some(steps) = steps {
         if steps < state.step {
             bail!(
@@ -287,6 +336,7 @@ pub fn resume(
             env.action_dim()
         );
     }
+    crate::io::remove_stale_temps(dir);
     crate::io::write_json(&dir.join("config.json"), &state.run)?;
     write_evaluations(dir, &state.evaluations)?;
     truncate_log(&dir.join("log.csv"), state.step)?;
@@ -319,7 +369,7 @@ fn run_loop(
     let mut batch = Batch::new(cfg.batch_size, obs_dim, action_dim);
     let mut big = cfg.stats_batch.map(|m| Batch::new(m, obs_dim, action_dim));
     let log_path = out.join("log.csv");
-    let mut log = LogAcc::default();
+    let mut log = LogAcc::restore(&state.log);
     let mut last_checkpoint = state.step;
     let mut timings = Timings::default();
     let mut loop_start: Option<Instant> = None;
@@ -453,6 +503,7 @@ fn run_loop(
             {
                 state.explore_pos = explore_rng.get_word_pos().to_string();
                 state.sample_pos = sample_rng.get_word_pos().to_string();
+                state.log = log.window();
                 checkpoint::save(out, &state, &buffer)?;
                 last_checkpoint = state.step;
                 if stop {
