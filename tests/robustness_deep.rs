@@ -122,6 +122,15 @@ fn train_refuses_huge_sizes_before_allocating() {
         refused(train(flags), first);
         assert!(!out.exists(), "{flags:?}: the run directory was created");
     }
+    // `1e14` is not an integer: clap's own error (exit 2, flag and value on its first
+    // line), nothing allocated either.
+    let out_1e14 = train(&["--buffer-capacity", "1e14"]).output().unwrap();
+    assert_eq!(out_1e14.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&out_1e14.stderr).lines().next(),
+        Some("error: invalid value '1e14' for '--buffer-capacity <BUFFER_CAPACITY>': invalid digit found in string")
+    );
+    assert!(!out.exists());
     // The same flags within the limits train.
     Train::new("td3", "PointMass-v0", 150, &out)
         .hidden("16,16", "16,16")
