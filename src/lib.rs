@@ -14,5 +14,6 @@ pub mod phase_diagram;
 pub mod plot;
 pub mod report;
 pub mod rl;
+pub mod run;
 pub mod stress;
 pub mod sweep;

@@ -9,12 +9,11 @@ use super::MergeArgs;
 use serde_json::json;
 
 use crate::linear::{
-    load::ProblemSpec, random::FeatureDist, solve::Prepared, variant, Axis, FeatureNorm, Grid,
+    load::ProblemSpec, random::FeatureDist, variant, Axis, FeatureNorm,
     GridResult, Method, PixelResult, Problem, Scale, SolveSettings, Variant, Verdict,
 };
-use crate::phase_diagram::{
-    problem_json, summary_json, variant_of, write_run, write_tile, Extras, RunMeta,
-};
+use crate::phase_diagram::{summary_json, variant_of, write_run, Extras, RunMeta};
+use crate::run::phase::{PhaseRequest, PhaseSettings, PhaseSource, Tile};
 
 /// The feature and update variants (shared by `phase-diagram` and `stress`).
 #[derive(ClapArgs, Debug, Clone)]
@@ -139,24 +138,62 @@ pub enum PhaseDiagramCommand {
 }
 
 impl Args {
+    /// The request's settings from the flags, validated ([`PhaseSettings::validate`]:
+    /// axes, grid size, tile, T, η, γ, vmax, the variant).
+    pub fn phase_settings(&self) -> Result<PhaseSettings> {
+        let alpha = Axis::parse("--alpha", &self.alpha).map_err(anyhow::Error::msg)?;
+        let beta = Axis::parse("--beta", &self.beta).map_err(anyhow::Error::msg)?;
+        crate::limits::product_at_most(
+            "--alpha/--beta",
+            "the grid (α × β)",
+            &[alpha.count, beta.count],
+            crate::limits::MAX_GRID_PIXELS,
+        )?;
+        let tile = self
+            .tile
+            .as_deref()
+            .map(|t| parse_tile(t, beta.count))
+            .transpose()?
+            .map(|(index, count, _, _)| Tile { index, count });
+        let settings = PhaseSettings {
+            alpha: alpha.values(),
+            beta: beta.values(),
+            tile,
+            solve: SolveSettings {
+                eta: self.eta,
+                iters: self.iters,
+                method: self.method,
+                ..SolveSettings::default()
+            },
+            gamma: self.gamma,
+            variant: self.variant.variant()?,
+            vmax: self.vmax,
+            lambda_star: self.lambda_star,
+            contraction: self.contraction,
+        };
+        settings.validate()?;
+        Ok(settings)
+    }
+
+    /// The solver settings (T, η, method), validated with the rest of the flags.
     pub fn settings(&self) -> Result<SolveSettings> {
-        if self.iters == 0 {
-            bail!("--iters: value 0 is invalid, expected a positive number of updates");
-        }
-        if !(self.eta.is_finite() && self.eta > 0.0) {
-            bail!(
-                "--eta: value {} is invalid, expected a finite step size > 0",
-                self.eta
-            );
-        }
-        if let Some(v) = self.vmax.filter(|v| !v.is_finite()) {
-            bail!("--vmax: value {v} is invalid, expected a finite top of the colour scale");
-        }
-        Ok(SolveSettings {
-            eta: self.eta,
-            iters: self.iters,
-            method: self.method,
-            ..SolveSettings::default()
+        Ok(self.phase_settings()?.solve)
+    }
+
+    /// The problem named by `--problem` (no γ override: the request applies it), with
+    /// the MDP behind it when `--feature-norm layernorm` needs it.
+    pub fn source(&self, variant: &Variant) -> Result<PhaseSource> {
+        let spec = self.source.spec()?;
+        let problem = spec.build()?;
+        let mdp = if variant.feature_norm == FeatureNorm::Layernorm {
+            spec.mdp()?
+        } else {
+            None
+        };
+        Ok(PhaseSource {
+            problem,
+            mdp,
+            label: self.source.problem.clone(),
         })
     }
 }
@@ -171,26 +208,6 @@ pub fn load_problem(args: &Args) -> Result<Problem> {
         problem.gamma = g;
     }
     Ok(problem)
-}
-
-/// The problem's features under the variant (layernorm, joint-std; no ℓ2): an MDP
-/// source has its own feature vectors layer-normalized before the reduction, a problem
-/// file its rows. Errors name the `--problem` argument.
-pub fn features_problem<'a>(
-    args: &Args,
-    variant: &Variant,
-    problem: &'a Problem,
-) -> Result<std::borrow::Cow<'a, Problem>> {
-    let source = &args.source.problem;
-    let named = |e: variant::VariantError| anyhow::anyhow!("{source}: {e}");
-    if variant.feature_norm == FeatureNorm::Layernorm {
-        if let Some(mdp) = args.source.spec()?.mdp()? {
-            let mut p = variant.features_mdp(&mdp).map_err(named)?;
-            p.gamma = problem.gamma;
-            return Ok(std::borrow::Cow::Owned(p));
-        }
-    }
-    variant.features(problem).map_err(named)
 }
 
 /// Tile `I/N` of `rows` β rows: the half-open row range `[rows·I/N, rows·(I+1)/N)`.
@@ -225,15 +242,6 @@ pub fn check_tiles(tiles: usize, rows: usize) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// Verdicts as stored in a tile's `pixels.npy`.
-fn verdict_code(v: Verdict) -> f64 {
-    match v {
-        Verdict::Converges => 0.0,
-        Verdict::Diverges => 1.0,
-        Verdict::Marginal => 2.0,
-    }
 }
 
 fn verdict_from_code(c: f64) -> Option<Verdict> {
@@ -272,30 +280,11 @@ pub fn run(args: Args) -> Result<()> {
     let out_dir = args.out.clone().expect("--out is required");
     // Validate everything before touching --out, so bad input leaves nothing behind.
     crate::io::check_out_dir(&out_dir)?;
-    let alpha = Axis::parse("--alpha", &args.alpha).map_err(anyhow::Error::msg)?;
-    let beta = Axis::parse("--beta", &args.beta).map_err(anyhow::Error::msg)?;
-    crate::limits::product_at_most(
-        "--alpha/--beta",
-        "the grid (α × β)",
-        &[alpha.count, beta.count],
-        crate::limits::MAX_GRID_PIXELS,
-    )?;
-    let tile = args
-        .tile
-        .as_deref()
-        .map(|t| parse_tile(t, beta.count))
-        .transpose()?;
-    let settings = args.settings()?;
-    let variant = args.variant.variant()?;
-    let problem = load_problem(&args)?;
-    let features = features_problem(&args, &variant, &problem)?;
-    let mut grid = Grid::new(&alpha, &beta);
-    let beta_all = grid.beta.clone();
-    if let Some((_, _, lo, hi)) = tile {
-        // The very β values of the whole axis, so each row is bit-identical to one run's.
-        grid.beta = beta_all[lo..hi].to_vec();
-    }
-
+    let settings = args.phase_settings()?;
+    let source = args.source(&settings.variant)?;
+    let request = PhaseRequest { source, settings };
+    let job = request.prepare()?;
+    let grid = job.grid();
     let bar = indicatif::ProgressBar::new(grid.len() as u64).with_style(
         indicatif::ProgressStyle::with_template(
             "{msg} [{bar:40}] {pos}/{len} pixels, {per_sec}, eta {eta}",
@@ -303,47 +292,31 @@ pub fn run(args: Args) -> Result<()> {
         .expect("valid template")
         .progress_chars("=> "),
     );
-    bar.set_message(format!("phase-diagram {}", problem.name));
+    bar.set_message(format!("phase-diagram {}", request.source.problem.name));
+    let prepared = job.prepared();
     let t0 = Instant::now();
-    let prepared = Prepared::with_l2(&features, variant.l2);
-    let result = grid.solve_prepared(&prepared, &settings, &|d| bar.set_position(d as u64));
+    let result = grid.solve_prepared(&prepared, &job.solve_settings(), &|d| {
+        bar.set_position(d as u64)
+    });
     let solve_seconds = t0.elapsed().as_secs_f64();
-    let extras = if args.lambda_star || args.contraction {
+    if request.settings.lambda_star || request.settings.contraction {
         bar.set_message("λ* / contraction");
-        let base = Prepared::new(&features);
-        Extras::compute(
-            (args.lambda_star, args.contraction),
-            &grid,
-            &base,
-            &prepared,
-            &settings,
-        )
-    } else {
-        Extras::default()
-    };
-    bar.finish_and_clear();
-
-    let meta = RunMeta::new(&problem, &prepared, settings, args.vmax, variant);
-    let threads = rayon::current_num_threads();
-    let mut summary = summary_json(&meta, &result, solve_seconds, threads);
-    extras.summarize(&result, &mut summary);
-    let out = out_dir;
-    let problem_file = problem_json(&problem)?;
-    match tile {
-        None => write_run(&out, &result, &problem_file, &meta, &extras, &summary)?,
-        Some((index, count, lo, hi)) => {
-            // A tile: its rows, and per pixel what the merged heatmap and counts need.
-            let pixels: Vec<f64> = result
-                .pixels
-                .iter()
-                .flat_map(|p| [p.raw_rate, p.floor, verdict_code(p.verdict)])
-                .collect();
-            summary["tile"] =
-                json!({"index": index, "count": count, "rows": [lo, hi], "beta_all": beta_all});
-            write_tile(&out, &result, &pixels, &problem_file, &extras, &summary)?;
-        }
     }
-    report(&result, &meta, solve_seconds, threads, &out);
+    let output = job.finish(
+        &prepared,
+        result.pixels,
+        solve_seconds,
+        rayon::current_num_threads(),
+    );
+    bar.finish_and_clear();
+    output.write(&out_dir)?;
+    report(
+        &output.result,
+        &output.meta,
+        output.solve_seconds,
+        output.threads,
+        &out_dir,
+    );
     Ok(())
 }
 

@@ -1,0 +1,10 @@
+//! Typed requests, one per job: each has a `validate()` giving the one-line errors of
+//! the command line (file, field or flag, value), an `execute()` that returns typed
+//! results without touching the disk, and a separate, atomic step that writes the run
+//! directory. The CLI (`cli/`) and the Python package (`python/`) are thin shells that
+//! build these requests from their arguments; neither parses the other's.
+//!
+//! Built so far: the phase diagram ([`phase`]). The other jobs (stress, train,
+//! features, fixed-buffer, report, tile merge) are still driven from `cli/` directly.
+
+pub mod phase;
