@@ -70,7 +70,10 @@ mod tests {
     fn at_most_names_the_flag_and_both_values() {
         assert_eq!(at_most("--reps", 5usize, 10).unwrap(), 5);
         let e = at_most("--reps", 11usize, 10).unwrap_err().to_string();
-        assert_eq!(e, "--reps: value 11 exceeds the limit of 10 (docs/cli.md, Limits)");
+        assert_eq!(
+            e,
+            "--reps: value 11 exceeds the limit of 10 (docs/cli.md, Limits)"
+        );
     }
 
     #[test]
@@ -79,6 +82,25 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("--alpha: the grid has "), "{e}");
-        assert_eq!(product_at_most("--alpha", "the grid", &[3, 4], 100).unwrap(), 12);
+        assert_eq!(
+            product_at_most("--alpha", "the grid", &[3, 4], 100).unwrap(),
+            12
+        );
     }
 }
+
+/// Numbers in one random MDP of `stress` (transitions n·A·n, features n·k or n·A·k,
+/// rewards and policies): 10⁸ are 0.8 GB of f64, held once per worker thread.
+pub const MAX_MDP_ENTRIES: usize = 100_000_000;
+
+/// Points of one stress sweep (`--points` and `--line` together): each point is a
+/// column of every rates array and one growth rate per MDP.
+pub const MAX_POINTS: usize = 1_000_000;
+
+/// Growth rates (and λ*) one stress run or merge holds in memory: MDPs of its slice ×
+/// points × families (× 2 with `--lambda-star`); 2³⁰ are 8 GiB of f64.
+pub const MAX_STRESS_VALUES: u128 = 1 << 30;
+
+/// Tasks of one `sweep` (`--shards`, `--tiles`, presets × envs × seeds): sweep.json
+/// holds each task's command line.
+pub const MAX_TASKS: usize = 100_000;

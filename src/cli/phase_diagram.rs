@@ -211,7 +211,11 @@ pub fn parse_tile(s: &str, rows: usize) -> Result<(usize, usize, usize, usize)> 
     if i >= n {
         return Err(bad(format!("I = {i} is outside 0..={}", n - 1)));
     }
-    check_tiles(n, rows)?;
+    if n > rows {
+        return Err(bad(format!(
+            "N = {n} is more tiles than the {rows} β rows of --beta"
+        )));
+    }
     Ok((i, n, rows * i / n, rows * (i + 1) / n))
 }
 
@@ -370,6 +374,7 @@ const SHARED_KEYS: [&str; 15] = [
 /// the very same arrays (every pixel was solved alone, from the same α and β values).
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
     crate::io::check_out_dir(out)?;
+    crate::merge_check::prepare_tile_merge(dirs, out)?;
     let read_json = |d: &Path| -> Result<serde_json::Value> {
         let p = d.join("summary.json");
         let bytes = std::fs::read(&p).with_context(|| {

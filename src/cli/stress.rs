@@ -11,7 +11,7 @@ use crate::linear::random::FeatureDist;
 use crate::stress::{
     families::{Family, FeatureKind, MdpSettings},
     run, search,
-    sweep::{parse_points, parse_shard, shard_range, SweepConfig},
+    sweep::{parse_points, parse_points_of, parse_shard, shard_range, SweepConfig},
 };
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -128,26 +128,30 @@ impl SweepArgs {
         if count == 0 {
             bail!("--count: value 0 is invalid, expected at least 1 MDP");
         }
+        // Sizes before anything is allocated (the points, the MDPs, the rates).
+        crate::limits::at_most("--count", count, crate::limits::MAX_COUNT)?;
         if !(self.eta.is_finite() && self.eta > 0.0) {
             bail!(
                 "--eta: value {} is invalid, expected a finite step size > 0",
                 self.eta
             );
         }
+        let mdp = MdpSettings {
+            states: self.states.expect("required"),
+            actions: self.actions,
+            features: self.features.expect("required"),
+            feature_kind: self.feature_kind,
+            feature_dist: self.feature_dist,
+            gamma: self.gamma,
+            reach: self.reach,
+            mix: self.mix,
+            concentration: self.concentration,
+        };
+        mdp.check_limits().map_err(anyhow::Error::msg)?;
         let points = parse_points(&self.points, self.line).map_err(anyhow::Error::msg)?;
         let config = SweepConfig {
             families,
-            mdp: MdpSettings {
-                states: self.states.expect("required"),
-                actions: self.actions,
-                features: self.features.expect("required"),
-                feature_kind: self.feature_kind,
-                feature_dist: self.feature_dist,
-                gamma: self.gamma,
-                reach: self.reach,
-                mix: self.mix,
-                concentration: self.concentration,
-            },
+            mdp,
             count,
             seed: self.seed,
             eta: self.eta,
@@ -201,16 +205,31 @@ fn sweep(args: SweepArgs) -> Result<()> {
         if shard.is_some() {
             bail!("--shard: not available with --search (each search start is independent; run several seeds)");
         }
-        let point = parse_points(&args.search_point, 0).map_err(anyhow::Error::msg)?;
+        if args.search_point.contains(',') {
+            bail!(
+                "--search-point {:?}: a list, expected one point a:b with finite numbers",
+                args.search_point
+            );
+        }
+        let point =
+            parse_points_of("--search-point", &args.search_point, 0).map_err(anyhow::Error::msg)?;
         let target = point.last().expect("non-empty").clone();
         if args.steps == 0 {
             bail!("--steps: value 0 is invalid, expected at least 1 hill-climbing step");
         }
+        config.check_search_values().map_err(anyhow::Error::msg)?;
         let report = search::run_search(&config, &target, args.steps, &out)?;
         print!("{}", search::report_table(&report));
         return Ok(());
     }
     let range = shard.map_or((0, config.count), |s| shard_range(config.count, s));
+    let what = match &args.shard {
+        Some(s) => format!("--count {} --shard {s}", config.count),
+        None => format!("--count {}", config.count),
+    };
+    config
+        .check_values(&what, range.1 - range.0)
+        .map_err(anyhow::Error::msg)?;
     let swept = run::run_sweep(&config, args.shard.clone(), range, &out)?;
     draw(&out, &swept)?;
     let summary = swept.summary;

@@ -18,7 +18,8 @@ const EXEC_HELP: &str = "
   --slurm-time HH:MM:SS     sbatch --time
   --slurm-mem SIZE          sbatch --mem (e.g. 4G)
   --slurm-cpus N            sbatch --cpus-per-task [default: 1; tasks are single-threaded]
-  --slurm-arg \"...\"         one more #SBATCH line (repeatable)
+  --slurm-arg \"...\"         one more #SBATCH line: sbatch options, each word shell-quoted (repeatable)
+Values with control characters (newline, tab, ...) are refused.
 Re-running the same command on DIR runs only what is not done; a different sweep on
 an existing DIR is an error.";
 
@@ -185,7 +186,19 @@ fn parse(kind: &str, args: &[String], own_flags: &[&str]) -> Result<Parsed> {
         spec: Vec::new(),
     };
     let mut it = args.iter();
+    let mut previous: Option<&str> = None;
     while let Some(a) = it.next() {
+        // Every argument may end up in sweep.json, a printed command line or the batch
+        // script: a control character (a newline above all) is refused, naming the flag.
+        let flag = match a.split_once('=') {
+            Some((n, _)) if a.starts_with("--") => n,
+            _ if a.starts_with("--") => a.as_str(),
+            _ => previous
+                .filter(|p| p.starts_with("--"))
+                .unwrap_or("argument"),
+        };
+        slurm::check_no_control(flag, a)?;
+        previous = Some(a.as_str());
         let (name, inline) = match a.split_once('=') {
             Some((n, v)) if a.starts_with("--") => (n, Some(v.to_string())),
             _ => (a.as_str(), None),
@@ -218,6 +231,7 @@ fn parse(kind: &str, args: &[String], own_flags: &[&str]) -> Result<Parsed> {
                 .cloned()
                 .with_context(|| format!("sweep {kind}: {name} needs a value"))?,
         };
+        slurm::check_no_control(name, &value)?;
         match name {
             "--out" => {
                 p.out = Some(PathBuf::from(&value));
@@ -229,7 +243,14 @@ fn parse(kind: &str, args: &[String], own_flags: &[&str]) -> Result<Parsed> {
                     v => bail!("--executor {v:?}: unknown executor, expected local or slurm"),
                 }
             }
-            "--jobs" => p.jobs = Some(positive("--jobs", &value)?),
+            "--jobs" => {
+                let jobs = positive("--jobs", &value)?;
+                p.jobs = Some(crate::limits::at_most(
+                    "--jobs",
+                    jobs,
+                    crate::limits::MAX_TASKS,
+                )?)
+            }
             "--slurm-partition" => p.slurm.partition = Some(value),
             "--slurm-time" => {
                 slurm::check_time(&value)?;
@@ -239,7 +260,11 @@ fn parse(kind: &str, args: &[String], own_flags: &[&str]) -> Result<Parsed> {
                 slurm::check_mem(&value)?;
                 p.slurm.mem = Some(value)
             }
-            "--slurm-cpus" => p.slurm.cpus = positive("--slurm-cpus", &value)?,
+            "--slurm-cpus" => {
+                let cpus = positive("--slurm-cpus", &value)?;
+                p.slurm.cpus =
+                    crate::limits::at_most("--slurm-cpus", cpus, crate::limits::MAX_THREADS)?
+            }
             "--slurm-arg" => p.slurm.extra.push(value),
             _ => {
                 p.spec.push(format!("{name}={value}"));
@@ -311,6 +336,12 @@ fn train_tasks(p: &Parsed) -> Result<Vec<Task>> {
             bail!("{flag} {bad:?}: an empty name in the list");
         }
     }
+    crate::limits::product_at_most(
+        "--preset, --env and --seeds",
+        "the sweep (presets × envs × seeds)",
+        &[presets.len(), envs.len(), seeds.len()],
+        crate::limits::MAX_TASKS,
+    )?;
     let mut tasks = Vec::new();
     for preset in &presets {
         for env in &envs {
@@ -375,6 +406,7 @@ fn stress_tasks(p: &Parsed) -> Result<Vec<Task>> {
         p.own("--shards")
             .context("sweep stress: --shards N is required")?,
     )?;
+    crate::limits::at_most("--shards", n, crate::limits::MAX_TASKS)?;
     let mut tasks = Vec::new();
     for i in 0..n {
         let out = format!("shards/shard-{i:03}");
@@ -402,6 +434,15 @@ fn stress_tasks(p: &Parsed) -> Result<Vec<Task>> {
             config.count
         );
     }
+    // The largest shard is what one task holds in memory.
+    let largest = (0..n as u64)
+        .map(|i| crate::stress::sweep::shard_range(config.count, (i, n as u64)))
+        .map(|(lo, hi)| hi - lo)
+        .max()
+        .unwrap_or(0);
+    config
+        .check_values(&format!("--count {} --shards {n}", config.count), largest)
+        .map_err(anyhow::Error::msg)?;
     Ok(tasks)
 }
 
@@ -432,6 +473,7 @@ fn phase_tasks(p: &Parsed) -> Result<(Vec<Task>, Option<InputCopy>)> {
         p.own("--tiles")
             .context("sweep phase-diagram: --tiles N is required")?,
     )?;
+    crate::limits::at_most("--tiles", n, crate::limits::MAX_TASKS)?;
     let mut rest = p.rest.clone();
     let mut input = None;
     if let Some((i, inline, value)) = problem_arg(&rest) {
@@ -561,7 +603,25 @@ fn define_and_run(kind: Kind, raw: &[String]) -> Result<()> {
             sweep::SWEEP_FILE
         );
     }
+    let abs = absolute(&dir)?;
+    slurm::check_no_control("--out", &abs.to_string_lossy())?;
+    let exe = std::env::current_exe().context("cannot locate the crossnorm binary")?;
+    if p.executor == Executor::Slurm {
+        slurm::check_no_control("the crossnorm binary's path", &exe.to_string_lossy())?;
+    }
     let dir = absolute(&crate::io::create_out_dir(&dir)?)?;
+    // What a killed earlier `sweep` left: its temporaries (sweep.json, inputs/), and
+    // those of tasks that were killed mid-write when none is queued or running now.
+    crate::io::remove_stale_temps(&dir);
+    crate::io::remove_stale_temps(&dir.join("inputs"));
+    if !file.submissions.is_empty() {
+        let states = sweep::states(&dir, &file)?;
+        if !states.iter().any(TaskState::is_active) {
+            crate::io::remove_stale_temps(&sweep::status_dir(&dir));
+        }
+    } else {
+        crate::io::remove_stale_temps(&sweep::status_dir(&dir));
+    }
     for sub in ["logs", "status"] {
         std::fs::create_dir_all(dir.join(sub))
             .with_context(|| format!("{}: cannot create directory", dir.join(sub).display()))?;
@@ -595,7 +655,6 @@ fn define_and_run(kind: Kind, raw: &[String]) -> Result<()> {
     if todo.is_empty() {
         return Ok(());
     }
-    let exe = std::env::current_exe().context("cannot locate the crossnorm binary")?;
     match p.executor {
         Executor::Local => {
             if p.dry_run {
@@ -663,7 +722,7 @@ fn define_and_run(kind: Kind, raw: &[String]) -> Result<()> {
             let script_path = dir.join("sweep.sbatch");
             crate::io::write_atomic(
                 &script_path,
-                slurm::script(kind, &dir, &exe, &todo, &opts).as_bytes(),
+                slurm::script(kind, &dir, &exe, &todo, &opts)?.as_bytes(),
             )?;
             if p.dry_run {
                 println!(
@@ -827,6 +886,7 @@ fn collect(dir: &Path) -> Result<()> {
                 .map(|d| crate::plot::curves::read_run(d))
                 .collect::<Result<Vec<_>>>()?;
             crate::io::create_out_dir(&merged)?;
+            crate::io::remove_stale_temps(&merged);
             for p in crate::plot::curves::write_curves(&merged, &runs, 5)? {
                 println!("{}", p.display());
             }

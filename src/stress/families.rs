@@ -91,6 +91,47 @@ impl MdpSettings {
         )
     }
 
+    /// The numbers one MDP of these settings holds: transitions n·A·n, rewards and both
+    /// policies 3·n·A, the state distribution n, features n·k or n·A·k, and θ₀ k.
+    pub fn mdp_entries(&self) -> u128 {
+        let (n, a, k) = (
+            self.states as u128,
+            self.actions as u128,
+            self.features as u128,
+        );
+        let features = match self.feature_kind {
+            FeatureKind::State => n * k,
+            FeatureKind::StateAction => n * a * k,
+        };
+        n * a * n + 3 * n * a + n + features + k
+    }
+
+    /// The sizes against the stated limits ([`crate::limits`]), checked before anything
+    /// is allocated: each of `--states`, `--features`, `--actions` at most
+    /// [`MAX_MDP_DIM`](crate::limits::MAX_MDP_DIM), and one MDP at most
+    /// [`MAX_MDP_ENTRIES`](crate::limits::MAX_MDP_ENTRIES) numbers. The error names the
+    /// flags and the values.
+    pub fn check_limits(&self) -> Result<(), String> {
+        use crate::limits::{at_most, MAX_MDP_DIM, MAX_MDP_ENTRIES};
+        for (flag, v) in [
+            ("--states", self.states),
+            ("--features", self.features),
+            ("--actions", self.actions),
+        ] {
+            at_most(flag, v, MAX_MDP_DIM).map_err(|e| e.to_string())?;
+        }
+        let entries = self.mdp_entries();
+        if entries > MAX_MDP_ENTRIES as u128 {
+            return Err(format!(
+                "--states {} --actions {} --features {}: one MDP holds {entries} numbers \
+                 (n·A·n transitions and the features), above the limit of {MAX_MDP_ENTRIES} \
+                 (docs/cli.md, Limits)",
+                self.states, self.actions, self.features
+            ));
+        }
+        Ok(())
+    }
+
     /// `{kind:?} features, {law}` (e.g. `StateAction features, gaussian`), likewise.
     pub fn features_text(&self) -> String {
         format!(
@@ -112,6 +153,7 @@ pub struct FamilySpec {
 impl FamilySpec {
     /// Check the sizes; the error names the flag and the value.
     pub fn validate(&self) -> Result<(), String> {
+        self.mdp.check_limits()?;
         if self.mdp.states == 0 {
             return Err("--states: value 0 is invalid, expected at least 1 state".into());
         }

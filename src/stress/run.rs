@@ -188,12 +188,12 @@ pub fn run_sweep(
     let out = crate::io::create_out_dir(out)?;
     let chunks_dir = out.join("rates-chunks");
     let cx_dir = out.join("counterexamples");
-    // A previous run's leftovers would mix into this one's results.
-    for stale in [&chunks_dir, &cx_dir] {
-        if stale.exists() {
-            std::fs::remove_dir_all(stale)
-                .with_context(|| format!("{}: cannot remove old results", stale.display()))?;
-        }
+    // A killed run's temporaries and chunks, and a previous run's counterexamples,
+    // would stay behind or mix into this one's results.
+    clean_leftovers(&out)?;
+    if cx_dir.exists() {
+        std::fs::remove_dir_all(&cx_dir)
+            .with_context(|| format!("{}: cannot remove old results", cx_dir.display()))?;
     }
     std::fs::create_dir_all(&chunks_dir)
         .with_context(|| format!("{}: cannot create", chunks_dir.display()))?;
@@ -371,14 +371,384 @@ fn read_rates(dir: &Path, prefix: &str, family: Family, rows: u64, np: usize) ->
     Ok(arr.iter().copied().collect())
 }
 
+/// Remove what a killed writer left in a stress output `out`: temporaries of dead
+/// processes (in `out` and `out/counterexamples`) and the chunk directory of an
+/// unfinished sweep (`rates-chunks/`, empty or not: its chunks belong to a run that
+/// ended, and the next run starts them over).
+pub fn clean_leftovers(out: &Path) -> Result<()> {
+    crate::io::remove_stale_temps(out);
+    crate::io::remove_stale_temps(&out.join("counterexamples"));
+    let chunks = out.join("rates-chunks");
+    if chunks.is_dir() {
+        std::fs::remove_dir_all(&chunks)
+            .with_context(|| format!("{}: cannot remove the leftover chunks", chunks.display()))?;
+    }
+    Ok(())
+}
+
+/// The first place where two JSON values differ: (path, this, that).
+fn json_difference(
+    path: &str,
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+) -> Option<(String, serde_json::Value, serde_json::Value)> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => x.keys().chain(y.keys()).find_map(|k| {
+            let (u, v) = (
+                x.get(k).unwrap_or(&Value::Null),
+                y.get(k).unwrap_or(&Value::Null),
+            );
+            json_difference(&format!("{path}.{k}"), u, v)
+        }),
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .find_map(|(i, (u, v))| json_difference(&format!("{path}[{i}]"), u, v)),
+        _ if a == b => None,
+        _ => Some((path.to_string(), a.clone(), b.clone())),
+    }
+}
+
+/// A summary's settings as the sweep that wrote it would have accepted them: every
+/// family's sizes and knobs, the count, η, the tolerance, the points (finite, named,
+/// (0, 0) first, no duplicates) and the variant. Errors name the file and the field.
+fn check_config(path: &Path, c: &SweepConfig) -> Result<()> {
+    use crate::limits::{MAX_COUNT, MAX_POINTS};
+    let p = path.display();
+    if c.families.is_empty() {
+        bail!("{p}: field `config.families` is empty, expected one family or more");
+    }
+    for (i, f) in c.families.iter().enumerate() {
+        if c.families[..i].contains(f) {
+            bail!("{p}: field `config.families` lists {} twice", f.name());
+        }
+        c.spec(*f)
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{p}: field `config` is invalid: {e}"))?;
+    }
+    if c.count == 0 || c.count > MAX_COUNT {
+        bail!(
+            "{p}: field `config.count` is {}, expected 1 to {MAX_COUNT}",
+            c.count
+        );
+    }
+    if !(c.eta.is_finite() && c.eta > 0.0) {
+        bail!(
+            "{p}: field `config.eta` is {}, expected a finite step size > 0",
+            c.eta
+        );
+    }
+    if !(c.marginal_tol.is_finite() && c.marginal_tol >= 0.0) {
+        bail!(
+            "{p}: field `config.marginal_tol` is {}, expected a finite number ≥ 0",
+            c.marginal_tol
+        );
+    }
+    if c.points.is_empty() || c.points.len() > MAX_POINTS || !c.points[0].is_none() {
+        bail!(
+            "{p}: field `config.points` has {} points{}, expected (0, 0) first and at most {MAX_POINTS}",
+            c.points.len(),
+            c.points
+                .first()
+                .map_or(String::new(), |q| format!(" starting at {}", q.name))
+        );
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (i, q) in c.points.iter().enumerate() {
+        if !q.alpha.is_finite() || !q.beta.is_finite() {
+            bail!(
+                "{p}: field `config.points[{i}]` is ({}, {}), expected finite α and β",
+                q.alpha,
+                q.beta
+            );
+        }
+        let name = crate::linear::points::point_name(q.alpha, q.beta);
+        if q.name != name {
+            bail!(
+                "{p}: field `config.points[{i}].name` is {:?}, expected {name:?} for (α, β) = ({}, {})",
+                q.name,
+                q.alpha,
+                q.beta
+            );
+        }
+        if !seen.insert(((q.alpha + 0.0).to_bits(), (q.beta + 0.0).to_bits())) {
+            bail!(
+                "{p}: field `config.points[{i}]` repeats the point {}",
+                q.name
+            );
+        }
+    }
+    if let Some(v) = &c.variant {
+        v.validate()
+            .map_err(|e| anyhow::anyhow!("{p}: field `config` has an invalid variant: {e}"))?;
+    }
+    Ok(())
+}
+
+/// A complete summary's own bookkeeping: its range within the count (and its shard's
+/// slice), what it covers, one entry per family of its config over that range, and its
+/// timing. Errors name the file and the field.
+fn check_summary(path: &Path, s: &Summary) -> Result<()> {
+    let p = path.display();
+    check_config(path, &s.config)?;
+    let c = &s.config;
+    let [lo, hi] = s.index_range;
+    if lo > hi || hi > c.count {
+        bail!(
+            "{p}: field `index_range` is [{lo}, {hi}], expected a range within 0..{}",
+            c.count
+        );
+    }
+    if let Some(shard) = &s.shard {
+        let parsed = super::sweep::parse_shard(shard)
+            .map_err(|e| anyhow::anyhow!("{p}: field `shard`: {e}"))?;
+        let want = super::sweep::shard_range(c.count, parsed);
+        if want != (lo, hi) {
+            bail!(
+                "{p}: field `index_range` is [{lo}, {hi}], but shard {shard} of {} MDPs is [{}, {}]",
+                c.count,
+                want.0,
+                want.1
+            );
+        }
+    }
+    let planned = (hi - lo) as u128 * c.families.len() as u128;
+    if s.mdps_planned as u128 != planned || s.mdps_covered != s.mdps_planned {
+        bail!(
+            "{p}: fields `mdps_planned` and `mdps_covered` are {} and {}, expected {planned} ({} families × {} MDPs)",
+            s.mdps_planned,
+            s.mdps_covered,
+            c.families.len(),
+            hi - lo
+        );
+    }
+    let names: Vec<&str> = s.families.iter().map(|f| f.family.name()).collect();
+    let want: Vec<&str> = c.families.iter().map(|f| f.name()).collect();
+    if names != want {
+        bail!(
+            "{p}: field `families` is for {names:?}, expected {want:?} as `config.families` says"
+        );
+    }
+    let t = &s.timing;
+    if !(t.seconds.is_finite() && t.seconds >= 0.0)
+        || !(t.mdps_per_second.is_finite() && t.mdps_per_second >= 0.0)
+        || t.threads == 0
+    {
+        bail!(
+            "{p}: field `timing` is {{seconds: {}, mdps_per_second: {}, threads: {}}}, expected finite non-negative times and ≥ 1 thread",
+            t.seconds,
+            t.mdps_per_second,
+            t.threads
+        );
+    }
+    Ok(())
+}
+
+/// What one merge input holds, validated: its summary, the rates (and λ*) of each
+/// family of its config (in that order), and its counterexamples with their files.
+struct Part {
+    summary: Summary,
+    rates: Vec<Vec<f64>>,
+    lambdas: Vec<Vec<f64>>,
+    counterexamples: Vec<(Counterexample, Vec<u8>)>,
+}
+
+/// The arrays and counterexamples of the output `dir` with the (checked) summary `s`,
+/// validated as `stress` writes them: growth rates finite, λ* ≥ 0, +∞ or NaN, the
+/// statistics recomputed from them equal to summary.json's, and every counterexample
+/// listed in counterexamples/index.json a complete MDP file of the sweep's sizes that
+/// diverges at the points and rates listed (the rates of rates-FAMILY.npy).
+fn read_part(dir: &Path, s: Summary) -> Result<Part> {
+    let c = &s.config;
+    let np = c.points.len();
+    let [lo, hi] = s.index_range;
+    let rows = hi - lo;
+    let summary_path = dir.join("summary.json");
+    let mut rates_of = Vec::new();
+    let mut lambdas_of = Vec::new();
+    for (fi, &family) in c.families.iter().enumerate() {
+        let rates_path = dir.join(format!("rates-{}.npy", family.name()));
+        let rates = read_rates(dir, "rates", family, rows, np)?;
+        if let Some((i, v)) = rates.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            bail!(
+                "{}: value {v} at row {} (MDP {}), column {} (point {}), expected a finite growth rate",
+                rates_path.display(),
+                i / np,
+                lo + (i / np) as u64,
+                i % np,
+                c.points[i % np].name
+            );
+        }
+        let lambdas = if c.lambda_star {
+            let path = dir.join(format!("lambda-{}.npy", family.name()));
+            let l = read_rates(dir, "lambda", family, rows, np)?;
+            if let Some((i, v)) = l
+                .iter()
+                .enumerate()
+                .find(|(_, v)| !(v.is_nan() || *v >= &0.0))
+            {
+                bail!(
+                    "{}: value {v} at row {}, column {} (point {}), expected λ* ≥ 0, inf or NaN",
+                    path.display(),
+                    i / np,
+                    i % np,
+                    c.points[i % np].name
+                );
+            }
+            Some(l)
+        } else {
+            None
+        };
+        // The statistics of these arrays must be the ones summary.json states.
+        let stats = family_stats_with(c, family, lo, &rates, lambdas.as_deref());
+        let (mine, theirs) = (
+            serde_json::to_value(&stats)?,
+            serde_json::to_value(&s.families[fi])?,
+        );
+        if let Some((field, a, b)) = json_difference(&format!("families[{fi}]"), &theirs, &mine) {
+            bail!(
+                "{}: field `{field}` is {a}, but the arrays (rates-{}.npy{}) give {b}; the output is corrupted",
+                summary_path.display(),
+                family.name(),
+                if c.lambda_star { ", lambda-*.npy" } else { "" }
+            );
+        }
+        rates_of.push(rates);
+        lambdas_of.push(lambdas.unwrap_or_default());
+    }
+    let cx_dir = dir.join("counterexamples");
+    let index = cx_dir.join("index.json");
+    let list: Vec<Counterexample> = if index.exists() {
+        let text = std::fs::read_to_string(&index)
+            .with_context(|| format!("{}: cannot read", index.display()))?;
+        serde_json::from_str(&text).with_context(|| {
+            format!(
+                "{}: not a list of counterexamples (malformed or truncated)",
+                index.display()
+            )
+        })?
+    } else {
+        Vec::new()
+    };
+    if list.len() as u64 != s.counterexamples_saved {
+        bail!(
+            "{}: field `counterexamples_saved` is {}, but {} lists {}",
+            summary_path.display(),
+            s.counterexamples_saved,
+            index.display(),
+            list.len()
+        );
+    }
+    let mut counterexamples = Vec::new();
+    let mut files = std::collections::HashSet::new();
+    for (i, cx) in list.into_iter().enumerate() {
+        let at = |field: &str| format!("{}: entry {i}, field `{field}`", index.display());
+        let Some(fi) = c.families.iter().position(|f| *f == cx.family) else {
+            bail!(
+                "{} is {}, not a family of this sweep",
+                at("family"),
+                cx.family.name()
+            );
+        };
+        if cx.index < lo || cx.index >= hi {
+            bail!(
+                "{} is {}, outside this output's MDPs {lo}..{hi}",
+                at("index"),
+                cx.index
+            );
+        }
+        let name = counterexample_name(cx.family, cx.index);
+        if cx.file != name {
+            bail!("{} is {:?}, expected {name:?}", at("file"), cx.file);
+        }
+        if !files.insert(name.clone()) {
+            bail!("{} is {name:?} a second time", at("file"));
+        }
+        if cx.points.is_empty() || cx.points.len() != cx.rates.len() {
+            bail!(
+                "{} has {} points and {} rates, expected as many of each, at least one",
+                at("points"),
+                cx.points.len(),
+                cx.rates.len()
+            );
+        }
+        let row = (cx.index - lo) as usize;
+        for (j, (pname, rate)) in cx.points.iter().zip(&cx.rates).enumerate() {
+            let Some(col) = c
+                .points
+                .iter()
+                .position(|q| &q.name == pname && !q.is_none())
+            else {
+                bail!(
+                    "{} is {pname:?}, not a normalized point of this sweep",
+                    at(&format!("points[{j}]"))
+                );
+            };
+            let want = rates_of[fi][row * np + col];
+            if *rate != want
+                || crate::linear::solve::verdict_of(want, c.marginal_tol) != Verdict::Diverges
+            {
+                bail!(
+                    "{} is {rate}, but rates-{}.npy has {want} for MDP {} at {pname}, expected the same diverging rate",
+                    at(&format!("rates[{j}]")),
+                    cx.family.name(),
+                    cx.index
+                );
+            }
+        }
+        let file = cx_dir.join(&cx.file);
+        let mdp = crate::linear::load::load_mdp(&file)?;
+        if (mdp.states, mdp.actions, mdp.theta0.len())
+            != (c.mdp.states, c.mdp.actions, c.mdp.features)
+        {
+            bail!(
+                "{}: n = {}, A = {}, k = {}, expected the sweep's {}",
+                file.display(),
+                mdp.states,
+                mdp.actions,
+                mdp.theta0.len(),
+                c.mdp.sizes_text()
+            );
+        }
+        let bytes =
+            std::fs::read(&file).with_context(|| format!("{}: cannot read", file.display()))?;
+        counterexamples.push((cx, bytes));
+    }
+    for &family in &c.families {
+        let n = counterexamples
+            .iter()
+            .filter(|(x, _)| x.family == family)
+            .count();
+        if n > c.max_counterexamples {
+            bail!(
+                "{}: lists {n} counterexamples of family {}, more than `config.max_counterexamples` = {}",
+                index.display(),
+                family.name(),
+                c.max_counterexamples
+            );
+        }
+    }
+    Ok(Part {
+        summary: s,
+        rates: rates_of,
+        lambdas: lambdas_of,
+        counterexamples,
+    })
+}
+
 /// Merge complete outputs of the same settings over disjoint index ranges into `out`
-/// (rates, counterexamples, and summary.json last).
+/// (rates, counterexamples, and summary.json last). Every input is validated first, as
+/// the sweep would have written it ([`read_part`]); `out` may not be, hold or lie inside
+/// an input. Nothing is written unless every input is sound.
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
     if dirs.is_empty() {
         bail!("stress merge: no input directories given, expected DIR...");
     }
     crate::io::check_out_dir(out)?;
-    let mut parts: Vec<(PathBuf, Summary)> = Vec::new();
+    crate::merge_check::out_apart_from_inputs(out, dirs)?;
+    let mut summaries: Vec<(PathBuf, Summary)> = Vec::new();
     for d in dirs {
         let s = read_summary(d)?;
         if !s.complete {
@@ -389,7 +759,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
                 s.mdps_planned
             );
         }
-        if let Some((first_dir, first)) = parts.first() {
+        check_summary(&d.join("summary.json"), &s)?;
+        if let Some((first_dir, first)) = summaries.first() {
             if let Some(diff) = config_difference(&s.config, &first.config) {
                 bail!(
                     "{}: {diff} ({}); outputs of different settings cannot be merged",
@@ -398,10 +769,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
                 );
             }
         }
-        parts.push((d.clone(), s));
+        summaries.push((d.clone(), s));
     }
-    parts.sort_by_key(|(_, s)| s.index_range[0]);
-    for w in parts.windows(2) {
+    summaries.sort_by_key(|(_, s)| s.index_range[0]);
+    for w in summaries.windows(2) {
         let (a, b) = (&w[0], &w[1]);
         if b.1.index_range[0] != a.1.index_range[1] {
             bail!(
@@ -413,43 +784,48 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
             );
         }
     }
-    let config = parts[0].1.config.clone();
+    let config = summaries[0].1.config.clone();
     let range = (
-        parts[0].1.index_range[0],
-        parts.last().expect("non-empty").1.index_range[1],
+        summaries[0].1.index_range[0],
+        summaries.last().expect("non-empty").1.index_range[1],
     );
+    config
+        .check_values("stress merge", range.1 - range.0)
+        .map_err(anyhow::Error::msg)?;
+    let parts = summaries
+        .into_iter()
+        .map(|(d, s)| read_part(&d, s))
+        .collect::<Result<Vec<Part>>>()?;
     let np = config.points.len();
+    // Every input is sound: now write.
     let out = crate::io::create_out_dir(out)?;
+    clean_leftovers(&out)?;
     let cx_dir = out.join("counterexamples");
+    // An earlier result's counterexamples would mix into this one's.
+    if cx_dir.exists() {
+        std::fs::remove_dir_all(&cx_dir)
+            .with_context(|| format!("{}: cannot remove old results", cx_dir.display()))?;
+    }
     let mut stats = Vec::new();
     let mut rates_all = Vec::new();
     let mut index_all: Vec<Counterexample> = Vec::new();
-    for &family in &config.families {
+    for (fi, &family) in config.families.iter().enumerate() {
         let mut rates = Vec::new();
         let mut lambdas = Vec::new();
         let mut saved: Vec<Counterexample> = Vec::new();
-        for (dir, s) in &parts {
-            let rows = s.index_range[1] - s.index_range[0];
-            rates.extend(read_rates(dir, "rates", family, rows, np)?);
-            if config.lambda_star {
-                lambdas.extend(read_rates(dir, "lambda", family, rows, np)?);
-            }
-            let index = dir.join("counterexamples").join("index.json");
-            if index.exists() {
-                let text = std::fs::read_to_string(&index)
-                    .with_context(|| format!("{}: cannot read", index.display()))?;
-                let list: Vec<Counterexample> = serde_json::from_str(&text)
-                    .with_context(|| format!("{}: malformed", index.display()))?;
-                for c in list.into_iter().filter(|c| c.family == family) {
-                    if saved.len() < config.max_counterexamples {
-                        std::fs::create_dir_all(&cx_dir)
-                            .with_context(|| format!("{}: cannot create", cx_dir.display()))?;
-                        let src = dir.join("counterexamples").join(&c.file);
-                        let bytes = std::fs::read(&src)
-                            .with_context(|| format!("{}: cannot read", src.display()))?;
-                        crate::io::write_atomic(&cx_dir.join(&c.file), &bytes)?;
-                        saved.push(c);
-                    }
+        for part in &parts {
+            rates.extend_from_slice(&part.rates[fi]);
+            lambdas.extend_from_slice(&part.lambdas[fi]);
+            for (c, bytes) in part
+                .counterexamples
+                .iter()
+                .filter(|(c, _)| c.family == family)
+            {
+                if saved.len() < config.max_counterexamples {
+                    std::fs::create_dir_all(&cx_dir)
+                        .with_context(|| format!("{}: cannot create", cx_dir.display()))?;
+                    crate::io::write_atomic(&cx_dir.join(&c.file), bytes)?;
+                    saved.push(c.clone());
                 }
             }
         }
@@ -475,7 +851,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
     if !index_all.is_empty() {
         crate::io::write_json(&cx_dir.join("index.json"), &index_all)?;
     }
-    let seconds: f64 = parts.iter().map(|(_, s)| s.timing.seconds).sum();
+    let seconds: f64 = parts.iter().map(|p| p.summary.timing.seconds).sum();
     let covered: u64 = stats.iter().map(|(f, _)| f.mdps).sum();
     let timing = Timing {
         seconds,
@@ -486,7 +862,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
         },
         threads: parts
             .iter()
-            .map(|(_, s)| s.timing.threads)
+            .map(|p| p.summary.timing.threads)
             .max()
             .unwrap_or(1),
     };

@@ -193,6 +193,7 @@ pub fn run_search(
     out: &Path,
 ) -> Result<SearchReport> {
     let out = crate::io::create_out_dir(out)?;
+    super::run::clean_leftovers(&out)?;
     let cx_dir = out.join("counterexamples");
     let settings = config.solve_settings();
     let t0 = std::time::Instant::now();

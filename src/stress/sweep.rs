@@ -38,9 +38,24 @@ impl Point {
 /// Parse `a:b,a:b,...`; add `line` points on α + β = 1 (α = i/(line−1)), drop exact
 /// duplicates, and put (0, 0) first (added when absent: it is the baseline).
 pub fn parse_points(list: &str, line: usize) -> Result<Vec<Point>, String> {
+    parse_points_of("--points", list, line)
+}
+
+/// [`parse_points`] of the value of `flag` (errors name it): at most
+/// [`MAX_POINTS`](crate::limits::MAX_POINTS) points with the line's.
+pub fn parse_points_of(flag: &str, list: &str, line: usize) -> Result<Vec<Point>, String> {
+    use crate::limits::{at_most, MAX_POINTS};
     let bad = |item: &str, why: &str| {
-        format!("--points {list:?}: item {item:?} {why}, expected a:b,a:b,... with finite numbers")
+        format!("{flag} {list:?}: item {item:?} {why}, expected a:b,a:b,... with finite numbers")
     };
+    at_most("--line", line, MAX_POINTS).map_err(|e| e.to_string())?;
+    let items = list.split(',').count();
+    if items.saturating_add(line) > MAX_POINTS {
+        return Err(format!(
+            "{flag} and --line: {items} + {line} points exceed the limit of {MAX_POINTS} \
+             (docs/cli.md, Limits)"
+        ));
+    }
     let mut points: Vec<Point> = Vec::new();
     for item in list.split(',') {
         let item = item.trim();
@@ -70,9 +85,12 @@ pub fn parse_points(list: &str, line: usize) -> Result<Vec<Point>, String> {
         let alpha = i as f64 / (line - 1) as f64;
         points.push(Point::new(alpha, 1.0 - alpha));
     }
+    // Exact duplicates by value (−0 is 0), in linear time: a million points stay fast.
+    let key = |p: &Point| ((p.alpha + 0.0).to_bits(), (p.beta + 0.0).to_bits());
     let mut out: Vec<Point> = vec![Point::new(0.0, 0.0)];
+    let mut seen: std::collections::HashSet<(u64, u64)> = out.iter().map(key).collect();
     for p in points {
-        if !out.iter().any(|q| q.alpha == p.alpha && q.beta == p.beta) {
+        if seen.insert(key(&p)) {
             out.push(p);
         }
     }
@@ -129,6 +147,43 @@ impl SweepConfig {
             .regularized(std::borrow::Cow::Borrowed(&features))
             .into_owned();
         Ok((run, self.lambda_star.then_some(features)))
+    }
+
+    /// The growth rates (and λ*) a run over `rows` MDPs of every family holds in
+    /// memory, at most [`MAX_STRESS_VALUES`](crate::limits::MAX_STRESS_VALUES); `what`
+    /// names the run in the error (e.g. `--count 10 (--shard 0/2)`).
+    pub fn check_values(&self, what: &str, rows: u64) -> Result<(), String> {
+        use crate::limits::MAX_STRESS_VALUES;
+        let per_mdp = self.points.len() as u128
+            * self.families.len() as u128
+            * if self.lambda_star { 2 } else { 1 };
+        let values = rows as u128 * per_mdp;
+        if values > MAX_STRESS_VALUES {
+            return Err(format!(
+                "{what}: {rows} MDPs × {} points × {} families{} are {values} values, \
+                 above the limit of {MAX_STRESS_VALUES} (docs/cli.md, Limits); use --shard I/N",
+                self.points.len(),
+                self.families.len(),
+                if self.lambda_star { " × 2 (λ*)" } else { "" }
+            ));
+        }
+        Ok(())
+    }
+
+    /// What `--search` keeps of every start (its climbed MDP and its rates), at most
+    /// [`MAX_STRESS_VALUES`](crate::limits::MAX_STRESS_VALUES) numbers.
+    pub fn check_search_values(&self) -> Result<(), String> {
+        use crate::limits::MAX_STRESS_VALUES;
+        let starts = self.count as u128 * self.families.len() as u128;
+        let values = starts * (self.mdp.mdp_entries() + 2 * self.points.len() as u128);
+        if values > MAX_STRESS_VALUES {
+            return Err(format!(
+                "--count {} (--search): {starts} starts keep {values} numbers (each its climbed \
+                 MDP), above the limit of {MAX_STRESS_VALUES} (docs/cli.md, Limits)",
+                self.count
+            ));
+        }
+        Ok(())
     }
 
     pub fn solve_settings(&self) -> SolveSettings {

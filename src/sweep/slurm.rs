@@ -32,6 +32,53 @@ pub fn which(program: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// A value that goes into sweep.json, a printed command line or the batch script may
+/// hold no control character (below U+0020, or U+007F): a newline would start a new
+/// line of the script. The error names `flag` and shows the value escaped.
+pub fn check_no_control(flag: &str, value: &str) -> Result<()> {
+    if let Some(c) = value.chars().find(|c| c.is_ascii_control()) {
+        bail!(
+            "{flag} {:?}: holds the control character {:?}, expected printable text",
+            value,
+            c
+        );
+    }
+    Ok(())
+}
+
+/// `s` as one word of an `#SBATCH` line, quoted the way sbatch reads those lines (its
+/// `_get_argument`): double quotes group, a backslash escapes the next character, an
+/// unescaped `#` starts a comment, and single quotes are ordinary characters. So a word
+/// that needs quoting is written `"…"` with `"`, `\` and `#` escaped.
+pub fn sbatch_word(s: &str) -> String {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./:=,@%+".contains(c))
+    {
+        return s.to_string();
+    }
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        if matches!(c, '"' | '\\' | '#') {
+            out.push('\\');
+        }
+        out.push(c);
+    }
+    out.push('"');
+    out
+}
+
+/// The words of one `--slurm-arg` value (split at whitespace, as sbatch splits an
+/// `#SBATCH` line), each quoted with [`sbatch_word`]: the value's own quotes, `#` and
+/// backslashes are kept as written.
+fn quoted_words(value: &str) -> String {
+    value
+        .split_whitespace()
+        .map(sbatch_word)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// Checks `--slurm-time`: Slurm's [D-]HH:MM:SS, MM:SS or minutes.
 pub fn check_time(s: &str) -> Result<()> {
     let (days, rest) = match s.split_once('-') {
@@ -66,7 +113,29 @@ pub fn check_mem(s: &str) -> Result<()> {
 /// requeues its own element (`--requeue` keeps it requeueable); when Slurm itself
 /// preempts or requeues the element, every process gets SIGTERM directly and the
 /// element goes back to the queue without the script's help.
-pub fn script(kind: Kind, dir: &Path, exe: &Path, indices: &[usize], o: &SlurmOptions) -> String {
+/// Every value written into it is checked for control characters first (the error
+/// names the flag), so no value can start a line of its own.
+pub fn script(
+    kind: Kind,
+    dir: &Path,
+    exe: &Path,
+    indices: &[usize],
+    o: &SlurmOptions,
+) -> Result<String> {
+    check_no_control("--out", &dir.to_string_lossy())?;
+    check_no_control("the crossnorm binary's path", &exe.to_string_lossy())?;
+    for (flag, v) in [
+        ("--slurm-partition", &o.partition),
+        ("--slurm-time", &o.time),
+        ("--slurm-mem", &o.mem),
+    ] {
+        if let Some(v) = v {
+            check_no_control(flag, v)?;
+        }
+    }
+    for a in &o.extra {
+        check_no_control("--slurm-arg", a)?;
+    }
     let q = |p: &Path| super::shell_quote(&p.to_string_lossy());
     let mut s = String::from("#!/bin/bash\n");
     s.push_str(
@@ -79,25 +148,34 @@ pub fn script(kind: Kind, dir: &Path, exe: &Path, indices: &[usize], o: &SlurmOp
         array_spec(indices)
     ));
     s.push_str(&format!(
-        "#SBATCH --output={}\n",
-        q(&dir.join("logs").join("%a.log"))
+        "#SBATCH {}\n",
+        sbatch_word(&format!(
+            "--output={}",
+            dir.join("logs").join("%a.log").to_string_lossy()
+        ))
     ));
     s.push_str("#SBATCH --open-mode=append\n");
     s.push_str("#SBATCH --ntasks=1\n");
     s.push_str(&format!("#SBATCH --cpus-per-task={}\n", o.cpus));
     s.push_str("#SBATCH --signal=B:TERM@120\n");
     s.push_str("#SBATCH --requeue\n");
+    // Every value is one quoted word of sbatch's own syntax ([`sbatch_word`]); control
+    // characters were refused when the flags were parsed.
+    let w = sbatch_word;
     if let Some(p) = &o.partition {
-        s.push_str(&format!("#SBATCH --partition={p}\n"));
+        s.push_str(&format!("#SBATCH {}\n", w(&format!("--partition={p}"))));
     }
     if let Some(t) = &o.time {
-        s.push_str(&format!("#SBATCH --time={t}\n"));
+        s.push_str(&format!("#SBATCH {}\n", w(&format!("--time={t}"))));
     }
     if let Some(m) = &o.mem {
-        s.push_str(&format!("#SBATCH --mem={m}\n"));
+        s.push_str(&format!("#SBATCH {}\n", w(&format!("--mem={m}"))));
     }
     for a in &o.extra {
-        s.push_str(&format!("#SBATCH {a}\n"));
+        let words = quoted_words(a);
+        if !words.is_empty() {
+            s.push_str(&format!("#SBATCH {words}\n"));
+        }
     }
     s.push_str(&format!(
         r#"
@@ -120,7 +198,7 @@ exit "$rc"
         exe = q(exe),
         dir = q(dir),
     ));
-    s
+    Ok(s)
 }
 
 /// Submit `script_path` with sbatch; the array job id.
