@@ -18,8 +18,8 @@ const EXEC_HELP: &str = "
   --slurm-time HH:MM:SS     sbatch --time
   --slurm-mem SIZE          sbatch --mem (e.g. 4G)
   --slurm-cpus N            sbatch --cpus-per-task [default: 1; tasks are single-threaded]
-  --slurm-arg \"...\"         one more #SBATCH line: sbatch options, each word shell-quoted (repeatable)
-Values with control characters (newline, tab, ...) are refused.
+  --slurm-arg \"...\"         one more #SBATCH line (repeatable); each word is written quoted
+A value with a control character (newline, CR, tab, ESC, ...) is refused.
 Re-running the same command on DIR runs only what is not done; a different sweep on
 an existing DIR is an error.";
 

@@ -502,6 +502,36 @@ mod tests {
     }
 
     #[test]
+    fn control_characters_are_refused_and_sbatch_words_quoted() {
+        for c in ['\0', '\n', '\r', '\t', '\u{1b}', '\u{7f}'] {
+            let v = format!("--qos=low{c}rm -rf /");
+            let e = slurm::check_no_control("--slurm-arg", &v)
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("--slurm-arg \"--qos=low"), "{e}");
+            let opts = slurm::SlurmOptions {
+                cpus: 1,
+                extra: vec![v],
+                ..Default::default()
+            };
+            let dir = Path::new("/sweeps/a");
+            assert!(slurm::script(Kind::Stress, dir, Path::new("/bin/x"), &[0], &opts).is_err());
+            let bad_dir = PathBuf::from(format!("/sweeps/a{c}b"));
+            let plain = slurm::SlurmOptions {
+                cpus: 1,
+                ..Default::default()
+            };
+            assert!(
+                slurm::script(Kind::Stress, &bad_dir, Path::new("/bin/x"), &[0], &plain).is_err()
+            );
+        }
+        assert!(slurm::check_no_control("--slurm-arg", "--comment=é ü ∞").is_ok());
+        assert_eq!(slurm::sbatch_word("--qos=low"), "--qos=low");
+        assert_eq!(slurm::sbatch_word("a b"), "\"a b\"");
+        assert_eq!(slurm::sbatch_word(r#"x"y\z#w'v"#), r#""x\"y\\z\#w'v""#);
+    }
+
+    #[test]
     fn shell_quoting() {
         assert_eq!(shell_quote("--alpha=-1:2:7"), "--alpha=-1:2:7");
         assert_eq!(shell_quote("a b"), "'a b'");
