@@ -946,5 +946,25 @@ fn errors_name_the_flag_that_was_typed() {
         &args,
         "error: --search-point \"0.5:0.5,1:0\": a list, expected one point a:b with finite numbers",
     );
+    // `sweep train` once named both of two flags for either.
+    refused(
+        &[
+            "sweep",
+            "train",
+            "--preset",
+            "td3",
+            "--env",
+            "PointMass-v0",
+            "--seeds",
+            "0",
+            "--steps",
+            "100",
+            "--log-every",
+            "0",
+            "--out",
+            s(&out),
+        ],
+        "error: --log-every: value 0 is invalid, expected a positive number of steps",
+    );
     assert!(!out.exists());
 }

@@ -380,8 +380,13 @@ fn train_tasks(p: &Parsed) -> Result<Vec<Task>> {
         if a.steps.is_none() {
             bail!("sweep train: --steps is required");
         }
-        if a.checkpoint_every == 0 || a.log_every == 0 {
-            bail!("--checkpoint-every and --log-every: expected positive integers");
+        for (flag, v) in [
+            ("--checkpoint-every", a.checkpoint_every),
+            ("--log-every", a.log_every),
+        ] {
+            if v == 0 {
+                bail!("{flag}: value 0 is invalid, expected a positive number of steps");
+            }
         }
         let env = a.env.clone().expect("set above");
         if !checked_envs.contains(&env) {
@@ -614,12 +619,8 @@ fn define_and_run(kind: Kind, raw: &[String]) -> Result<()> {
     // those of tasks that were killed mid-write when none is queued or running now.
     crate::io::remove_stale_temps(&dir);
     crate::io::remove_stale_temps(&dir.join("inputs"));
-    if !file.submissions.is_empty() {
-        let states = sweep::states(&dir, &file)?;
-        if !states.iter().any(TaskState::is_active) {
-            crate::io::remove_stale_temps(&sweep::status_dir(&dir));
-        }
-    } else {
+    let states = sweep::states(&dir, &file)?;
+    if !states.iter().any(TaskState::is_active) {
         crate::io::remove_stale_temps(&sweep::status_dir(&dir));
     }
     for sub in ["logs", "status"] {
@@ -636,7 +637,6 @@ fn define_and_run(kind: Kind, raw: &[String]) -> Result<()> {
     }
     file.save(&dir)?;
 
-    let states = sweep::states(&dir, &file)?;
     let todo: Vec<usize> = states
         .iter()
         .enumerate()
