@@ -155,9 +155,27 @@ impl Fields<'_> {
     }
 }
 
+/// A `.npy` file must be about the size of a float64 `rows × cols` array (its data and a
+/// header of at most 64 KiB) before it is read: a corrupted header that claims a huge
+/// shape is an error, not an allocation abort.
+pub fn check_npy_size(path: &Path, rows: u64, cols: u64) -> Result<()> {
+    let len = std::fs::metadata(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?
+        .len() as u128;
+    let data = rows as u128 * cols as u128 * 8;
+    if len < data || len > data + 65_536 {
+        bail!(
+            "{}: {len} bytes, expected a float64 [{rows}, {cols}] array ({data} bytes of data and a header)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 /// A float64 2-D array of `shape`, read from `dir/name`.
 fn read_array(dir: &Path, name: &str, shape: [usize; 2]) -> Result<Vec<f64>> {
     let p = dir.join(name);
+    check_npy_size(&p, shape[0] as u64, shape[1] as u64)?;
     let a: ndarray::Array2<f64> = ndarray_npy::read_npy(&p)
         .with_context(|| format!("{}: cannot read as a float64 2-D .npy array", p.display()))?;
     if a.shape() != shape {

@@ -453,6 +453,22 @@ fn stress_merge_refuses_corrupted_shards() {
         ),
     );
 
+    // A rates array cut short (a full disk, a partial copy).
+    let dirs = shards(&tmp.path().join("short"));
+    let rates = dirs[0].join("rates-dense.npy");
+    let bytes = std::fs::read(&rates).unwrap();
+    std::fs::write(&rates, &bytes[..bytes.len() / 2]).unwrap();
+    merge_refused(
+        &merge_args(&dirs, &out),
+        &dirs,
+        &out,
+        &format!(
+            "error: {}: {} bytes, expected a float64 [100, 5] array (4000 bytes of data and a header)",
+            rates.display(),
+            bytes.len() / 2
+        ),
+    );
+
     // A finite value changed: the statistics of the array no longer are summary.json's.
     let dirs = shards(&tmp.path().join("flip"));
     let rates = dirs[0].join("rates-dense.npy");
