@@ -104,3 +104,6 @@ pub const MAX_STRESS_VALUES: u128 = 1 << 30;
 /// Tasks of one `sweep` (`--shards`, `--tiles`, presets × envs × seeds): sweep.json
 /// holds each task's command line.
 pub const MAX_TASKS: usize = 100_000;
+
+/// Seconds between two looks of `sweep wait --poll` at the queue: a day.
+pub const MAX_POLL_SECONDS: f64 = 86_400.0;

@@ -262,7 +262,46 @@ fn huge_sweep_counts_are_refused_before_any_task_is_made() {
         ],
         "error: --preset, --env and --seeds: the sweep (presets × envs × seeds) has 2000000 elements, above the limit of 100000 (docs/cli.md, Limits)",
     );
+    refused(
+        &[
+            "sweep",
+            "train",
+            "--preset",
+            "td3",
+            "--env",
+            "PointMass-v0",
+            "--seeds",
+            "0-999999,1000000-1999999",
+            "--steps",
+            "100",
+            "--out",
+            d,
+        ],
+        "error: --seeds \"0-999999,1000000-1999999\": the list holds more than a million values, expected sbatch array syntax: 0-9 (inclusive), 0,3,5 or 3",
+    );
     assert!(!dir.exists(), "a refused sweep created {}", dir.display());
+    // `sweep wait --poll` (1e300 once panicked in Duration).
+    ok(&[
+        "sweep",
+        "stress",
+        "--family",
+        "dense",
+        "--states",
+        "5",
+        "--features",
+        "3",
+        "--count",
+        "20",
+        "--shards",
+        "2",
+        "--dry-run",
+        "--out",
+        d,
+    ]);
+    refused(
+        &["sweep", "wait", d, "--poll", "100000"],
+        "error: --poll 100000: expected a positive number of seconds, at most 86400 (docs/cli.md, Limits)",
+    );
 }
 
 // ---------------------------------------------------------------- (7) leftovers

@@ -832,8 +832,9 @@ fn status(dir: &Path) -> Result<Vec<TaskState>> {
 }
 
 fn wait(dir: &Path, poll: f64) -> Result<()> {
-    if !(poll.is_finite() && poll > 0.0) {
-        bail!("--poll {poll}: expected a positive number of seconds");
+    let max = crate::limits::MAX_POLL_SECONDS;
+    if !(poll.is_finite() && poll > 0.0 && poll <= max) {
+        bail!("--poll {poll}: expected a positive number of seconds, at most {max} (docs/cli.md, Limits)");
     }
     let file = SweepFile::load(dir)?;
     loop {

@@ -470,6 +470,9 @@ pub fn parse_array(flag: &str, s: &str) -> Result<Vec<u64>> {
                 if b - a >= 1_000_000 {
                     return Err(bad("the range holds more than a million values"));
                 }
+                if out.len() as u64 + (b - a + 1) > 1_000_000 {
+                    return Err(bad("the list holds more than a million values"));
+                }
                 out.extend(a..=b);
             }
             None => out.push(num(part)?),
@@ -493,6 +496,14 @@ mod tests {
         assert_eq!(parse_array("--seeds", "0,3,5").unwrap(), vec![0, 3, 5]);
         assert_eq!(parse_array("--seeds", "3").unwrap(), vec![3]);
         assert_eq!(parse_array("--seeds", "5,0-2,1").unwrap(), vec![0, 1, 2, 5]);
+        let many = (0..3).map(|i| format!("{}-{}", i * 500_000, i * 500_000 + 499_999));
+        let e = parse_array("--seeds", &many.collect::<Vec<_>>().join(","))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("the list holds more than a million values"),
+            "{e}"
+        );
         for bad in ["", "a", "3-1", "1-", "-1", "1,,2"] {
             let e = parse_array("--seeds", bad).unwrap_err().to_string();
             assert!(e.starts_with("--seeds"), "{e}");
