@@ -113,7 +113,7 @@ fn huge_stress_sizes_are_refused_before_anything_is_allocated() {
             "--features",
             "100000000",
             &[],
-            "error: --features: value 100000000 exceeds the limit of 10000 (docs/cli.md, Limits)",
+            "error: --features: value 100000000 exceeds the limit of 4096 (docs/cli.md, Limits)",
         ),
         (
             "--actions",

@@ -384,7 +384,7 @@ fn train_tasks(p: &Parsed) -> Result<Vec<Task>> {
             ("--checkpoint-every", a.checkpoint_every),
             ("--log-every", a.log_every),
         ] {
-            if v == 0 {
+            if v == Some(0) {
                 bail!("{flag}: value 0 is invalid, expected a positive number of steps");
             }
         }

@@ -107,18 +107,19 @@ impl MdpSettings {
     }
 
     /// The sizes against the stated limits ([`crate::limits`]), checked before anything
-    /// is allocated: each of `--states`, `--features`, `--actions` at most
-    /// [`MAX_MDP_DIM`](crate::limits::MAX_MDP_DIM), and one MDP at most
-    /// [`MAX_MDP_ENTRIES`](crate::limits::MAX_MDP_ENTRIES) numbers. The error names the
-    /// flags and the values.
+    /// is allocated: `--states` and `--actions` at most
+    /// [`MAX_MDP_DIM`](crate::limits::MAX_MDP_DIM), `--features` at most
+    /// [`MAX_FEATURES`](crate::limits::MAX_FEATURES) (what every problem may have), and
+    /// one MDP at most [`MAX_MDP_ENTRIES`](crate::limits::MAX_MDP_ENTRIES) numbers. The
+    /// error names the flags and the values.
     pub fn check_limits(&self) -> Result<(), String> {
-        use crate::limits::{at_most, MAX_MDP_DIM, MAX_MDP_ENTRIES};
-        for (flag, v) in [
-            ("--states", self.states),
-            ("--features", self.features),
-            ("--actions", self.actions),
+        use crate::limits::{at_most, MAX_FEATURES, MAX_MDP_DIM, MAX_MDP_ENTRIES};
+        for (flag, v, max) in [
+            ("--states", self.states, MAX_MDP_DIM),
+            ("--features", self.features, MAX_FEATURES),
+            ("--actions", self.actions, MAX_MDP_DIM),
         ] {
-            at_most(flag, v, MAX_MDP_DIM).map_err(|e| e.to_string())?;
+            at_most(flag, v, max).map_err(|e| e.to_string())?;
         }
         let entries = self.mdp_entries();
         if entries > MAX_MDP_ENTRIES as u128 {
