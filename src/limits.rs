@@ -100,6 +100,25 @@ pub const MAX_STUDY_RUNS: u128 = 100_000;
 /// 10⁸ points are 2.4 GB.
 pub const MAX_LOG_POINTS: u128 = 100_000_000;
 
+/// Numbers in one random MDP of `stress` (transitions n·A·n, features n·k or n·A·k,
+/// rewards and policies): 10⁸ are 0.8 GB of f64, held once per worker thread.
+pub const MAX_MDP_ENTRIES: usize = 100_000_000;
+
+/// Points of one stress sweep (`--points` and `--line` together): each point is a
+/// column of every rates array and one growth rate per MDP.
+pub const MAX_POINTS: usize = 1_000_000;
+
+/// Growth rates (and λ*) one stress run or merge holds in memory: MDPs of its slice ×
+/// points × families (× 2 with `--lambda-star`); 2³⁰ are 8 GiB of f64.
+pub const MAX_STRESS_VALUES: u128 = 1 << 30;
+
+/// Tasks of one `sweep` (`--shards`, `--tiles`, presets × envs × seeds): sweep.json
+/// holds each task's command line.
+pub const MAX_TASKS: usize = 100_000;
+
+/// Seconds between two looks of `sweep wait --poll` at the queue: a day.
+pub const MAX_POLL_SECONDS: f64 = 86_400.0;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -126,22 +145,3 @@ mod tests {
         );
     }
 }
-
-/// Numbers in one random MDP of `stress` (transitions n·A·n, features n·k or n·A·k,
-/// rewards and policies): 10⁸ are 0.8 GB of f64, held once per worker thread.
-pub const MAX_MDP_ENTRIES: usize = 100_000_000;
-
-/// Points of one stress sweep (`--points` and `--line` together): each point is a
-/// column of every rates array and one growth rate per MDP.
-pub const MAX_POINTS: usize = 1_000_000;
-
-/// Growth rates (and λ*) one stress run or merge holds in memory: MDPs of its slice ×
-/// points × families (× 2 with `--lambda-star`); 2³⁰ are 8 GiB of f64.
-pub const MAX_STRESS_VALUES: u128 = 1 << 30;
-
-/// Tasks of one `sweep` (`--shards`, `--tiles`, presets × envs × seeds): sweep.json
-/// holds each task's command line.
-pub const MAX_TASKS: usize = 100_000;
-
-/// Seconds between two looks of `sweep wait --poll` at the queue: a day.
-pub const MAX_POLL_SECONDS: f64 = 86_400.0;
