@@ -470,6 +470,9 @@ pub fn parse_array(flag: &str, s: &str) -> Result<Vec<u64>> {
                 if b - a >= 1_000_000 {
                     return Err(bad("the range holds more than a million values"));
                 }
+                if out.len() as u64 + (b - a + 1) > 1_000_000 {
+                    return Err(bad("the list holds more than a million values"));
+                }
                 out.extend(a..=b);
             }
             None => out.push(num(part)?),
@@ -493,12 +496,50 @@ mod tests {
         assert_eq!(parse_array("--seeds", "0,3,5").unwrap(), vec![0, 3, 5]);
         assert_eq!(parse_array("--seeds", "3").unwrap(), vec![3]);
         assert_eq!(parse_array("--seeds", "5,0-2,1").unwrap(), vec![0, 1, 2, 5]);
+        let many = (0..3).map(|i| format!("{}-{}", i * 500_000, i * 500_000 + 499_999));
+        let e = parse_array("--seeds", &many.collect::<Vec<_>>().join(","))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("the list holds more than a million values"),
+            "{e}"
+        );
         for bad in ["", "a", "3-1", "1-", "-1", "1,,2"] {
             let e = parse_array("--seeds", bad).unwrap_err().to_string();
             assert!(e.starts_with("--seeds"), "{e}");
         }
         assert_eq!(array_spec(&[0, 1, 2, 3, 5, 7, 8, 9]), "0-3,5,7-9");
         assert_eq!(array_spec(&[4]), "4");
+    }
+
+    #[test]
+    fn control_characters_are_refused_and_sbatch_words_quoted() {
+        for c in ['\0', '\n', '\r', '\t', '\u{1b}', '\u{7f}'] {
+            let v = format!("--qos=low{c}rm -rf /");
+            let e = slurm::check_no_control("--slurm-arg", &v)
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("--slurm-arg \"--qos=low"), "{e}");
+            let opts = slurm::SlurmOptions {
+                cpus: 1,
+                extra: vec![v],
+                ..Default::default()
+            };
+            let dir = Path::new("/sweeps/a");
+            assert!(slurm::script(Kind::Stress, dir, Path::new("/bin/x"), &[0], &opts).is_err());
+            let bad_dir = PathBuf::from(format!("/sweeps/a{c}b"));
+            let plain = slurm::SlurmOptions {
+                cpus: 1,
+                ..Default::default()
+            };
+            assert!(
+                slurm::script(Kind::Stress, &bad_dir, Path::new("/bin/x"), &[0], &plain).is_err()
+            );
+        }
+        assert!(slurm::check_no_control("--slurm-arg", "--comment=é ü ∞").is_ok());
+        assert_eq!(slurm::sbatch_word("--qos=low"), "--qos=low");
+        assert_eq!(slurm::sbatch_word("a b"), "\"a b\"");
+        assert_eq!(slurm::sbatch_word(r#"x"y\z#w'v"#), r#""x\"y\\z\#w'v""#);
     }
 
     #[test]
