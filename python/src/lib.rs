@@ -20,16 +20,15 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyList, PyString};
 use serde_json::Value;
 
-use crossnorm::cli::phase_diagram::Args as PhaseArgs;
+use crossnorm::run::phase::{PhaseRequest, PhaseSettings, PhaseSource, DEFAULT_AXIS};
 use crossnorm::cli::stress::SweepArgs;
 use crossnorm::linear::load::{load_file, load_mdp, LoadError, ProblemSpec};
 use crossnorm::linear::random::FeatureDist;
 use crossnorm::linear::solve::iterate_theta;
 use crossnorm::linear::{
-    Axis, FeatureNorm, Grid, GridResult, Method, PixelResult, Prepared, Problem, ProblemError,
-    Rows, Scale, SolveSettings, Verdict,
+    Axis, FeatureNorm, Grid, Method, PixelResult, Prepared, Problem, ProblemError, Rows, Scale,
+    SolveSettings, Variant, Verdict,
 };
-use crossnorm::phase_diagram::{problem_json, summary_json, write_run, Extras, RunMeta};
 use crossnorm::stress::families::Family;
 use crossnorm::stress::summary::{family_stats_with, Summary, Timing, KIND};
 use crossnorm::stress::sweep::{run_range_full, SweepConfig};
@@ -422,13 +421,6 @@ fn random_baird(k: usize, dist: &str, seed: u64) -> PyResult<PyProblem> {
 
 #[derive(Parser)]
 #[command(no_binary_name = true)]
-struct PhaseFlags {
-    #[command(flatten)]
-    args: PhaseArgs,
-}
-
-#[derive(Parser)]
-#[command(no_binary_name = true)]
 struct StressFlags {
     #[command(flatten)]
     sweep: SweepArgs,
@@ -439,41 +431,46 @@ fn flag_f64(v: f64) -> String {
     format!("{v}")
 }
 
-/// The CLI's phase-diagram arguments for the given options (None: the CLI's default).
-/// Flags go as `--flag=value`, so a negative value is a value, not a flag.
+/// The phase-diagram settings of the keyword arguments (None: the library's default,
+/// which is the CLI's), validated by the library with the CLI's messages.
 #[allow(clippy::too_many_arguments)]
-fn phase_args(
+fn phase_settings(
     iters: Option<i64>,
     eta: Option<f64>,
     gamma: Option<f64>,
     method: Option<&str>,
     vmax: Option<f64>,
-    out: Option<&PathBuf>,
     variant: &VariantKw,
-) -> PyResult<PhaseArgs> {
-    let mut argv: Vec<String> = variant.argv()?;
+    alpha: Vec<f64>,
+    beta: Vec<f64>,
+) -> PyResult<PhaseSettings> {
+    let mut solve = SolveSettings::default();
     if let Some(i) = iters {
-        argv.push(format!("--iters={i}"));
+        solve.iters = u64::try_from(i).map_err(|_| {
+            value_error(format!(
+                "--iters: value {i} is invalid, expected a positive number of updates"
+            ))
+        })?;
     }
     if let Some(e) = eta {
-        argv.push(format!("--eta={}", flag_f64(e)));
-    }
-    if let Some(g) = gamma {
-        argv.push(format!("--gamma={}", flag_f64(g)));
+        solve.eta = e;
     }
     if let Some(m) = method {
-        parse_enum::<Method>("method", m)?;
-        argv.push(format!("--method={m}"));
+        solve.method = parse_enum::<Method>("method", m)?;
     }
-    if let Some(v) = vmax {
-        argv.push(format!("--vmax={}", flag_f64(v)));
-    }
-    // --out is required by the CLI; without `out` nothing is written, so any path will do.
-    argv.push(format!(
-        "--out={}",
-        out.map_or_else(|| ".".into(), |p| p.to_string_lossy().into_owned())
-    ));
-    Ok(PhaseFlags::try_parse_from(argv).map_err(clap_error)?.args)
+    let settings = PhaseSettings {
+        alpha,
+        beta,
+        tile: None,
+        solve,
+        gamma,
+        variant: variant.variant()?,
+        vmax,
+        lambda_star: variant.lambda_star,
+        contraction: variant.contraction,
+    };
+    settings.validate().map_err(|e| value_error(chain(&e)))?;
+    Ok(settings)
 }
 
 /// The variant keywords of `phase_diagram` (the CLI's --scale, --feature-norm,
@@ -490,6 +487,25 @@ struct VariantKw<'a> {
 }
 
 impl VariantKw<'_> {
+    /// The variant (unvalidated: [`PhaseSettings::validate`] checks it).
+    fn variant(&self) -> PyResult<Variant> {
+        let mut v = Variant::default();
+        if let Some(s) = self.scale {
+            v.scale = parse_enum::<Scale>("scale", s)?;
+        }
+        if let Some(f) = self.feature_norm {
+            v.feature_norm = parse_enum::<FeatureNorm>("feature_norm", f)?;
+        }
+        if let Some(e) = self.norm_eps {
+            v.norm_eps = e;
+        }
+        if let Some(l) = self.l2 {
+            v.l2 = l;
+        }
+        Ok(v)
+    }
+
+    /// The stress command's variant flags (stress still goes through the CLI's parser).
     fn argv(&self) -> PyResult<Vec<String>> {
         let mut argv = Vec::new();
         if let Some(s) = self.scale {
@@ -543,24 +559,6 @@ fn axis_values(
                 .replace("ValueError: ", ""),
         )
     })?;
-    if v.is_empty() {
-        return Err(value_error(format!(
-            "{param}: is empty, expected at least one value"
-        )));
-    }
-    if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-        return Err(value_error(format!(
-            "{param}[{i}]: value {x} is not finite, expected finite values"
-        )));
-    }
-    if let Some(i) = (1..v.len()).find(|&i| v[i] <= v[i - 1]) {
-        return Err(value_error(format!(
-            "{param}[{i}]: value {} is not above {param}[{}] = {}, expected strictly ascending values",
-            v[i],
-            i - 1,
-            v[i - 1]
-        )));
-    }
     Ok(v)
 }
 
@@ -731,7 +729,8 @@ fn phase_diagram(
     lambda_star: bool,
     contraction: bool,
 ) -> PyResult<PyPhaseDiagram> {
-    // Validate everything before solving or touching `out`, as the CLI does.
+    // Validate everything before solving or touching `out`, as the CLI does: the
+    // library's request checks every setting, with the CLI's messages.
     let kw = VariantKw {
         scale,
         feature_norm,
@@ -740,96 +739,51 @@ fn phase_diagram(
         lambda_star,
         contraction,
     };
-    let args = phase_args(iters, eta, gamma, method, vmax, out.as_ref(), &kw)?;
-    let variant = args.variant.variant().map_err(|e| value_error(chain(&e)))?;
     if let Some(dir) = &out {
         crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
     }
-    let alpha = axis_values(py, "alpha", alpha, &args.alpha)?;
-    let beta = axis_values(py, "beta", beta, &args.beta)?;
-    crossnorm::limits::product_at_most(
-        "alpha/beta",
-        "the grid (α × β)",
-        &[alpha.len(), beta.len()],
-        crossnorm::limits::MAX_GRID_PIXELS,
-    )
-    .map_err(|e| value_error(chain(&e)))?;
-    let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
+    let alpha = axis_values(py, "alpha", alpha, DEFAULT_AXIS)?;
+    let beta = axis_values(py, "beta", beta, DEFAULT_AXIS)?;
+    let settings = phase_settings(iters, eta, gamma, method, vmax, &kw, alpha, beta)?;
     let pool = thread_pool(threads)?;
-    let mut solved = problem.get().inner.clone();
-    if let Some(g) = args.gamma {
-        // The CLI's --gamma override (cli::phase_diagram::load_problem).
-        if !(0.0..=1.0).contains(&g) {
-            return Err(value_error(format!("--gamma: value {g} is outside [0, 1]")));
-        }
-        solved.gamma = g;
-    }
-
-    // The variant's features (the CLI's `features_problem`; a tabular problem has its
-    // rows, so layernorm applies to them), ℓ2 added while preparing; borrowed (no copy)
-    // when there is no feature transformation.
-    let features = variant
-        .features(&solved)
-        .map_err(|e| value_error(format!("problem {:?}: {e}", solved.name)))?;
-
+    let inner = &problem.get().inner;
+    let request = PhaseRequest {
+        source: PhaseSource {
+            problem: inner.clone(),
+            // A Python Problem is reduced already: layernorm normalizes its rows.
+            mdp: None,
+            label: format!("problem {:?}", inner.name),
+        },
+        settings,
+    };
+    let job = request.prepare().map_err(|e| value_error(chain(&e)))?;
+    let prepared = py.detach(|| job.prepared());
+    let grid = job.grid();
     let t0 = Instant::now();
-    let prepared = py.detach(|| Prepared::with_l2(&features, variant.l2));
-    let pixels = solve_grid(py, &prepared, &settings, &alpha, &beta, pool.as_ref())?;
+    let pixels = solve_grid(
+        py,
+        &prepared,
+        &job.solve_settings(),
+        &grid.alpha,
+        &grid.beta,
+        pool.as_ref(),
+    )?;
     let solve_seconds = t0.elapsed().as_secs_f64();
-    let extras = if lambda_star || contraction {
-        let grid = Grid {
-            alpha: alpha.clone(),
-            beta: beta.clone(),
-        };
-        py.detach(|| {
-            let run = || {
-                let base = Prepared::new(&features);
-                Extras::compute(
-                    (lambda_star, contraction),
-                    &grid,
-                    &base,
-                    &prepared,
-                    &settings,
-                )
-            };
-            match &pool {
-                Some(p) => p.install(run),
-                None => run(),
-            }
-        })
-    } else {
-        Extras::default()
-    };
-    let result = GridResult {
-        alpha,
-        beta,
-        pixels,
-        inert_features: prepared.dropped(),
-    };
     let threads_used = pool
         .as_ref()
         .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
-    // The CLI's summary.json and, with `out`, its files, written by the same functions.
-    let (meta, summary) = py.detach(|| {
-        let meta = RunMeta::new(&solved, &prepared, settings, args.vmax, variant);
-        let mut summary = summary_json(&meta, &result, solve_seconds, threads_used);
-        extras.summarize(&result, &mut summary);
-        (meta, summary)
+    // The CLI's summary.json and, with `out`, its files, made by the same request.
+    let output = py.detach(|| {
+        in_pool(pool.as_ref(), || {
+            job.finish(&prepared, pixels, solve_seconds, threads_used)
+        })
     });
     if let Some(dir) = &out {
-        py.detach(|| -> anyhow::Result<()> {
-            let out = crossnorm::io::create_out_dir(dir)?;
-            write_run(
-                &out,
-                &result,
-                &problem_json(&solved)?,
-                &meta,
-                &extras,
-                &summary,
-            )
-        })
-        .map_err(|e| PyOSError::new_err(chain(&e)))?;
+        py.detach(|| output.write(dir))
+            .map_err(|e| PyOSError::new_err(chain(&e)))?;
     }
+    let (result, extras, summary, solved) =
+        (&output.result, &output.extras, &output.summary, &output.problem);
 
     let (nb, na) = (result.beta.len(), result.alpha.len());
     // One pass over the pixels into the five arrays, which NumPy then takes over.
@@ -854,7 +808,7 @@ fn phase_diagram(
     let pixel_floor = grid_to_py(py, nb, na, pixel_floor).unbind();
     let verdict = grid_to_py(py, nb, na, verdict).unbind();
     let floor = result.floor();
-    let summary = json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind();
+    let summary = json_to_py(py, summary)?.cast_into::<PyDict>()?.unbind();
     Ok(PyPhaseDiagram {
         alpha: vec_to_py(py, &result.alpha).unbind(),
         beta: vec_to_py(py, &result.beta).unbind(),
@@ -865,12 +819,18 @@ fn phase_diagram(
         verdict,
         floor,
         summary,
-        problem: Py::new(py, PyProblem { inner: solved })?,
+        problem: Py::new(
+            py,
+            PyProblem {
+                inner: solved.clone(),
+            },
+        )?,
         lambda_star: extras
             .lambda_star
-            .map(|ls| grid_to_py(py, nb, na, ls).unbind()),
-        contraction: extras.contraction.map(|c| {
-            let c: Vec<bool> = c;
+            .as_ref()
+            .map(|ls| grid_to_py(py, nb, na, ls.clone()).unbind()),
+        contraction: extras.contraction.as_ref().map(|c| {
+            let c: Vec<bool> = c.clone();
             Array2::from_shape_vec((nb, na), c)
                 .expect("one flag per pixel")
                 .into_pyarray(py)
@@ -929,10 +889,19 @@ fn solve(
     method: Option<&str>,
     theta: bool,
 ) -> PyResult<PyPointResult> {
-    let args = phase_args(iters, eta, gamma, method, None, None, &VariantKw::default())?;
-    let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
     check_point(alpha, beta)?;
-    let solved = with_gamma(&problem.get().inner, args.gamma)?;
+    let phase = phase_settings(
+        iters,
+        eta,
+        gamma,
+        method,
+        None,
+        &VariantKw::default(),
+        vec![alpha],
+        vec![beta],
+    )?;
+    let settings = phase.solve;
+    let solved = with_gamma(&problem.get().inner, phase.gamma)?;
     let (p, th) = py.detach(|| {
         let p = Prepared::new(&solved).solve(alpha, beta, &settings);
         let th = theta.then(|| iterate_theta(&solved, alpha, beta, settings.eta, settings.iters).0);
@@ -987,10 +956,19 @@ fn growth_rate(
     eta: Option<f64>,
     gamma: Option<f64>,
 ) -> PyResult<(f64, f64, &'static str)> {
-    let args = phase_args(None, eta, gamma, None, None, None, &VariantKw::default())?;
-    let settings = args.settings().map_err(|e| value_error(chain(&e)))?;
     check_point(alpha, beta)?;
-    let solved = with_gamma(&problem.get().inner, args.gamma)?;
+    let phase = phase_settings(
+        None,
+        eta,
+        gamma,
+        None,
+        None,
+        &VariantKw::default(),
+        vec![alpha],
+        vec![beta],
+    )?;
+    let settings = phase.solve;
+    let solved = with_gamma(&problem.get().inner, phase.gamma)?;
     let (rate, raw, v) =
         py.detach(|| crossnorm::linear::growth_rate(&solved, alpha, beta, &settings));
     Ok((rate, raw, verdict_name(v)))
