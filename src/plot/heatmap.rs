@@ -103,21 +103,16 @@ where
     root.fill(&WHITE).map_err(draw_err)?;
     let (header, body) = root.split_vertically(62);
     overlined_text(&header, title, (20, 8), 21, &BLACK)?;
-    header
-        .draw(&Text::new(
-            subtitle.to_string(),
-            (20, 36),
-            ("sans-serif", 14).into_font().color(&BLACK.mix(0.7)),
-        ))
-        .map_err(draw_err)?;
+    overlined_text(&header, subtitle, (20, 36), 14, &RGBColor(77, 77, 77))?;
     let (w, _h) = body.dim_in_pixel();
     Ok(body.split_horizontally(w as i32 - 130))
 }
 
-/// Draw `text` at `pos` (its top left) with every "V̄" drawn as a V with a bar over it.
-/// The font has no precomposed V̄, and its combining macron (U+0304) is drawn beside
-/// the V rather than above it, with no advance ("ln V̄after"): so the text is drawn in
-/// pieces and the bar is a line over the V, as wide as the V.
+/// Draw `text` at `pos` (its top left), drawing each letter followed by a combining
+/// macron (U+0304, the V̄ of ln V̄) or circumflex (U+0302, the b̂ of b̂) as the letter with
+/// a bar or a hat drawn over it. The font has no precomposed V̄ or b̂, and draws a
+/// combining mark beside the letter with no advance ("ln V̄after"): so the text is drawn
+/// in pieces and each mark is a line (or two) over its letter, as wide as the letter.
 pub fn overlined_text<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     text: &str,
@@ -128,36 +123,63 @@ pub fn overlined_text<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
+    const MACRON: char = '\u{304}';
+    const CIRCUMFLEX: char = '\u{302}';
     let font = ("sans-serif", size).into_font().color(colour);
+    // Width of `s` as drawn, trailing spaces included (measured through a visible end).
     let width = |s: &str| -> Result<i32> {
         if s.is_empty() {
             return Ok(0);
         }
-        Ok(area.estimate_text_size(s, &font).map_err(draw_err)?.0 as i32)
+        let with = area
+            .estimate_text_size(&format!("{s}|"), &font)
+            .map_err(draw_err)?
+            .0 as i32;
+        let bar = area.estimate_text_size("|", &font).map_err(draw_err)?.0 as i32;
+        Ok(with - bar)
     };
+    let chars: Vec<char> = text.chars().collect();
     let mut x = x;
-    let mut pieces = text.split("V\u{304}").peekable();
-    while let Some(piece) = pieces.next() {
+    let mut piece = String::new();
+    let mut i = 0;
+    let stroke = colour.stroke_width((size / 12).max(1));
+    while i < chars.len() {
+        let mark = chars.get(i + 1).copied().filter(|c| *c == MACRON || *c == CIRCUMFLEX);
+        let Some(mark) = mark else {
+            piece.push(chars[i]);
+            i += 1;
+            continue;
+        };
         if !piece.is_empty() {
-            area.draw(&Text::new(piece.to_string(), (x, y), font.clone()))
+            area.draw(&Text::new(piece.clone(), (x, y), font.clone()))
                 .map_err(draw_err)?;
-            // Trailing spaces count: estimate through a visible end mark.
-            x += width(&format!("{piece}|"))? - width("|")?;
+            x += width(&piece)?;
+            piece.clear();
         }
-        if pieces.peek().is_some() {
-            area.draw(&Text::new("V".to_string(), (x, y), font.clone()))
+        let letter = chars[i].to_string();
+        area.draw(&Text::new(letter.clone(), (x, y), font.clone()))
+            .map_err(draw_err)?;
+        let w = width(&letter)?;
+        // plotters puts a text's cap height about 0.1 em above `y` (measured on the PNG:
+        // a size-21 V spans y − 2 to y + 10); the mark goes 2–3 px above a capital, and
+        // as low over a lower-case letter's ascender.
+        let top = y - (size as f64 * 0.22).round() as i32;
+        if mark == MACRON {
+            area.draw(&PathElement::new(vec![(x + 1, top), (x + w - 1, top)], stroke))
                 .map_err(draw_err)?;
-            let w = width("V")?;
-            // plotters puts a text's cap height about 0.1 em above `y` (measured on the
-            // PNG: a size-21 V spans y − 2 to y + 10); the bar goes 2–3 px above it.
-            let bar_y = y - (size as f64 * 0.22).round() as i32;
+        } else {
+            let (mid, h) = (x + w / 2, (size as i32 / 6).max(2));
             area.draw(&PathElement::new(
-                vec![(x + 1, bar_y), (x + w - 1, bar_y)],
-                colour.stroke_width((size / 12).max(1)),
+                vec![(mid - h, top), (mid, top - h), (mid + h, top)],
+                stroke,
             ))
             .map_err(draw_err)?;
-            x += w;
         }
+        x += w;
+        i += 2;
+    }
+    if !piece.is_empty() {
+        area.draw(&Text::new(piece, (x, y), font)).map_err(draw_err)?;
     }
     Ok(())
 }

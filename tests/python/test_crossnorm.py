@@ -86,10 +86,14 @@ def test_out_writes_the_clis_files(cli, tmp_path):
     cli("phase-diagram", "--problem", "baird", "--alpha", "-1:2:21", "--beta", "-1:2:21",
         "--out", tmp_path / "cli")
     cn.phase_diagram(cn.baird(), alpha="-1:2:21", beta="-1:2:21", out=tmp_path / "py")
-    for name in ["grid.npy", "rate.npy", "problem.json"]:
+    # One request, one writer: the same bytes, apart from the timing and pool size.
+    assert sorted(os.listdir(tmp_path / "py")) == sorted(os.listdir(tmp_path / "cli"))
+    for name in ["grid.npy", "rate.npy", "problem.json", "heatmap.png", "heatmap.svg"]:
         assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
-    for name in ["heatmap.png", "heatmap.svg", "summary.json"]:
-        assert (tmp_path / "py" / name).stat().st_size > 0
+    py, cli_s = read_summary(tmp_path / "py"), read_summary(tmp_path / "cli")
+    for s in (py, cli_s):
+        del s["solve_seconds"], s["threads"]
+    assert py == cli_s
     assert not [f for f in os.listdir(tmp_path / "py") if ".tmp-" in f]
 
 
