@@ -200,3 +200,301 @@ impl Sac {
         }
     }
 }
+
+/// The hand-derived gradients of [`Sac::update`] against central differences in f64.
+///
+/// One real update on a tiny agent and batch; the ε of the actor's sample are replayed
+/// from a clone of the update's rng (the update draws the ε of a′ ~ π(·|s′), then those
+/// of the actor's sample, through [`Sac::squash`]). The losses are then written out
+/// again here from their definitions, in f64, on f64 copies of the networks (the same
+/// parameters, exactly):
+///
+/// ```text
+/// log σⱼ = −5 + 3.5 (tanh rⱼ + 1),  uⱼ = μⱼ + σⱼ εⱼ,  aⱼ = tanh uⱼ,
+/// log π(a|s) = Σⱼ [ log N(εⱼ; 0, 1) − log σⱼ − log(1 − aⱼ² + 10⁻⁶) ]
+/// ```
+///
+/// (u has density N(ε; 0, 1)/σ, and da/du = 1 − a², so the density of a divides by
+/// 1 − a²; CleanRL adds 10⁻⁶ inside the log.) Actor: L(θ) = mean_i [α log π(aᵢ|sᵢ) −
+/// minₖ Qₖ(sᵢ, aᵢ)], the critics after this update's critic step, in eval mode.
+/// Temperature: L(λ) = −e^λ · mean_i (log π(aᵢ|sᵢ) + H̄), λ = log α, log π held fixed.
+///
+/// Step and tolerance: central differences in f64 with h = 1e-5 err by
+/// O(h² L''') + O(ε₆₄ |L| / h) ≈ 1e-10, so what is left is the f32 rounding of the
+/// analytic gradient the update computes (unit roundoff 6e-8, a few dozen roundings per
+/// entry through the actor, the critic's input gradient and the sum over the batch:
+/// ≲ 1e-6 of the largest entry; 2e-7 at most in these cases). The tolerance is 1e-5 of
+/// the largest analytic entry. A dropped or wrong term of the hand derivation moves
+/// some entry by far more: the tanh correction 2a(1 − a²)/(1 − a² + 10⁻⁶) by 2e-4 of
+/// the largest (it is small while |a| is far from 1), −α/N of d/dlog σ, the
+/// (1 − tanh² r) of the log-std squashing or α in the temperature's gradient by 1e-2
+/// and more.
+#[cfg(test)]
+mod gradient_tests {
+    use super::*;
+    use crate::nn::{Mlp, Module};
+    use crate::rl::agent::Agent;
+    use crate::rl::buffer::Batch;
+    use crate::rl::presets::{self, CriticNorm};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    const H: f64 = 1e-5;
+    const REL_TOL: f64 = 1e-5;
+
+    /// One setting: rng seed, |S|, |A|, batch size, actor hidden widths, critic norm.
+    struct Case {
+        seed: u64,
+        obs: usize,
+        act: usize,
+        n: usize,
+        hidden: &'static [usize],
+        norm: CriticNorm,
+    }
+
+    const CASES: [Case; 4] = [
+        Case {
+            seed: 1,
+            obs: 3,
+            act: 1,
+            n: 4,
+            hidden: &[5],
+            norm: CriticNorm::None,
+        },
+        Case {
+            seed: 2,
+            obs: 4,
+            act: 2,
+            n: 6,
+            hidden: &[6],
+            norm: CriticNorm::LayerNorm,
+        },
+        Case {
+            seed: 3,
+            obs: 2,
+            act: 3,
+            n: 5,
+            hidden: &[4, 4],
+            norm: CriticNorm::CrossNorm,
+        },
+        Case {
+            seed: 4,
+            obs: 5,
+            act: 2,
+            n: 8,
+            hidden: &[7],
+            norm: CriticNorm::BatchNorm,
+        },
+    ];
+
+    /// An f64 copy of `net`: the same layers, parameters and running statistics, exactly
+    /// (every f32 is an f64).
+    fn to_f64(net: &Mlp<f32>) -> Mlp<f64> {
+        let mut out: Mlp<f64> = serde_json::from_value(serde_json::to_value(net).unwrap()).unwrap();
+        for (d, s) in out.layers_mut().iter_mut().zip(net.layers()) {
+            for (d, s) in d.params_mut().iter_mut().zip(s.params()) {
+                *d = *s as f64;
+            }
+            for (d, s) in d.buffers_mut().iter_mut().zip(s.buffers()) {
+                *d = *s as f64;
+            }
+        }
+        out
+    }
+
+    /// The update of one case: the agent before and after it, its stats, and what the
+    /// f64 losses need.
+    struct Run {
+        before: Sac,
+        after: Sac,
+        stats: UpdateStats,
+        /// s, ε of the actor's sample, α, and the critics after the critic step (f64).
+        obs: Mat<f64>,
+        eps: Mat<f64>,
+        alpha: f64,
+        critics: Vec<Mlp<f64>>,
+    }
+
+    fn run(case: &Case) -> Run {
+        let mut config = presets::preset("sac").unwrap();
+        config.actor_hidden = case.hidden.to_vec();
+        config.critic_hidden = vec![6, 5];
+        config.critic_norm = case.norm;
+        config.batch_size = case.n;
+        // α large enough that the entropy terms weigh as much as Q's gradient.
+        config.sac_init_alpha = 0.7;
+        let mut rng = ChaCha8Rng::seed_from_u64(case.seed);
+        let mut agent = Agent::new(&config, case.obs, case.act, &mut rng);
+        let (o, a, n) = (case.obs, case.act, case.n);
+        let mut batch = Batch::new(n, o, a);
+        let mut uniform = |v: &mut Vec<f32>, lo: f32, hi: f32| {
+            v.iter_mut()
+                .for_each(|x| *x = rand::Rng::random_range(&mut rng, lo..hi));
+        };
+        uniform(&mut batch.obs, -1.5, 1.5);
+        uniform(&mut batch.action, -1.0, 1.0);
+        uniform(&mut batch.reward, -1.0, 1.0);
+        uniform(&mut batch.next_obs, -1.5, 1.5);
+        batch.not_done = (0..n).map(|i| (i % 3 != 0) as u8 as f32).collect();
+        let Agent::Sac(before) = agent.clone() else {
+            unreachable!()
+        };
+        let mut replay = rng.clone();
+        let stats = agent.update(&batch, None, &mut rng);
+        let Agent::Sac(after) = agent else {
+            unreachable!()
+        };
+
+        let obs32 = rows_to_mat(&batch.obs, n, o);
+        let out = before.core.actor.forward_eval(obs32.as_ref());
+        let _next = before.squash(&out, &mut replay);
+        let sample = before.squash(&out, &mut replay);
+        Run {
+            stats,
+            obs: Mat::from_fn(n, o, |i, j| obs32[(i, j)] as f64),
+            eps: Mat::from_fn(n, a, |i, j| sample.eps[(i, j)] as f64),
+            alpha: before.alpha() as f64,
+            critics: after.core.critics.nets.iter().map(to_f64).collect(),
+            before,
+            after,
+        }
+    }
+
+    impl Run {
+        /// log π(aᵢ|sᵢ) of every row and minₖ Qₖ(sᵢ, aᵢ), in f64 from the definitions.
+        fn log_pi_and_min_q(&self, actor: &Mlp<f64>) -> (Vec<f64>, Vec<f64>) {
+            let (lo, hi) = (LOG_STD_MIN as f64, LOG_STD_MAX as f64);
+            let (n, a) = self.eps.shape();
+            let out = actor.forward_eval(self.obs.as_ref());
+            let mut action = Mat::<f64>::zeros(n, a);
+            let mut log_pi = vec![0.0; n];
+            for i in 0..n {
+                for j in 0..a {
+                    let (mu, r, e) = (out[(i, j)], out[(i, a + j)], self.eps[(i, j)]);
+                    let log_std = lo + 0.5 * (hi - lo) * (r.tanh() + 1.0);
+                    let act = (mu + log_std.exp() * e).tanh();
+                    action[(i, j)] = act;
+                    let log_normal = -0.5 * e * e - 0.5 * (2.0 * std::f64::consts::PI).ln();
+                    log_pi[i] += log_normal - log_std - (1.0 - act * act + 1e-6).ln();
+                }
+            }
+            let sa = hcat(self.obs.as_ref(), action.as_ref());
+            let q: Vec<Mat<f64>> = self
+                .critics
+                .iter()
+                .map(|c| c.forward_eval(sa.as_ref()))
+                .collect();
+            let min_q = (0..n)
+                .map(|i| {
+                    // min is not differentiable at a tie: keep ±h away from one.
+                    assert!(
+                        (q[0][(i, 0)] - q[1][(i, 0)]).abs() > 1e-3,
+                        "row {i}: Q₁ ≈ Q₂, pick another seed"
+                    );
+                    q[0][(i, 0)].min(q[1][(i, 0)])
+                })
+                .collect();
+            (log_pi, min_q)
+        }
+
+        fn actor_loss(&self, actor: &Mlp<f64>) -> f64 {
+            let (log_pi, min_q) = self.log_pi_and_min_q(actor);
+            let n = log_pi.len() as f64;
+            log_pi
+                .iter()
+                .zip(&min_q)
+                .map(|(lp, q)| self.alpha * lp - q)
+                .sum::<f64>()
+                / n
+        }
+    }
+
+    fn assert_close(what: &str, analytic: &[f64], numeric: &[f64]) {
+        assert_eq!(analytic.len(), numeric.len(), "{what}: lengths differ");
+        let scale = analytic.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(scale > 1e-3, "{what}: a vanishing gradient checks nothing");
+        for (k, (a, n)) in analytic.iter().zip(numeric).enumerate() {
+            assert!(
+                (a - n).abs() <= REL_TOL * scale,
+                "{what}[{k}]: analytic {a:.9e} vs finite difference {n:.9e} (scale {scale:.3e})"
+            );
+        }
+    }
+
+    /// dL/dθ over every actor parameter, as the update left it in the actor's gradients
+    /// (zeroed before its backward, untouched by the optimizer step), against
+    /// (L(θ + h eₖ) − L(θ − h eₖ)) / 2h.
+    #[test]
+    fn actor_gradient_matches_central_differences() {
+        for case in &CASES {
+            let run = run(case);
+            let actor = to_f64(&run.before.core.actor);
+            // The replayed ε are the update's: its reported loss is L(θ₀).
+            let loss = run.actor_loss(&actor);
+            let reported = run.stats.actor_loss.unwrap();
+            assert!(
+                (loss - reported).abs() <= 1e-5 * (1.0 + loss.abs()),
+                "seed {}: L(θ₀) = {loss} but the update reports {reported}",
+                case.seed
+            );
+            let analytic: Vec<f64> = run
+                .after
+                .core
+                .actor
+                .layers()
+                .iter()
+                .flat_map(|l| l.grads().iter().map(|&g| g as f64))
+                .collect();
+            let mut numeric = Vec::new();
+            for l in 0..actor.layers().len() {
+                for k in 0..actor.layers()[l].params().len() {
+                    let at = |delta: f64| {
+                        let mut m = actor.clone();
+                        m.layers_mut()[l].params_mut()[k] += delta;
+                        run.actor_loss(&m)
+                    };
+                    numeric.push((at(H) - at(-H)) / (2.0 * H));
+                }
+            }
+            assert_close(
+                &format!("seed {} ({:?} critic): dL/dθ", case.seed, case.norm),
+                &analytic,
+                &numeric,
+            );
+        }
+    }
+
+    /// The gradient the update hands to log α's Adam — its first moment after one step
+    /// from zero is m = (1 − β₁) g — against the central difference in λ = log α of
+    /// L(λ) = −e^λ · mean(log π + H̄), log π of the actor's sample (before its step).
+    #[test]
+    fn temperature_gradient_matches_central_difference() {
+        for case in &CASES {
+            let run = run(case);
+            let (log_pi, _) = run.log_pi_and_min_q(&to_f64(&run.before.core.actor));
+            let target_entropy = -(case.act as f64);
+            assert_eq!(run.before.target_entropy as f64, target_entropy);
+            let mean_log_pi = log_pi.iter().sum::<f64>() / log_pi.len() as f64;
+            let loss = |lambda: f64| -lambda.exp() * (mean_log_pi + target_entropy);
+            let lambda = run.before.log_alpha[0] as f64;
+            let numeric = (loss(lambda + H) - loss(lambda - H)) / (2.0 * H);
+
+            let state = serde_json::to_value(&run.after.alpha_opt).unwrap();
+            let slot = &state["slots"][0];
+            assert_eq!(slot["step"], 1);
+            let m = slot["exp_avg"][0].as_f64().unwrap();
+            let analytic = m / (1.0 - AdamConfig::default().beta1) as f32 as f64;
+            // The f32 terms it is made of: α, mean log π and H̄.
+            let scale = run.alpha * (mean_log_pi.abs() + target_entropy.abs());
+            assert!(
+                (analytic - numeric).abs() <= REL_TOL * scale,
+                "seed {}: dL/dlog α analytic {analytic:.9e} vs finite difference \
+                 {numeric:.9e} (scale {scale:.3e})",
+                case.seed
+            );
+            // And log α moved against it.
+            let moved = run.after.log_alpha[0] - run.before.log_alpha[0];
+            assert!(moved != 0.0 && (moved > 0.0) == (numeric < 0.0));
+        }
+    }
+}
