@@ -4,10 +4,10 @@
 # then the Python package (python/, built by maturin through pip) and its pytest suite,
 # which compares it with the CLI binary cargo has just built.
 #
-# The Slurm tests (tests/sweep_slurm.rs) need a cluster: with CROSSNORM_SLURM=1 they
-# run against the one SLURM_CONF names and fail if it does not answer; without it they
-# return at once, saying so. .ci/run starts a cluster (scripts/slurm-cluster.sh) and
-# sets both.
+# The Slurm tests (tests/sweep_slurm.rs) need a cluster, so they are #[ignore]d: the
+# cargo test run lists them as ignored. With CROSSNORM_SLURM=1 a second step runs them
+# (--include-ignored) against the cluster SLURM_CONF names, and they fail if it does
+# not answer. .ci/run starts a cluster (scripts/slurm-cluster.sh) and sets both.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .venv/bin/python ]; then
@@ -20,8 +20,11 @@ if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then
   export CROSSNORM_REQUIRE_SIMD_TESTS=1
 fi
 if [ "${CROSSNORM_SLURM:-}" != 1 ]; then
-  echo "test.sh: CROSSNORM_SLURM is not 1: the Slurm sweep tests will not run (.ci/run runs them on a real cluster)" >&2
+  echo "test.sh: CROSSNORM_SLURM is not 1: the Slurm sweep tests stay ignored (.ci/run runs them on a real cluster)" >&2
 fi
 cargo test --release --features python "$@"
+if [ "${CROSSNORM_SLURM:-}" = 1 ]; then
+  cargo test --release --features python --test sweep_slurm -- --include-ignored
+fi
 .venv/bin/pip install --quiet --disable-pip-version-check ./python
 .venv/bin/python -m pytest -q tests/python

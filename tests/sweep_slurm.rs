@@ -2,8 +2,10 @@
 //! starts one; .ci/run starts it and sets CROSSNORM_SLURM=1). The same scenarios as
 //! tests/sweep_local.rs; preemption here is Slurm's own `scontrol requeue`.
 //!
-//! Without CROSSNORM_SLURM=1 these tests return at once, saying so; with it set, a
-//! cluster that does not answer fails them.
+//! Every test here is `#[ignore]`d: a plain `cargo test` (and scripts/test.sh without
+//! CROSSNORM_SLURM=1) lists them as ignored rather than passing them unrun. `.ci/run`
+//! starts a cluster and runs them with `--include-ignored` (through scripts/test.sh);
+//! run so, a cluster that does not answer fails them.
 mod sweep_common;
 
 use std::process::Command;
@@ -15,28 +17,25 @@ use sweep_common::*;
 static CLUSTER: Mutex<()> = Mutex::new(());
 
 #[test]
+#[ignore = "needs a Slurm cluster: .ci/run starts one and runs these with --include-ignored"]
 fn slurm_stress_sweep_in_four_array_tasks_merges_like_one_run() {
-    if !slurm_wanted() {
-        return;
-    }
+    require_slurm_cluster();
     let _g = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
     stress_sweep_merges_like_one_run(Exec::Slurm);
 }
 
 #[test]
+#[ignore = "needs a Slurm cluster: .ci/run starts one and runs these with --include-ignored"]
 fn slurm_phase_diagram_in_four_tiles_merges_bit_identical() {
-    if !slurm_wanted() {
-        return;
-    }
+    require_slurm_cluster();
     let _g = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
     tiles_merge_bit_identical(Exec::Slurm);
 }
 
 #[test]
+#[ignore = "needs a Slurm cluster: .ci/run starts one and runs these with --include-ignored"]
 fn slurm_failing_task_is_named_and_rerun_alone() {
-    if !slurm_wanted() {
-        return;
-    }
+    require_slurm_cluster();
     let _g = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
     failing_task_is_reported_and_rerun_alone(Exec::Slurm);
 }
@@ -77,10 +76,9 @@ fn scontrol(args: &[&str]) {
 /// Both write their checkpoint, resume, and end with the evaluations.csv of an
 /// uninterrupted run.
 #[test]
+#[ignore = "needs a Slurm cluster: .ci/run starts one and runs these with --include-ignored"]
 fn slurm_requeued_training_elements_resume_byte_identical() {
-    if !slurm_wanted() {
-        return;
-    }
+    require_slurm_cluster();
     let _g = CLUSTER.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("sweep");

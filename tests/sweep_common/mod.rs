@@ -51,27 +51,22 @@ pub fn ok(args: &[&str]) -> String {
     text(&out.stdout)
 }
 
-/// Whether the Slurm tests are wanted: `CROSSNORM_SLURM=1` (set by .ci/run after
-/// scripts/slurm-cluster.sh started a cluster). When it is set, a missing or dead
-/// cluster fails the test rather than skipping it.
-pub fn slurm_wanted() -> bool {
-    match std::env::var("CROSSNORM_SLURM").as_deref() {
-        Ok("1") => {
-            let sinfo = Command::new("sinfo").args(["-h", "-o", "%T"]).output();
-            match sinfo {
-                Ok(o) if o.status.success() && !text(&o.stdout).trim().is_empty() => true,
-                Ok(o) => panic!(
-                    "CROSSNORM_SLURM=1 but the cluster does not answer (sinfo: {}{}); start it with scripts/slurm-cluster.sh start and export SLURM_CONF",
-                    text(&o.stdout),
-                    text(&o.stderr)
-                ),
-                Err(e) => panic!("CROSSNORM_SLURM=1 but sinfo cannot run ({e}); is slurm-wlm installed?"),
-            }
-        }
-        _ => {
-            eprintln!("CROSSNORM_SLURM is not 1: the Slurm run of this scenario is not wanted here (.ci/run starts a cluster and sets it)");
-            false
-        }
+/// Fails the calling test unless a Slurm cluster answers (`sinfo` lists a node): the
+/// Slurm tests are `#[ignore]`d, so this runs only where they were asked for (`.ci/run`
+/// starts a cluster with scripts/slurm-cluster.sh and runs them with
+/// `--include-ignored`), and there a missing or dead cluster is a failure.
+pub fn require_slurm_cluster() {
+    let hint = "start one with `sudo scripts/slurm-cluster.sh start && eval \"$(scripts/slurm-cluster.sh env)\"`";
+    match Command::new("sinfo").args(["-h", "-o", "%T"]).output() {
+        Ok(o) if o.status.success() && !text(&o.stdout).trim().is_empty() => {}
+        Ok(o) => panic!(
+            "this test needs a Slurm cluster, but it does not answer (sinfo: {}{}); {hint}",
+            text(&o.stdout),
+            text(&o.stderr)
+        ),
+        Err(e) => panic!(
+            "this test needs a Slurm cluster, but sinfo cannot run ({e}): is slurm-wlm installed? then {hint}"
+        ),
     }
 }
 
