@@ -14,5 +14,7 @@ pub mod phase_diagram;
 pub mod plot;
 pub mod report;
 pub mod rl;
+pub mod signal;
+pub mod simd;
 pub mod stress;
 pub mod sweep;

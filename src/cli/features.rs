@@ -50,7 +50,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = crate::linear::FeatureNorm::None)]
     pub feature_norm: crate::linear::FeatureNorm,
     /// eps of --feature-norm layernorm.
-    #[arg(long, default_value_t = crate::linear::variant::DEFAULT_EPS)]
+    #[arg(long, default_value_t = crate::linear::transform::DEFAULT_EPS)]
     pub norm_eps: f64,
     /// Output directory: problem.json and features.json.
     #[arg(long)]

@@ -2,8 +2,6 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
-pub mod bench_train;
-pub mod bench_update;
 
 pub mod export_mdp;
 pub mod features;

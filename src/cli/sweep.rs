@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Args as ClapArgs, Parser, Subcommand};
 
-use crate::sweep::{self, signal, slurm, Kind, Submission, SweepFile, Task, TaskState};
+use crate::signal;
+use crate::sweep::{self, slurm, Kind, Submission, SweepFile, Task, TaskState};
 
 // Starts with a newline: a `\` line continuation would eat the first entry's indent.
 const EXEC_HELP: &str = "

@@ -169,7 +169,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     // SIGTERM (preemption, a time limit): checkpoint at the next episode end and stop.
-    crate::sweep::signal::install();
+    crate::signal::install();
     let options = TrainOptions {
         progress: !args.quiet,
         ..TrainOptions::default()

@@ -4,6 +4,7 @@
 //! Every source (Baird, random-feature Baird, an MDP file, a critic's features)
 //! only builds a [`Problem`]; [`solve`] and [`grid`] never know where it came from.
 
+pub mod analysis;
 pub mod baird;
 pub mod grid;
 pub mod load;
@@ -12,6 +13,7 @@ pub mod points;
 pub mod problem;
 pub mod random;
 pub mod solve;
+pub mod transform;
 pub mod variant;
 
 pub use grid::{Axis, Grid, GridResult};
@@ -20,4 +22,4 @@ pub use solve::{
     growth_rate, lambda_star, solve_pixel, Method, PixelResult, Prepared, RatePath, SolveSettings,
     Verdict, LOWRANK_MIN_K,
 };
-pub use variant::{FeatureNorm, Scale, Variant};
+pub use transform::{FeatureNorm, Scale, Variant};

@@ -1,10 +1,10 @@
 //! DDPG as in Fujimoto's `OurDDPG.py`: one critic on cat(s, a), deterministic actor
 //! updated every step, Polyak targets (optional), no target policy smoothing — with the
-//! critic normalizations of the CrossNorm paper (see [`super::agent`]).
+//! critic normalizations of the CrossNorm paper (see [`super::critic`]).
 
 use serde::{Deserialize, Serialize};
 
-use super::agent::{stats_inputs, Core, UpdateBatch, UpdateStats};
+use super::update::{stats_inputs, Core, UpdateBatch, UpdateStats};
 
 /// A DDPG agent: the shared [`Core`] with one critic; built by
 /// [`Agent::new`](super::agent::Agent::new).

@@ -155,7 +155,7 @@ impl<'a> CriticFeatures<'a> {
             let mut row = vec![0.0; self.k()];
             for i in 0..phi.nrows() {
                 (0..self.k()).for_each(|j| row[j] = phi[(i, j)]);
-                crate::linear::variant::layer_norm_in_place(&mut row, &bias, eps);
+                crate::linear::transform::layer_norm_in_place(&mut row, &bias, eps);
                 (0..self.k()).for_each(|j| phi[(i, j)] = row[j]);
             }
         }

@@ -14,3 +14,4 @@ pub mod presets;
 pub mod sac;
 pub mod td3;
 pub mod train;
+pub mod update;

@@ -18,7 +18,7 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{mean, stats_inputs, Core, UpdateBatch, UpdateStats};
+use super::update::{mean, stats_inputs, Core, UpdateBatch, UpdateStats};
 use super::presets::Config;
 use crate::nn::{hcat, rows_to_mat};
 use crate::nn::{Adam, AdamConfig, Optimizer};

@@ -6,7 +6,7 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{smooth, stats_inputs, Core, UpdateBatch, UpdateStats};
+use super::update::{smooth, stats_inputs, Core, UpdateBatch, UpdateStats};
 use super::presets::Config;
 
 /// A TD3 agent: the shared [`Core`] with twin critics, and the target smoothing noise

@@ -497,7 +497,7 @@ fn run_loop(
             state.episode += 1;
             episode_return = 0.0;
             episode_steps = 0;
-            let stop = crate::sweep::signal::requested();
+            let stop = crate::signal::requested();
             if (stop || state.step - last_checkpoint >= run.checkpoint_every)
                 && state.step < run.steps
             {
@@ -508,7 +508,7 @@ fn run_loop(
                 last_checkpoint = state.step;
                 if stop {
                     let dir = out.to_path_buf();
-                    return Err(crate::sweep::signal::Interrupted {
+                    return Err(crate::signal::Interrupted {
                         step: state.step,
                         dir,
                     }

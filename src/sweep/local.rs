@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 
-use super::signal;
+use crate::signal;
 
 /// How the tasks given to [`run`] ended.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]

@@ -19,7 +19,6 @@
 //! the Slurm queue (or a live local process) says so; else failed if `I.failed` exists
 //! or `I.running` names a process that is gone; else pending.
 pub mod local;
-pub mod signal;
 pub mod slurm;
 
 use std::fs;

@@ -6,7 +6,8 @@ use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 
-use super::{array_spec, signal::EXIT_INTERRUPTED, Kind, TaskState};
+use super::{array_spec, Kind, TaskState};
+use crate::signal::EXIT_INTERRUPTED;
 
 /// What the sbatch script asks for besides the array itself.
 #[derive(Clone, Debug, Default)]

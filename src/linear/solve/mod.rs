@@ -228,7 +228,7 @@ impl<'a> Prepared<'a> {
     }
 
     /// The problem prepared, then given the ℓ2 term −λθ
-    /// ([`crate::linear::variant::with_l2`]) after its inert features were dropped (so
+    /// ([`crate::linear::transform::with_l2`]) after its inert features were dropped (so
     /// a buffer keeps the speed of the smaller system; they stay invisible).
     pub fn with_l2(problem: &'a Problem, lambda: f64) -> Prepared<'a> {
         let base = Prepared::new(problem);
@@ -237,7 +237,7 @@ impl<'a> Prepared<'a> {
         }
         // C + λI keeps Â(α, β) = A₀ − λI + P S Pᵀ: the low-rank path applies as before.
         let mut prepared = Prepared::plain(
-            std::borrow::Cow::Owned(crate::linear::variant::with_l2(&base.problem, lambda)),
+            std::borrow::Cow::Owned(crate::linear::transform::with_l2(&base.problem, lambda)),
             base.dropped,
         );
         prepared.choose_rate_path(RatePath::Auto);

@@ -142,7 +142,7 @@ impl System {
                     let mj = m[j];
                     let start = h.len();
                     h.extend(
-                        crate::nn::col(problem.eval_phi.as_ref(), j)
+                        crate::simd::col(problem.eval_phi.as_ref(), j)
                             .iter()
                             .map(|v| v - mj),
                     );
@@ -712,7 +712,7 @@ impl System {
                 // by one j per pass (independent sums side by side, vectorized over i;
                 // the same bits), for both parts in the same pass.
                 // (In 16 × 16 tiles: a plain transpose writes a cache line per entry.)
-                let cols: Vec<&[f64]> = (0..r).map(|i| crate::nn::col(g.as_ref(), i)).collect();
+                let cols: Vec<&[f64]> = (0..r).map(|i| crate::simd::col(g.as_ref(), i)).collect();
                 let mut rows = vec![0.0f64; r * r];
                 for j0 in (0..r).step_by(16) {
                     let j1 = (j0 + 16).min(r);
@@ -782,7 +782,7 @@ fn visibility(problem: &Problem, m: &[f64]) -> Visibility {
     let (mu_e, m) = (&mu_e[..k], &m[..k]);
     for j in 0..k {
         let (mu_j, m_j) = (mu_e[j], m[j]);
-        let src = crate::nn::col(c_e.as_ref(), j);
+        let src = crate::simd::col(c_e.as_ref(), j);
         let dst = g
             .col_mut(j)
             .try_as_col_major_mut()

@@ -561,7 +561,7 @@ impl LowRank {
         } else {
             let (r, i) = cold_starts(b);
             // (Timed by start/add, not a closure: a closure that is not
-            // `#[inline(always)]` loses the vector width of `crate::nn::widest_simd`.)
+            // `#[inline(always)]` loses the vector width of `crate::simd::widest_simd`.)
             let started = phases::start();
             let roots = aberth(b, &s, r, i).map(|(r, i)| Arc::new((r, i)));
             phases::add(Phase::Anchor, started);
@@ -590,7 +590,7 @@ impl LowRank {
             // f ≡ 1 leaves nothing to certify the expansion with).
             return None;
         }
-        crate::nn::widest_simd(
+        crate::simd::widest_simd(
             #[inline(always)]
             || self.spectral_in(b, s, (alpha, beta), eta, iters),
         )
@@ -996,7 +996,7 @@ impl LowRank {
         let b = self.basis.as_ref()?;
         let k = b.lam_re.len();
         let r = rv.roots.get(i)?;
-        crate::nn::widest_simd(
+        crate::simd::widest_simd(
             #[inline(always)]
             || {
                 let mut w = fused::Work::new(b.pad.kp);
@@ -1027,7 +1027,7 @@ impl LowRank {
     ) -> Option<(Vec<f64>, Vec<f64>)> {
         let b = self.basis.as_ref()?;
         let k = x.0.len();
-        Some(crate::nn::widest_simd(
+        Some(crate::simd::widest_simd(
             #[inline(always)]
             || {
                 let mut re = vec![0.0f64; k];

@@ -89,7 +89,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let t = outcome.timings;
     let rate = t.steps as f64 / t.total;
     let pct = |v: f64| 100.0 * v / t.total;
-    let hidden = super::bench::widths(&config.critic_hidden);
+    let hidden = super::peer::widths(&config.critic_hidden);
     let threads = rayon::current_num_threads();
     println!(
         "bench train: {} on {}, hidden {hidden}, batch {}, {} random steps then {} training steps, {threads} thread(s)",
@@ -114,7 +114,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             pct(t.eval)
         );
     }
-    let python = super::bench_update::peer_python(&a.python);
+    let python = super::peer::peer_python(&a.python);
     if python != "none" {
         let args: Vec<String> = [
             "--env",
@@ -137,7 +137,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .iter()
         .map(|s| s.to_string())
         .collect();
-        let peer = super::bench::run_peer(
+        let peer = super::peer::run_peer(
             &python,
             &a.peer_dir.join("sb3_td3.py"),
             &args,

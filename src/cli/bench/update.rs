@@ -44,13 +44,6 @@ pub struct UpdateArgs {
     pub peer_dir: PathBuf,
 }
 
-/// The peer's Python: the flag, else $CROSSNORM_PEER_PYTHON, else `python3`.
-pub fn peer_python(flag: &Option<String>) -> String {
-    flag.clone()
-        .or_else(|| std::env::var("CROSSNORM_PEER_PYTHON").ok())
-        .unwrap_or_else(|| "python3".into())
-}
-
 const OBS: usize = 17;
 const ACT: usize = 6;
 
@@ -251,7 +244,7 @@ pub fn update_shapes(hidden: &[usize], batch: usize) -> Vec<(usize, usize, usize
 
 pub fn run(a: UpdateArgs) -> Result<()> {
     let threads = rayon::current_num_threads();
-    let hidden_s = super::bench::widths(&a.hidden);
+    let hidden_s = super::peer::widths(&a.hidden);
     println!(
         "bench update: hidden {hidden_s}, batch {}, {} updates, {threads} thread(s), best of {}",
         a.batch_size,
@@ -316,7 +309,7 @@ pub fn run(a: UpdateArgs) -> Result<()> {
             println!("crossnorm {name:<22} {:8.1} updates/s{cpu}{rel}", r.wall);
         }
     }
-    let python = peer_python(&a.python);
+    let python = super::peer::peer_python(&a.python);
     if python != "none" {
         // The GEMM ceiling of a vendor BLAS on this CPU, next to faer's measured above.
         let shapes = update_shapes(&a.hidden, a.batch_size)
@@ -324,7 +317,7 @@ pub fn run(a: UpdateArgs) -> Result<()> {
             .map(|(m, k, n)| format!("{m},{k},{n}"))
             .collect::<Vec<_>>()
             .join(";");
-        let gemm = super::bench::run_peer_keys(
+        let gemm = super::peer::run_peer_keys(
             &python,
             &a.peer_dir.join("gemm_torch.py"),
             &["--shapes".to_string(), shapes],
@@ -355,7 +348,7 @@ pub fn run(a: UpdateArgs) -> Result<()> {
         .map(|s| s.to_string())
         .collect();
         let peer = (0..a.repeat.max(1))
-            .map(|_| super::bench::run_peer(&python, &script, &args, "updates_per_second"))
+            .map(|_| super::peer::run_peer(&python, &script, &args, "updates_per_second"))
             .collect::<Result<Vec<_>>>()?
             .into_iter()
             .fold(0.0, f64::max);
