@@ -24,8 +24,8 @@
 //!
 //! A `pub use` line counts as a use of what it re-exports.
 //!
-//! `cargo test --test module_cycles -- --ignored --nocapture` prints the
-//! top-level graph (docs/architecture.md draws it).
+//! `cargo test --test module_cycles -- --ignored --nocapture` prints the graphs
+//! (docs/architecture.md draws the top-level one).
 //!
 //! `cli` is the top: nothing else may use `crate::cli`.
 
@@ -132,7 +132,11 @@ fn tokenize(src: &str) -> Vec<Tok> {
             }
             let word: String = c[start..i].iter().collect();
             let raw_prefix = word == "r" || word == "br";
-            if raw_prefix && i < n && (c[i] == '"' || (c[i] == '#' && i + 1 < n && (c[i + 1] == '"' || c[i + 1] == '#'))) {
+            if raw_prefix
+                && i < n
+                && (c[i] == '"'
+                    || (c[i] == '#' && i + 1 < n && (c[i + 1] == '"' || c[i + 1] == '#')))
+            {
                 i = skip_string(i - 1);
             } else if word == "b" && i < n && c[i] == '"' {
                 i = skip_string(i);
@@ -342,7 +346,10 @@ fn parse_file(rel: &str, module: Vec<String>, text: &str) -> SrcFile {
                 Tok::Ident(w) if w == "mod" => {
                     if let Some(Tok::Ident(name)) = toks.get(i + 1) {
                         let cur = scope.last().unwrap().0.clone();
-                        children_of.entry(cur.clone()).or_default().insert(name.clone());
+                        children_of
+                            .entry(cur.clone())
+                            .or_default()
+                            .insert(name.clone());
                         if is_p(toks.get(i + 2), "{") {
                             let mut inner = cur;
                             inner.push(name.clone());
@@ -399,7 +406,11 @@ fn parse_file(rel: &str, module: Vec<String>, text: &str) -> SrcFile {
                     || (is_p(toks.get(i.wrapping_sub(1)), ")")
                         && (2..=4).any(|k| i >= k && is_id(toks.get(i - k), "pub")));
                 let mut leaves = Vec::new();
-                let start = if is_p(toks.get(i + 1), "::") { i + 2 } else { i + 1 };
+                let start = if is_p(toks.get(i + 1), "::") {
+                    i + 2
+                } else {
+                    i + 1
+                };
                 let end = use_tree(&toks, start, Vec::new(), &mut leaves);
                 for (path, name) in leaves {
                     if let Some(abs) = absolute(&path, &cur, children) {
@@ -413,7 +424,9 @@ fn parse_file(rel: &str, module: Vec<String>, text: &str) -> SrcFile {
                 }
                 i = end.max(i + 1);
             }
-            Tok::Ident(w) if !is_p(toks.get(i.wrapping_sub(1)), "::") && is_p(toks.get(i + 1), "::") => {
+            Tok::Ident(w)
+                if !is_p(toks.get(i.wrapping_sub(1)), "::") && is_p(toks.get(i + 1), "::") =>
+            {
                 let _ = w;
                 // An expression or type path: idents joined by `::` (a trailing
                 // `::<…>` or `::{…}` ends it).
@@ -421,7 +434,8 @@ fn parse_file(rel: &str, module: Vec<String>, text: &str) -> SrcFile {
                 let mut j = i;
                 while let Some(Tok::Ident(s)) = toks.get(j) {
                     path.push(s.clone());
-                    if is_p(toks.get(j + 1), "::") && matches!(toks.get(j + 2), Some(Tok::Ident(_))) {
+                    if is_p(toks.get(j + 1), "::") && matches!(toks.get(j + 2), Some(Tok::Ident(_)))
+                    {
                         j += 2;
                     } else {
                         j += 1;
@@ -455,7 +469,10 @@ fn module_of(rel: &Path) -> Vec<String> {
 }
 
 fn rs_files(dir: &Path, out: &mut Vec<PathBuf>) {
-    let mut entries: Vec<_> = fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut entries: Vec<_> = fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     entries.sort();
     for p in entries {
         if p.is_dir() {
@@ -484,7 +501,11 @@ impl Crate {
             let text = fs::read_to_string(&p).unwrap();
             files.push(parse_file(&rel.to_string_lossy(), module_of(rel), &text));
         }
-        let by_module = files.iter().enumerate().map(|(i, f)| (f.module.clone(), i)).collect();
+        let by_module = files
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (f.module.clone(), i))
+            .collect();
         Crate { files, by_module }
     }
 
@@ -536,7 +557,10 @@ impl Crate {
             }
         }
         let plain: BTreeSet<_> = edges.iter().filter(|e| !e.2).map(|e| (e.0, e.1)).collect();
-        edges.into_iter().filter(|e| !e.2 || !plain.contains(&(e.0, e.1))).collect()
+        edges
+            .into_iter()
+            .filter(|e| !e.2 || !plain.contains(&(e.0, e.1)))
+            .collect()
     }
 }
 
@@ -603,10 +627,18 @@ fn all_cycles(g: &Graph) -> Vec<Vec<String>> {
     out
 }
 
-fn add_edge(g: &mut Graph, a: &str, b: &str, why: &mut BTreeMap<(String, String), BTreeSet<String>>, how: String) {
+fn add_edge(
+    g: &mut Graph,
+    a: &str,
+    b: &str,
+    why: &mut BTreeMap<(String, String), BTreeSet<String>>,
+    how: String,
+) {
     g.entry(a.to_string()).or_default().insert(b.to_string());
     g.entry(b.to_string()).or_default();
-    why.entry((a.to_string(), b.to_string())).or_default().insert(how);
+    why.entry((a.to_string(), b.to_string()))
+        .or_default()
+        .insert(how);
 }
 
 fn describe(cycle: &[String], why: &BTreeMap<(String, String), BTreeSet<String>>) -> String {
@@ -633,14 +665,24 @@ fn top_level_modules_have_no_cycle() {
             continue; // lib.rs, the crate root
         };
         if ta != tb {
-            add_edge(&mut g, ta, tb, &mut why, format!("{} uses {}", a.rel, b.rel));
+            add_edge(
+                &mut g,
+                ta,
+                tb,
+                &mut why,
+                format!("{} uses {}", a.rel, b.rel),
+            );
         }
     }
     let cycles = all_cycles(&g);
     assert!(
         cycles.is_empty(),
         "cycles between top-level modules:\n{}",
-        cycles.iter().map(|c| describe(c, &why)).collect::<Vec<_>>().join("\n")
+        cycles
+            .iter()
+            .map(|c| describe(c, &why))
+            .collect::<Vec<_>>()
+            .join("\n")
     );
     // cli is the top.
     let users: Vec<_> = g
@@ -648,7 +690,10 @@ fn top_level_modules_have_no_cycle() {
         .filter(|(a, bs)| a.as_str() != "cli" && bs.contains("cli"))
         .map(|(a, _)| a.clone())
         .collect();
-    assert!(users.is_empty(), "modules below cli use crate::cli: {users:?}");
+    assert!(
+        users.is_empty(),
+        "modules below cli use crate::cli: {users:?}"
+    );
 }
 
 #[test]
@@ -688,7 +733,11 @@ fn files_of_a_module_directory_have_no_cycle() {
             report.push(format!("src/{}/: {}", dir.join("/"), describe(&c, why)));
         }
     }
-    assert!(report.is_empty(), "cycles between the files of a module directory:\n{}", report.join("\n"));
+    assert!(
+        report.is_empty(),
+        "cycles between the files of a module directory:\n{}",
+        report.join("\n")
+    );
 }
 
 #[test]
@@ -725,7 +774,11 @@ fn parser_resolves_super_use_trees_and_reexports() {
         parse_file("a/y.rs", vec!["a".into(), "y".into()], "use crate::a::Renamed;"),
         parse_file("b.rs", vec!["b".into()], "use crate::{a::{self, Thing}};"),
     ];
-    let by_module = files.iter().enumerate().map(|(i, f)| (f.module.clone(), i)).collect();
+    let by_module = files
+        .iter()
+        .enumerate()
+        .map(|(i, f)| (f.module.clone(), i))
+        .collect();
     let krate = Crate { files, by_module };
     let named = |facade: bool| -> BTreeSet<(String, String)> {
         krate
@@ -752,19 +805,30 @@ fn parser_resolves_super_use_trees_and_reexports() {
 }
 
 #[test]
-#[ignore = "prints the graph; run with --ignored --nocapture"]
-fn print_top_level_graph() {
+#[ignore = "prints the graphs; run with --ignored --nocapture"]
+fn print_graphs() {
     let krate = load();
-    let mut g = Graph::new();
+    let mut g: BTreeMap<Vec<String>, Graph> = BTreeMap::new();
     for (i, j, _) in krate.file_edges() {
-        let (a, b) = (&krate.files[i], &krate.files[j]);
-        if let (Some(ta), Some(tb)) = (a.module.first(), b.module.first()) {
-            if ta != tb {
-                g.entry(ta.clone()).or_default().insert(tb.clone());
-            }
+        let (a, b) = (&krate.files[i].module, &krate.files[j].module);
+        // The deepest directory holding both, and the child of it each is under.
+        let common = a.iter().zip(b).take_while(|(x, y)| x == y).count();
+        if let (Some(na), Some(nb)) = (a.get(common), b.get(common)) {
+            let dir = a[..common].to_vec();
+            let e = g.entry(dir).or_default();
+            e.entry(na.clone()).or_default().insert(nb.clone());
         }
     }
-    for (a, bs) in &g {
-        println!("{a} → {}", bs.iter().cloned().collect::<Vec<_>>().join(", "));
+    for (dir, edges) in &g {
+        println!(
+            "src/{}",
+            dir.iter().map(|d| format!("{d}/")).collect::<String>()
+        );
+        for (a, bs) in edges {
+            println!(
+                "  {a} → {}",
+                bs.iter().cloned().collect::<Vec<_>>().join(", ")
+            );
+        }
     }
 }
