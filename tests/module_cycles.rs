@@ -424,10 +424,9 @@ fn parse_file(rel: &str, module: Vec<String>, text: &str) -> SrcFile {
                 }
                 i = end.max(i + 1);
             }
-            Tok::Ident(w)
+            Tok::Ident(_)
                 if !is_p(toks.get(i.wrapping_sub(1)), "::") && is_p(toks.get(i + 1), "::") =>
             {
-                let _ = w;
                 // An expression or type path: idents joined by `::` (a trailing
                 // `::<…>` or `::{…}` ends it).
                 let mut path = Vec::new();
@@ -566,6 +565,9 @@ impl Crate {
 
 type Graph = BTreeMap<String, BTreeSet<String>>;
 
+/// For each edge a → b, the file pairs that make it.
+type Why = BTreeMap<(String, String), BTreeSet<String>>;
+
 /// The first cycle found (a → … → a), if any.
 fn find_cycle(g: &Graph) -> Option<Vec<String>> {
     #[derive(Clone, Copy, PartialEq)]
@@ -627,13 +629,7 @@ fn all_cycles(g: &Graph) -> Vec<Vec<String>> {
     out
 }
 
-fn add_edge(
-    g: &mut Graph,
-    a: &str,
-    b: &str,
-    why: &mut BTreeMap<(String, String), BTreeSet<String>>,
-    how: String,
-) {
+fn add_edge(g: &mut Graph, a: &str, b: &str, why: &mut Why, how: String) {
     g.entry(a.to_string()).or_default().insert(b.to_string());
     g.entry(b.to_string()).or_default();
     why.entry((a.to_string(), b.to_string()))
@@ -641,7 +637,7 @@ fn add_edge(
         .insert(how);
 }
 
-fn describe(cycle: &[String], why: &BTreeMap<(String, String), BTreeSet<String>>) -> String {
+fn describe(cycle: &[String], why: &Why) -> String {
     let mut s = cycle.join(" → ");
     for w in cycle.windows(2) {
         let files: Vec<_> = why[&(w[0].clone(), w[1].clone())].iter().cloned().collect();
@@ -700,8 +696,7 @@ fn top_level_modules_have_no_cycle() {
 fn files_of_a_module_directory_have_no_cycle() {
     let krate = load();
     // Directory module → its graph between child nodes.
-    let mut graphs: BTreeMap<Vec<String>, (Graph, BTreeMap<(String, String), BTreeSet<String>>)> =
-        BTreeMap::new();
+    let mut graphs: BTreeMap<Vec<String>, (Graph, Why)> = BTreeMap::new();
     // The directory's own mod.rs is its parent module, not a sibling: it declares
     // and dispatches to its children, and they may use what it defines.
     let node = |dir: &[String], f: &SrcFile| -> Option<String> {
@@ -713,7 +708,7 @@ fn files_of_a_module_directory_have_no_cycle() {
     let dirs: BTreeSet<Vec<String>> = krate
         .files
         .iter()
-        .filter(|f| f.module.len() > 0)
+        .filter(|f| !f.module.is_empty())
         .map(|f| f.module[..f.module.len() - 1].to_vec())
         .collect();
     for (i, j, _) in krate.file_edges() {
