@@ -16,5 +16,7 @@ pub mod plot;
 pub mod report;
 pub mod rl;
 pub mod run;
+pub mod signal;
+pub mod simd;
 pub mod stress;
 pub mod sweep;

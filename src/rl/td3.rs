@@ -6,7 +6,7 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::agent::{smooth, stats_inputs, Core, UpdateBatch, UpdateStats};
+use super::update::{smooth, stats_inputs, Core, UpdateBatch, UpdateStats};
 use super::presets::Config;
 
 /// A TD3 agent: the shared [`Core`] with twin critics, and the target smoothing noise
@@ -81,7 +81,8 @@ impl Td3 {
 mod tests {
     use super::*;
     use crate::nn::Module;
-    use crate::rl::agent::{Agent, BatchMats};
+    use crate::rl::agent::Agent;
+    use crate::rl::update::BatchMats;
     use crate::rl::buffer::Batch;
     use crate::rl::presets;
     use rand::{Rng, SeedableRng};
