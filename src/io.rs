@@ -5,7 +5,7 @@
 //! so an interrupted run never leaves a half-written result under its final name.
 use std::fs;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
@@ -209,6 +209,78 @@ impl Drop for Staging {
     fn drop(&mut self) {
         let _ = fs::remove_dir_all(&self.dir);
     }
+}
+
+/// `p` made absolute, with symbolic links of its longest existing prefix resolved and
+/// `.` / `..` of the rest applied, so two spellings of one directory compare equal.
+fn resolved(p: &Path) -> Result<PathBuf> {
+    let abs = std::path::absolute(p).with_context(|| format!("{}: cannot resolve", p.display()))?;
+    let mut existing = abs.clone();
+    let mut rest: Vec<std::ffi::OsString> = Vec::new();
+    while !existing.exists() {
+        match existing.file_name() {
+            Some(name) => {
+                rest.push(name.to_owned());
+                existing.pop();
+            }
+            None => break,
+        }
+    }
+    let mut out = existing.canonicalize().unwrap_or(existing);
+    for name in rest.iter().rev() {
+        for c in Path::new(name).components() {
+            match c {
+                Component::ParentDir => {
+                    out.pop();
+                }
+                Component::CurDir => {}
+                other => out.push(other.as_os_str()),
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// `--out` of a merge must be a new place: not one of `inputs`, not inside one (the
+/// merge would write into what it reads), and not holding one (a later merge into it
+/// would overwrite its inputs' parent, and a collect's cleanup would take them).
+pub fn out_apart_from_inputs(out: &Path, inputs: &[PathBuf]) -> Result<()> {
+    let o = resolved(out)?;
+    for input in inputs {
+        let i = resolved(input)?;
+        let how = if o == i {
+            "is the input directory"
+        } else if o.starts_with(&i) {
+            "lies inside the input directory"
+        } else if i.starts_with(&o) {
+            "contains the input directory"
+        } else {
+            continue;
+        };
+        bail!(
+            "--out {}: {how} {}, expected a directory apart from every input",
+            out.display(),
+            input.display()
+        );
+    }
+    Ok(())
+}
+
+/// A `.npy` file must be about the size of a float64 `rows × cols` array (its data and a
+/// header of at most 64 KiB) before it is read: a corrupted header that claims a huge
+/// shape is an error, not an allocation abort.
+pub fn check_npy_size(path: &Path, rows: u64, cols: u64) -> Result<()> {
+    let len = std::fs::metadata(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?
+        .len() as u128;
+    let data = rows as u128 * cols as u128 * 8;
+    if len < data || len > data + 65_536 {
+        bail!(
+            "{}: {len} bytes, expected a float64 [{rows}, {cols}] array ({data} bytes of data and a header)",
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -1,73 +1,20 @@
-//! What every merge checks before it writes anything: that `--out` is apart from its
-//! inputs, and (for `phase-diagram merge`) that each tile is what `phase-diagram --tile`
-//! writes. `stress merge` validates its shards in [`crate::stress::run`].
+//! What `phase-diagram merge` checks before it writes anything: that `--out` is apart
+//! from its inputs ([`crate::io::out_apart_from_inputs`], shared with every merge) and
+//! that each tile is what `phase-diagram --tile` writes. `stress merge` validates its shards in [`crate::stress::run`].
 //!
 //! A merge reads its inputs whole, validates each as its writer would have written it
 //! (JSON complete and of the right schema, arrays of the stated shapes, finite where the
 //! writer writes finite values, verdicts and counts consistent with the values) and
 //! only then creates `--out`: a corrupted input is a one-line error naming the file,
 //! the field and the value, and leaves nothing behind.
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
+
+pub use crate::io::{check_npy_size, out_apart_from_inputs};
 
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
 
 use crate::linear::{solve::verdict_of, Verdict};
-
-/// `p` made absolute, with symbolic links of its longest existing prefix resolved and
-/// `.` / `..` of the rest applied, so two spellings of one directory compare equal.
-fn resolved(p: &Path) -> Result<PathBuf> {
-    let abs = std::path::absolute(p).with_context(|| format!("{}: cannot resolve", p.display()))?;
-    let mut existing = abs.clone();
-    let mut rest: Vec<std::ffi::OsString> = Vec::new();
-    while !existing.exists() {
-        match existing.file_name() {
-            Some(name) => {
-                rest.push(name.to_owned());
-                existing.pop();
-            }
-            None => break,
-        }
-    }
-    let mut out = existing.canonicalize().unwrap_or(existing);
-    for name in rest.iter().rev() {
-        for c in Path::new(name).components() {
-            match c {
-                Component::ParentDir => {
-                    out.pop();
-                }
-                Component::CurDir => {}
-                other => out.push(other.as_os_str()),
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// `--out` of a merge must be a new place: not one of `inputs`, not inside one (the
-/// merge would write into what it reads), and not holding one (a later merge into it
-/// would overwrite its inputs' parent, and a collect's cleanup would take them).
-pub fn out_apart_from_inputs(out: &Path, inputs: &[PathBuf]) -> Result<()> {
-    let o = resolved(out)?;
-    for input in inputs {
-        let i = resolved(input)?;
-        let how = if o == i {
-            "is the input directory"
-        } else if o.starts_with(&i) {
-            "lies inside the input directory"
-        } else if i.starts_with(&o) {
-            "contains the input directory"
-        } else {
-            continue;
-        };
-        bail!(
-            "--out {}: {how} {}, expected a directory apart from every input",
-            out.display(),
-            input.display()
-        );
-    }
-    Ok(())
-}
 
 /// Before `phase-diagram merge` reads its tiles: `--out` apart from them, every tile
 /// valid ([`check_tile`]) and problem.json the same in all of them; then the
@@ -153,23 +100,6 @@ impl Fields<'_> {
             .map(|x| x.as_f64().filter(|f| f.is_finite()).ok_or_else(bad))
             .collect()
     }
-}
-
-/// A `.npy` file must be about the size of a float64 `rows × cols` array (its data and a
-/// header of at most 64 KiB) before it is read: a corrupted header that claims a huge
-/// shape is an error, not an allocation abort.
-pub fn check_npy_size(path: &Path, rows: u64, cols: u64) -> Result<()> {
-    let len = std::fs::metadata(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?
-        .len() as u128;
-    let data = rows as u128 * cols as u128 * 8;
-    if len < data || len > data + 65_536 {
-        bail!(
-            "{}: {len} bytes, expected a float64 [{rows}, {cols}] array ({data} bytes of data and a header)",
-            path.display()
-        );
-    }
-    Ok(())
 }
 
 /// A float64 2-D array of `shape`, read from `dir/name`.

@@ -358,7 +358,7 @@ fn config_difference(a: &SweepConfig, b: &SweepConfig) -> Option<String> {
 /// `PREFIX-FAMILY.npy` of an output (`rates` or `lambda`), of the shape its summary says.
 fn read_rates(dir: &Path, prefix: &str, family: Family, rows: u64, np: usize) -> Result<Vec<f64>> {
     let path = dir.join(format!("{prefix}-{}.npy", family.name()));
-    crate::merge_check::check_npy_size(&path, rows, np as u64)?;
+    crate::io::check_npy_size(&path, rows, np as u64)?;
     let bytes = std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()))?;
     let arr: ndarray::Array2<f64> = ndarray_npy::ReadNpyExt::read_npy(&bytes[..])
         .map_err(|e| anyhow::anyhow!("{}: not a float64 2-D .npy: {e}", path.display()))?;
@@ -748,7 +748,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
         bail!("stress merge: no input directories given, expected DIR...");
     }
     crate::io::check_out_dir(out)?;
-    crate::merge_check::out_apart_from_inputs(out, dirs)?;
+    crate::io::out_apart_from_inputs(out, dirs)?;
     let mut summaries: Vec<(PathBuf, Summary)> = Vec::new();
     for d in dirs {
         let s = read_summary(d)?;
