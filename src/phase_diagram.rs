@@ -8,7 +8,7 @@ use serde_json::{json, Value};
 
 use crate::linear::points::PAPER_POINTS;
 use crate::linear::{
-    variant, Grid, GridResult, Method, Prepared, Problem, SolveSettings, Variant, Verdict,
+    variant, AlgorithmSettings, Grid, GridResult, Method, Prepared, Problem, SolveSettings, Variant, Verdict,
 };
 
 /// What summary.json and the heatmap say besides the grid itself.
@@ -26,6 +26,8 @@ pub struct RunMeta {
     pub points: Vec<Value>,
     /// The feature and update variant solved (recorded in summary.json unless default).
     pub variant: Variant,
+    /// The expected update solved (recorded in summary.json unless TD(0)).
+    pub algorithm: AlgorithmSettings,
 }
 
 impl RunMeta {
@@ -49,6 +51,10 @@ impl RunMeta {
             points: paper_points(prepared, &settings),
             settings,
             variant,
+            algorithm: prepared
+                .algorithm()
+                .map(|a| *a.settings())
+                .unwrap_or_default(),
         }
     }
 }
@@ -107,6 +113,9 @@ pub fn summary_json(
         summary["feature_norm"] = json!(v.feature_norm);
         summary["norm_eps"] = json!(v.norm_eps);
         summary["l2"] = json!(v.l2);
+    }
+    if !meta.algorithm.is_td0() {
+        summary["algorithm"] = meta.algorithm.summary(meta.settings.eta);
     }
     summary
 }
@@ -327,7 +336,12 @@ fn write_run_files(
                 meta.problem, meta.settings.iters, meta.settings.eta
             ),
             subtitle: &(format!(
-                "expected TD(0), features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
+                "{}{}, features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
+                meta.algorithm.algorithm.title(),
+                match meta.algorithm.label(meta.settings.eta) {
+                    l if l.is_empty() => l,
+                    l => format!(" ({l})"),
+                },
                 meta.gamma,
                 meta.features,
                 match meta.settings.method {

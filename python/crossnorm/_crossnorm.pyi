@@ -119,12 +119,19 @@ def phase_diagram(
     l2: Optional[float] = None,
     lambda_star: bool = False,
     contraction: bool = False,
+    algorithm: Optional[str] = None,
+    trace_decay: Optional[float] = None,
+    eta_w: Optional[float] = None,
+    tau: Optional[float] = None,
+    target_period: Optional[int] = None,
 ) -> PhaseDiagram:
-    """ln V-bar of expected TD(0) over an (alpha, beta) grid; None means the CLI's default
-    (alpha = beta = "-1:2:201", iters 50 000, eta 1e-3, the problem's gamma, "power",
-    all cores, no variant). scale ("none"/"joint-std"), feature_norm
-    ("none"/"layernorm"), norm_eps, l2, lambda_star and contraction are the CLI's
-    variant flags. With out, the CLI's files are written there too."""
+    """ln V-bar of an expected TD update (TD(0) by default) over an (alpha, beta) grid;
+    None means the CLI's default (alpha = beta = "-1:2:201", iters 50 000, eta 1e-3, the
+    problem's gamma, "power", all cores, no variant, "td0"). scale ("none"/"joint-std"),
+    feature_norm ("none"/"layernorm"), norm_eps, l2, lambda_star and contraction are the
+    CLI's variant flags; algorithm ("td0", "td-lambda", "etd", "tdc", "gtd2", "target"),
+    trace_decay, eta_w, tau and target_period its algorithm flags. With out, the CLI's
+    files are written there too."""
 
 def solve(
     problem: Problem,
@@ -136,8 +143,15 @@ def solve(
     gamma: Optional[float] = None,
     method: Optional[str] = None,
     theta: bool = False,
+    algorithm: Optional[str] = None,
+    trace_decay: Optional[float] = None,
+    eta_w: Optional[float] = None,
+    tau: Optional[float] = None,
+    target_period: Optional[int] = None,
 ) -> PointResult:
-    """One (alpha, beta) point: ln V-bar, rate, floor, verdict and (theta=True) theta_T."""
+    """One (alpha, beta) point: ln V-bar, rate, floor, verdict and (theta=True) the
+    state after T updates of the literal loop: theta_T, followed by w (tdc, gtd2) or
+    the target network (target with Polyak averaging)."""
 
 def growth_rate(
     problem: Problem,

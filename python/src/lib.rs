@@ -26,7 +26,7 @@ use crossnorm::linear::load::{load_file, load_mdp, LoadError, ProblemSpec};
 use crossnorm::linear::random::FeatureDist;
 use crossnorm::linear::solve::iterate_theta;
 use crossnorm::linear::{
-    Axis, FeatureNorm, Grid, Method, PixelResult, Prepared, Problem, ProblemError, Rows, Scale,
+    Algorithm, AlgorithmProblem, AlgorithmSettings, Axis, FeatureNorm, Grid, Method, PixelResult, Prepared, Problem, ProblemError, Rows, Scale,
     SolveSettings, Variant, Verdict,
 };
 use crossnorm::stress::families::Family;
@@ -441,6 +441,7 @@ fn phase_settings(
     method: Option<&str>,
     vmax: Option<f64>,
     variant: &VariantKw,
+    algorithm: AlgorithmSettings,
     alpha: Vec<f64>,
     beta: Vec<f64>,
 ) -> PyResult<PhaseSettings> {
@@ -468,9 +469,54 @@ fn phase_settings(
         vmax,
         lambda_star: variant.lambda_star,
         contraction: variant.contraction,
+        algorithm,
     };
     settings.validate().map_err(|e| value_error(chain(&e)))?;
     Ok(settings)
+}
+
+/// The algorithm keywords of `phase_diagram` and `solve` (the CLI's --algorithm,
+/// --trace-decay, --eta-w, --tau, --target-period).
+#[derive(Default)]
+struct AlgorithmKw<'a> {
+    algorithm: Option<&'a str>,
+    trace_decay: Option<f64>,
+    eta_w: Option<f64>,
+    tau: Option<f64>,
+    target_period: Option<i64>,
+}
+
+impl AlgorithmKw<'_> {
+    /// The settings (validated with the rest by [`PhaseSettings::validate`]).
+    fn settings(&self) -> PyResult<AlgorithmSettings> {
+        let algorithm = match self.algorithm {
+            None => Algorithm::Td0,
+            Some(name) => Algorithm::parse(name).ok_or_else(|| {
+                let names: Vec<&str> = Algorithm::ALL.iter().map(|a| a.name()).collect();
+                value_error(format!(
+                    "algorithm: {name:?} is not one of {}",
+                    names.join(", ")
+                ))
+            })?,
+        };
+        let target_period = self
+            .target_period
+            .map(|k| {
+                u64::try_from(k).map_err(|_| {
+                    value_error(format!(
+                        "--target-period: value {k} is invalid, expected K ≥ 1 updates"
+                    ))
+                })
+            })
+            .transpose()?;
+        Ok(AlgorithmSettings {
+            algorithm,
+            trace_decay: self.trace_decay,
+            eta_w: self.eta_w,
+            tau: self.tau,
+            target_period,
+        })
+    }
 }
 
 /// The variant keywords of `phase_diagram` (the CLI's --scale, --feature-norm,
@@ -708,7 +754,7 @@ impl PyPhaseDiagram {
 /// attributes). The GIL is released while solving; Ctrl-C interrupts
 /// (KeyboardInterrupt). Arrays equal the CLI's bit for bit.
 #[pyfunction]
-#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, method = None, threads = None, vmax = None, out = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false, contraction = false))]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, method = None, threads = None, vmax = None, out = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false, contraction = false, algorithm = None, trace_decay = None, eta_w = None, tau = None, target_period = None))]
 #[allow(clippy::too_many_arguments)]
 fn phase_diagram(
     py: Python<'_>,
@@ -728,6 +774,11 @@ fn phase_diagram(
     l2: Option<f64>,
     lambda_star: bool,
     contraction: bool,
+    algorithm: Option<&str>,
+    trace_decay: Option<f64>,
+    eta_w: Option<f64>,
+    tau: Option<f64>,
+    target_period: Option<i64>,
 ) -> PyResult<PyPhaseDiagram> {
     // Validate everything before solving or touching `out`, as the CLI does: the
     // library's request checks every setting, with the CLI's messages.
@@ -744,7 +795,15 @@ fn phase_diagram(
     }
     let alpha = axis_values(py, "alpha", alpha, DEFAULT_AXIS)?;
     let beta = axis_values(py, "beta", beta, DEFAULT_AXIS)?;
-    let settings = phase_settings(iters, eta, gamma, method, vmax, &kw, alpha, beta)?;
+    let algo = AlgorithmKw {
+        algorithm,
+        trace_decay,
+        eta_w,
+        tau,
+        target_period,
+    }
+    .settings()?;
+    let settings = phase_settings(iters, eta, gamma, method, vmax, &kw, algo, alpha, beta)?;
     let pool = thread_pool(threads)?;
     let inner = &problem.get().inner;
     let request = PhaseRequest {
@@ -876,7 +935,7 @@ impl PyPointResult {
 /// same numbers as that grid pixel), and with ``theta=True`` θ_T from the literal loop
 /// of T updates.
 #[pyfunction]
-#[pyo3(signature = (problem, alpha, beta, iters = None, *, eta = None, gamma = None, method = None, theta = false))]
+#[pyo3(signature = (problem, alpha, beta, iters = None, *, eta = None, gamma = None, method = None, theta = false, algorithm = None, trace_decay = None, eta_w = None, tau = None, target_period = None))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
@@ -888,8 +947,21 @@ fn solve(
     gamma: Option<f64>,
     method: Option<&str>,
     theta: bool,
+    algorithm: Option<&str>,
+    trace_decay: Option<f64>,
+    eta_w: Option<f64>,
+    tau: Option<f64>,
+    target_period: Option<i64>,
 ) -> PyResult<PyPointResult> {
     check_point(alpha, beta)?;
+    let algo = AlgorithmKw {
+        algorithm,
+        trace_decay,
+        eta_w,
+        tau,
+        target_period,
+    }
+    .settings()?;
     let phase = phase_settings(
         iters,
         eta,
@@ -897,15 +969,34 @@ fn solve(
         method,
         None,
         &VariantKw::default(),
+        algo,
         vec![alpha],
         vec![beta],
     )?;
     let settings = phase.solve;
     let solved = with_gamma(&problem.get().inner, phase.gamma)?;
+    let algo_problem = if algo.is_td0() {
+        None
+    } else {
+        Some(
+            AlgorithmProblem::new(&solved, algo, 0.0)
+                .map_err(|e| value_error(format!("problem {:?}: {e}", solved.name)))?,
+        )
+    };
     let (p, th) = py.detach(|| {
-        let p = Prepared::new(&solved).solve(alpha, beta, &settings);
-        let th = theta.then(|| iterate_theta(&solved, alpha, beta, settings.eta, settings.iters).0);
-        (p, th)
+        let m = solved.moments.mixture(alpha, beta);
+        match algo_problem {
+            None => (
+                Prepared::new(&solved).solve(alpha, beta, &settings),
+                theta.then(|| {
+                    iterate_theta(&solved, alpha, beta, settings.eta, settings.iters).0
+                }),
+            ),
+            Some(a) => (
+                a.solve(&solved, alpha, beta, &settings),
+                theta.then(|| a.iterate(&solved, &m, settings.eta, settings.iters)),
+            ),
+        }
     });
     Ok(PyPointResult {
         alpha,
@@ -964,6 +1055,7 @@ fn growth_rate(
         None,
         None,
         &VariantKw::default(),
+        AlgorithmSettings::default(),
         vec![alpha],
         vec![beta],
     )?;

@@ -1,4 +1,5 @@
-//! `crossnorm phase-diagram`: ln V̄ of expected TD(0) over an (α, β) grid.
+//! `crossnorm phase-diagram`: ln V̄ of an expected TD update (TD(0) by default) over an
+//! (α, β) grid.
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -45,6 +46,43 @@ impl VariantArgs {
         };
         v.validate().map_err(anyhow::Error::msg)?;
         Ok(v)
+    }
+}
+
+/// The expected update and its parameters (docs/method.md, "Algorithms").
+#[derive(ClapArgs, Debug, Clone, Default)]
+pub struct AlgorithmArgs {
+    /// The expected update: td0 (semi-gradient TD(0)), td-lambda (off-policy TD(λ),
+    /// MDP problems), etd (emphatic TD(λ), MDP problems), tdc, gtd2, or target (TD(0)
+    /// bootstrapping from a target network).
+    #[arg(long, default_value = "td0", value_parser = clap::builder::PossibleValuesParser::new(
+        crate::linear::Algorithm::ALL.map(|a| a.name())))]
+    pub algorithm: String,
+    /// λ of td-lambda and etd, in [0, 1] (default 0). Not the ℓ2 λ of --l2.
+    #[arg(long, value_name = "LAMBDA", allow_hyphen_values = true)]
+    pub trace_decay: Option<f64>,
+    /// The second step size of tdc and gtd2, for w (default 10 η).
+    #[arg(long, allow_hyphen_values = true)]
+    pub eta_w: Option<f64>,
+    /// Polyak rate of the target network, in (0, 1] (target; default 0.005).
+    #[arg(long, allow_hyphen_values = true)]
+    pub tau: Option<f64>,
+    /// Copy θ into the target network every K updates instead of Polyak averaging (target).
+    #[arg(long, value_name = "K")]
+    pub target_period: Option<u64>,
+}
+
+impl AlgorithmArgs {
+    /// The settings (validated with the rest in [`PhaseSettings::validate`]).
+    pub fn settings(&self) -> crate::linear::AlgorithmSettings {
+        crate::linear::AlgorithmSettings {
+            algorithm: crate::linear::Algorithm::parse(&self.algorithm)
+                .expect("clap checked the name"),
+            trace_decay: self.trace_decay,
+            eta_w: self.eta_w,
+            tau: self.tau,
+            target_period: self.target_period,
+        }
     }
 }
 
@@ -118,6 +156,8 @@ pub struct Args {
     /// negative definite there (contraction.npy, hatched on the heatmap).
     #[arg(long)]
     pub contraction: bool,
+    #[command(flatten)]
+    pub algorithm: AlgorithmArgs,
     /// Top of the colour scale; larger ln V̄ saturate (default: ln V̄ at θ₀ + 30).
     #[arg(long)]
     pub vmax: Option<f64>,
@@ -170,6 +210,7 @@ impl Args {
             vmax: self.vmax,
             lambda_star: self.lambda_star,
             contraction: self.contraction,
+            algorithm: self.algorithm.settings(),
         };
         settings.validate()?;
         Ok(settings)
@@ -325,7 +366,7 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// The settings every tile of one diagram shares (summary.json keys).
-const SHARED_KEYS: [&str; 15] = [
+const SHARED_KEYS: [&str; 16] = [
     "problem",
     "features",
     "inert_features",
@@ -341,6 +382,7 @@ const SHARED_KEYS: [&str; 15] = [
     "feature_norm",
     "norm_eps",
     "l2",
+    "algorithm",
 ];
 
 /// `phase-diagram merge`: the N tiles of one diagram into the files of one run, with
@@ -521,6 +563,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
         vmax: s0["vmax"].as_f64().unwrap_or_default(),
         points: s0["points"].as_array().cloned().unwrap_or_default(),
         variant: variant_of(&s0, &d0.join("summary.json"))?,
+        algorithm: crate::linear::AlgorithmSettings::from_summary(s0.get("algorithm"))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", d0.join("summary.json").display()))?,
     };
     let [lambda_values, contraction_values] = extra_values;
     let extras = Extras {

@@ -295,7 +295,27 @@ impl MdpFile {
             }
             _ => unreachable!("validated"),
         };
-        Problem::from_rows(self.name.clone(), self.gamma, rows, self.theta0.clone())
+        let transition = self.row_transition();
+        let mut problem =
+            Problem::from_rows(self.name.clone(), self.gamma, rows, self.theta0.clone())?;
+        problem.transition = Some(transition);
+        Ok(problem)
+    }
+
+    /// The target policy's transition matrix over the rows of [`MdpFile::to_problem`]:
+    /// P(s, t) = Σₐ π(a|s) p(t|s, a) for state features, P((s, a), (t, a')) =
+    /// p(t|s, a) π(a'|t) for state-action features; so that φ' = PΦ row by row.
+    pub fn row_transition(&self) -> Mat<f64> {
+        let (n, na) = (self.states, self.actions);
+        let (pi, p) = (&self.target_policy, &self.transitions);
+        if self.state_features.is_some() {
+            Mat::from_fn(n, n, |s, t| (0..na).map(|a| pi[s][a] * p[s][a][t]).sum())
+        } else {
+            Mat::from_fn(n * na, n * na, |i, j| {
+                let ((s, a), (t, b)) = ((i / na, i % na), (j / na, j % na));
+                p[s][a][t] * pi[t][b]
+            })
+        }
     }
 }
 

@@ -18,6 +18,7 @@ pub mod variant;
 
 pub use grid::{Axis, Grid, GridResult};
 pub use problem::{Moments, MomentsAccumulator, Problem, ProblemError, Rows};
+pub use solve::algorithm::{Algorithm, AlgorithmProblem, AlgorithmSettings};
 pub use solve::{
     growth_rate, lambda_star, solve_pixel, Method, PixelResult, Prepared, RatePath, SolveSettings,
     Verdict, LOWRANK_MIN_K,

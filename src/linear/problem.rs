@@ -171,6 +171,11 @@ pub struct Problem {
     pub eval_moments: Option<(Vec<f64>, Mat<f64>)>,
     /// X and C row-major, made on first use (a pixel builds Â row by row from them).
     pub(crate) row_major: RowMajorMoments,
+    /// The target policy's transition matrix over the rows (n × n, rows summing to 1),
+    /// with φ'ᵢ = Σⱼ Pᵢⱼ φⱼ, when the problem comes from an MDP
+    /// ([`crate::linear::mdp::MdpFile::to_problem`]): TD(λ) and emphatic TD need it.
+    /// None for problem files, buffers and rows given without an MDP.
+    pub transition: Option<Mat<f64>>,
 }
 
 /// The cache behind [`Problem::row_major_moments`]. A clone starts empty: a clone may
@@ -416,6 +421,7 @@ impl Problem {
             rows: Some(rows),
             eval_moments: None,
             row_major: RowMajorMoments::default(),
+            transition: None,
         })
     }
 
@@ -513,6 +519,7 @@ impl Problem {
             rows: None,
             eval_moments: Some((mu_e, c_e)),
             row_major: RowMajorMoments::default(),
+            transition: None,
         })
     }
 
@@ -586,6 +593,7 @@ impl Problem {
                 .as_ref()
                 .map(|(mu_e, c_e)| (pick(mu_e), sub(c_e))),
             row_major: RowMajorMoments::default(),
+            transition: None,
         }
     }
 

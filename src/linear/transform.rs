@@ -353,12 +353,15 @@ pub fn joint_std_scaled(problem: &Problem, eps: f64) -> Result<Problem, VariantE
             next_phi: cols(&rows.next_phi),
             reward: rows.reward.clone(),
         };
-        return Ok(Problem::from_rows(
+        // Columns scaled alike keep φ' = PΦ: the transition matrix stays valid.
+        let mut p = Problem::from_rows(
             problem.name.clone(),
             problem.gamma,
             scaled,
             problem.theta0.clone(),
-        )?);
+        )?;
+        p.transition = problem.transition.clone();
+        return Ok(p);
     }
     let mo = &problem.moments;
     let k = mo.k();

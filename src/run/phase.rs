@@ -2,11 +2,29 @@
 //! Python `phase_diagram()` both build, validate and execute (neither parses the
 //! other's arguments).
 //!
-//!     let settings = PhaseSettings { alpha, beta, ..PhaseSettings::default() };
-//!     settings.validate()?;                       // one-line errors naming the flag
-//!     let request = PhaseRequest { source, settings };
-//!     let output = request.execute(&|_done| {})?; // arrays, verdicts, summary: no disk
-//!     output.write(out_dir)?;                     // the run directory, all at once
+//! ```
+//! use crossnorm::linear::baird;
+//! use crossnorm::run::phase::{PhaseRequest, PhaseSettings, PhaseSource};
+//!
+//! let settings = PhaseSettings {
+//!     alpha: vec![0.0, 0.5],
+//!     beta: vec![0.5],
+//!     ..PhaseSettings::default()
+//! };
+//! settings.validate()?; // one-line errors naming the flag
+//! let source = PhaseSource {
+//!     problem: baird::problem(),
+//!     mdp: Some(baird::mdp()),
+//!     label: "baird".into(),
+//! };
+//! let request = PhaseRequest { source, settings };
+//! let output = request.execute(&|_done| {})?; // arrays, verdicts, summary: no disk
+//! assert_eq!(output.result.pixels.len(), 2);
+//! # let out = std::env::temp_dir().join(format!("crossnorm-doc-{}", std::process::id()));
+//! output.write(&out)?; // the run directory, all at once
+//! # std::fs::remove_dir_all(&out)?;
+//! # Ok::<(), anyhow::Error>(())
+//! ```
 //!
 //! A shell that solves the grid in its own chunks (Python, to answer Ctrl-C between
 //! them) uses the steps [`PhaseRequest::prepare`], [`PhaseJob::prepared`],
@@ -21,7 +39,7 @@ use serde_json::{json, Value};
 use crate::linear::mdp::MdpFile;
 use crate::linear::solve::PixelResult;
 use crate::linear::{
-    variant, FeatureNorm, Grid, GridResult, Prepared, Problem, SolveSettings, Variant,
+    variant, AlgorithmProblem, AlgorithmSettings, FeatureNorm, Grid, GridResult, Prepared, Problem, SolveSettings, Variant,
 };
 use crate::phase_diagram::{problem_json, summary_json, write_run, write_tile, Extras, RunMeta};
 
@@ -59,9 +77,11 @@ pub struct PhaseSettings {
     pub variant: Variant,
     /// Top of the heatmap's colour scale (None: ln V̄(θ₀) + 30).
     pub vmax: Option<f64>,
-    /// Also λ*(α, β) and the contraction test.
+    /// Also λ*(α, β) and the contraction test (TD(0) only).
     pub lambda_star: bool,
     pub contraction: bool,
+    /// The expected update (TD(0) by default) and its parameters.
+    pub algorithm: AlgorithmSettings,
 }
 
 impl Default for PhaseSettings {
@@ -79,6 +99,7 @@ impl Default for PhaseSettings {
             vmax: None,
             lambda_star: false,
             contraction: false,
+            algorithm: AlgorithmSettings::default(),
         }
     }
 }
@@ -152,6 +173,16 @@ impl PhaseSettings {
             bail!("--gamma: value {g} is outside [0, 1]");
         }
         self.variant.validate().map_err(anyhow::Error::msg)?;
+        self.algorithm.validate().map_err(anyhow::Error::msg)?;
+        if !self.algorithm.is_td0() {
+            let name = self.algorithm.algorithm.name();
+            if self.lambda_star {
+                bail!("--lambda-star: defined for --algorithm td0 only (the ℓ2 that stabilizes TD(0)), not {name}");
+            }
+            if self.contraction {
+                bail!("--contraction: defined for --algorithm td0 only, not {name}");
+            }
+        }
         Ok(())
     }
 }
@@ -185,6 +216,8 @@ pub struct PhaseJob<'r> {
     problem: Cow<'r, Problem>,
     /// The problem under the variant's feature transforms (no ℓ2).
     features: Problem,
+    /// What an algorithm other than TD(0) needs of `features`, made once.
+    algorithm: Option<AlgorithmProblem>,
 }
 
 impl PhaseRequest {
@@ -209,10 +242,19 @@ impl PhaseRequest {
             }
             _ => variant.features(&problem).map_err(named)?.into_owned(),
         };
+        let algorithm = if self.settings.algorithm.is_td0() {
+            None
+        } else {
+            Some(
+                AlgorithmProblem::new(&features, self.settings.algorithm, variant.l2)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", self.source.label))?,
+            )
+        };
         Ok(PhaseJob {
             request: self,
             problem,
             features,
+            algorithm,
         })
     }
 
@@ -236,7 +278,11 @@ impl PhaseRequest {
 impl<'r> PhaseJob<'r> {
     /// The problem prepared for solving (ℓ2 added); borrow it for the pixels and finish.
     pub fn prepared(&self) -> Prepared<'_> {
-        Prepared::with_l2(&self.features, self.request.settings.variant.l2)
+        Prepared::for_algorithm(
+            &self.features,
+            self.request.settings.variant.l2,
+            self.algorithm.clone(),
+        )
     }
 
     /// The pixels to solve: all α, and the tile's β rows (the very values of the whole

@@ -41,6 +41,7 @@
 //!   random-feature variants), with its lane type in `simd`. Lanes give the scalar
 //!   path's rates bit for bit; lanes whose rate needs eigenvectors are handed back
 //!   here and take the scalar rate.
+pub mod algorithm;
 mod arith;
 mod lanes;
 mod lowrank;
@@ -146,6 +147,8 @@ pub struct Prepared<'a> {
     /// the pixels whose θ_T it gave.
     spectral: bool,
     theta_spectral: AtomicUsize,
+    /// An algorithm other than TD(0) ([`algorithm`]): its pixels take its dense path.
+    algorithm: Option<algorithm::AlgorithmProblem>,
 }
 
 /// Which way the rates of full-form pixels are computed.
@@ -224,7 +227,35 @@ impl<'a> Prepared<'a> {
             fell_back: AtomicUsize::new(0),
             spectral: false,
             theta_spectral: AtomicUsize::new(0),
+            algorithm: None,
         }
+    }
+
+    /// The problem prepared for `algorithm` with ℓ2 coefficient `l2`: TD(0) is
+    /// [`Prepared::with_l2`] (its own paths, bit for bit); any other algorithm solves
+    /// every pixel on its dense path ([`algorithm::AlgorithmProblem`], which adds ℓ2 to
+    /// the θ-step itself). `algorithm` must have been made from `problem` with `l2`.
+    pub fn for_algorithm(
+        problem: &'a Problem,
+        l2: f64,
+        algorithm: Option<algorithm::AlgorithmProblem>,
+    ) -> Prepared<'a> {
+        match algorithm {
+            Some(a) if !a.settings().is_td0() => {
+                let mut p = Prepared::plain(
+                    std::borrow::Cow::Borrowed(problem),
+                    DroppedFeatures::default(),
+                );
+                p.algorithm = Some(a);
+                p
+            }
+            _ => Prepared::with_l2(problem, l2),
+        }
+    }
+
+    /// The algorithm solved, when it is not TD(0).
+    pub fn algorithm(&self) -> Option<&algorithm::AlgorithmProblem> {
+        self.algorithm.as_ref()
     }
 
     /// The problem prepared, then given the ℓ2 term −λθ
@@ -287,6 +318,9 @@ impl<'a> Prepared<'a> {
     /// α, β): a single pixel goes the same way as a grid of them.
     pub fn solve_many(&self, pts: &[(f64, f64)], settings: &SolveSettings) -> Vec<PixelResult> {
         let p: &Problem = &self.problem;
+        if let Some(a) = &self.algorithm {
+            return pts.iter().map(|&(al, be)| a.solve(p, al, be, settings)).collect();
+        }
         let rule = Rule::new(
             arith::norm(&p.theta0),
             &self.dropped,

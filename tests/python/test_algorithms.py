@@ -1,0 +1,126 @@
+"""The algorithms beyond TD(0) against a NumPy replay of their formulas (docs/method.md,
+"Algorithms beyond TD(0)"), written from Baird's definition here, independent of the
+crate's matrices; and the CLI's --algorithm output against the package's."""
+import json
+
+import numpy as np
+import pytest
+
+import crossnorm as cn
+from conftest import bits
+
+GAMMA = 0.99
+
+
+def baird_arrays():
+    """Sutton & Barto's Baird: 7 states, 8 features, uniform d, the target always goes
+    to state 7, rewards 0, θ₀ = (1, 1, 1, 1, 1, 1, 10, 1)."""
+    phi = np.zeros((7, 8))
+    for s in range(6):
+        phi[s, s], phi[s, 7] = 2.0, 1.0
+    phi[6, 6], phi[6, 7] = 1.0, 2.0
+    p = np.zeros((7, 7))
+    p[:, 6] = 1.0
+    d = np.full(7, 1 / 7)
+    r = np.zeros(7)
+    theta0 = np.array([1, 1, 1, 1, 1, 1, 10, 1], dtype=float)
+    return phi, p, d, r, theta0
+
+
+def replay(algo, alpha, beta, iters, eta, lam=0.0, eta_w=None, tau=0.005, period=None):
+    """θ_T of the expected update, literally, and ln V̄ = ln Σ d |Φ̃θ_T|."""
+    phi, p, d, r, theta = baird_arrays()
+    nxt = p @ phi
+    m = alpha * d @ phi + beta * d @ nxt
+    ft, fn = phi - m, nxt - m
+    n = len(d)
+    eta_w = 10 * eta if eta_w is None else eta_w
+    dm = np.diag(d)
+    z = np.linalg.inv(np.eye(n) - GAMMA * lam * p)
+    if algo == "etd":
+        p_lam = np.eye(n) - z @ (np.eye(n) - GAMMA * p)
+        f = np.linalg.solve((np.eye(n) - p_lam).T, d)
+        weight = np.diag(f)
+    else:
+        weight = dm
+    w = np.zeros(8)
+    target = theta.copy()
+    for t in range(iters):
+        delta = r + GAMMA * fn @ theta - ft @ theta
+        if algo in ("td-lambda", "etd"):
+            theta = theta + eta * ft.T @ weight @ z @ delta
+        elif algo in ("tdc", "gtd2"):
+            corr = ft.T @ dm @ delta
+            fw = ft @ w
+            if algo == "tdc":
+                step = corr - GAMMA * fn.T @ dm @ fw
+            else:
+                step = (ft - GAMMA * fn).T @ dm @ fw
+            w = w + eta_w * (corr - ft.T @ dm @ fw)
+            theta = theta + eta * step
+        elif algo == "target":
+            delta_t = r + GAMMA * fn @ target - ft @ theta
+            theta = theta + eta * ft.T @ dm @ delta_t
+            if period is None:
+                target = (1 - tau) * target + tau * theta
+            elif (t + 1) % period == 0:
+                target = theta.copy()
+    return np.log(np.sum(d * np.abs(ft @ theta)))
+
+
+CASES = [
+    ("td-lambda", dict(trace_decay=0.0), dict(lam=0.0)),
+    ("td-lambda", dict(trace_decay=0.9), dict(lam=0.9)),
+    ("etd", dict(trace_decay=0.0), dict(lam=0.0)),
+    ("etd", dict(trace_decay=0.6), dict(lam=0.6)),
+    ("tdc", dict(), dict()),
+    ("tdc", dict(eta_w=0.05), dict(eta_w=0.05)),
+    ("gtd2", dict(eta_w=0.02), dict(eta_w=0.02)),
+    ("target", dict(tau=0.05), dict(tau=0.05)),
+    ("target", dict(target_period=25), dict(period=25)),
+]
+
+
+@pytest.mark.parametrize("algo,kw,replay_kw", CASES)
+@pytest.mark.parametrize("alpha,beta", [(0.0, 0.0), (0.3, 0.2), (1.0, 0.0), (-0.5, 1.2)])
+def test_algorithms_equal_a_numpy_replay_of_their_formula(algo, kw, replay_kw, alpha, beta):
+    iters, eta = 1500, 2e-3
+    want = replay(algo, alpha, beta, iters, eta, **replay_kw)
+    for method in ("power", "iterate"):
+        got = cn.solve(cn.baird(), alpha, beta, iters, eta=eta, method=method, algorithm=algo, **kw)
+        assert got.ln_v == pytest.approx(want, rel=1e-9, abs=1e-9), (method, got.ln_v, want)
+
+
+def test_algorithm_grid_equals_cli_and_summary_records_it(cli, tmp_path):
+    cli("phase-diagram", "--algorithm", "tdc", "--eta-w", "0.02", "--alpha=-1:2:21",
+        "--beta=-1:2:17", "--iters", "5000", "--out", tmp_path)
+    res = cn.phase_diagram(cn.baird(), alpha="-1:2:21", beta="-1:2:17", iters=5000,
+                           algorithm="tdc", eta_w=0.02)
+    assert np.array_equal(bits(res.ln_v), bits(np.load(tmp_path / "grid.npy")))
+    assert np.array_equal(bits(res.rate), bits(np.load(tmp_path / "rate.npy")))
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["algorithm"] == {"name": "tdc", "eta_w": 0.02}
+
+
+def test_td0_summary_has_no_algorithm_field(cli, tmp_path):
+    cli("phase-diagram", "--alpha=0:1:3", "--beta=0:1:3", "--iters", "100", "--out", tmp_path)
+    assert "algorithm" not in json.loads((tmp_path / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("kw,msg", [
+    (dict(algorithm="sarsa"), "algorithm: \"sarsa\" is not one of td0, td-lambda, etd, tdc, gtd2, target"),
+    (dict(algorithm="tdc", tau=0.1), "--tau: used only by --algorithm target, not by --algorithm tdc"),
+    (dict(algorithm="td-lambda", trace_decay=2.0), "--trace-decay: value 2 is outside [0, 1]"),
+    (dict(algorithm="target", tau=0.1, target_period=5), "--target-period 5: a hard copy"),
+])
+def test_algorithm_keywords_are_validated(kw, msg):
+    with pytest.raises(ValueError) as e:
+        cn.solve(cn.baird(), 0.0, 0.0, 10, **kw)
+    assert str(e.value).startswith(msg), str(e.value)
+
+
+def test_td_lambda_on_a_problem_without_transitions_is_refused():
+    phi, p, d, r, theta0 = baird_arrays()
+    prob = cn.Problem(weights=d, phi=phi, next_phi=p @ phi, reward=r, theta0=theta0, name="rows")
+    with pytest.raises(ValueError, match="needs the target policy's transitions"):
+        cn.solve(prob, 0.0, 0.0, 10, algorithm="td-lambda")
