@@ -181,27 +181,47 @@ pub fn check_tile(dir: &Path) -> Result<()> {
     if !(v["rows"].is_null() || v["rows"].is_u64()) {
         return Err(f.bad("rows", "null or a non-negative integer"));
     }
-    let alpha = f.finite_list("alpha")?;
+    // A grid over two other parameters: its columns and rows are `axes`, and a
+    // parameter on an axis holds the axis's values in place of one number.
+    let axes = crate::linear::ParamAxes::from_summary(v.get("axes"))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let on_axis = |p: crate::linear::Param| axes.as_ref().is_some_and(|a| a.has(p));
+    let alpha = match &axes {
+        Some(a) => a.x_values.clone(),
+        None => f.finite_list("alpha")?,
+    };
     if alpha.is_empty() || alpha.len() > crate::limits::MAX_AXIS_POINTS {
         return Err(f.bad(
             "alpha",
             &format!("1 to {} α values", crate::limits::MAX_AXIS_POINTS),
         ));
     }
-    let beta = f.finite_list("beta")?;
+    let beta = if axes.is_some() {
+        Vec::new()
+    } else {
+        f.finite_list("beta")?
+    };
     if f.uint("iters")? == 0 {
         return Err(f.bad("iters", "at least 1"));
     }
-    f.num(
-        "eta",
-        |x| x.is_finite() && x > 0.0,
-        "a finite step size > 0",
-    )?;
-    f.num(
-        "gamma",
-        |x| (0.0..=1.0).contains(&x),
-        "a discount in [0, 1]",
-    )?;
+    if on_axis(crate::linear::Param::Eta) {
+        f.finite_list("eta")?;
+    } else {
+        f.num(
+            "eta",
+            |x| x.is_finite() && x > 0.0,
+            "a finite step size > 0",
+        )?;
+    }
+    if on_axis(crate::linear::Param::Gamma) {
+        f.finite_list("gamma")?;
+    } else {
+        f.num(
+            "gamma",
+            |x| (0.0..=1.0).contains(&x),
+            "a discount in [0, 1]",
+        )?;
+    }
     let iterate = match v["method"].as_str() {
         Some("power") => false,
         Some("iterate") => true,
@@ -222,9 +242,11 @@ pub fn check_tile(dir: &Path) -> Result<()> {
     if !v["points"].is_array() {
         return Err(f.bad("points", "a list of solved points"));
     }
-    crate::phase_diagram::variant_of(&v, &file)?
-        .validate()
-        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    if !on_axis(crate::linear::Param::L2) {
+        crate::phase_diagram::variant_of(&v, &file)?
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    }
     let (index, count) = (f.uint("tile.index")?, f.uint("tile.count")?);
     if count == 0 || index >= count {
         return Err(f.bad(
@@ -249,11 +271,18 @@ pub fn check_tile(dir: &Path) -> Result<()> {
             ))
         }
     };
-    if beta != beta_all[lo..hi] {
-        return Err(f.bad(
-            "beta",
-            &format!("the β values of rows {lo}..{hi} of `tile.beta_all`"),
-        ));
+    match &axes {
+        Some(a) if a.y_values != beta_all => {
+            return Err(f.bad("tile.beta_all", "the values of the second axis (`axes[1].values`)"));
+        }
+        Some(_) => {}
+        None if beta != beta_all[lo..hi] => {
+            return Err(f.bad(
+                "beta",
+                &format!("the β values of rows {lo}..{hi} of `tile.beta_all`"),
+            ));
+        }
+        None => {}
     }
     let (nb, na) = (hi - lo, alpha.len());
     let grid = read_array(dir, "grid.npy", [nb, na])?;

@@ -8,7 +8,7 @@ use serde_json::{json, Value};
 
 use crate::linear::points::PAPER_POINTS;
 use crate::linear::{
-    variant, AlgorithmSettings, Grid, GridResult, Method, Prepared, Problem, SolveSettings, Variant, Verdict,
+    variant, AlgorithmSettings, Param, ParamAxes, PixelParams, Grid, GridResult, Method, Prepared, Problem, SolveSettings, Variant, Verdict,
 };
 
 /// What summary.json and the heatmap say besides the grid itself.
@@ -28,6 +28,8 @@ pub struct RunMeta {
     pub variant: Variant,
     /// The expected update solved (recorded in summary.json unless TD(0)).
     pub algorithm: AlgorithmSettings,
+    /// A grid over two parameters other than (α, β), and the fixed values of the rest.
+    pub axes: Option<(ParamAxes, PixelParams)>,
 }
 
 impl RunMeta {
@@ -48,13 +50,19 @@ impl RunMeta {
             rows: problem.rows.as_ref().map(|r| r.phi.nrows()),
             gamma: problem.gamma,
             vmax: vmax.unwrap_or_else(|| problem.start_ln_vbar() + 30.0),
-            points: paper_points(prepared, &settings),
+            // The named points are (α, β) points: a grid over other parameters has none.
+            points: if prepared.param_grid().is_some() {
+                Vec::new()
+            } else {
+                paper_points(prepared, &settings)
+            },
             settings,
             variant,
             algorithm: prepared
                 .algorithm()
                 .map(|a| *a.settings())
                 .unwrap_or_default(),
+            axes: None,
         }
     }
 }
@@ -116,6 +124,41 @@ pub fn summary_json(
     }
     if !meta.algorithm.is_td0() {
         summary["algorithm"] = meta.algorithm.summary(meta.settings.eta);
+    }
+    if let Some((axes, base)) = &meta.axes {
+        // Each parameter's field holds its fixed value, or the axis's values.
+        let values = |p: Param| -> Value {
+            if axes.x == p {
+                json!(axes.x_values)
+            } else if axes.y == p {
+                json!(axes.y_values)
+            } else {
+                json!(base.get(p))
+            }
+        };
+        summary["axes"] = axes.summary();
+        for p in [Param::Alpha, Param::Beta, Param::Eta, Param::Gamma] {
+            summary[p.name()] = values(p);
+        }
+        if axes.has(Param::L2) || !meta.variant.is_default() {
+            summary["l2"] = values(Param::L2);
+        }
+        for p in [Param::TraceDecay, Param::Tau, Param::EtaW] {
+            if axes.has(p) {
+                summary["algorithm"][p.name()] = values(p);
+            }
+        }
+        if axes.has(Param::Eta) && !axes.has(Param::EtaW) && base.algorithm.eta_w.is_none() {
+            // The default η_w = 10 η follows η along its axis.
+            if let Some(a) = summary.get_mut("algorithm").and_then(|a| a.as_object_mut()) {
+                if a.remove("eta_w").is_some() {
+                    a.insert(
+                        "eta_w_per_eta".into(),
+                        json!(crate::linear::solve::algorithm::DEFAULT_ETA_W_RATIO),
+                    );
+                }
+            }
+        }
     }
     summary
 }
@@ -327,16 +370,18 @@ fn write_run_files(
             ),
         )?;
     }
-    crate::plot::heatmap::write_heatmaps(
-        out,
-        result,
-        &crate::plot::heatmap::HeatmapLabels {
-            title: &format!(
+    let method = match meta.settings.method {
+        Method::Power => "power",
+        Method::Iterate => "iterate",
+    };
+    let (title, subtitle, plotted, axis_labels) = match &meta.axes {
+        None => (
+            format!(
                 "{} — ln V̄ after T = {} updates, η = {}",
                 meta.problem, meta.settings.iters, meta.settings.eta
             ),
-            subtitle: &(format!(
-                "{}{}, features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {}",
+            format!(
+                "{}{}, features recentered by m = α E[φ] + β E[φ'];  γ = {}, k = {}, {method}",
                 meta.algorithm.algorithm.title(),
                 match meta.algorithm.label(meta.settings.eta) {
                     l if l.is_empty() => l,
@@ -344,13 +389,68 @@ fn write_run_files(
                 },
                 meta.gamma,
                 meta.features,
-                match meta.settings.method {
-                    Method::Power => "power",
-                    Method::Iterate => "iterate",
+            ) + &label,
+            None,
+            None,
+        ),
+        Some((axes, base)) => {
+            // The fixed parameters, named as the flags set them.
+            let mut fixed: Vec<String> = Vec::new();
+            let algo_params: &[Param] = match meta.algorithm.algorithm {
+                crate::linear::Algorithm::TdLambda | crate::linear::Algorithm::Etd => {
+                    &[Param::TraceDecay]
                 }
-            ) + &label),
+                crate::linear::Algorithm::Tdc | crate::linear::Algorithm::Gtd2 => &[Param::EtaW],
+                crate::linear::Algorithm::Target if meta.algorithm.target_period.is_none() => {
+                    &[Param::Tau]
+                }
+                _ => &[],
+            };
+            let symbol = |p: Param| p.label().split("  ").next().unwrap_or("").to_string();
+            for &p in [Param::Alpha, Param::Beta, Param::Eta, Param::Gamma]
+                .iter()
+                .chain(algo_params)
+            {
+                if !axes.has(p) {
+                    fixed.push(format!("{} = {}", symbol(p), base.get(p)));
+                }
+            }
+            if let Some(k) = meta.algorithm.target_period {
+                fixed.push(format!("hard copy every {k} updates"));
+            }
+            if !axes.has(Param::L2) && base.l2 != 0.0 {
+                fixed.push(format!("ℓ2 λ = {}", base.l2));
+            }
+            let mut plotted = result.clone();
+            (plotted.alpha, plotted.beta) = axes.plotted(&result.alpha, &result.beta);
+            (
+                format!(
+                    "{} — ln V̄ after T = {} updates over {} and {}",
+                    meta.problem,
+                    meta.settings.iters,
+                    symbol(axes.x),
+                    symbol(axes.y)
+                ),
+                format!(
+                    "{}, m = α E[φ] + β E[φ'];  {};  k = {}, {method}",
+                    meta.algorithm.algorithm.title(),
+                    fixed.join(", "),
+                    meta.features,
+                ) + &label,
+                Some(plotted),
+                Some(axes.labels()),
+            )
+        }
+    };
+    crate::plot::heatmap::write_heatmaps(
+        out,
+        plotted.as_ref().unwrap_or(result),
+        &crate::plot::heatmap::HeatmapLabels {
+            title: &title,
+            subtitle: &subtitle,
             vmax: Some(meta.vmax),
             hatch: extras.contraction.as_deref(),
+            axes: axis_labels.as_ref().map(|(x, y)| (x.as_str(), y.as_str())),
         },
     )?;
     crate::io::write_json(&out.join("summary.json"), summary)

@@ -178,3 +178,126 @@ fn power_equals_the_literal_loop_through_the_cli() {
         }
     }
 }
+
+fn summary_of(d: &Path) -> serde_json::Value {
+    serde_json::from_slice(&npy(&d.join("summary.json"))).unwrap()
+}
+
+fn grid_of(d: &Path) -> ndarray::Array2<f64> {
+    ndarray_npy::read_npy(d.join("grid.npy")).unwrap()
+}
+
+/// A grid over (η, τ): each pixel is the one-pixel run at its values, bit for bit; the
+/// summary names the axes and holds the fixed values; tiles merge into it.
+#[test]
+fn any_two_parameters_as_axes() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |out: &Path, extra: &[&str]| {
+        let mut c = crossnorm();
+        c.args(["phase-diagram", "--algorithm", "target", "--iters", "2000"])
+            .args(extra)
+            .arg("--out")
+            .arg(out);
+        c.timeout(Duration::from_secs(120));
+        c.assert().success();
+    };
+    let whole = dir.path().join("whole");
+    let axes = ["--eta", "log:1e-3:1e-1:5", "--tau", "0.01:0.5:4", "--alpha", "0.3"];
+    run(&whole, &axes);
+    let s = summary_of(&whole);
+    assert_eq!(s["axes"][0]["name"], "eta");
+    assert_eq!(s["axes"][0]["log"], true);
+    assert_eq!(s["axes"][1]["name"], "tau");
+    assert_eq!(s["alpha"], 0.3);
+    assert_eq!(s["beta"], 0.0);
+    assert_eq!(s["eta"].as_array().unwrap().len(), 5);
+    assert_eq!(s["algorithm"]["tau"].as_array().unwrap().len(), 4);
+    assert_eq!(s["points"], serde_json::json!([]));
+    let g = grid_of(&whole);
+    assert_eq!(g.shape(), [4, 5]);
+    let etas: Vec<f64> = s["eta"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let taus: Vec<f64> = s["algorithm"]["tau"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(etas[0], 1e-3);
+    assert_eq!(etas[4], 1e-1);
+    assert!((etas[2] - 1e-2).abs() < 1e-15);
+    for (iy, ix) in [(0, 0), (3, 4), (2, 1)] {
+        let one = dir.path().join(format!("one-{iy}-{ix}"));
+        let (eta, tau) = (format!("{:e}", etas[ix]), format!("{:e}", taus[iy]));
+        run(&one, &["--eta", &eta, "--tau", &tau, "--alpha", "0.3", "--beta", "0"]);
+        let v = grid_of(&one)[[0, 0]];
+        assert_eq!(v.to_bits(), g[[iy, ix]].to_bits(), "pixel ({iy}, {ix}): {v} vs {}", g[[iy, ix]]);
+    }
+    let mut tiles = Vec::new();
+    for i in 0..2 {
+        let t = dir.path().join(format!("t{i}"));
+        let tile = format!("{i}/2");
+        let mut a = axes.to_vec();
+        a.extend(["--tile", &tile]);
+        run(&t, &a);
+        tiles.push(t);
+    }
+    let merged = dir.path().join("merged");
+    crossnorm()
+        .args(["phase-diagram", "merge"])
+        .args(&tiles)
+        .arg("--out")
+        .arg(&merged)
+        .assert()
+        .success();
+    assert_eq!(npy(&whole.join("grid.npy")), npy(&merged.join("grid.npy")));
+    assert_eq!(npy(&whole.join("rate.npy")), npy(&merged.join("rate.npy")));
+    let m = summary_of(&merged);
+    for key in ["axes", "alpha", "beta", "eta", "algorithm"] {
+        assert_eq!(s[key], m[key], "{key}");
+    }
+}
+
+#[test]
+fn axis_errors_name_the_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["--algorithm", "target", "--tau", "0.1:0.5:3"],
+            "error: --tau: 1 range given, expected exactly two parameters as ranges",
+        ),
+        (
+            vec!["--algorithm", "target", "--tau", "0.1:0.5:3", "--eta", "log:1e-3:1e-2:3", "--alpha=0:1:3"],
+            "error: --alpha, --eta, --tau: 3 ranges given",
+        ),
+        (
+            vec!["--eta", "log:0:1e-2:3", "--gamma", "0.5:0.9:3"],
+            "error: --eta \"log:0:1e-2:3\": LO 0 is not positive",
+        ),
+        (
+            vec!["--eta", "log:1e-3:1e-2:3", "--gamma", "0.5:1.5:3"],
+            "error: --gamma[2]: value 1.5 is outside [0, 1]",
+        ),
+        (
+            vec!["--eta", "log:1e-3:1e-2:3", "--tau", "0.1:0.5:3"],
+            "error: --tau: used only by --algorithm target, not by --algorithm td0",
+        ),
+        (
+            vec!["--eta", "log:1e-3:1e-2:3", "--gamma", "0.5:0.9:3", "--lambda-star"],
+            "error: --lambda-star / --contraction: defined over the (α, β) grid only",
+        ),
+        (vec!["--eta", "x"], "error: --eta \"x\": not a number"),
+    ];
+    for (i, (args, want)) in cases.iter().enumerate() {
+        let out = dir.path().join(format!("out{i}"));
+        let mut c = crossnorm();
+        c.args(["phase-diagram", "--iters", "10"]).args(args).arg("--out").arg(&out);
+        let line = fails_with_2(c);
+        assert!(line.starts_with(want), "{args:?}: {line}");
+        assert!(!out.exists());
+    }
+    // stress takes --l2 as one value.
+    let mut c = crossnorm();
+    c.args(["stress", "--family", "dense", "--states", "3", "--features", "2", "--count", "2", "--l2", "0:1:3", "--out"]).arg(dir.path().join("stress"));
+    let line = fails_with_2(c);
+    assert!(line.starts_with("error: --l2 \"0:1:3\": a range is an axis of `phase-diagram` only"), "{line}");
+}

@@ -470,6 +470,7 @@ fn phase_settings(
         lambda_star: variant.lambda_star,
         contraction: variant.contraction,
         algorithm,
+        axes: None,
     };
     settings.validate().map_err(|e| value_error(chain(&e)))?;
     Ok(settings)

@@ -30,19 +30,32 @@ pub struct VariantArgs {
     /// (mean 0, variance 1 across each row's components; a bias feature is kept).
     #[arg(long, value_enum, default_value_t = FeatureNorm::None)]
     pub feature_norm: FeatureNorm,
-    /// ℓ2 regularization λ ≥ 0: θ ← θ + η(Âθ + b̂ − λθ).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    pub l2: f64,
+    /// ℓ2 regularization λ ≥ 0: θ ← θ + η(Âθ + b̂ − λθ) (phase-diagram: or a range as
+    /// an axis).
+    #[arg(long, default_value = "0", allow_hyphen_values = true)]
+    pub l2: String,
 }
 
 impl VariantArgs {
     /// The variant, validated (a one-line error naming the flag and the value).
     pub fn variant(&self) -> Result<Variant> {
+        let l2 = match ParamArg::parse("--l2", &self.l2)? {
+            ParamArg::Value(v) => v,
+            ParamArg::Range(..) => bail!(
+                "--l2 {:?}: a range is an axis of `phase-diagram` only, expected one value",
+                self.l2
+            ),
+        };
+        self.variant_with_l2(l2)
+    }
+
+    /// The variant with ℓ2 `l2` (a phase diagram whose axis is ℓ2 passes 0).
+    pub fn variant_with_l2(&self, l2: f64) -> Result<Variant> {
         let v = Variant {
             scale: self.scale,
             feature_norm: self.feature_norm,
             norm_eps: self.norm_eps,
-            l2: self.l2,
+            l2,
         };
         v.validate().map_err(anyhow::Error::msg)?;
         Ok(v)
@@ -60,28 +73,50 @@ pub struct AlgorithmArgs {
     pub algorithm: String,
     /// λ of td-lambda and etd, in [0, 1] (default 0). Not the ℓ2 λ of --l2.
     #[arg(long, value_name = "LAMBDA", allow_hyphen_values = true)]
-    pub trace_decay: Option<f64>,
+    pub trace_decay: Option<String>,
     /// The second step size of tdc and gtd2, for w (default 10 η).
     #[arg(long, allow_hyphen_values = true)]
-    pub eta_w: Option<f64>,
+    pub eta_w: Option<String>,
     /// Polyak rate of the target network, in (0, 1] (target; default 0.005).
     #[arg(long, allow_hyphen_values = true)]
-    pub tau: Option<f64>,
+    pub tau: Option<String>,
     /// Copy θ into the target network every K updates instead of Polyak averaging (target).
     #[arg(long, value_name = "K")]
     pub target_period: Option<u64>,
 }
 
 impl AlgorithmArgs {
-    /// The settings (validated with the rest in [`PhaseSettings::validate`]).
-    pub fn settings(&self) -> crate::linear::AlgorithmSettings {
-        crate::linear::AlgorithmSettings {
-            algorithm: crate::linear::Algorithm::parse(&self.algorithm)
-                .expect("clap checked the name"),
-            trace_decay: self.trace_decay,
-            eta_w: self.eta_w,
-            tau: self.tau,
-            target_period: self.target_period,
+    /// The algorithm named by --algorithm.
+    pub fn algorithm(&self) -> crate::linear::Algorithm {
+        crate::linear::Algorithm::parse(&self.algorithm).expect("clap checked the name")
+    }
+}
+
+/// A parameter flag's value: one number, or a range (an axis of the grid).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamArg {
+    Value(f64),
+    Range(Vec<f64>, bool),
+}
+
+impl ParamArg {
+    /// `s` of flag `flag`: a number, `LO:HI:COUNT` or `log:LO:HI:COUNT`.
+    pub fn parse(flag: &str, s: &str) -> Result<ParamArg> {
+        if s.contains(':') {
+            let (v, log) = crate::linear::parse_range(flag, s).map_err(anyhow::Error::msg)?;
+            return Ok(ParamArg::Range(v, log));
+        }
+        s.trim().parse::<f64>().map(ParamArg::Value).map_err(|_| {
+            anyhow::anyhow!(
+                "{flag} {s:?}: not a number, expected a value, LO:HI:COUNT or log:LO:HI:COUNT"
+            )
+        })
+    }
+
+    fn value(&self) -> Option<f64> {
+        match self {
+            ParamArg::Value(v) => Some(*v),
+            ParamArg::Range(..) => None,
         }
     }
 }
@@ -128,21 +163,23 @@ pub struct Args {
     pub command: Option<PhaseDiagramCommand>,
     #[command(flatten)]
     pub source: ProblemArgs,
-    /// α range LO:HI:COUNT (inclusive, like linspace).
-    #[arg(long, default_value = "-1:2:201", allow_hyphen_values = true)]
-    pub alpha: String,
-    /// β range LO:HI:COUNT (inclusive, like linspace).
-    #[arg(long, default_value = "-1:2:201", allow_hyphen_values = true)]
-    pub beta: String,
+    /// α: a range LO:HI:COUNT (inclusive, like linspace) or one value [default:
+    /// -1:2:201, or 0 when two other parameters are the axes].
+    #[arg(long, allow_hyphen_values = true)]
+    pub alpha: Option<String>,
+    /// β: a range LO:HI:COUNT or one value [default: -1:2:201, or 0 when two other
+    /// parameters are the axes].
+    #[arg(long, allow_hyphen_values = true)]
+    pub beta: Option<String>,
     /// Number of expected updates T.
     #[arg(long, default_value_t = 50_000)]
     pub iters: u64,
-    /// Step size η.
-    #[arg(long, default_value_t = 1e-3)]
-    pub eta: f64,
-    /// Discount γ (default: the problem's own, 0.99 for Baird).
-    #[arg(long)]
-    pub gamma: Option<f64>,
+    /// Step size η, or a range (LO:HI:COUNT, log:LO:HI:COUNT) as an axis.
+    #[arg(long, default_value = "0.001", allow_hyphen_values = true)]
+    pub eta: String,
+    /// Discount γ (default: the problem's own, 0.99 for Baird), or a range as an axis.
+    #[arg(long, allow_hyphen_values = true)]
+    pub gamma: Option<String>,
     /// `power` (repeated squaring, finite for divergent pixels) or `iterate` (the literal loop).
     #[arg(long, value_enum, default_value_t = Method::Power)]
     pub method: Method,
@@ -181,39 +218,123 @@ impl Args {
     /// The request's settings from the flags, validated ([`PhaseSettings::validate`]:
     /// axes, grid size, tile, T, η, γ, vmax, the variant).
     pub fn phase_settings(&self) -> Result<PhaseSettings> {
-        let alpha = Axis::parse("--alpha", &self.alpha).map_err(anyhow::Error::msg)?;
-        let beta = Axis::parse("--beta", &self.beta).map_err(anyhow::Error::msg)?;
-        crate::limits::product_at_most(
-            "--alpha/--beta",
-            "the grid (α × β)",
-            &[alpha.count, beta.count],
-            crate::limits::MAX_GRID_PIXELS,
-        )?;
+        use crate::linear::{Param, ParamAxes};
+        let arg = |p: Param, s: Option<&str>| -> Result<Option<ParamArg>> {
+            s.map(|s| ParamArg::parse(p.flag(), s)).transpose()
+        };
+        let a = &self.algorithm;
+        let given: Vec<(Param, Option<ParamArg>)> = vec![
+            (Param::Alpha, arg(Param::Alpha, self.alpha.as_deref())?),
+            (Param::Beta, arg(Param::Beta, self.beta.as_deref())?),
+            (Param::Eta, arg(Param::Eta, Some(&self.eta))?),
+            (Param::Gamma, arg(Param::Gamma, self.gamma.as_deref())?),
+            (Param::TraceDecay, arg(Param::TraceDecay, a.trace_decay.as_deref())?),
+            (Param::L2, arg(Param::L2, Some(&self.variant.l2))?),
+            (Param::Tau, arg(Param::Tau, a.tau.as_deref())?),
+            (Param::EtaW, arg(Param::EtaW, a.eta_w.as_deref())?),
+        ];
+        let get = |p: Param| given.iter().find(|(q, _)| *q == p).and_then(|(_, v)| v.clone());
+        let ranges: Vec<(Param, Vec<f64>, bool)> = given
+            .iter()
+            .filter_map(|(p, v)| match v {
+                Some(ParamArg::Range(values, log)) => Some((*p, values.clone(), *log)),
+                _ => None,
+            })
+            .collect();
+        let other_axes = ranges
+            .iter()
+            .any(|(p, _, _)| !matches!(p, Param::Alpha | Param::Beta));
+        let default_axis = || {
+            Axis::parse("--alpha", crate::run::phase::DEFAULT_AXIS)
+                .expect("the default axis parses")
+                .values()
+        };
+        let (alpha, beta, axes) = if !other_axes {
+            let ab = |p: Param| match get(p) {
+                None => default_axis(),
+                Some(ParamArg::Value(v)) => vec![v],
+                Some(ParamArg::Range(v, _)) => v,
+            };
+            (ab(Param::Alpha), ab(Param::Beta), None)
+        } else {
+            if ranges.len() != 2 {
+                let flags: Vec<&str> = ranges.iter().map(|(p, _, _)| p.flag()).collect();
+                bail!(
+                    "{}: {} range{} given, expected exactly two parameters as ranges (the grid's axes; the others one value each)",
+                    flags.join(", "),
+                    ranges.len(),
+                    if ranges.len() == 1 { "" } else { "s" }
+                );
+            }
+            let fixed = |p: Param| get(p).and_then(|v| v.value()).unwrap_or(0.0);
+            let (x, y) = (&ranges[0], &ranges[1]);
+            (
+                vec![fixed(Param::Alpha)],
+                vec![fixed(Param::Beta)],
+                Some(ParamAxes {
+                    x: x.0,
+                    x_values: x.1.clone(),
+                    x_log: x.2,
+                    y: y.0,
+                    y_values: y.1.clone(),
+                    y_log: y.2,
+                }),
+            )
+        };
+        let rows = axes.as_ref().map_or(beta.len(), |a| a.y_values.len());
         let tile = self
             .tile
             .as_deref()
-            .map(|t| parse_tile(t, beta.count))
+            .map(|t| parse_tile(t, rows))
             .transpose()?
             .map(|(index, count, _, _)| Tile { index, count });
+        // An axis's own scalar setting takes its first value (each pixel sets its own).
+        let scalar = |p: Param| -> Option<f64> {
+            match get(p) {
+                Some(ParamArg::Value(v)) => Some(v),
+                Some(ParamArg::Range(v, _)) => v.first().copied(),
+                None => None,
+            }
+        };
+        let on_axis = |p: Param| axes.as_ref().is_some_and(|a| a.has(p));
+        let algo_value = |p: Param| if on_axis(p) { None } else { scalar(p) };
         let settings = PhaseSettings {
-            alpha: alpha.values(),
-            beta: beta.values(),
+            alpha,
+            beta,
             tile,
             solve: SolveSettings {
-                eta: self.eta,
+                eta: scalar(Param::Eta).expect("--eta has a default"),
                 iters: self.iters,
                 method: self.method,
                 ..SolveSettings::default()
             },
-            gamma: self.gamma,
-            variant: self.variant.variant()?,
+            gamma: if on_axis(Param::Gamma) { None } else { scalar(Param::Gamma) },
+            variant: self
+                .variant
+                .variant_with_l2(if on_axis(Param::L2) { 0.0 } else { scalar(Param::L2).unwrap_or(0.0) })?,
             vmax: self.vmax,
             lambda_star: self.lambda_star,
             contraction: self.contraction,
-            algorithm: self.algorithm.settings(),
+            algorithm: crate::linear::AlgorithmSettings {
+                algorithm: a.algorithm(),
+                trace_decay: algo_value(Param::TraceDecay),
+                eta_w: algo_value(Param::EtaW),
+                tau: algo_value(Param::Tau),
+                target_period: a.target_period,
+            },
+            axes,
         };
         settings.validate()?;
         Ok(settings)
+    }
+
+    /// --gamma as one value (None: the problem's own).
+    pub fn gamma_value(&self) -> Result<Option<f64>> {
+        match self.gamma.as_deref().map(|g| ParamArg::parse("--gamma", g)).transpose()? {
+            Some(ParamArg::Range(..)) => Ok(None),
+            Some(ParamArg::Value(g)) => Ok(Some(g)),
+            None => Ok(None),
+        }
     }
 
     /// The solver settings (T, η, method), validated with the rest of the flags.
@@ -242,7 +363,7 @@ impl Args {
 /// Load the problem named by the flags and apply a `--gamma` override.
 pub fn load_problem(args: &Args) -> Result<Problem> {
     let mut problem = args.source.spec()?.build()?;
-    if let Some(g) = args.gamma {
+    if let Some(g) = args.gamma_value()? {
         if !(0.0..=1.0).contains(&g) {
             bail!("--gamma: value {g} is outside [0, 1]");
         }
@@ -366,7 +487,8 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// The settings every tile of one diagram shares (summary.json keys).
-const SHARED_KEYS: [&str; 16] = [
+const SHARED_KEYS: [&str; 17] = [
+    "axes",
     "problem",
     "features",
     "inert_features",
@@ -451,7 +573,15 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
             .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
             .unwrap_or_default()
     };
-    let alpha = f64s(&s0["alpha"]);
+    let bad_summary = |e: String| anyhow::anyhow!("{}: {e}", d0.join("summary.json").display());
+    let algorithm = crate::linear::AlgorithmSettings::from_summary(s0.get("algorithm"))
+        .map_err(bad_summary)?;
+    let axes = crate::linear::ParamAxes::from_summary(s0.get("axes")).map_err(bad_summary)?;
+    // The columns: α, or the first axis of a grid over other parameters.
+    let alpha = match &axes {
+        Some(a) => a.x_values.clone(),
+        None => f64s(&s0["alpha"]),
+    };
     let beta = f64s(&s0["tile"]["beta_all"]);
     let na = alpha.len();
     let mut pixels = Vec::with_capacity(na * beta.len());
@@ -563,8 +693,21 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
         vmax: s0["vmax"].as_f64().unwrap_or_default(),
         points: s0["points"].as_array().cloned().unwrap_or_default(),
         variant: variant_of(&s0, &d0.join("summary.json"))?,
-        algorithm: crate::linear::AlgorithmSettings::from_summary(s0.get("algorithm"))
-            .map_err(|e| anyhow::anyhow!("{}: {e}", d0.join("summary.json").display()))?,
+        algorithm,
+        axes: axes.map(|a| {
+            let num = |k: &str| s0[k].as_f64().unwrap_or(0.0);
+            (
+                a,
+                crate::linear::PixelParams {
+                    alpha: num("alpha"),
+                    beta: num("beta"),
+                    eta: num("eta"),
+                    gamma: num("gamma"),
+                    l2: num("l2"),
+                    algorithm,
+                },
+            )
+        }),
     };
     let [lambda_values, contraction_values] = extra_values;
     let extras = Extras {

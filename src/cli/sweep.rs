@@ -513,10 +513,8 @@ fn phase_tasks(p: &Parsed) -> Result<(Vec<Task>, Option<InputCopy>)> {
     if a.command.is_some() {
         bail!("sweep phase-diagram: `merge` is not a sweep; `sweep collect` merges");
     }
-    let beta = crate::linear::Axis::parse("--beta", &a.beta).map_err(anyhow::Error::msg)?;
-    crate::linear::Axis::parse("--alpha", &a.alpha).map_err(anyhow::Error::msg)?;
-    super::phase_diagram::check_tiles(n, beta.count)?;
-    a.settings()?;
+    let settings = a.phase_settings()?;
+    super::phase_diagram::check_tiles(n, settings.columns_rows().1.len())?;
     super::phase_diagram::load_problem(&a)?;
     let mut tasks = Vec::new();
     for i in 0..n {

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::{
-    solve::{PixelResult, Prepared, SolveSettings, Verdict},
+    solve::{algorithm::Param, PixelResult, Prepared, SolveSettings, Verdict},
     Problem,
 };
 
@@ -79,6 +79,118 @@ impl Axis {
                 }
             })
             .collect()
+    }
+}
+
+/// The axes of a grid over two parameters other than (α, β) (`phase-diagram --tau
+/// log:… --eta log:…`): x the columns, y the rows, each with its values and whether it
+/// was given on a log scale (the heatmap then draws log₁₀ of the values).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamAxes {
+    pub x: Param,
+    pub x_values: Vec<f64>,
+    pub x_log: bool,
+    pub y: Param,
+    pub y_values: Vec<f64>,
+    pub y_log: bool,
+}
+
+impl ParamAxes {
+    /// Whether `p` is one of the two axes.
+    pub fn has(&self, p: Param) -> bool {
+        self.x == p || self.y == p
+    }
+
+    /// summary.json's `axes`: `[{name, values, log}, {…}]`, columns first.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::json!([
+            {"name": self.x.name(), "values": self.x_values, "log": self.x_log},
+            {"name": self.y.name(), "values": self.y_values, "log": self.y_log},
+        ])
+    }
+
+    /// The axes a summary.json's `axes` records (None where it is absent); the error
+    /// names the field.
+    pub fn from_summary(v: Option<&serde_json::Value>) -> Result<Option<ParamAxes>, String> {
+        let Some(v) = v.filter(|v| !v.is_null()) else {
+            return Ok(None);
+        };
+        let one = |i: usize| -> Result<(Param, Vec<f64>, bool), String> {
+            let a = &v[i];
+            let name = a["name"].as_str().unwrap_or_default();
+            let p = Param::ALL
+                .into_iter()
+                .find(|p| p.name() == name)
+                .ok_or_else(|| format!("field `axes[{i}].name` is {}, expected a parameter name", a["name"]))?;
+            let values: Vec<f64> = a["values"]
+                .as_array()
+                .map(|xs| xs.iter().filter_map(|x| x.as_f64()).collect())
+                .unwrap_or_default();
+            if values.is_empty() {
+                return Err(format!("field `axes[{i}].values` is {}, expected a list of numbers", a["values"]));
+            }
+            Ok((p, values, a["log"].as_bool().unwrap_or(false)))
+        };
+        let ((x, x_values, x_log), (y, y_values, y_log)) = (one(0)?, one(1)?);
+        Ok(Some(ParamAxes {
+            x,
+            x_values,
+            x_log,
+            y,
+            y_values,
+            y_log,
+        }))
+    }
+
+    /// (x, y) as the heatmap draws them: log₁₀ of a log axis.
+    pub fn plotted(&self, x: &[f64], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let f = |v: &[f64], log: bool| -> Vec<f64> {
+            v.iter().map(|x| if log { x.log10() } else { *x }).collect()
+        };
+        (f(x, self.x_log), f(y, self.y_log))
+    }
+
+    /// The heatmap's axis labels.
+    pub fn labels(&self) -> (String, String) {
+        let l = |p: Param, log: bool| {
+            if log {
+                format!("log₁₀ {}", p.label())
+            } else {
+                p.label().to_string()
+            }
+        };
+        (l(self.x, self.x_log), l(self.y, self.y_log))
+    }
+}
+
+/// `LO:HI:COUNT` (as [`Axis`]) or `log:LO:HI:COUNT` (COUNT values evenly spaced in
+/// log₁₀, 0 < LO < HI): the values and whether the range is logarithmic. `name` (the
+/// flag) goes into the error.
+pub fn parse_range(name: &str, s: &str) -> Result<(Vec<f64>, bool), String> {
+    match s.strip_prefix("log:") {
+        None => Ok((Axis::parse(name, s)?.values(), false)),
+        Some(rest) => {
+            let a = Axis::parse(name, rest).map_err(|e| e.replace("LO:HI:COUNT", "log:LO:HI:COUNT"))?;
+            if !(a.lo > 0.0) {
+                return Err(format!(
+                    "{name} {s:?}: LO {} is not positive, expected log:LO:HI:COUNT with 0 < LO < HI",
+                    a.lo
+                ));
+            }
+            let (l0, l1) = (a.lo.log10(), a.hi.log10());
+            let values = (0..a.count)
+                .map(|i| {
+                    if i == 0 {
+                        a.lo
+                    } else if i + 1 == a.count {
+                        a.hi
+                    } else {
+                        10f64.powf(l0 + (l1 - l0) * i as f64 / (a.count - 1) as f64)
+                    }
+                })
+                .collect();
+            Ok((values, true))
+        }
     }
 }
 

@@ -16,9 +16,10 @@ pub mod solve;
 pub mod transform;
 pub mod variant;
 
-pub use grid::{Axis, Grid, GridResult};
+pub use grid::{parse_range, Axis, Grid, GridResult, ParamAxes};
 pub use problem::{Moments, MomentsAccumulator, Problem, ProblemError, Rows};
-pub use solve::algorithm::{Algorithm, AlgorithmProblem, AlgorithmSettings};
+pub use solve::algorithm::{Algorithm, AlgorithmProblem, AlgorithmSettings, Param, PixelParams};
+pub use solve::ParamGrid;
 pub use solve::{
     growth_rate, lambda_star, solve_pixel, Method, PixelResult, Prepared, RatePath, SolveSettings,
     Verdict, LOWRANK_MIN_K,

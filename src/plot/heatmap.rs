@@ -22,6 +22,9 @@ pub struct HeatmapLabels<'a> {
     pub vmax: Option<f64>,
     /// Pixels to hatch (row-major like the grid): where the update is a contraction.
     pub hatch: Option<&'a [bool]>,
+    /// The (x, y) axis labels of a grid over parameters other than (α, β): then the
+    /// α + β = 1 line and the named (α, β) points are not drawn. None: α and β.
+    pub axes: Option<(&'a str, &'a str)>,
 }
 
 const BELOW_FLOOR: RGBColor = RGBColor(200, 200, 200);
@@ -188,6 +191,7 @@ where
 fn map_chart<'a, DB: DrawingBackend>(
     main: &'a DrawingArea<DB, Shift>,
     cells: Cells,
+    axes: Option<(&str, &str)>,
 ) -> Result<Chart<'a, DB>>
 where
     DB::ErrorType: 'static,
@@ -201,8 +205,8 @@ where
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc("α  (weight of E[φ(s, a)], the replay batch)")
-        .y_desc("β  (weight of E[φ(s', π(s'))], the policy batch)")
+        .x_desc(axes.map_or("α  (weight of E[φ(s, a)], the replay batch)", |a| a.0))
+        .y_desc(axes.map_or("β  (weight of E[φ(s', π(s'))], the policy batch)", |a| a.1))
         .label_style(("sans-serif", 14))
         .axis_desc_style(("sans-serif", 16))
         .draw()
@@ -286,7 +290,7 @@ where
 {
     let (main, bar) = page(&root, labels.title, labels.subtitle)?;
     let cells = Cells::of(&grid.alpha, &grid.beta);
-    let mut chart = map_chart(&main, cells)?;
+    let mut chart = map_chart(&main, cells, labels.axes)?;
     let Cells {
         ha,
         hb,
@@ -363,10 +367,11 @@ where
                 PathElement::new(vec![(x, y + 5), (x + 10, y - 5)], BLACK.stroke_width(1))
             });
     }
-    // α + β = 1, dashed.
+    // α + β = 1, dashed (only where the axes are α and β).
+    let ab = labels.axes.is_none();
     let lo_x = xa.max(1.0 - yb);
     let hi_x = xb.min(1.0 - ya);
-    if lo_x < hi_x {
+    if ab && lo_x < hi_x {
         chart
             .draw_series(DashedLineSeries::new(
                 vec![(lo_x, 1.0 - lo_x), (hi_x, 1.0 - hi_x)],
@@ -378,7 +383,7 @@ where
             .label("α + β = 1")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1)));
     }
-    let inside = |a: f64, b: f64| a >= xa && a <= xb && b >= ya && b <= yb;
+    let inside = |a: f64, b: f64| ab && a >= xa && a <= xb && b >= ya && b <= yb;
     use crate::linear::points::{CROSSNORM, CROSSRENORM, NONE};
     if inside(NONE.alpha, NONE.beta) {
         chart
@@ -497,7 +502,7 @@ where
     }
     let (main, bar) = page(&root, title, subtitle)?;
     let c = Cells::of(alpha, beta);
-    let mut chart = map_chart(&main, c)?;
+    let mut chart = map_chart(&main, c, None)?;
     let na = alpha.len();
     chart
         .draw_series(

@@ -39,7 +39,8 @@ use serde_json::{json, Value};
 use crate::linear::mdp::MdpFile;
 use crate::linear::solve::PixelResult;
 use crate::linear::{
-    variant, AlgorithmProblem, AlgorithmSettings, FeatureNorm, Grid, GridResult, Prepared, Problem, SolveSettings, Variant,
+    variant, AlgorithmProblem, AlgorithmSettings, FeatureNorm, Param, ParamAxes, ParamGrid,
+    PixelParams, Grid, GridResult, Prepared, Problem, SolveSettings, Variant,
 };
 use crate::phase_diagram::{problem_json, summary_json, write_run, write_tile, Extras, RunMeta};
 
@@ -82,6 +83,10 @@ pub struct PhaseSettings {
     pub contraction: bool,
     /// The expected update (TD(0) by default) and its parameters.
     pub algorithm: AlgorithmSettings,
+    /// A grid over two parameters other than (α, β): `alpha` and `beta` then hold one
+    /// value each (the fixed α and β; ignored for one that is an axis), and the η, γ,
+    /// ℓ2 and algorithm parameters above are the fixed values of the others.
+    pub axes: Option<ParamAxes>,
 }
 
 impl Default for PhaseSettings {
@@ -100,6 +105,7 @@ impl Default for PhaseSettings {
             lambda_star: false,
             contraction: false,
             algorithm: AlgorithmSettings::default(),
+            axes: None,
         }
     }
 }
@@ -128,20 +134,99 @@ fn check_axis(name: &str, values: &[f64]) -> Result<()> {
     Ok(())
 }
 
+/// The values of axis `p` are valid values of that parameter for `base`.
+fn check_param_values(p: Param, values: &[f64], base: &PixelParams) -> Result<()> {
+    let flag = p.flag();
+    for (i, &v) in values.iter().enumerate() {
+        let bad = |why: &str| anyhow::anyhow!("{flag}[{i}]: value {v} {why}");
+        match p {
+            Param::Eta if !(v > 0.0) => return Err(bad("is invalid, expected a finite step size > 0")),
+            Param::Gamma if !(0.0..=1.0).contains(&v) => return Err(bad("is outside [0, 1]")),
+            Param::L2 if !(v >= 0.0) => return Err(bad("is invalid, expected λ ≥ 0")),
+            Param::TraceDecay | Param::Tau | Param::EtaW => {
+                base.with(p, v).algorithm.validate().map_err(anyhow::Error::msg)?;
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 impl PhaseSettings {
+    /// The fixed parameters of every pixel of a grid over `axes` (before the axes set
+    /// theirs), γ being `gamma` (the problem's, or the override).
+    pub fn base_params(&self, gamma: f64) -> PixelParams {
+        PixelParams {
+            alpha: self.alpha.first().copied().unwrap_or(0.0),
+            beta: self.beta.first().copied().unwrap_or(0.0),
+            eta: self.solve.eta,
+            gamma,
+            l2: self.variant.l2,
+            algorithm: self.algorithm,
+        }
+    }
+
+    /// The grid's column and row values: (α, β), or the two axes' values.
+    pub fn columns_rows(&self) -> (&[f64], &[f64]) {
+        match &self.axes {
+            Some(a) => (&a.x_values, &a.y_values),
+            None => (&self.alpha, &self.beta),
+        }
+    }
+
+    fn validate_axes(&self, a: &ParamAxes) -> Result<()> {
+        if a.x >= a.y {
+            bail!(
+                "{} and {}: the axes must be two different parameters, columns first in the order --alpha, --beta, --eta, --gamma, --trace-decay, --l2, --tau, --eta-w",
+                a.x.flag(),
+                a.y.flag()
+            );
+        }
+        if (a.x, a.y) == (Param::Alpha, Param::Beta) {
+            bail!("--alpha and --beta: the default axes are given as alpha and beta, not as axes");
+        }
+        for (name, v, p) in [("alpha", &self.alpha, Param::Alpha), ("beta", &self.beta, Param::Beta)] {
+            if !a.has(p) && v.len() != 1 {
+                bail!(
+                    "--{name}: {} values, expected one fixed value when the axes are {} and {}",
+                    v.len(),
+                    a.x.flag(),
+                    a.y.flag()
+                );
+            }
+        }
+        check_axis(&a.x.flag()[2..], &a.x_values)?;
+        check_axis(&a.y.flag()[2..], &a.y_values)?;
+        let base = self.base_params(0.5);
+        check_param_values(a.x, &a.x_values, &base)?;
+        check_param_values(a.y, &a.y_values, &base)?;
+        if self.lambda_star || self.contraction {
+            bail!(
+                "--lambda-star / --contraction: defined over the (α, β) grid only, not over {} and {}",
+                a.x.flag(),
+                a.y.flag()
+            );
+        }
+        Ok(())
+    }
+
     /// Check every setting: the one-line error names the flag (as the CLI spells it) and
     /// the value, and says what is accepted.
     pub fn validate(&self) -> Result<()> {
         check_axis("alpha", &self.alpha)?;
         check_axis("beta", &self.beta)?;
+        if let Some(a) = &self.axes {
+            self.validate_axes(a)?;
+        }
+        let (cols, rows) = self.columns_rows();
         crate::limits::product_at_most(
             "--alpha/--beta",
             "the grid (α × β)",
-            &[self.alpha.len(), self.beta.len()],
+            &[cols.len(), rows.len()],
             crate::limits::MAX_GRID_PIXELS,
         )?;
         if let Some(t) = self.tile {
-            let rows = self.beta.len();
+            let rows = rows.len();
             if t.count == 0 || t.index >= t.count {
                 bail!(
                     "--tile {}/{}: expected I/N with 0 ≤ I < N",
@@ -242,7 +327,7 @@ impl PhaseRequest {
             }
             _ => variant.features(&problem).map_err(named)?.into_owned(),
         };
-        let algorithm = if self.settings.algorithm.is_td0() {
+        let algorithm = if self.settings.algorithm.is_td0() && self.settings.axes.is_none() {
             None
         } else {
             Some(
@@ -278,6 +363,18 @@ impl PhaseRequest {
 impl<'r> PhaseJob<'r> {
     /// The problem prepared for solving (ℓ2 added); borrow it for the pixels and finish.
     pub fn prepared(&self) -> Prepared<'_> {
+        let s = &self.request.settings;
+        if let (Some(axes), Some(algorithm)) = (&s.axes, &self.algorithm) {
+            return Prepared::with_params(
+                &self.features,
+                algorithm.clone(),
+                ParamGrid {
+                    x: axes.x,
+                    y: axes.y,
+                    base: s.base_params(self.features.gamma),
+                },
+            );
+        }
         Prepared::for_algorithm(
             &self.features,
             self.request.settings.variant.l2,
@@ -287,17 +384,18 @@ impl<'r> PhaseJob<'r> {
 
     /// The pixels to solve: all α, and the tile's β rows (the very values of the whole
     /// axis, so each row is bit-identical to one run's).
+    /// With parameter axes, `alpha` holds the columns' values and `beta` the rows'.
     pub fn grid(&self) -> Grid {
-        let s = &self.request.settings;
-        let beta = match s.tile {
+        let (cols, rows) = self.request.settings.columns_rows();
+        let beta = match self.request.settings.tile {
             Some(t) => {
-                let (lo, hi) = t.rows(s.beta.len());
-                s.beta[lo..hi].to_vec()
+                let (lo, hi) = t.rows(rows.len());
+                rows[lo..hi].to_vec()
             }
-            None => s.beta.clone(),
+            None => rows.to_vec(),
         };
         Grid {
-            alpha: s.alpha.clone(),
+            alpha: cols.to_vec(),
             beta,
         }
     }
@@ -337,13 +435,18 @@ impl<'r> PhaseJob<'r> {
             pixels,
             inert_features: prepared.dropped(),
         };
-        let meta = RunMeta::new(&self.problem, prepared, settings, s.vmax, s.variant.clone());
+        let mut meta = RunMeta::new(&self.problem, prepared, settings, s.vmax, s.variant.clone());
+        meta.axes = s
+            .axes
+            .clone()
+            .map(|a| (a, s.base_params(self.features.gamma)));
         let mut summary = summary_json(&meta, &result, solve_seconds, threads);
         extras.summarize(&result, &mut summary);
+        let rows_all = s.columns_rows().1;
         let tile = s.tile.map(|t| {
-            let (lo, hi) = t.rows(s.beta.len());
+            let (lo, hi) = t.rows(rows_all.len());
             summary["tile"] =
-                json!({"index": t.index, "count": t.count, "rows": [lo, hi], "beta_all": s.beta});
+                json!({"index": t.index, "count": t.count, "rows": [lo, hi], "beta_all": rows_all});
             (t, lo, hi)
         });
         PhaseOutput {

@@ -116,6 +116,118 @@ pub const DEFAULT_TAU: f64 = 0.005;
 /// Sutton & Barto's Fig. 11.6 (α = 0.005, β = 0.05).
 pub const DEFAULT_ETA_W_RATIO: f64 = 10.0;
 
+/// A parameter of a pixel: any two of them may be a grid's axes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Param {
+    Alpha,
+    Beta,
+    Eta,
+    Gamma,
+    TraceDecay,
+    L2,
+    Tau,
+    EtaW,
+}
+
+impl Param {
+    /// In the order a grid takes its axes: the first range is the columns (x), the
+    /// second the rows (y).
+    pub const ALL: [Param; 8] = [
+        Param::Alpha,
+        Param::Beta,
+        Param::Eta,
+        Param::Gamma,
+        Param::TraceDecay,
+        Param::L2,
+        Param::Tau,
+        Param::EtaW,
+    ];
+
+    /// summary.json's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Param::Alpha => "alpha",
+            Param::Beta => "beta",
+            Param::Eta => "eta",
+            Param::Gamma => "gamma",
+            Param::TraceDecay => "trace_decay",
+            Param::L2 => "l2",
+            Param::Tau => "tau",
+            Param::EtaW => "eta_w",
+        }
+    }
+
+    /// The CLI's flag.
+    pub fn flag(self) -> &'static str {
+        match self {
+            Param::Alpha => "--alpha",
+            Param::Beta => "--beta",
+            Param::Eta => "--eta",
+            Param::Gamma => "--gamma",
+            Param::TraceDecay => "--trace-decay",
+            Param::L2 => "--l2",
+            Param::Tau => "--tau",
+            Param::EtaW => "--eta-w",
+        }
+    }
+
+    /// A figure's axis label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Param::Alpha => "α  (weight of E[φ(s, a)], the replay batch)",
+            Param::Beta => "β  (weight of E[φ(s', π(s'))], the policy batch)",
+            Param::Eta => "η  (step size)",
+            Param::Gamma => "γ  (discount)",
+            Param::TraceDecay => "λ  (trace decay)",
+            Param::L2 => "ℓ2 λ",
+            Param::Tau => "τ  (target-network Polyak rate)",
+            Param::EtaW => "η_w  (step size of w)",
+        }
+    }
+}
+
+/// Every parameter of one pixel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelParams {
+    pub alpha: f64,
+    pub beta: f64,
+    pub eta: f64,
+    pub gamma: f64,
+    pub l2: f64,
+    pub algorithm: AlgorithmSettings,
+}
+
+impl PixelParams {
+    /// The value of `p` (an algorithm parameter at its default when not given).
+    pub fn get(&self, p: Param) -> f64 {
+        match p {
+            Param::Alpha => self.alpha,
+            Param::Beta => self.beta,
+            Param::Eta => self.eta,
+            Param::Gamma => self.gamma,
+            Param::L2 => self.l2,
+            Param::TraceDecay => self.algorithm.lambda(),
+            Param::Tau => self.algorithm.tau_value(),
+            Param::EtaW => self.algorithm.eta_w_at(self.eta),
+        }
+    }
+
+    /// These parameters with `p` set to `v`.
+    pub fn with(mut self, p: Param, v: f64) -> PixelParams {
+        match p {
+            Param::Alpha => self.alpha = v,
+            Param::Beta => self.beta = v,
+            Param::Eta => self.eta = v,
+            Param::Gamma => self.gamma = v,
+            Param::L2 => self.l2 = v,
+            Param::TraceDecay => self.algorithm.trace_decay = Some(v),
+            Param::Tau => self.algorithm.tau = Some(v),
+            Param::EtaW => self.algorithm.eta_w = Some(v),
+        }
+        self
+    }
+}
+
 /// The algorithm and its own parameters (None: the default, and not recorded).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct AlgorithmSettings {
@@ -235,7 +347,9 @@ impl AlgorithmSettings {
         })?;
         let num = |key: &str| -> Result<Option<f64>, String> {
             match v.get(key) {
+                // A list: the parameter is an axis of the grid (summary.json's `axes`).
                 None => Ok(None),
+                Some(x) if x.is_array() => Ok(None),
                 Some(x) => x
                     .as_f64()
                     .map(Some)
@@ -333,12 +447,39 @@ impl AlgorithmProblem {
         beta: f64,
         settings: &SolveSettings,
     ) -> PixelResult {
-        let m = problem.moments.mixture(alpha, beta);
-        let sys = self.system(problem, &m, settings.eta);
+        self.solve_params(problem, &self.params(problem, alpha, beta, settings.eta), settings)
+    }
+
+    /// The parameters of pixel (α, β) at step size η: the problem's γ, this ℓ2 and
+    /// these settings.
+    pub fn params(&self, problem: &Problem, alpha: f64, beta: f64, eta: f64) -> PixelParams {
+        PixelParams {
+            alpha,
+            beta,
+            eta,
+            gamma: problem.gamma,
+            l2: self.l2,
+            algorithm: self.settings,
+        }
+    }
+
+    /// One pixel with every parameter given (`settings.eta` is replaced by `params.eta`):
+    /// what a grid over any two parameters solves. `params.algorithm` must be this
+    /// problem's algorithm; its λ and γ may differ from the prepared ones (then the trace
+    /// weights are made for this pixel).
+    pub fn solve_params(
+        &self,
+        problem: &Problem,
+        params: &PixelParams,
+        settings: &SolveSettings,
+    ) -> PixelResult {
+        let m = problem.moments.mixture(params.alpha, params.beta);
+        let wz = self.trace_for(problem, params);
+        let sys = self.system(problem, &m, params, wz.as_deref());
         let (ln_vbar, ln_z) = match settings.method {
             Method::Power => sys.power(settings.iters),
             Method::Iterate => {
-                let z = self.iterate(problem, &m, settings.eta, settings.iters);
+                let z = self.iterate_params(problem, &m, params, wz.as_deref(), settings.iters);
                 let vbar = sys.vbar(&z);
                 let ln_vbar = if !vbar.is_finite() {
                     f64::INFINITY
@@ -350,7 +491,7 @@ impl AlgorithmProblem {
                 (ln_vbar, norm(&z).ln())
             }
         };
-        let rates = sys.rates(settings.eta);
+        let rates = sys.rates(params.eta);
         let rule = Rule::new(
             norm(&sys.z0),
             &DroppedFeatures::default(),
@@ -365,14 +506,50 @@ impl AlgorithmProblem {
         })
     }
 
-    /// The map of one pixel at recentering `m` and step size η.
-    fn system(&self, problem: &Problem, m: &[f64], eta: f64) -> System {
+    /// W Z for `params`: the prepared one when its γ and λ are the prepared ones.
+    fn trace_for<'s>(
+        &'s self,
+        problem: &Problem,
+        params: &PixelParams,
+    ) -> Option<std::borrow::Cow<'s, Mat<f64>>> {
+        let algo = params.algorithm.algorithm;
+        if !algo.needs_transitions() {
+            return None;
+        }
+        let same = params.gamma == problem.gamma
+            && params.algorithm.lambda() == self.settings.lambda();
+        match (&self.wz, same) {
+            (Some(wz), true) => Some(std::borrow::Cow::Borrowed(wz)),
+            _ => {
+                let rows = problem.rows.as_ref().expect("checked in new");
+                let p = problem.transition.as_ref().expect("checked in new");
+                // A singular I − γλP gives non-finite weights: a non-finite pixel.
+                let wz = trace_weights(
+                    p,
+                    &rows.weights,
+                    params.gamma,
+                    params.algorithm.lambda(),
+                    algo == Algorithm::Etd,
+                )
+                .unwrap_or_else(|_| Mat::from_fn(p.nrows(), p.ncols(), |_, _| f64::NAN));
+                Some(std::borrow::Cow::Owned(wz))
+            }
+        }
+    }
+
+    /// The map of one pixel at recentering `m` with `params`.
+    fn system(
+        &self,
+        problem: &Problem,
+        m: &[f64],
+        params: &PixelParams,
+        wz: Option<&Mat<f64>>,
+    ) -> System {
         let k = problem.k();
-        let s = &self.settings;
-        let (a, b) = problem.moments.recentered(problem.gamma, m);
+        let s = &params.algorithm;
+        let (eta, gamma, l2) = (params.eta, params.gamma, params.l2);
+        let (a, b) = problem.moments.recentered(gamma, m);
         let (c, x) = recentered_cx(problem, m);
-        let gamma = problem.gamma;
-        let l2 = self.l2;
         let eye = |i: usize, j: usize| if i == j { 1.0 } else { 0.0 };
         let theta0 = problem.theta0.clone();
         let (dim, kmat, u, z0, per, rem) = match s.algorithm {
@@ -386,7 +563,7 @@ impl AlgorithmProblem {
             ),
             Algorithm::TdLambda | Algorithm::Etd => {
                 let rows = problem.rows.as_ref().expect("checked in new");
-                let wz = self.wz.as_ref().expect("built in new");
+                let wz = wz.expect("made for the pixel");
                 let n = rows.phi.nrows();
                 let phi_t = Mat::from_fn(n, k, |i, j| rows.phi[(i, j)] - m[j]);
                 let g = Mat::from_fn(n, k, |i, j| {
@@ -534,12 +711,24 @@ impl AlgorithmProblem {
     /// The literal loop of the algorithm's formula over T updates from its start; the
     /// returned state is θ_T (followed by w or θ̄ where the algorithm has them).
     pub fn iterate(&self, problem: &Problem, m: &[f64], eta: f64, iters: u64) -> Vec<f64> {
+        let params = self.params(problem, 0.0, 0.0, eta);
+        let wz = self.trace_for(problem, &params);
+        self.iterate_params(problem, m, &params, wz.as_deref(), iters)
+    }
+
+    fn iterate_params(
+        &self,
+        problem: &Problem,
+        m: &[f64],
+        params: &PixelParams,
+        wz: Option<&Mat<f64>>,
+        iters: u64,
+    ) -> Vec<f64> {
         let k = problem.k();
-        let s = &self.settings;
-        let (a, b) = problem.moments.recentered(problem.gamma, m);
+        let s = &params.algorithm;
+        let (eta, gamma, l2) = (params.eta, params.gamma, params.l2);
+        let (a, b) = problem.moments.recentered(gamma, m);
         let (c, x) = recentered_cx(problem, m);
-        let gamma = problem.gamma;
-        let l2 = self.l2;
         let mut theta = problem.theta0.clone();
         let mv = |mat: &Mat<f64>, v: &[f64], i: usize| -> f64 {
             (0..v.len()).map(|j| mat[(i, j)] * v[j]).sum()
@@ -560,7 +749,7 @@ impl AlgorithmProblem {
             Algorithm::TdLambda | Algorithm::Etd => {
                 // δ over the rows, y = W Z δ, θ += η(Φ̃ᵀy − λ₂θ).
                 let rows = problem.rows.as_ref().expect("checked in new");
-                let wz = self.wz.as_ref().expect("built in new");
+                let wz = wz.expect("made for the pixel");
                 let n = rows.phi.nrows();
                 let phi_t = Mat::from_fn(n, k, |i, j| rows.phi[(i, j)] - m[j]);
                 let next_t = Mat::from_fn(n, k, |i, j| rows.next_phi[(i, j)] - m[j]);

@@ -149,6 +149,17 @@ pub struct Prepared<'a> {
     theta_spectral: AtomicUsize,
     /// An algorithm other than TD(0) ([`algorithm`]): its pixels take its dense path.
     algorithm: Option<algorithm::AlgorithmProblem>,
+    /// A grid over two parameters other than (α, β): pixel (x, y) sets them on a base.
+    params: Option<ParamGrid>,
+}
+
+/// The axes of a grid over any two parameters ([`algorithm::Param`]): pixel (x, y) is
+/// `base` with `x` set to the first value and `y` to the second.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParamGrid {
+    pub x: algorithm::Param,
+    pub y: algorithm::Param,
+    pub base: algorithm::PixelParams,
 }
 
 /// Which way the rates of full-form pixels are computed.
@@ -228,7 +239,29 @@ impl<'a> Prepared<'a> {
             spectral: false,
             theta_spectral: AtomicUsize::new(0),
             algorithm: None,
+            params: None,
         }
+    }
+
+    /// The problem prepared for a grid over `grid`'s two parameters: every pixel, TD(0)'s
+    /// included, on the algorithm's dense path with its own parameters.
+    pub fn with_params(
+        problem: &'a Problem,
+        algorithm: algorithm::AlgorithmProblem,
+        grid: ParamGrid,
+    ) -> Prepared<'a> {
+        let mut p = Prepared::plain(
+            std::borrow::Cow::Borrowed(problem),
+            DroppedFeatures::default(),
+        );
+        p.algorithm = Some(algorithm);
+        p.params = Some(grid);
+        p
+    }
+
+    /// The two parameters of the grid, when they are not (α, β).
+    pub fn param_grid(&self) -> Option<&ParamGrid> {
+        self.params.as_ref()
     }
 
     /// The problem prepared for `algorithm` with ℓ2 coefficient `l2`: TD(0) is
@@ -318,6 +351,12 @@ impl<'a> Prepared<'a> {
     /// α, β): a single pixel goes the same way as a grid of them.
     pub fn solve_many(&self, pts: &[(f64, f64)], settings: &SolveSettings) -> Vec<PixelResult> {
         let p: &Problem = &self.problem;
+        if let (Some(a), Some(g)) = (&self.algorithm, &self.params) {
+            return pts
+                .iter()
+                .map(|&(x, y)| a.solve_params(p, &g.base.with(g.x, x).with(g.y, y), settings))
+                .collect();
+        }
         if let Some(a) = &self.algorithm {
             return pts.iter().map(|&(al, be)| a.solve(p, al, be, settings)).collect();
         }
