@@ -301,3 +301,48 @@ fn axis_errors_name_the_flags() {
     let line = fails_with_2(c);
     assert!(line.starts_with("error: --l2 \"0:1:3\": a range is an axis of `phase-diagram` only"), "{line}");
 }
+
+/// `stress --algorithm`: the gradient-TD methods converge on every random MDP where
+/// TD(0) diverges on some; the summary records the algorithm (TD(0)'s does not); flags
+/// only TD(0) has here are refused.
+#[test]
+fn stress_over_algorithms() {
+    let dir = tempfile::tempdir().unwrap();
+    let stress = |out: &Path, extra: &[&str]| -> serde_json::Value {
+        let mut c = crossnorm();
+        c.args(["stress", "--family", "dense", "--states", "7", "--features", "4", "--count", "300"])
+            .args(extra)
+            .arg("--out")
+            .arg(out);
+        c.timeout(Duration::from_secs(120));
+        c.assert().success();
+        summary_of(out)
+    };
+    let diverging_at_none = |s: &serde_json::Value| -> u64 {
+        s["families"][0]["points"][0]["diverging"].as_u64().unwrap()
+    };
+    let td0 = stress(&dir.path().join("td0"), &[]);
+    assert!(td0["config"].get("algorithm").is_none());
+    assert!(diverging_at_none(&td0) > 10, "{}", td0["families"][0]["points"][0]);
+    let tdc = stress(&dir.path().join("tdc"), &["--algorithm", "tdc", "--eta-w", "0.02"]);
+    assert_eq!(tdc["config"]["algorithm"], serde_json::json!({"name": "tdc", "eta_w": 0.02}));
+    assert_eq!(diverging_at_none(&tdc), 0);
+    // TD(λ) at λ = 0 is TD(0): the same verdicts.
+    let tdl = stress(&dir.path().join("tdl"), &["--algorithm", "td-lambda"]);
+    assert_eq!(diverging_at_none(&tdl), diverging_at_none(&td0));
+    for (args, want) in [
+        (vec!["--algorithm", "tdc", "--search"], "error: --search: climbs TD(0)'s growth rate only"),
+        (vec!["--algorithm", "etd", "--lambda-star"], "error: --lambda-star: defined for --algorithm td0 only"),
+        (vec!["--algorithm", "target", "--tau", "0.1:0.2:3"], "error: --tau \"0.1:0.2:3\": a range is an axis of `phase-diagram` only"),
+    ] {
+        let out = dir.path().join("bad");
+        let mut c = crossnorm();
+        c.args(["stress", "--family", "dense", "--states", "7", "--features", "4", "--count", "3"])
+            .args(&args)
+            .arg("--out")
+            .arg(&out);
+        let line = fails_with_2(c);
+        assert!(line.starts_with(want), "{args:?}: {line}");
+        assert!(!out.exists());
+    }
+}

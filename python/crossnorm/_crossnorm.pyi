@@ -101,14 +101,18 @@ def baird() -> Problem:
 def random_baird(k: int = 8, dist: str = "gaussian", seed: int = 0) -> Problem:
     """Baird's MDP with k seeded random features per state (uniform, gaussian or relu)."""
 
+# A parameter of phase_diagram: one number, or an axis (a range string
+# "LO:HI:COUNT" / "log:LO:HI:COUNT", or a 1-D array).
+_Param = Union[float, str, Sequence[float], npt.ArrayLike]
+
 def phase_diagram(
     problem: Problem,
     alpha: Optional[Axis] = None,
     beta: Optional[Axis] = None,
     *,
     iters: Optional[int] = None,
-    eta: Optional[float] = None,
-    gamma: Optional[float] = None,
+    eta: Optional[_Param] = None,
+    gamma: Optional[_Param] = None,
     method: Optional[str] = None,
     threads: Optional[int] = None,
     vmax: Optional[float] = None,
@@ -116,13 +120,13 @@ def phase_diagram(
     scale: Optional[str] = None,
     feature_norm: Optional[str] = None,
     norm_eps: Optional[float] = None,
-    l2: Optional[float] = None,
+    l2: Optional[_Param] = None,
     lambda_star: bool = False,
     contraction: bool = False,
     algorithm: Optional[str] = None,
-    trace_decay: Optional[float] = None,
-    eta_w: Optional[float] = None,
-    tau: Optional[float] = None,
+    trace_decay: Optional[_Param] = None,
+    eta_w: Optional[_Param] = None,
+    tau: Optional[_Param] = None,
     target_period: Optional[int] = None,
 ) -> PhaseDiagram:
     """ln V-bar of an expected TD update (TD(0) by default) over an (alpha, beta) grid;
@@ -130,8 +134,11 @@ def phase_diagram(
     problem's gamma, "power", all cores, no variant, "td0"). scale ("none"/"joint-std"),
     feature_norm ("none"/"layernorm"), norm_eps, l2, lambda_star and contraction are the
     CLI's variant flags; algorithm ("td0", "td-lambda", "etd", "tdc", "gtd2", "target"),
-    trace_decay, eta_w, tau and target_period its algorithm flags. With out, the CLI's
-    files are written there too."""
+    trace_decay, eta_w, tau and target_period its algorithm flags. Any two of alpha,
+    beta, eta, gamma, trace_decay, l2, tau, eta_w may be axes (ranges or arrays; the
+    others one value, alpha = beta = 0 unless given): then the result's alpha and beta
+    hold the columns' and rows' values and summary["axes"] names them. With out, the
+    CLI's files are written there too."""
 
 def solve(
     problem: Problem,

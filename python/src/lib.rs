@@ -26,7 +26,7 @@ use crossnorm::linear::load::{load_file, load_mdp, LoadError, ProblemSpec};
 use crossnorm::linear::random::FeatureDist;
 use crossnorm::linear::solve::iterate_theta;
 use crossnorm::linear::{
-    Algorithm, AlgorithmProblem, AlgorithmSettings, Axis, FeatureNorm, Grid, Method, PixelResult, Prepared, Problem, ProblemError, Rows, Scale,
+    Algorithm, AlgorithmProblem, AlgorithmSettings, Axis, FeatureNorm, Param, ParamAxes, Grid, Method, PixelResult, Prepared, Problem, ProblemError, Rows, Scale,
     SolveSettings, Variant, Verdict,
 };
 use crossnorm::stress::families::Family;
@@ -476,6 +476,37 @@ fn phase_settings(
     Ok(settings)
 }
 
+/// A parameter keyword of `phase_diagram`.
+enum ParamKw {
+    Absent,
+    Value(f64),
+    /// An axis: its values and whether it is logarithmic ("log:LO:HI:COUNT").
+    Range(Vec<f64>, bool),
+}
+
+/// None, a number, a range string ("LO:HI:COUNT", "log:LO:HI:COUNT") or a 1-D array.
+fn param_kw(py: Python<'_>, p: Param, obj: Option<&Bound<'_, PyAny>>) -> PyResult<ParamKw> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else {
+        return Ok(ParamKw::Absent);
+    };
+    if let Ok(s) = obj.cast::<PyString>() {
+        let (v, log) = crossnorm::linear::parse_range(p.flag(), &s.to_cow()?).map_err(value_error)?;
+        return Ok(ParamKw::Range(v, log));
+    }
+    if let Ok(x) = obj.extract::<f64>() {
+        return Ok(ParamKw::Value(x));
+    }
+    let name = p.name();
+    let v = vec1(py, name, obj).map_err(|e| {
+        value_error(
+            e.to_string()
+                .replace(&format!("field \"{name}\""), name)
+                .replace("ValueError: ", ""),
+        )
+    })?;
+    Ok(ParamKw::Range(v, false))
+}
+
 /// The algorithm keywords of `phase_diagram` and `solve` (the CLI's --algorithm,
 /// --trace-decay, --eta-w, --tau, --target-period).
 #[derive(Default)]
@@ -763,8 +794,8 @@ fn phase_diagram(
     alpha: Option<&Bound<'_, PyAny>>,
     beta: Option<&Bound<'_, PyAny>>,
     iters: Option<i64>,
-    eta: Option<f64>,
-    gamma: Option<f64>,
+    eta: Option<&Bound<'_, PyAny>>,
+    gamma: Option<&Bound<'_, PyAny>>,
     method: Option<&str>,
     threads: Option<usize>,
     vmax: Option<f64>,
@@ -772,39 +803,111 @@ fn phase_diagram(
     scale: Option<&str>,
     feature_norm: Option<&str>,
     norm_eps: Option<f64>,
-    l2: Option<f64>,
+    l2: Option<&Bound<'_, PyAny>>,
     lambda_star: bool,
     contraction: bool,
     algorithm: Option<&str>,
-    trace_decay: Option<f64>,
-    eta_w: Option<f64>,
-    tau: Option<f64>,
+    trace_decay: Option<&Bound<'_, PyAny>>,
+    eta_w: Option<&Bound<'_, PyAny>>,
+    tau: Option<&Bound<'_, PyAny>>,
     target_period: Option<i64>,
 ) -> PyResult<PyPhaseDiagram> {
     // Validate everything before solving or touching `out`, as the CLI does: the
     // library's request checks every setting, with the CLI's messages.
+    if let Some(dir) = &out {
+        crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
+    }
+    // Each parameter: absent, one number, or an axis (a range string or a 1-D array).
+    let given = [
+        (Param::Eta, param_kw(py, Param::Eta, eta)?),
+        (Param::Gamma, param_kw(py, Param::Gamma, gamma)?),
+        (Param::TraceDecay, param_kw(py, Param::TraceDecay, trace_decay)?),
+        (Param::L2, param_kw(py, Param::L2, l2)?),
+        (Param::Tau, param_kw(py, Param::Tau, tau)?),
+        (Param::EtaW, param_kw(py, Param::EtaW, eta_w)?),
+    ];
+    let value = |p: Param| -> Option<f64> {
+        given.iter().find(|(q, _)| *q == p).and_then(|(_, v)| match v {
+            ParamKw::Value(x) => Some(*x),
+            _ => None,
+        })
+    };
+    let other_axes: Vec<(Param, Vec<f64>, bool)> = given
+        .iter()
+        .filter_map(|(p, v)| match v {
+            ParamKw::Range(values, log) => Some((*p, values.clone(), *log)),
+            _ => None,
+        })
+        .collect();
+    let (alpha, beta, axes) = if other_axes.is_empty() {
+        (
+            axis_values(py, "alpha", alpha, DEFAULT_AXIS)?,
+            axis_values(py, "beta", beta, DEFAULT_AXIS)?,
+            None,
+        )
+    } else {
+        // α and β: 0 unless given; given as an axis they join the other axes.
+        let mut ranges = Vec::new();
+        let mut fixed = [0.0, 0.0];
+        for (i, (p, obj)) in [(Param::Alpha, alpha), (Param::Beta, beta)].into_iter().enumerate() {
+            match param_kw(py, p, obj)? {
+                ParamKw::Absent => {}
+                ParamKw::Value(v) => fixed[i] = v,
+                ParamKw::Range(v, log) => ranges.push((p, v, log)),
+            }
+        }
+        ranges.extend(other_axes);
+        ranges.sort_by_key(|r| r.0);
+        if ranges.len() != 2 {
+            let names: Vec<&str> = ranges.iter().map(|r| r.0.name()).collect();
+            return Err(value_error(format!(
+                "{}: {} axes given, expected exactly two parameters as ranges or arrays (the grid's axes; the others one value each)",
+                names.join(", "),
+                ranges.len()
+            )));
+        }
+        let (x, y) = (ranges[0].clone(), ranges[1].clone());
+        (
+            vec![fixed[0]],
+            vec![fixed[1]],
+            Some(ParamAxes {
+                x: x.0,
+                x_values: x.1,
+                x_log: x.2,
+                y: y.0,
+                y_values: y.1,
+                y_log: y.2,
+            }),
+        )
+    };
+    let on_axis = |p: Param| axes.as_ref().is_some_and(|a| a.has(p));
+    let first = |p: Param| -> Option<f64> {
+        value(p).or_else(|| axes.as_ref().and_then(|a| {
+            if a.x == p { a.x_values.first().copied() } else if a.y == p { a.y_values.first().copied() } else { None }
+        }))
+    };
     let kw = VariantKw {
         scale,
         feature_norm,
         norm_eps,
-        l2,
+        l2: if on_axis(Param::L2) { None } else { value(Param::L2) },
         lambda_star,
         contraction,
     };
-    if let Some(dir) = &out {
-        crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
-    }
-    let alpha = axis_values(py, "alpha", alpha, DEFAULT_AXIS)?;
-    let beta = axis_values(py, "beta", beta, DEFAULT_AXIS)?;
     let algo = AlgorithmKw {
         algorithm,
-        trace_decay,
-        eta_w,
-        tau,
+        trace_decay: value(Param::TraceDecay),
+        eta_w: value(Param::EtaW),
+        tau: value(Param::Tau),
         target_period,
     }
     .settings()?;
-    let settings = phase_settings(iters, eta, gamma, method, vmax, &kw, algo, alpha, beta)?;
+    let gamma = if on_axis(Param::Gamma) { None } else { value(Param::Gamma) };
+    let mut settings = phase_settings(iters, first(Param::Eta), gamma, method, vmax, &kw, algo, alpha, beta)?;
+    if axes.is_some() {
+        settings.axes = axes;
+        settings.validate().map_err(|e| value_error(chain(&e)))?;
+    }
     let pool = thread_pool(threads)?;
     let inner = &problem.get().inner;
     let request = PhaseRequest {

@@ -98,6 +98,8 @@ pub struct SweepArgs {
     /// (lambda-FAMILY.npy, quantiles in summary.json and the table).
     #[arg(long)]
     pub lambda_star: bool,
+    #[command(flatten)]
+    pub algorithm: crate::cli::phase_diagram::AlgorithmArgs,
     /// Output directory (created if absent).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
@@ -121,6 +123,45 @@ fn parse_families(list: &str) -> Result<Vec<Family>> {
 }
 
 impl SweepArgs {
+    /// `--algorithm` and its parameters (one value each), None for TD(0); refused with
+    /// what only TD(0) has here (`--lambda-star`, `--search`, `--l2`).
+    fn algorithm_settings(&self) -> Result<Option<crate::linear::AlgorithmSettings>> {
+        use crate::cli::phase_diagram::ParamArg;
+        let a = &self.algorithm;
+        let one = |flag: &str, v: &Option<String>| -> Result<Option<f64>> {
+            match v.as_deref().map(|s| ParamArg::parse(flag, s)).transpose()? {
+                None => Ok(None),
+                Some(ParamArg::Value(x)) => Ok(Some(x)),
+                Some(ParamArg::Range(..)) => bail!(
+                    "{flag} {:?}: a range is an axis of `phase-diagram` only, expected one value",
+                    v.as_deref().unwrap_or_default()
+                ),
+            }
+        };
+        let settings = crate::linear::AlgorithmSettings {
+            algorithm: a.algorithm(),
+            trace_decay: one("--trace-decay", &a.trace_decay)?,
+            eta_w: one("--eta-w", &a.eta_w)?,
+            tau: one("--tau", &a.tau)?,
+            target_period: a.target_period,
+        };
+        settings.validate().map_err(anyhow::Error::msg)?;
+        if settings.is_td0() {
+            return Ok(None);
+        }
+        let name = settings.algorithm.name();
+        if self.lambda_star {
+            bail!("--lambda-star: defined for --algorithm td0 only, not {name}");
+        }
+        if self.search {
+            bail!("--search: climbs TD(0)'s growth rate only, not --algorithm {name}");
+        }
+        if self.variant.variant()?.l2 != 0.0 {
+            bail!("--l2: not combined with --algorithm {name} in stress (phase-diagram takes both)");
+        }
+        Ok(Some(settings))
+    }
+
     /// Validate every flag into a [`SweepConfig`] (before anything is written).
     pub fn config(&self) -> Result<SweepConfig> {
         let families = parse_families(self.family.as_deref().expect("required"))?;
@@ -160,6 +201,7 @@ impl SweepArgs {
             max_counterexamples: self.max_counterexamples,
             variant: Some(self.variant.variant()?).filter(|v| !v.is_default()),
             lambda_star: self.lambda_star,
+            algorithm: self.algorithm_settings()?,
         };
         for &f in &config.families {
             config.spec(f).validate().map_err(anyhow::Error::msg)?;

@@ -21,7 +21,7 @@ use super::{
     summary::{family_stats_with, FamilyStats, Summary, Timing, KIND},
     sweep::{run_range_full, SweepConfig},
 };
-use crate::linear::{growth_rate, Verdict};
+use crate::linear::Verdict;
 
 /// One saved counterexample (an entry of `counterexamples/index.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -109,7 +109,7 @@ fn save_counterexamples(
                 v.feature_norm.name(),
                 v.norm_eps,
                 v.l2
-            ))
+            )) + &config.algorithm.map_or(String::new(), |a| a.flags())
         ));
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create directory", dir.display()))?;
@@ -123,7 +123,7 @@ fn save_counterexamples(
             .0;
         let confirmed = bad.iter().all(|&p| {
             let pt = &config.points[p];
-            growth_rate(&problem, pt.alpha, pt.beta, &settings).2 == Verdict::Diverges
+            config.rate(&problem, pt.alpha, pt.beta, &settings).2 == Verdict::Diverges
         });
         if !confirmed {
             std::fs::remove_file(&path)

@@ -10,7 +10,10 @@ use serde::{Deserialize, Serialize};
 
 use super::families::{Family, FamilySpec, MdpSettings};
 use crate::linear::points::point_name;
-use crate::linear::{growth_rate, lambda_star, mdp::MdpFile, Problem, SolveSettings, Variant};
+use crate::linear::{
+    growth_rate, lambda_star, mdp::MdpFile, AlgorithmProblem, AlgorithmSettings, Problem,
+    SolveSettings, Variant,
+};
 
 /// One recentering point `m = α E[φ] + β E[φ']`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -120,6 +123,10 @@ pub struct SweepConfig {
     /// Whether λ* (the least stabilizing ℓ2) is computed per MDP and point.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub lambda_star: bool,
+    /// The expected update whose rate is taken (`--algorithm`); None, and absent from
+    /// summary.json, for TD(0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub algorithm: Option<AlgorithmSettings>,
 }
 
 impl SweepConfig {
@@ -224,7 +231,45 @@ pub fn shard_range(count: u64, shard: (u64, u64)) -> (u64, u64) {
     (at(shard.0), at(shard.0 + 1))
 }
 
-/// Growth rates of one problem at every point.
+impl SweepConfig {
+    /// The growth rate, raw rate and verdict of `problem` (from [`SweepConfig::problems`])
+    /// at (α, β) under the config's algorithm.
+    pub fn rate(
+        &self,
+        problem: &Problem,
+        alpha: f64,
+        beta: f64,
+        settings: &SolveSettings,
+    ) -> (f64, f64, crate::linear::Verdict) {
+        match self.algorithm.filter(|a| !a.is_td0()) {
+            None => growth_rate(problem, alpha, beta, settings),
+            Some(a) => match AlgorithmProblem::new(problem, a, 0.0) {
+                Ok(ap) => ap.growth_rate(problem, alpha, beta, settings),
+                // Validated against the families before the run: unreachable in practice.
+                Err(_) => (f64::NAN, f64::NAN, crate::linear::Verdict::Diverges),
+            },
+        }
+    }
+
+    /// Growth rates of one problem at every point, under the config's algorithm.
+    pub fn rates(&self, problem: &Problem, settings: &SolveSettings) -> Vec<f64> {
+        match self.algorithm.filter(|a| !a.is_td0()) {
+            None => rates_of(problem, &self.points, settings),
+            Some(a) => {
+                let ap = AlgorithmProblem::new(problem, a, 0.0);
+                self.points
+                    .iter()
+                    .map(|p| match &ap {
+                        Ok(ap) => ap.growth_rate(problem, p.alpha, p.beta, settings).0,
+                        Err(_) => f64::NAN,
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// TD(0)'s growth rates of one problem at every point.
 pub fn rates_of(problem: &Problem, points: &[Point], settings: &SolveSettings) -> Vec<f64> {
     points
         .iter()
@@ -262,7 +307,7 @@ pub fn run_range_full(
                     .collect(),
                 None => Vec::new(),
             };
-            (rates_of(&problem, &config.points, &settings), lambdas)
+            (config.rates(&problem, &settings), lambdas)
         })
         .collect();
     let lambdas = config

@@ -124,3 +124,20 @@ def test_td_lambda_on_a_problem_without_transitions_is_refused():
     prob = cn.Problem(weights=d, phi=phi, next_phi=p @ phi, reward=r, theta0=theta0, name="rows")
     with pytest.raises(ValueError, match="needs the target policy's transitions"):
         cn.solve(prob, 0.0, 0.0, 10, algorithm="td-lambda")
+
+
+def test_any_two_parameters_as_axes_equal_cli(cli, tmp_path):
+    cli("phase-diagram", "--algorithm", "target", "--eta", "log:1e-3:1e-1:6", "--tau",
+        "0.01:0.5:5", "--alpha", "0.25", "--iters", "3000", "--out", tmp_path)
+    res = cn.phase_diagram(cn.baird(), algorithm="target", eta="log:1e-3:1e-1:6",
+                           tau=np.linspace(0.01, 0.5, 5), alpha=0.25, iters=3000)
+    assert res.ln_v.shape == (5, 6)
+    assert np.array_equal(bits(res.ln_v), bits(np.load(tmp_path / "grid.npy")))
+    assert np.array_equal(bits(res.rate), bits(np.load(tmp_path / "rate.npy")))
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert [a["name"] for a in s["axes"]] == ["eta", "tau"]
+    assert res.summary["axes"][0]["values"] == s["axes"][0]["values"]
+    assert np.array_equal(res.alpha, np.array(s["eta"]))
+    with pytest.raises(ValueError, match="eta, tau, gamma: 3 axes given|eta, gamma, tau: 3 axes given"):
+        cn.phase_diagram(cn.baird(), algorithm="target", eta="log:1e-3:1e-1:3",
+                         tau=[0.1, 0.2], gamma=[0.5, 0.9])

@@ -228,17 +228,25 @@ impl PixelParams {
     }
 }
 
-/// The algorithm and its own parameters (None: the default, and not recorded).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// The algorithm and its own parameters (None: the default, and not recorded). As JSON
+/// (a stress run's summary.json): `{"name": …, "trace_decay": …, …}`, the parameters
+/// given only.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AlgorithmSettings {
+    #[serde(rename = "name")]
     pub algorithm: Algorithm,
     /// λ of TD(λ) and ETD(λ) (`--trace-decay`, default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trace_decay: Option<f64>,
     /// The second step size of TDC and GTD2 (`--eta-w`, default 10 η).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eta_w: Option<f64>,
     /// The target network's Polyak rate (`--tau`, default [`DEFAULT_TAU`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tau: Option<f64>,
     /// A hard copy θ̄ ← θ every K updates instead of Polyak averaging (`--target-period`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target_period: Option<u64>,
 }
 
@@ -370,6 +378,27 @@ impl AlgorithmSettings {
         };
         s.validate().map_err(|e| format!("field `algorithm`: {e}"))?;
         Ok(s)
+    }
+
+    /// The flags that give these settings (" --algorithm tdc --eta-w 0.01"; "" for TD(0)).
+    pub fn flags(&self) -> String {
+        if self.is_td0() {
+            return String::new();
+        }
+        let mut f = format!(" --algorithm {}", self.algorithm.name());
+        for (flag, v) in [
+            ("--trace-decay", self.trace_decay),
+            ("--eta-w", self.eta_w),
+            ("--tau", self.tau),
+        ] {
+            if let Some(v) = v {
+                f += &format!(" {flag} {v}");
+            }
+        }
+        if let Some(k) = self.target_period {
+            f += &format!(" --target-period {k}");
+        }
+        f
     }
 
     /// The parameters as a figure's subtitle shows them ("" for none).
@@ -504,6 +533,22 @@ impl AlgorithmProblem {
             rates,
             max_phi: sys.max_phi,
         })
+    }
+
+    /// The growth rate alone (no T-step solve): (rate, raw rate, verdict) at (α, β) with
+    /// step size η, as [`crate::linear::growth_rate`] for TD(0) — what stress sweeps call.
+    pub fn growth_rate(
+        &self,
+        problem: &Problem,
+        alpha: f64,
+        beta: f64,
+        settings: &SolveSettings,
+    ) -> (f64, f64, super::Verdict) {
+        let params = self.params(problem, alpha, beta, settings.eta);
+        let m = problem.moments.mixture(alpha, beta);
+        let wz = self.trace_for(problem, &params);
+        let (rate, raw) = self.system(problem, &m, &params, wz.as_deref()).rates(params.eta);
+        (rate, raw, super::verdict_of(rate, settings.marginal_tol))
     }
 
     /// W Z for `params`: the prepared one when its γ and λ are the prepared ones.
