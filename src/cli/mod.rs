@@ -10,6 +10,7 @@ pub mod phase_diagram;
 pub mod plot;
 pub mod presets;
 pub mod report;
+pub mod sampled;
 pub mod stress;
 pub mod sweep;
 pub mod train;
@@ -50,6 +51,9 @@ pub enum Command {
     ExportMdp(export_mdp::Args),
     /// Random-MDP stress sweeps: divergence fractions per (α, β) point, counterexamples.
     Stress(stress::Args),
+    /// Minibatch TD(0) with estimated recentering over an (α, β) grid, S seeds a pixel,
+    /// beside the expected update's verdict.
+    Sampled(sampled::Args),
     /// Train DDPG / TD3 / SAC with a normalized critic (a preset of the paper's Table 1).
     Train(train::Args),
     /// The training presets: a Table 1-style list, or every field of one.
@@ -81,6 +85,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::PhaseDiagram(args) => phase_diagram::run(args),
         Command::Stress(args) => stress::run(args),
+        Command::Sampled(args) => sampled::run(args),
         Command::ExportMdp(args) => export_mdp::run(args),
         Command::Bench(which) => bench::run(which),
         Command::Train(args) => train::run(args),

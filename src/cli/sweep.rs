@@ -513,8 +513,12 @@ fn phase_tasks(p: &Parsed) -> Result<(Vec<Task>, Option<InputCopy>)> {
     if a.command.is_some() {
         bail!("sweep phase-diagram: `merge` is not a sweep; `sweep collect` merges");
     }
-    let settings = a.phase_settings()?;
-    super::phase_diagram::check_tiles(n, settings.columns_rows().1.len())?;
+    // The rows first (without the check tile), so too many tiles name --tiles.
+    let mut untiled = a.clone();
+    untiled.tile = None;
+    let rows = untiled.phase_settings()?.columns_rows().1.len();
+    super::phase_diagram::check_tiles(n, rows)?;
+    a.settings()?;
     super::phase_diagram::load_problem(&a)?;
     let mut tasks = Vec::new();
     for i in 0..n {

@@ -12,6 +12,7 @@ pub mod mdp;
 pub mod points;
 pub mod problem;
 pub mod random;
+pub mod sampled;
 pub mod solve;
 pub mod transform;
 pub mod variant;

@@ -560,3 +560,111 @@ pub fn write_lambda_star(
     }
     crate::io::write_atomic(path, &crate::plot::encode_png(&rgb, w, h)?)
 }
+
+/// A map of `values` (row-major, β rows, α columns) coloured by viridis over `range`
+/// (NaN grey), with the cells of `boundary` (true/false per pixel) outlined in white
+/// where they change, and `legend` entries (label, colour swatch): the sampled-TD maps.
+pub struct ValueMap<'a> {
+    pub alpha: &'a [f64],
+    pub beta: &'a [f64],
+    pub values: &'a [f64],
+    pub range: (f64, f64),
+    pub title: &'a str,
+    pub subtitle: &'a str,
+    pub bar_label: &'a str,
+    pub boundary: Option<(&'a [bool], &'a str)>,
+    pub legend: &'a [(&'a str, f64)],
+}
+
+fn draw_value_map<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &ValueMap) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let (lo, hi) = v.range;
+    let colour = |x: f64| {
+        if x.is_nan() {
+            BELOW_FLOOR
+        } else {
+            viridis(((x - lo) / (hi - lo)).clamp(0.0, 1.0))
+        }
+    };
+    let (main, bar) = page(&root, v.title, v.subtitle)?;
+    let c = Cells::of(v.alpha, v.beta);
+    let mut chart = map_chart(&main, c, None)?;
+    let (na, nb) = (v.alpha.len(), v.beta.len());
+    chart
+        .draw_series(
+            (0..nb)
+                .flat_map(|ib| (0..na).map(move |ia| (ia, ib)))
+                .map(|(ia, ib)| {
+                    let (a, b) = (v.alpha[ia], v.beta[ib]);
+                    Rectangle::new(
+                        [(a - c.ha, b - c.hb), (a + c.ha, b + c.hb)],
+                        colour(v.values[ib * na + ia]).filled(),
+                    )
+                }),
+        )
+        .map_err(draw_err)?;
+    if let Some((flags, label)) = v.boundary {
+        let at = |ia: usize, ib: usize| flags[ib * na + ia];
+        let mut edges = Vec::new();
+        for ib in 0..nb {
+            for ia in 0..na {
+                if ia + 1 < na && at(ia, ib) != at(ia + 1, ib) {
+                    let x = v.alpha[ia] + c.ha;
+                    edges.push([(x, v.beta[ib] - c.hb), (x, v.beta[ib] + c.hb)]);
+                }
+                if ib + 1 < nb && at(ia, ib) != at(ia, ib + 1) {
+                    let y = v.beta[ib] + c.hb;
+                    edges.push([(v.alpha[ia] - c.ha, y), (v.alpha[ia] + c.ha, y)]);
+                }
+            }
+        }
+        chart
+            .draw_series(
+                edges
+                    .into_iter()
+                    .map(|e| PathElement::new(e.to_vec(), WHITE.stroke_width(2))),
+            )
+            .map_err(draw_err)?
+            .label(label)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], WHITE.stroke_width(2)));
+    }
+    for &(label, value) in v.legend {
+        let col = colour(value);
+        chart
+            .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
+            .map_err(draw_err)?
+            .label(label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], col.filled()));
+    }
+    // α + β = 1, dashed, where it crosses the grid.
+    let lo_x = c.xa.max(1.0 - c.yb);
+    let hi_x = c.xb.min(1.0 - c.ya);
+    if lo_x < hi_x {
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(lo_x, 1.0 - lo_x), (hi_x, 1.0 - hi_x)],
+                6,
+                8,
+                BLACK.mix(0.8).stroke_width(1),
+            ))
+            .map_err(draw_err)?;
+    }
+    legend(&mut chart)?;
+    colour_bar(&bar, (lo, hi), v.bar_label, None)?;
+    root.present().map_err(draw_err)?;
+    Ok(())
+}
+
+/// Draw a [`ValueMap`] as a PNG at `path` (written atomically).
+pub fn write_value_map(path: &Path, v: &ValueMap) -> Result<()> {
+    init_font();
+    let (w, h) = (900u32, 760u32);
+    let mut rgb = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        draw_value_map(root, v)?;
+    }
+    crate::io::write_atomic(path, &crate::plot::encode_png(&rgb, w, h)?)
+}

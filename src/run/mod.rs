@@ -4,7 +4,8 @@
 //! directory. The CLI (`cli/`) and the Python package (`python/`) are thin shells that
 //! build these requests from their arguments; neither parses the other's.
 //!
-//! Built so far: the phase diagram ([`phase`]). The other jobs (stress, train,
+//! Built so far: the phase diagram ([`phase`]) and sampled TD ([`sampled`]). The other jobs (stress, train,
 //! features, fixed-buffer, report, tile merge) are still driven from `cli/` directly.
 
 pub mod phase;
+pub mod sampled;

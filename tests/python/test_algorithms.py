@@ -141,3 +141,38 @@ def test_any_two_parameters_as_axes_equal_cli(cli, tmp_path):
     with pytest.raises(ValueError, match="eta, tau, gamma: 3 axes given|eta, gamma, tau: 3 axes given"):
         cn.phase_diagram(cn.baird(), algorithm="target", eta="log:1e-3:1e-1:3",
                          tau=[0.1, 0.2], gamma=[0.5, 0.9])
+
+
+@pytest.mark.parametrize("recenter,extra", [("batch", []), ("running", ["--momentum", "0.1"]),
+                                            ("stats-batch:64", []), ("exact", [])])
+def test_sampled_run_equals_a_numpy_replay_of_its_minibatches(cli, tmp_path, recenter, extra):
+    """One pixel's sampled trajectory, replayed in NumPy from the row counts `--trace`
+    exports: the same ln V̄ to 1e-12."""
+    iters, batch, eta, alpha, beta = 3000, 16, 2e-3, 0.3, 0.6
+    cli("sampled", f"--alpha={alpha}:{alpha}:1", f"--beta={beta}:{beta}:1", "--iters", iters,
+        "--batch", batch, "--eta", eta, "--seeds", 1, "--recenter", recenter, *extra,
+        "--trace", "0/0", "--out", tmp_path)
+    counts = np.load(tmp_path / "trace.npy")
+    phi, p, d, r, theta = baird_arrays()
+    nxt = p @ phi
+    m_exact = alpha * d @ phi + beta * d @ nxt
+    stats = recenter.startswith("stats-batch")
+    assert counts.shape == ((2 if stats else 1) * iters, 7)
+    running = None
+    for t in range(iters):
+        c = counts[2 * t] if stats else counts[t]
+        if recenter == "exact":
+            m = m_exact
+        else:
+            sc = counts[2 * t + 1] if stats else c
+            w = sc / sc.sum()
+            m = alpha * w @ phi + beta * w @ nxt
+            if recenter == "running":
+                running = m if running is None else 0.9 * running + 0.1 * m
+                m = running
+        ft, fn = phi - m, nxt - m
+        delta = r + GAMMA * fn @ theta - ft @ theta
+        theta = theta + eta * ft.T @ (c / batch * delta)
+    want = np.log(np.sum(d * np.abs((phi - m_exact) @ theta)))
+    got = np.load(tmp_path / "ln_v_median.npy")[0, 0]
+    assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
