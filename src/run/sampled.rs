@@ -120,7 +120,7 @@ pub fn execute(
             }
             lns.sort_by(f64::total_cmp);
             let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            if d % 16 == 0 || d == na * nb {
+            if d.is_multiple_of(16) || d == na * nb {
                 progress(d);
             }
             (diverged, [quantile(&lns, 0.25), quantile(&lns, 0.5), quantile(&lns, 0.75)])
