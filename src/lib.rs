@@ -9,7 +9,6 @@ pub mod env;
 pub mod io;
 pub mod limits;
 pub mod linear;
-pub mod merge_check;
 pub mod nn;
 pub mod phase_diagram;
 pub mod plot;

@@ -971,7 +971,8 @@ fn phase_diagram(
     let pixel_floor = grid_to_py(py, nb, na, pixel_floor).unbind();
     let verdict = grid_to_py(py, nb, na, verdict).unbind();
     let floor = result.floor();
-    let summary = json_to_py(py, summary)?.cast_into::<PyDict>()?.unbind();
+    let summary = serde_json::to_value(summary).map_err(value_error)?;
+    let summary = json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind();
     Ok(PyPhaseDiagram {
         alpha: vec_to_py(py, &result.alpha).unbind(),
         beta: vec_to_py(py, &result.beta).unbind(),

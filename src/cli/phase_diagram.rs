@@ -3,17 +3,16 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args as ClapArgs, Subcommand};
 
 use super::MergeArgs;
-use serde_json::json;
 
 use crate::linear::{
     load::ProblemSpec, random::FeatureDist, variant, Axis, FeatureNorm,
-    GridResult, Method, PixelResult, Problem, Scale, SolveSettings, Variant, Verdict,
+    GridResult, Method, Problem, Scale, SolveSettings, Variant, Verdict,
 };
-use crate::phase_diagram::{summary_json, variant_of, write_run, Extras, RunMeta};
+use crate::phase_diagram::RunMeta;
 use crate::run::phase::{PhaseRequest, PhaseSettings, PhaseSource, Tile};
 
 /// The feature and update variants (shared by `phase-diagram` and `stress`).
@@ -410,15 +409,6 @@ pub fn check_tiles(tiles: usize, rows: usize) -> Result<()> {
     Ok(())
 }
 
-fn verdict_from_code(c: f64) -> Option<Verdict> {
-    match c {
-        0.0 => Some(Verdict::Converges),
-        1.0 => Some(Verdict::Diverges),
-        2.0 => Some(Verdict::Marginal),
-        _ => None,
-    }
-}
-
 fn report(result: &GridResult, meta: &RunMeta, solve_seconds: f64, threads: usize, out: &Path) {
     let inert = match result.inert_features {
         0 => String::new(),
@@ -486,241 +476,11 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// The settings every tile of one diagram shares (summary.json keys).
-const SHARED_KEYS: [&str; 17] = [
-    "axes",
-    "problem",
-    "features",
-    "inert_features",
-    "rows",
-    "alpha",
-    "iters",
-    "eta",
-    "gamma",
-    "method",
-    "marginal_tol",
-    "vmax",
-    "scale",
-    "feature_norm",
-    "norm_eps",
-    "l2",
-    "algorithm",
-];
-
-/// `phase-diagram merge`: the N tiles of one diagram into the files of one run, with
-/// the very same arrays (every pixel was solved alone, from the same α and β values).
+/// `phase-diagram merge`: the N tiles of one diagram into the files of one run
+/// ([`crate::run::merge`]), with the very same arrays.
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
-    crate::io::check_out_dir(out)?;
-    crate::merge_check::prepare_tile_merge(dirs, out)?;
-    let read_json = |d: &Path| -> Result<serde_json::Value> {
-        let p = d.join("summary.json");
-        let bytes = std::fs::read(&p).with_context(|| {
-            format!(
-                "{}: cannot read (not a finished phase-diagram tile)",
-                p.display()
-            )
-        })?;
-        serde_json::from_slice(&bytes).with_context(|| format!("{}: not valid JSON", p.display()))
-    };
-    let mut tiles: Vec<(PathBuf, serde_json::Value)> = Vec::new();
-    for d in dirs {
-        let s = read_json(d)?;
-        let p = d.join("summary.json");
-        if !s.get("tile").is_some_and(|t| t.is_object()) {
-            bail!(
-                "{}: field `tile` is missing; not the output of `phase-diagram --tile I/N`",
-                p.display()
-            );
-        }
-        if let Some((d0, s0)) = tiles.first() {
-            for key in SHARED_KEYS
-                .iter()
-                .copied()
-                .chain(["tile.count", "tile.beta_all"])
-            {
-                let get = |v: &serde_json::Value| match key.split_once('.') {
-                    Some((a, b)) => v[a][b].clone(),
-                    None => v[key].clone(),
-                };
-                if get(&s) != get(s0) {
-                    bail!(
-                        "{}: field `{key}` is {} but {} in {}; tiles of different diagrams cannot be merged",
-                        p.display(),
-                        get(&s),
-                        get(s0),
-                        d0.join("summary.json").display()
-                    );
-                }
-            }
-        }
-        tiles.push((d.clone(), s));
-    }
-    let (d0, s0) = tiles.first().expect("clap requires one directory").clone();
-    let count = s0["tile"]["count"].as_u64().unwrap_or(0) as usize;
-    tiles.sort_by_key(|(_, s)| s["tile"]["index"].as_u64().unwrap_or(u64::MAX));
-    let indices: Vec<u64> = tiles
-        .iter()
-        .map(|(_, s)| s["tile"]["index"].as_u64().unwrap_or(u64::MAX))
-        .collect();
-    if indices != (0..count as u64).collect::<Vec<_>>() {
-        bail!(
-            "{}: field `tile.count` is {count}, but the tiles given have indices {indices:?}; expected each of 0..{count} once",
-            d0.join("summary.json").display()
-        );
-    }
-    let f64s = |v: &serde_json::Value| -> Vec<f64> {
-        v.as_array()
-            .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-            .unwrap_or_default()
-    };
-    let bad_summary = |e: String| anyhow::anyhow!("{}: {e}", d0.join("summary.json").display());
-    let algorithm = crate::linear::AlgorithmSettings::from_summary(s0.get("algorithm"))
-        .map_err(bad_summary)?;
-    let axes = crate::linear::ParamAxes::from_summary(s0.get("axes")).map_err(bad_summary)?;
-    // The columns: α, or the first axis of a grid over other parameters.
-    let alpha = match &axes {
-        Some(a) => a.x_values.clone(),
-        None => f64s(&s0["alpha"]),
-    };
-    let beta = f64s(&s0["tile"]["beta_all"]);
-    let na = alpha.len();
-    let mut pixels = Vec::with_capacity(na * beta.len());
-    let mut solve_seconds = 0.0;
-    let mut threads = 0;
-    let mut next_row = 0usize;
-    // λ* and contraction: in every tile or in none (the first tile decides).
-    let optional = ["lambda_star.npy", "contraction.npy"];
-    let present: Vec<bool> = optional.iter().map(|f| d0.join(f).is_file()).collect();
-    let mut extra_values: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-    for (d, s) in &tiles {
-        let rows = f64s(&s["tile"]["rows"]);
-        let (lo, hi) = (
-            rows.first().copied().unwrap_or(-1.0) as usize,
-            rows.get(1).copied().unwrap_or(-1.0) as usize,
-        );
-        if lo != next_row || hi < lo || hi > beta.len() {
-            bail!(
-                "{}: field `tile.rows` is {}, expected to start at row {next_row}",
-                d.join("summary.json").display(),
-                s["tile"]["rows"]
-            );
-        }
-        next_row = hi;
-        let read = |name: &str| -> Result<ndarray::Array2<f64>> {
-            let p = d.join(name);
-            ndarray_npy::read_npy(&p)
-                .with_context(|| format!("{}: cannot read as a float64 .npy array", p.display()))
-        };
-        let (grid, rate, px) = (read("grid.npy")?, read("rate.npy")?, read("pixels.npy")?);
-        for (i, name) in optional.iter().enumerate() {
-            if d.join(name).is_file() != present[i] {
-                bail!(
-                    "{}: {} in this tile but {} in {}; tiles of different diagrams cannot be merged",
-                    d.join(name).display(),
-                    if present[i] { "missing" } else { "present" },
-                    if present[i] { "present" } else { "absent" },
-                    d0.display()
-                );
-            }
-            if present[i] {
-                let a = read(name)?;
-                if a.shape() != [hi - lo, na] {
-                    bail!(
-                        "{}: shape {:?}, expected [{}, {na}]",
-                        d.join(name).display(),
-                        a.shape(),
-                        hi - lo
-                    );
-                }
-                extra_values[i].extend(a.iter().copied());
-            }
-        }
-        let n = (hi - lo) * na;
-        if grid.shape() != [hi - lo, na] || rate.shape() != [hi - lo, na] || px.shape() != [n, 3] {
-            bail!(
-                "{}: arrays of shapes {:?}, {:?}, {:?} do not match tile rows {lo}..{hi} × {na} α",
-                d.display(),
-                grid.shape(),
-                rate.shape(),
-                px.shape()
-            );
-        }
-        for (j, (g, r)) in grid.iter().zip(rate.iter()).enumerate() {
-            let verdict = verdict_from_code(px[[j, 2]]).with_context(|| {
-                format!(
-                    "{}: row {j}: verdict code {} is not 0, 1 or 2",
-                    d.join("pixels.npy").display(),
-                    px[[j, 2]]
-                )
-            })?;
-            pixels.push(PixelResult {
-                ln_vbar: *g,
-                rate: *r,
-                raw_rate: px[[j, 0]],
-                floor: px[[j, 1]],
-                verdict,
-            });
-        }
-        solve_seconds += s["solve_seconds"].as_f64().unwrap_or(0.0);
-        threads = threads.max(s["threads"].as_u64().unwrap_or(0) as usize);
-    }
-    if next_row != beta.len() {
-        bail!(
-            "{}: the tiles cover β rows 0..{next_row} of {}",
-            d0.display(),
-            beta.len()
-        );
-    }
-    let result = GridResult {
-        alpha,
-        beta,
-        pixels,
-        inert_features: s0["inert_features"].as_u64().unwrap_or(0) as usize,
-    };
-    let settings: SolveSettings = SolveSettings {
-        eta: s0["eta"].as_f64().unwrap_or_default(),
-        iters: s0["iters"].as_u64().unwrap_or_default(),
-        method: serde_json::from_value(s0["method"].clone())
-            .with_context(|| format!("{}: field `method`", d0.join("summary.json").display()))?,
-        marginal_tol: s0["marginal_tol"].as_f64().unwrap_or_default(),
-    };
-    let meta = RunMeta {
-        problem: s0["problem"].as_str().unwrap_or_default().to_string(),
-        features: s0["features"].as_u64().unwrap_or(0) as usize,
-        rows: s0["rows"].as_u64().map(|r| r as usize),
-        gamma: s0["gamma"].as_f64().unwrap_or_default(),
-        settings,
-        vmax: s0["vmax"].as_f64().unwrap_or_default(),
-        points: s0["points"].as_array().cloned().unwrap_or_default(),
-        variant: variant_of(&s0, &d0.join("summary.json"))?,
-        algorithm,
-        axes: axes.map(|a| {
-            let num = |k: &str| s0[k].as_f64().unwrap_or(0.0);
-            (
-                a,
-                crate::linear::PixelParams {
-                    alpha: num("alpha"),
-                    beta: num("beta"),
-                    eta: num("eta"),
-                    gamma: num("gamma"),
-                    l2: num("l2"),
-                    algorithm,
-                },
-            )
-        }),
-    };
-    let [lambda_values, contraction_values] = extra_values;
-    let extras = Extras {
-        lambda_star: present[0].then_some(lambda_values),
-        contraction: present[1].then(|| contraction_values.iter().map(|v| *v == 1.0).collect()),
-    };
-    let problem_json = std::fs::read(d0.join("problem.json"))
-        .with_context(|| format!("{}: cannot read", d0.join("problem.json").display()))?;
-    let mut summary = summary_json(&meta, &result, solve_seconds, threads);
-    extras.summarize(&result, &mut summary);
-    summary["tiles"] = json!(count);
-    let out = crate::io::create_out_dir(out)?;
-    write_run(&out, &result, &problem_json, &meta, &extras, &summary)?;
-    report(&result, &meta, solve_seconds, threads, &out);
+    let (merged, out) = crate::run::merge::merge(dirs, out)?;
+    let s = &merged.summary;
+    report(&merged.result, &merged.meta, s.solve_seconds, s.threads, &out);
     Ok(())
 }

@@ -34,7 +34,6 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use serde_json::{json, Value};
 
 use crate::linear::mdp::MdpFile;
 use crate::linear::solve::PixelResult;
@@ -42,7 +41,9 @@ use crate::linear::{
     variant, AlgorithmProblem, AlgorithmSettings, FeatureNorm, Param, ParamAxes, ParamGrid,
     PixelParams, Grid, GridResult, Prepared, Problem, SolveSettings, Variant,
 };
-use crate::phase_diagram::{problem_json, summary_json, write_run, write_tile, Extras, RunMeta};
+use crate::phase_diagram::{
+    problem_json, write_run, write_tile, Extras, PhaseSummary, RunMeta, TileSummary,
+};
 
 /// The default α and β axis, `LO:HI:COUNT` (inclusive, like linspace).
 pub const DEFAULT_AXIS: &str = "-1:2:201";
@@ -440,14 +441,17 @@ impl<'r> PhaseJob<'r> {
             .axes
             .clone()
             .map(|a| (a, s.base_params(self.features.gamma)));
-        let mut summary = summary_json(&meta, &result, solve_seconds, threads);
+        let mut summary = PhaseSummary::new(&meta, &result, solve_seconds, threads);
         extras.summarize(&result, &mut summary);
         let rows_all = s.columns_rows().1;
-        let tile = s.tile.map(|t| {
+        summary.tile = s.tile.map(|t| {
             let (lo, hi) = t.rows(rows_all.len());
-            summary["tile"] =
-                json!({"index": t.index, "count": t.count, "rows": [lo, hi], "beta_all": rows_all});
-            (t, lo, hi)
+            TileSummary {
+                beta_all: rows_all.to_vec(),
+                count: t.count,
+                index: t.index,
+                rows: [lo, hi],
+            }
         });
         PhaseOutput {
             result,
@@ -455,7 +459,7 @@ impl<'r> PhaseJob<'r> {
             meta,
             summary,
             problem: self.problem.clone().into_owned(),
-            tile: tile.map(|(t, _, _)| t),
+            tile: s.tile,
             solve_seconds,
             threads,
         }
@@ -468,7 +472,7 @@ pub struct PhaseOutput {
     pub extras: Extras,
     pub meta: RunMeta,
     /// summary.json's contents.
-    pub summary: Value,
+    pub summary: PhaseSummary,
     /// The untransformed problem (with the γ override), problem.json's contents.
     pub problem: Problem,
     pub tile: Option<Tile>,
@@ -476,16 +480,9 @@ pub struct PhaseOutput {
     pub threads: usize,
 }
 
-/// Verdicts as a tile's `pixels.npy` stores them (and the Python arrays): 0 converges,
-/// 1 diverges, 2 marginal.
-pub fn verdict_code(v: crate::linear::Verdict) -> f64 {
-    use crate::linear::Verdict;
-    match v {
-        Verdict::Converges => 0.0,
-        Verdict::Diverges => 1.0,
-        Verdict::Marginal => 2.0,
-    }
-}
+/// Verdicts as a tile's `pixels.npy` stores them and the Python arrays hold them: 0
+/// converges, 1 diverges, 2 marginal ([`crate::phase_diagram::verdict_code`]).
+pub use crate::phase_diagram::verdict_code;
 
 impl PhaseOutput {
     /// Write the run directory `out` (created if absent): every file staged and published
@@ -507,7 +504,7 @@ impl PhaseOutput {
                     .result
                     .pixels
                     .iter()
-                    .flat_map(|p| [p.raw_rate, p.floor, verdict_code(p.verdict)])
+                    .flat_map(|p| [p.raw_rate, p.floor, f64::from(verdict_code(p.verdict))])
                     .collect();
                 write_tile(
                     out,
