@@ -1,6 +1,7 @@
 //! `crossnorm stress`: random-MDP stress sweeps, counterexample search, and
 //! `crossnorm stress merge DIR... --out DIR` for shard outputs.
 use std::path::PathBuf;
+use std::time::Instant;
 
 use anyhow::{bail, Result};
 use clap::{Args as ClapArgs, Subcommand};
@@ -8,10 +9,15 @@ use clap::{Args as ClapArgs, Subcommand};
 use super::MergeArgs;
 
 use crate::linear::random::FeatureDist;
+use crate::linear::AlgorithmSettings;
+use crate::run::stress::{
+    parse_families, write_figure, Chunking, Shard, StressRequest, StressSettings,
+};
 use crate::stress::{
-    families::{Family, FeatureKind, MdpSettings},
-    run, search,
-    sweep::{parse_points, parse_points_of, parse_shard, shard_range, SweepConfig},
+    families::{FeatureKind, MdpSettings},
+    run::{self, SweepDir},
+    search,
+    sweep::{parse_pairs, parse_points_of, parse_shard, SweepConfig},
 };
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -105,27 +111,50 @@ pub struct SweepArgs {
     pub out: Option<PathBuf>,
 }
 
-fn parse_families(list: &str) -> Result<Vec<Family>> {
-    let mut out = Vec::new();
-    for name in list.split(',').map(str::trim) {
-        let f = match name {
-            "dense" => Family::Dense,
-            "sparse" => Family::Sparse,
-            "star" => Family::Star,
-            "near-on-policy" => Family::NearOnPolicy,
-            _ => bail!("--family: unknown family {name:?}, expected dense, sparse, star or near-on-policy (comma-separated)"),
-        };
-        if !out.contains(&f) {
-            out.push(f);
-        }
-    }
-    Ok(out)
-}
-
 impl SweepArgs {
-    /// `--algorithm` and its parameters (one value each), None for TD(0); refused with
-    /// what only TD(0) has here (`--lambda-star`, `--search`, `--l2`).
-    fn algorithm_settings(&self) -> Result<Option<crate::linear::AlgorithmSettings>> {
+    /// The request's settings from the flags: the lists and the shard parsed (errors name
+    /// the flag and the item), everything else as given ([`StressSettings::validate`]
+    /// checks it).
+    pub fn settings(&self) -> Result<StressSettings> {
+        let families = parse_families(self.family.as_deref().expect("required"))?;
+        let points =
+            parse_pairs("--points", &self.points, self.line).map_err(anyhow::Error::msg)?;
+        let shard = self
+            .shard
+            .as_deref()
+            .map(parse_shard)
+            .transpose()
+            .map_err(anyhow::Error::msg)?
+            .map(|(index, count)| Shard { index, count });
+        Ok(StressSettings {
+            families,
+            mdp: MdpSettings {
+                states: self.states.expect("required"),
+                actions: self.actions,
+                features: self.features.expect("required"),
+                feature_kind: self.feature_kind,
+                feature_dist: self.feature_dist,
+                gamma: self.gamma,
+                reach: self.reach,
+                mix: self.mix,
+                concentration: self.concentration,
+            },
+            count: self.count.expect("required"),
+            seed: self.seed,
+            points,
+            line: self.line,
+            eta: self.eta,
+            max_counterexamples: self.max_counterexamples,
+            shard,
+            variant: self.variant.variant()?,
+            lambda_star: self.lambda_star,
+            algorithm: self.algorithm_settings()?,
+        })
+    }
+
+    /// `--algorithm` and its parameters, one value each (a range is refused here);
+    /// [`StressSettings::config`] validates them with the rest.
+    fn algorithm_settings(&self) -> Result<AlgorithmSettings> {
         use crate::cli::phase_diagram::ParamArg;
         let a = &self.algorithm;
         let one = |flag: &str, v: &Option<String>| -> Result<Option<f64>> {
@@ -138,75 +167,18 @@ impl SweepArgs {
                 ),
             }
         };
-        let settings = crate::linear::AlgorithmSettings {
+        Ok(AlgorithmSettings {
             algorithm: a.algorithm(),
             trace_decay: one("--trace-decay", &a.trace_decay)?,
             eta_w: one("--eta-w", &a.eta_w)?,
             tau: one("--tau", &a.tau)?,
             target_period: a.target_period,
-        };
-        settings.validate().map_err(anyhow::Error::msg)?;
-        if settings.is_td0() {
-            return Ok(None);
-        }
-        let name = settings.algorithm.name();
-        if self.lambda_star {
-            bail!("--lambda-star: defined for --algorithm td0 only, not {name}");
-        }
-        if self.search {
-            bail!("--search: climbs TD(0)'s growth rate only, not --algorithm {name}");
-        }
-        if self.variant.variant()?.l2 != 0.0 {
-            bail!("--l2: not combined with --algorithm {name} in stress (phase-diagram takes both)");
-        }
-        Ok(Some(settings))
+        })
     }
 
     /// Validate every flag into a [`SweepConfig`] (before anything is written).
     pub fn config(&self) -> Result<SweepConfig> {
-        let families = parse_families(self.family.as_deref().expect("required"))?;
-        let count = self.count.expect("required");
-        if count == 0 {
-            bail!("--count: value 0 is invalid, expected at least 1 MDP");
-        }
-        // Sizes before anything is allocated (the points, the MDPs, the rates).
-        crate::limits::at_most("--count", count, crate::limits::MAX_COUNT)?;
-        if !(self.eta.is_finite() && self.eta > 0.0) {
-            bail!(
-                "--eta: value {} is invalid, expected a finite step size > 0",
-                self.eta
-            );
-        }
-        let mdp = MdpSettings {
-            states: self.states.expect("required"),
-            actions: self.actions,
-            features: self.features.expect("required"),
-            feature_kind: self.feature_kind,
-            feature_dist: self.feature_dist,
-            gamma: self.gamma,
-            reach: self.reach,
-            mix: self.mix,
-            concentration: self.concentration,
-        };
-        mdp.check_limits().map_err(anyhow::Error::msg)?;
-        let points = parse_points(&self.points, self.line).map_err(anyhow::Error::msg)?;
-        let config = SweepConfig {
-            families,
-            mdp,
-            count,
-            seed: self.seed,
-            eta: self.eta,
-            marginal_tol: crate::linear::SolveSettings::default().marginal_tol,
-            points,
-            max_counterexamples: self.max_counterexamples,
-            variant: Some(self.variant.variant()?).filter(|v| !v.is_default()),
-            lambda_star: self.lambda_star,
-            algorithm: self.algorithm_settings()?,
-        };
-        for &f in &config.families {
-            config.spec(f).validate().map_err(anyhow::Error::msg)?;
-        }
-        Ok(config)
+        self.settings()?.config()
     }
 }
 
@@ -229,52 +201,79 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-fn sweep(args: SweepArgs) -> Result<()> {
-    let config = args.config()?;
-    let out = args.out.clone().expect("required");
-    crate::io::check_out_dir(&out)?;
-    let shard = args
-        .shard
-        .as_deref()
-        .map(parse_shard)
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
-    if args.search {
-        if config.lambda_star {
-            // The search maximizes a growth rate; λ* would be a second objective.
-            bail!("--search: not available with --lambda-star (the search climbs the growth rate at --search-point, under the variant flags if any)");
-        }
-        if shard.is_some() {
-            bail!("--shard: not available with --search (each search start is independent; run several seeds)");
-        }
-        if args.search_point.contains(',') {
-            bail!(
-                "--search-point {:?}: a list, expected one point a:b with finite numbers",
-                args.search_point
-            );
-        }
-        let point =
-            parse_points_of("--search-point", &args.search_point, 0).map_err(anyhow::Error::msg)?;
-        let target = point.last().expect("non-empty").clone();
-        if args.steps == 0 {
-            bail!("--steps: value 0 is invalid, expected at least 1 hill-climbing step");
-        }
-        config.check_search_values().map_err(anyhow::Error::msg)?;
-        let report = search::run_search(&config, &target, args.steps, &out)?;
-        print!("{}", search::report_table(&report));
-        return Ok(());
+fn search(args: &SweepArgs, settings: &StressSettings, out: &std::path::Path) -> Result<()> {
+    let config = settings.config()?;
+    crate::io::check_out_dir(out)?;
+    if let Some(a) = config.algorithm {
+        bail!(
+            "--search: climbs TD(0)'s growth rate only, not --algorithm {}",
+            a.algorithm.name()
+        );
     }
-    let range = shard.map_or((0, config.count), |s| shard_range(config.count, s));
-    let what = match &args.shard {
-        Some(s) => format!("--count {} --shard {s}", config.count),
-        None => format!("--count {}", config.count),
-    };
-    config
-        .check_values(&what, range.1 - range.0)
-        .map_err(anyhow::Error::msg)?;
-    let swept = run::run_sweep(&config, args.shard.clone(), range, &out)?;
-    draw(&out, &swept)?;
-    let summary = swept.summary;
+    if config.lambda_star {
+        // The search maximizes a growth rate; λ* would be a second objective.
+        bail!("--search: not available with --lambda-star (the search climbs the growth rate at --search-point, under the variant flags if any)");
+    }
+    if settings.shard.is_some() {
+        bail!("--shard: not available with --search (each search start is independent; run several seeds)");
+    }
+    if args.search_point.contains(',') {
+        bail!(
+            "--search-point {:?}: a list, expected one point a:b with finite numbers",
+            args.search_point
+        );
+    }
+    let point =
+        parse_points_of("--search-point", &args.search_point, 0).map_err(anyhow::Error::msg)?;
+    let target = point.last().expect("non-empty").clone();
+    if args.steps == 0 {
+        bail!("--steps: value 0 is invalid, expected at least 1 hill-climbing step");
+    }
+    config.check_search_values().map_err(anyhow::Error::msg)?;
+    let report = search::run_search(&config, &target, args.steps, out)?;
+    print!("{}", search::report_table(&report));
+    Ok(())
+}
+
+fn sweep(args: SweepArgs) -> Result<()> {
+    let settings = args.settings()?;
+    let out = args.out.clone().expect("required");
+    if args.search {
+        return search(&args, &settings, &out);
+    }
+    // Validate everything before touching --out, so bad input leaves nothing behind.
+    let request = StressRequest { settings };
+    let mut job = request.prepare()?;
+    crate::io::check_out_dir(&out)?;
+    let bar = indicatif::ProgressBar::new(job.planned()).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} MDPs, {per_sec}, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let threads = rayon::current_num_threads();
+    let np = job.config().points.len();
+    // The run directory is written as the sweep goes: the chunks, the counterexamples
+    // and summary.json after each chunk, so an interrupted sweep leaves a partial result.
+    let dir = SweepDir::create(&out)?;
+    let mut chunking = Chunking::default();
+    while let Some((family, lo, hi)) = job.next(chunking.len) {
+        bar.set_message(format!("stress {}", family.name()));
+        let t = Instant::now();
+        let chunk = job.evaluate(family, lo, hi);
+        chunking.after(hi - lo, t.elapsed().as_secs_f64());
+        dir.chunk(family, (lo, hi), np, &chunk.rates, chunk.lambdas.as_deref())?;
+        let found = job.absorb(chunk)?;
+        dir.counterexamples(&found)?;
+        bar.set_position(job.done());
+        dir.progress(&job.counterexamples(), &job.summary(threads))?;
+    }
+    bar.finish_and_clear();
+    let output = job.finish(threads);
+    output.finish_writing(dir)?;
+    write_figure(&out, &output.summary, &output.rates)?;
+    let summary = output.summary;
     print!("{}", crate::stress::summary::table(&summary));
     eprintln!(
         "{} MDPs in {:.2} s ({:.0} MDPs/s, {} threads), {} counterexample files; wrote {}",
@@ -288,7 +287,78 @@ fn sweep(args: SweepArgs) -> Result<()> {
     Ok(())
 }
 
-/// DIR/stress.png: divergence per point and family, and the histogram of growth rates.
+/// DIR/stress.png of a merged output (`stress merge`, `sweep collect`).
 pub fn draw(out: &std::path::Path, result: &run::SweepOutput) -> Result<()> {
-    crate::plot::stress::write_figure(&out.join("stress.png"), &result.summary, &result.rates)
+    write_figure(out, &result.summary, &result.rates)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sweep: SweepArgs,
+    }
+
+    fn settings(extra: &[&str]) -> Result<StressSettings> {
+        let mut argv = vec![
+            "stress",
+            "--family",
+            "dense,star,dense",
+            "--states",
+            "6",
+            "--features",
+            "4",
+            "--count",
+            "30",
+            "--out",
+            "x",
+        ];
+        argv.extend(extra);
+        Cli::try_parse_from(argv)?.sweep.settings()
+    }
+
+    /// The flags' defaults are the library's ([`StressSettings::new`]): the Python
+    /// keywords left at None take the same values.
+    #[test]
+    fn flag_defaults_are_the_settings_defaults() {
+        let want = StressSettings::new(
+            vec![
+                crate::stress::families::Family::Dense,
+                crate::stress::families::Family::Star,
+            ],
+            6,
+            4,
+            30,
+        );
+        assert_eq!(settings(&[]).unwrap(), want);
+    }
+
+    #[test]
+    fn flags_become_settings() {
+        let s = settings(&[
+            "--points=0.5:0.5,-1:2",
+            "--line=3",
+            "--shard=1/4",
+            "--l2=1e-3",
+            "--lambda-star",
+            "--mix=0.2",
+        ])
+        .unwrap();
+        assert_eq!(s.points, [(0.5, 0.5), (-1.0, 2.0)]);
+        assert_eq!((s.line, s.shard), (3, Some(Shard { index: 1, count: 4 })));
+        assert_eq!((s.variant.l2, s.lambda_star, s.mdp.mix), (1e-3, true, 0.2));
+        let config = s.config().unwrap();
+        // (0, 0) first, the two given, the line's three but (½, ½), which is given.
+        let names: Vec<&str> = config.points.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["none", "crossnorm", "-1:2", "0:1", "1:0"]);
+        assert_eq!(s.range().unwrap(), (7, 15));
+        assert!(settings(&["--shard=4/4"])
+            .unwrap_err()
+            .to_string()
+            .starts_with("--shard \"4/4\""));
+    }
 }

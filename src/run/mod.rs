@@ -11,3 +11,4 @@
 pub mod merge;
 pub mod phase;
 pub mod sampled;
+pub mod stress;

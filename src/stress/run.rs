@@ -1,4 +1,5 @@
-//! Running a sweep into an output directory, and merging shard outputs.
+//! The files of a stress output (written as a sweep runs: [`SweepDir`]; the sweep itself
+//! is [`crate::run::stress`]), its counterexamples, and merging shard outputs.
 //!
 //! Files under `DIR` (every one written to a temporary name and renamed):
 //! * `summary.json` — [`Summary`], rewritten after every chunk with `mdps_covered`, so an
@@ -7,11 +8,11 @@
 //!   `index_range[0] + row` at point `column` (the order of `config.points`); while the
 //!   sweep runs, the finished chunks are `rates-chunks/FAMILY-LO-HI.npy` instead;
 //! * `counterexamples/FAMILY-iINDEX.json` — MDP files (the `mdps/` format) of MDPs that
-//!   diverge at a normalized point, each reloaded and re-checked with
-//!   [`crate::linear::growth_rate`] before it is kept; `counterexamples/index.json` lists them;
+//!   diverge at a normalized point, each read back from its bytes and re-checked with
+//!   the config's growth rate ([`SweepConfig::rate`]) before it is kept;
+//!   `counterexamples/index.json` lists them;
 //! * `stress.png` — divergence fractions per point and family, and growth-rate histograms.
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -19,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     families::Family,
     summary::{family_stats_with, FamilyStats, Summary, Timing, KIND},
-    sweep::{run_range_full, SweepConfig},
+    sweep::SweepConfig,
 };
 use crate::linear::Verdict;
 
@@ -34,114 +35,141 @@ pub struct Counterexample {
     pub rates: Vec<f64>,
 }
 
-/// Per-family state of a running sweep.
-struct FamilyRun {
-    family: Family,
-    lo: u64,
-    rates: Vec<f64>,
-    /// λ* per MDP and point (empty unless the config asks for it).
-    lambdas: Vec<f64>,
-    saved: Vec<Counterexample>,
-}
-
 pub fn counterexample_name(family: Family, index: u64) -> String {
     format!("{}-i{}.json", family.name(), index)
 }
 
-/// Save the MDPs of `rows` (rates row-major, MDPs lo..) that diverge at a normalized point,
-/// up to `config.max_counterexamples` per family; each is reloaded from its file and kept
-/// only if `growth_rate` confirms the divergence.
-fn save_counterexamples(
+/// The normalized points (columns of `row`, one MDP's growth rates) where the MDP
+/// diverges: the candidates of a counterexample.
+pub fn diverging_points(config: &SweepConfig, row: &[f64]) -> Vec<usize> {
+    (0..config.points.len())
+        .filter(|&p| {
+            !config.points[p].is_none()
+                && crate::linear::solve::verdict_of(row[p], config.marginal_tol)
+                    == Verdict::Diverges
+        })
+        .collect()
+}
+
+/// MDP `index` of `family` as its counterexample file holds it: the MDP and a comment
+/// saying where it comes from, where it diverges (`bad`: point columns and their growth
+/// rates) and how to draw it. Its bytes: [`counterexample_bytes`].
+pub fn counterexample_mdp(
+    config: &SweepConfig,
+    family: Family,
+    index: u64,
+    bad: &[(usize, f64)],
+) -> crate::linear::mdp::MdpFile {
+    let mut mdp = config.spec(family).generate(config.seed, index);
+    let at: Vec<String> = bad
+        .iter()
+        .map(|&(p, rate)| {
+            let pt = &config.points[p];
+            format!(
+                "{} (α = {}, β = {}) with growth rate {:.3e} per update",
+                pt.name, pt.alpha, pt.beta, rate
+            )
+        })
+        .collect();
+    mdp.comment = Some(format!(
+        "crossnorm stress counterexample: family {}, {} ({}), concentration {}, \
+         reach {}, mix {}; root seed {}, MDP index {}. Diverges at η = {}: {}. \
+         Draw it: crossnorm phase-diagram --problem THIS_FILE --eta {}{}",
+        family.name(),
+        config.mdp.sizes_text(),
+        config.mdp.features_text(),
+        config.mdp.concentration,
+        config.mdp.reach,
+        config.mdp.mix,
+        config.seed,
+        index,
+        config.eta,
+        at.join("; "),
+        config.eta,
+        config.variant.map_or(String::new(), |v| format!(
+            " --scale {} --feature-norm {} --norm-eps {} --l2 {}",
+            v.scale.name(),
+            v.feature_norm.name(),
+            v.norm_eps,
+            v.l2
+        )) + &config.algorithm.map_or(String::new(), |a| a.flags())
+    ));
+    mdp
+}
+
+/// The bytes of counterexample `cx`'s file (what [`crate::io::write_json`] writes).
+pub fn counterexample_bytes(config: &SweepConfig, cx: &Counterexample) -> Result<Vec<u8>> {
+    let bad: Vec<(usize, f64)> = cx
+        .points
+        .iter()
+        .zip(&cx.rates)
+        .map(|(name, &rate)| {
+            config
+                .points
+                .iter()
+                .position(|q| &q.name == name)
+                .map(|p| (p, rate))
+                .with_context(|| format!("counterexample {}: no point {name:?}", cx.file))
+        })
+        .collect::<Result<_>>()?;
+    let mdp = counterexample_mdp(config, cx.family, cx.index, &bad);
+    let mut bytes = serde_json::to_vec_pretty(&mdp)?;
+    bytes.push(b'\n');
+    Ok(bytes)
+}
+
+/// The counterexamples among MDPs `lo..` of `family` (`rates` row-major, one row per
+/// MDP), up to `room` of them: each MDP diverging at a normalized point, its file's
+/// bytes read back as the phase-diagram loader reads a file and the divergence
+/// confirmed with the config's rate ([`SweepConfig::rate`]) on that reloaded MDP (an MDP the confirmation refutes
+/// is no counterexample). Returns each with its file's bytes.
+pub fn find_counterexamples(
     config: &SweepConfig,
     family: Family,
     lo: u64,
     rates: &[f64],
-    dir: &Path,
-    saved: &mut Vec<Counterexample>,
-) -> Result<()> {
+    room: usize,
+) -> Result<Vec<(Counterexample, Vec<u8>)>> {
     let np = config.points.len();
     let settings = config.solve_settings();
-    let spec = config.spec(family);
+    let mut found = Vec::new();
     for (r, row) in rates.chunks(np).enumerate() {
-        if saved.len() >= config.max_counterexamples {
+        if found.len() >= room {
             break;
         }
-        let bad: Vec<usize> = (0..np)
-            .filter(|&p| {
-                !config.points[p].is_none()
-                    && crate::linear::solve::verdict_of(row[p], config.marginal_tol)
-                        == Verdict::Diverges
-            })
-            .collect();
+        let bad = diverging_points(config, row);
         if bad.is_empty() {
             continue;
         }
         let index = lo + r as u64;
-        let mut mdp = spec.generate(config.seed, index);
-        let at: Vec<String> = bad
-            .iter()
-            .map(|&p| {
-                let pt = &config.points[p];
-                format!(
-                    "{} (α = {}, β = {}) with growth rate {:.3e} per update",
-                    pt.name, pt.alpha, pt.beta, row[p]
-                )
-            })
-            .collect();
-        mdp.comment = Some(format!(
-            "crossnorm stress counterexample: family {}, {} ({}), concentration {}, \
-             reach {}, mix {}; root seed {}, MDP index {}. Diverges at η = {}: {}. \
-             Draw it: crossnorm phase-diagram --problem THIS_FILE --eta {}{}",
-            family.name(),
-            config.mdp.sizes_text(),
-            config.mdp.features_text(),
-            config.mdp.concentration,
-            config.mdp.reach,
-            config.mdp.mix,
-            config.seed,
-            index,
-            config.eta,
-            at.join("; "),
-            config.eta,
-            config.variant.map_or(String::new(), |v| format!(
-                " --scale {} --feature-norm {} --norm-eps {} --l2 {}",
-                v.scale.name(),
-                v.feature_norm.name(),
-                v.norm_eps,
-                v.l2
-            )) + &config.algorithm.map_or(String::new(), |a| a.flags())
-        ));
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create directory", dir.display()))?;
-        let name = counterexample_name(family, index);
-        let path = dir.join(&name);
-        crate::io::write_json(&path, &mdp)?;
-        // Reload through the phase-diagram loader and confirm with the reference rate.
-        let problem = config
-            .problems(&crate::linear::load::load_mdp(&path)?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
-            .0;
-        let confirmed = bad.iter().all(|&p| {
-            let pt = &config.points[p];
-            config.rate(&problem, pt.alpha, pt.beta, &settings).2 == Verdict::Diverges
-        });
-        if !confirmed {
-            std::fs::remove_file(&path)
-                .with_context(|| format!("{}: cannot remove", path.display()))?;
-            continue;
-        }
-        saved.push(Counterexample {
-            file: name,
+        let cx = Counterexample {
+            file: counterexample_name(family, index),
             family,
             index,
             points: bad.iter().map(|&p| config.points[p].name.clone()).collect(),
             rates: bad.iter().map(|&p| row[p]).collect(),
+        };
+        let bytes = counterexample_bytes(config, &cx)?;
+        // Reload the file's bytes as `load_mdp` reads a file, and confirm.
+        let named = |e: String| anyhow::anyhow!("counterexamples/{}: {e}", cx.file);
+        let mdp: crate::linear::mdp::MdpFile =
+            serde_json::from_slice(&bytes).map_err(|e| named(e.to_string()))?;
+        mdp.validate().map_err(|e| named(e.to_string()))?;
+        let problem = config.problems(&mdp).map_err(named)?.0;
+        let confirmed = bad.iter().all(|&p| {
+            let pt = &config.points[p];
+            config.rate(&problem, pt.alpha, pt.beta, &settings).2 == Verdict::Diverges
         });
+        if confirmed {
+            found.push((cx, bytes));
+        }
     }
-    Ok(())
+    Ok(found)
 }
 
-fn build_summary(
+/// The summary of a sweep over MDPs `range` of every family of `config` (the families
+/// run so far: `fams`, each with the number of counterexamples it saved).
+pub fn build_summary(
     config: &SweepConfig,
     shard: Option<String>,
     range: (u64, u64),
@@ -169,155 +197,119 @@ fn rates_npy(rows: usize, cols: usize, rates: &[f64]) -> Vec<u8> {
     crate::io::npy_f64_2d(rows, cols, rates)
 }
 
-/// What a sweep or a merge produced: the summary as written to summary.json, and the
-/// growth rates of every family (row-major, one row per MDP, one column per point) for
-/// the caller to draw.
+/// What a merge produced: the summary as written to summary.json, and the growth rates
+/// of every family (row-major, one row per MDP, one column per point) for the caller to
+/// draw.
 pub struct SweepOutput {
     pub summary: Summary,
     pub rates: Vec<(Family, Vec<f64>)>,
 }
 
-/// Run the sweep over MDPs `range` of every family into `out`: rates-FAMILY.npy,
-/// counterexamples/ and summary.json (rewritten after every chunk).
-pub fn run_sweep(
-    config: &SweepConfig,
-    shard: Option<String>,
-    range: (u64, u64),
-    out: &Path,
-) -> Result<SweepOutput> {
-    let out = crate::io::create_out_dir(out)?;
-    let chunks_dir = out.join("rates-chunks");
-    let cx_dir = out.join("counterexamples");
-    // A killed run's temporaries and chunks, and a previous run's counterexamples,
-    // would stay behind or mix into this one's results.
-    clean_leftovers(&out)?;
-    if cx_dir.exists() {
-        std::fs::remove_dir_all(&cx_dir)
-            .with_context(|| format!("{}: cannot remove old results", cx_dir.display()))?;
-    }
-    std::fs::create_dir_all(&chunks_dir)
-        .with_context(|| format!("{}: cannot create", chunks_dir.display()))?;
-    let np = config.points.len();
-    let per_family = range.1 - range.0;
-    let planned = per_family * config.families.len() as u64;
-    let bar = indicatif::ProgressBar::new(planned).with_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg} [{bar:40}] {pos}/{len} MDPs, {per_sec}, eta {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    let t0 = Instant::now();
-    let threads = rayon::current_num_threads();
-    let timing = |done: u64| {
-        let s = t0.elapsed().as_secs_f64();
-        Timing {
-            seconds: s,
-            mdps_per_second: if s > 0.0 { done as f64 / s } else { 0.0 },
-            threads,
-        }
-    };
-    let mut runs: Vec<FamilyRun> = Vec::new();
-    let mut done = 0u64;
-    let mut chunk = 2048u64;
-    for &family in &config.families {
-        bar.set_message(format!("stress {}", family.name()));
-        runs.push(FamilyRun {
-            family,
-            lo: range.0,
-            rates: Vec::new(),
-            lambdas: Vec::new(),
-            saved: Vec::new(),
-        });
-        let mut at = range.0;
-        while at < range.1 {
-            let hi = (at + chunk).min(range.1);
-            let tc = Instant::now();
-            let (rates, lambdas) = run_range_full(config, family, at, hi);
-            let elapsed = tc.elapsed().as_secs_f64();
-            crate::io::write_atomic(
-                &chunks_dir.join(format!("{}-{:012}-{:012}.npy", family.name(), at, hi)),
-                &rates_npy((hi - at) as usize, np, &rates),
-            )?;
-            let run = runs.last_mut().expect("pushed above");
-            if let Some(l) = lambdas {
-                crate::io::write_atomic(
-                    &chunks_dir.join(format!(
-                        "lambda-{}-{:012}-{:012}.npy",
-                        family.name(),
-                        at,
-                        hi
-                    )),
-                    &rates_npy((hi - at) as usize, np, &l),
-                )?;
-                run.lambdas.extend_from_slice(&l);
-            }
-            save_counterexamples(config, family, at, &rates, &cx_dir, &mut run.saved)?;
-            run.rates.extend_from_slice(&rates);
-            done += hi - at;
-            at = hi;
-            bar.set_position(done);
-            // Aim at ~1 s chunks: summary.json stays fresh without costing throughput.
-            chunk = ((chunk as f64 * 1.0 / elapsed.max(1e-3)) as u64).clamp(256, 1 << 20);
-            write_partial(config, &shard, range, &runs, planned, timing(done), &out)?;
-        }
-    }
-    bar.finish_and_clear();
-    // Consolidate the chunks into one array per family, then drop them.
-    for run in &runs {
-        let rows = run.rates.len() / np;
-        crate::io::write_atomic(
-            &out.join(format!("rates-{}.npy", run.family.name())),
-            &rates_npy(rows, np, &run.rates),
-        )?;
-        if config.lambda_star {
-            crate::io::write_atomic(
-                &out.join(format!("lambda-{}.npy", run.family.name())),
-                &rates_npy(rows, np, &run.lambdas),
-            )?;
-        }
-    }
-    let summary = write_partial(config, &shard, range, &runs, planned, timing(done), &out)?;
-    std::fs::remove_dir_all(&chunks_dir)
-        .with_context(|| format!("{}: cannot remove", chunks_dir.display()))?;
-    Ok(SweepOutput {
-        summary,
-        rates: runs.into_iter().map(|r| (r.family, r.rates)).collect(),
-    })
+/// Where a sweep writes while it runs ([`SweepDir::create`]), chunk by chunk, so that an
+/// interrupted sweep leaves a readable partial result; [`SweepDir::finish`] consolidates.
+pub struct SweepDir {
+    out: PathBuf,
 }
 
-/// Write counterexamples/index.json and summary.json for what is done so far.
-fn write_partial(
-    config: &SweepConfig,
-    shard: &Option<String>,
-    range: (u64, u64),
-    runs: &[FamilyRun],
-    planned: u64,
-    timing: Timing,
-    out: &Path,
-) -> Result<Summary> {
-    let stats: Vec<(FamilyStats, usize)> = runs
-        .iter()
-        .map(|r| {
-            (
-                family_stats_with(
-                    config,
-                    r.family,
-                    r.lo,
-                    &r.rates,
-                    config.lambda_star.then_some(&r.lambdas[..]),
-                ),
-                r.saved.len(),
-            )
-        })
-        .collect();
-    let all: Vec<&Counterexample> = runs.iter().flat_map(|r| r.saved.iter()).collect();
-    if !all.is_empty() {
-        crate::io::write_json(&out.join("counterexamples").join("index.json"), &all)?;
+impl SweepDir {
+    /// `out` (created if absent) made ready for a sweep: what a killed run left
+    /// (temporaries, chunks) and a previous run's counterexamples removed, so none of
+    /// them mixes into this run's results.
+    pub fn create(out: &Path) -> Result<SweepDir> {
+        let out = crate::io::create_out_dir(out)?;
+        clean_leftovers(&out)?;
+        let cx_dir = out.join("counterexamples");
+        if cx_dir.exists() {
+            std::fs::remove_dir_all(&cx_dir)
+                .with_context(|| format!("{}: cannot remove old results", cx_dir.display()))?;
+        }
+        let chunks = out.join("rates-chunks");
+        std::fs::create_dir_all(&chunks)
+            .with_context(|| format!("{}: cannot create", chunks.display()))?;
+        Ok(SweepDir { out })
     }
-    let summary = build_summary(config, shard.clone(), range, &stats, planned, timing);
-    crate::io::write_json(&out.join("summary.json"), &summary)?;
-    Ok(summary)
+
+    pub fn path(&self) -> &Path {
+        &self.out
+    }
+
+    /// One evaluated chunk, MDPs `lo..hi` of `family`: its rates (and λ*) as
+    /// `rates-chunks/FAMILY-LO-HI.npy` (`lambda-FAMILY-LO-HI.npy`).
+    pub fn chunk(
+        &self,
+        family: Family,
+        (lo, hi): (u64, u64),
+        np: usize,
+        rates: &[f64],
+        lambdas: Option<&[f64]>,
+    ) -> Result<()> {
+        let chunks = self.out.join("rates-chunks");
+        let rows = (hi - lo) as usize;
+        crate::io::write_atomic(
+            &chunks.join(format!("{}-{:012}-{:012}.npy", family.name(), lo, hi)),
+            &rates_npy(rows, np, rates),
+        )?;
+        if let Some(l) = lambdas {
+            crate::io::write_atomic(
+                &chunks.join(format!(
+                    "lambda-{}-{:012}-{:012}.npy",
+                    family.name(),
+                    lo,
+                    hi
+                )),
+                &rates_npy(rows, np, l),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Counterexample files, into `counterexamples/`.
+    pub fn counterexamples(&self, files: &[(Counterexample, Vec<u8>)]) -> Result<()> {
+        let dir = self.out.join("counterexamples");
+        for (cx, bytes) in files {
+            std::fs::create_dir_all(&dir)
+                .with_context(|| format!("{}: cannot create directory", dir.display()))?;
+            crate::io::write_atomic(&dir.join(&cx.file), bytes)?;
+        }
+        Ok(())
+    }
+
+    /// counterexamples/index.json (when any is saved) and summary.json of what is done
+    /// so far.
+    pub fn progress(&self, saved: &[&Counterexample], summary: &Summary) -> Result<()> {
+        if !saved.is_empty() {
+            crate::io::write_json(&self.out.join("counterexamples").join("index.json"), &saved)?;
+        }
+        crate::io::write_json(&self.out.join("summary.json"), summary)
+    }
+
+    /// The finished sweep: rates-FAMILY.npy (and lambda-FAMILY.npy) of every family
+    /// (`np` points), index.json and the complete summary.json, then the chunks removed.
+    pub fn finish(
+        self,
+        np: usize,
+        rates: &[(Family, Vec<f64>)],
+        lambdas: Option<&[(Family, Vec<f64>)]>,
+        saved: &[&Counterexample],
+        summary: &Summary,
+    ) -> Result<()> {
+        for (family, r) in rates {
+            crate::io::write_atomic(
+                &self.out.join(format!("rates-{}.npy", family.name())),
+                &rates_npy(r.len() / np, np, r),
+            )?;
+            if let Some((_, l)) = lambdas.and_then(|l| l.iter().find(|(f, _)| f == family)) {
+                crate::io::write_atomic(
+                    &self.out.join(format!("lambda-{}.npy", family.name())),
+                    &rates_npy(l.len() / np, np, l),
+                )?;
+            }
+        }
+        self.progress(saved, summary)?;
+        let chunks = self.out.join("rates-chunks");
+        std::fs::remove_dir_all(&chunks)
+            .with_context(|| format!("{}: cannot remove", chunks.display()))
+    }
 }
 
 /// Read a summary.json (any output of `stress`).

@@ -47,19 +47,18 @@ pub fn parse_points(list: &str, line: usize) -> Result<Vec<Point>, String> {
 /// [`parse_points`] of the value of `flag` (errors name it): at most
 /// [`MAX_POINTS`](crate::limits::MAX_POINTS) points with the line's.
 pub fn parse_points_of(flag: &str, list: &str, line: usize) -> Result<Vec<Point>, String> {
-    use crate::limits::{at_most, MAX_POINTS};
+    points_of(flag, &parse_pairs(flag, list, line)?, line)
+}
+
+/// The `(α, β)` items of a list `a:b,a:b,...` given to `flag` (errors name it and the
+/// item), finite; with `line` more to come, at most
+/// [`MAX_POINTS`](crate::limits::MAX_POINTS) in all.
+pub fn parse_pairs(flag: &str, list: &str, line: usize) -> Result<Vec<(f64, f64)>, String> {
     let bad = |item: &str, why: &str| {
         format!("{flag} {list:?}: item {item:?} {why}, expected a:b,a:b,... with finite numbers")
     };
-    at_most("--line", line, MAX_POINTS).map_err(|e| e.to_string())?;
-    let items = list.split(',').count();
-    if items.saturating_add(line) > MAX_POINTS {
-        return Err(format!(
-            "{flag} and --line: {items} + {line} points exceed the limit of {MAX_POINTS} \
-             (docs/cli.md, Limits)"
-        ));
-    }
-    let mut points: Vec<Point> = Vec::new();
+    check_point_count(flag, list.split(',').count(), line)?;
+    let mut pairs = Vec::new();
     for item in list.split(',') {
         let item = item.trim();
         let parts: Vec<&str> = item.split(':').collect();
@@ -77,8 +76,40 @@ pub fn parse_points_of(flag: &str, list: &str, line: usize) -> Result<Vec<Point>
         if !a.is_finite() || !b.is_finite() {
             return Err(bad(item, "is not finite"));
         }
-        points.push(Point::new(a, b));
+        pairs.push((a, b));
     }
+    Ok(pairs)
+}
+
+/// `items` points given to `flag` and `line` on the line: at most
+/// [`MAX_POINTS`](crate::limits::MAX_POINTS) in all.
+fn check_point_count(flag: &str, items: usize, line: usize) -> Result<(), String> {
+    use crate::limits::{at_most, MAX_POINTS};
+    at_most("--line", line, MAX_POINTS).map_err(|e| e.to_string())?;
+    if items.saturating_add(line) > MAX_POINTS {
+        return Err(format!(
+            "{flag} and --line: {items} + {line} points exceed the limit of {MAX_POINTS} \
+             (docs/cli.md, Limits)"
+        ));
+    }
+    Ok(())
+}
+
+/// The points of a sweep: `pairs` (given to `flag`: errors name it and the index) and
+/// `line` points on α + β = 1 (α = i/(line−1)), exact duplicates dropped, (0, 0) first
+/// (added when absent: it is the baseline).
+pub fn points_of(flag: &str, pairs: &[(f64, f64)], line: usize) -> Result<Vec<Point>, String> {
+    check_point_count(flag, pairs.len(), line)?;
+    if let Some((i, (a, b))) = pairs
+        .iter()
+        .enumerate()
+        .find(|(_, (a, b))| !a.is_finite() || !b.is_finite())
+    {
+        return Err(format!(
+            "{flag}[{i}]: (α, β) = ({a}, {b}) is not finite, expected finite numbers"
+        ));
+    }
+    let mut points: Vec<Point> = pairs.iter().map(|&(a, b)| Point::new(a, b)).collect();
     if line == 1 {
         return Err(
             "--line: value 1 is invalid, expected 0 (no line) or K ≥ 2 points on α + β = 1".into(),
