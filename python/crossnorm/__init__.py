@@ -12,6 +12,9 @@ growth rates and verdicts as NumPy arrays, equal bit for bit to the CLI's files:
     cn.plot.heatmap(res)          # with Matplotlib installed
 """
 from ._crossnorm import (
+    CONVERGES,
+    DIVERGES,
+    MARGINAL,
     PhaseDiagram,
     PointResult,
     Problem,
@@ -25,10 +28,6 @@ from ._crossnorm import (
     stress,
 )
 from . import plot
-
-#: Codes of ``PhaseDiagram.verdict``: the sign of the growth rate beyond the marginal
-#: tolerance.
-CONVERGES, MARGINAL, DIVERGES = -1, 0, 1
 
 __all__ = [
     "CONVERGES",

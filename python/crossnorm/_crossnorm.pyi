@@ -7,9 +7,15 @@ import numpy.typing as npt
 
 __version__: str
 
-ArrayLike = npt.ArrayLike
-Axis = Union[str, npt.ArrayLike]
-Path = Union[str, PathLike]
+#: Codes of ``PhaseDiagram.verdict`` (and of a tile's pixels.npy).
+CONVERGES: int  # 0
+DIVERGES: int  # 1
+MARGINAL: int  # 2
+
+# Aliases of the stubs only (private: not names of the module).
+_ArrayLike = npt.ArrayLike
+_Axis = Union[str, npt.ArrayLike]
+_Path = Union[str, PathLike]
 
 class Problem:
     """A policy-evaluation problem in reduced form: rows with weights d (sum 1), features
@@ -20,21 +26,21 @@ class Problem:
     def __init__(
         self,
         *,
-        weights: ArrayLike,
-        phi: ArrayLike,
-        next_phi: ArrayLike,
-        reward: ArrayLike,
-        theta0: ArrayLike,
+        weights: _ArrayLike,
+        phi: _ArrayLike,
+        next_phi: _ArrayLike,
+        reward: _ArrayLike,
+        theta0: _ArrayLike,
         gamma: float = 0.99,
         name: str = "custom",
     ) -> None: ...
     @staticmethod
-    def from_mdp(path: Path) -> "Problem":
+    def from_mdp(path: _Path) -> "Problem":
         """A tabular MDP file (the format of mdps/*.json)."""
     @staticmethod
-    def load(path: Path) -> "Problem":
+    def load(path: _Path) -> "Problem":
         """A problem.json (or an MDP file), as the CLI's --problem FILE reads it."""
-    def save(self, path: Path) -> None:
+    def save(self, path: _Path) -> None:
         """Write problem.json atomically; load() reads back the same doubles."""
     def moments(self) -> Dict[str, Any]:
         """mu, mu_next, C, X, b (arrays) and rbar (float)."""
@@ -72,11 +78,17 @@ class PhaseDiagram:
     raw_rate: npt.NDArray[np.float64]
     pixel_floor: npt.NDArray[np.float64]
     verdict: npt.NDArray[np.int8]
+    """CONVERGES 0, DIVERGES 1, MARGINAL 2."""
     floor: float
+    vmax: float
+    """Top of the heatmap's colour scale: the vmax given, else ln V-bar at theta0 + 30."""
     summary: Dict[str, Any]
     problem: Problem
     lambda_star: Optional[npt.NDArray[np.float64]]
     contraction: Optional[npt.NDArray[np.bool_]]
+    def colour_range(self, vmax: Optional[float] = None) -> Tuple[float, float]:
+        """The CLI heatmap's colour range (lo, hi), capped at vmax (None: no cap);
+        colour_range(res.vmax) is heatmap.png's."""
 
 class PointResult:
     alpha: float
@@ -94,6 +106,7 @@ class StressResult:
     point_values: npt.NDArray[np.float64]
     summary: Dict[str, Any]
     lambda_star: Optional[Dict[str, npt.NDArray[np.float64]]]
+    counterexamples: List[Dict[str, Any]]
 
 def baird() -> Problem:
     """Baird's counterexample: 7 states, 8 features, gamma 0.99."""
@@ -107,8 +120,8 @@ _Param = Union[float, str, Sequence[float], npt.ArrayLike]
 
 def phase_diagram(
     problem: Problem,
-    alpha: Optional[Axis] = None,
-    beta: Optional[Axis] = None,
+    alpha: Optional[_Axis] = None,
+    beta: Optional[_Axis] = None,
     *,
     iters: Optional[int] = None,
     eta: Optional[_Param] = None,
@@ -116,7 +129,7 @@ def phase_diagram(
     method: Optional[str] = None,
     threads: Optional[int] = None,
     vmax: Optional[float] = None,
-    out: Optional[Path] = None,
+    out: Optional[_Path] = None,
     scale: Optional[str] = None,
     feature_norm: Optional[str] = None,
     norm_eps: Optional[float] = None,
@@ -188,11 +201,15 @@ def stress(
     eta: Optional[float] = None,
     gamma: Optional[float] = None,
     threads: Optional[int] = None,
+    max_counterexamples: Optional[int] = None,
     scale: Optional[str] = None,
     feature_norm: Optional[str] = None,
     norm_eps: Optional[float] = None,
     l2: Optional[float] = None,
     lambda_star: bool = False,
+    out: Optional[_Path] = None,
 ) -> StressResult:
-    """Random-MDP stress sweep: per-family growth rates [count, points] and the summary;
-    the variant keywords are the CLI's flags (lambda_star: λ* per family, MDP and point)."""
+    """Random-MDP stress sweep: per-family growth rates [count, points], the
+    counterexamples and the summary (the CLI's); the variant keywords are the CLI's flags
+    (lambda_star: λ* per family, MDP and point). With out, the CLI's files are written
+    there."""

@@ -12,6 +12,8 @@ from typing import Any, Optional, Tuple
 
 import numpy as np
 
+from ._crossnorm import DIVERGES
+
 __all__ = ["colour_range", "default_vmax", "heatmap"]
 
 #: Colour of pixels below the floating-point floor (the CLI's RGB 200, 200, 200).
@@ -19,29 +21,18 @@ BELOW_FLOOR = (200 / 255, 200 / 255, 200 / 255)
 
 
 def default_vmax(res: Any) -> float:
-    """The CLI's default top of the colour scale: ln V-bar at theta0 (no recentering) + 30."""
-    p = res.problem
-    v = float(np.sum(p.eval_weights * np.abs(p.eval_phi @ p.theta0)))
-    return float(np.log(max(v, np.finfo(np.float64).tiny))) + 30.0
+    """The CLI's top of the colour scale for ``res``: ``res.vmax`` (the ``vmax`` given to
+    :func:`crossnorm.phase_diagram`, else ln V-bar at theta0 + 30; summary.json's
+    ``vmax``)."""
+    return float(res.vmax)
 
 
 def colour_range(res: Any, vmax: Optional[float] = None) -> Tuple[float, float]:
-    """The CLI's colour range [lo, hi]: from the grid's floor (or the smallest value
-    above it) to the largest finite value, capped at ``vmax``."""
-    ln_v = np.asarray(res.ln_v)
-    ok = np.isfinite(ln_v) & (ln_v >= np.asarray(res.pixel_floor))
-    floor = float(res.floor)
-    if ok.any():
-        lo, hi = float(ln_v[ok].min()), float(ln_v[ok].max())
-    else:
-        lo, hi = floor, floor + 1.0
-    if np.isfinite(floor):
-        lo = max(lo, floor)
-    if vmax is not None:
-        hi = min(hi, float(vmax))
-    if hi - lo < 1e-9:
-        hi = lo + 1.0
-    return lo, hi
+    """The CLI's colour range [lo, hi] of ``res``: ``res.colour_range(vmax)``, from the
+    grid's floor (or the smallest value above it) to the largest finite value, capped at
+    ``vmax`` (None: no cap)."""
+    lo, hi = res.colour_range(vmax)
+    return float(lo), float(hi)
 
 
 def _half(v: np.ndarray) -> float:
@@ -86,7 +77,7 @@ def heatmap(res: Any, ax: Any = None, vmax: Optional[float] = None, title: bool 
               interpolation="nearest")
 
     # Converge/diverge boundary: pixels whose verdict differs from a right or upper neighbour.
-    div = verdict == 1
+    div = verdict == DIVERGES
     edges = []
     ib, ia = np.nonzero(div[:, :-1] != div[:, 1:])
     for i, j in zip(ib, ia):

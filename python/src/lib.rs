@@ -1,18 +1,20 @@
 //! `crossnorm._crossnorm`: the linear toolkit of crossnorm as a Python extension module.
 //!
-//! Every entry point calls the library functions the CLI calls (Problem → Grid →
-//! `Prepared::solve_prepared`; `growth_rate`; the stress sweep's `run_range`), so arrays
-//! equal the CLI's `grid.npy` / `rate.npy` / `rates-FAMILY.npy` bit for bit. The solver
+//! Every entry point builds the library's typed request the CLI builds
+//! (`crossnorm::run::phase::PhaseRequest`, `crossnorm::run::stress::StressRequest`) or
+//! calls the function the CLI calls (`growth_rate`), so arrays equal the CLI's `grid.npy`
+//! / `rate.npy` / `rates-FAMILY.npy` bit for bit and summaries are the CLI's own. The solver
 //! runs with the GIL released, in chunks of grid rows (or MDPs) with a signal check
 //! between chunks, so Ctrl-C interrupts a long grid; each pixel's value depends only on
 //! (problem, α, β), never on the chunk it lands in.
 //!
-//! Scalar options are parsed by the CLI's own clap `Args` (so defaults and error
-//! messages are the CLI's); problem arrays are validated by `Problem::from_rows`.
+//! Keywords go into the requests' settings as typed values (None: the library's default,
+//! which is the CLI's) and are validated by the library with the CLI's messages; no
+//! argument strings are built. Problem arrays are validated by `Problem::from_rows`.
 use std::path::PathBuf;
 use std::time::Instant;
 
-use clap::{Parser, ValueEnum};
+use clap::ValueEnum;
 use numpy::ndarray::{Array1, Array2, Ix1, Ix2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyOSError, PyValueError};
@@ -20,18 +22,19 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyList, PyString};
 use serde_json::Value;
 
-use crossnorm::run::phase::{PhaseRequest, PhaseSettings, PhaseSource, DEFAULT_AXIS};
-use crossnorm::cli::stress::SweepArgs;
 use crossnorm::linear::load::{load_file, load_mdp, LoadError, ProblemSpec};
 use crossnorm::linear::random::FeatureDist;
 use crossnorm::linear::solve::iterate_theta;
 use crossnorm::linear::{
-    Algorithm, AlgorithmProblem, AlgorithmSettings, Axis, FeatureNorm, Param, ParamAxes, Grid, Method, PixelResult, Prepared, Problem, ProblemError, Rows, Scale,
-    SolveSettings, Variant, Verdict,
+    Algorithm, AlgorithmProblem, AlgorithmSettings, Axis, FeatureNorm, Grid, Method, Param,
+    ParamAxes, PixelResult, Prepared, Problem, ProblemError, Rows, Scale, SolveSettings, Variant,
+    Verdict,
 };
-use crossnorm::stress::families::Family;
-use crossnorm::stress::summary::{family_stats_with, Summary, Timing, KIND};
-use crossnorm::stress::sweep::{run_range_full, SweepConfig};
+use crossnorm::phase_diagram::{verdict_code, CONVERGES, DIVERGES, MARGINAL};
+use crossnorm::run::phase::{PhaseRequest, PhaseSettings, PhaseSource, DEFAULT_AXIS};
+use crossnorm::run::stress::{family, parse_families, StressRequest, StressSettings};
+use crossnorm::stress::families::FeatureKind;
+use crossnorm::stress::sweep::parse_pairs;
 
 /// The crossnorm crate's version (this crate's version is kept equal to it).
 const CROSSNORM_VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -65,13 +68,6 @@ fn chain(e: &anyhow::Error) -> String {
         .map(|c| c.to_string())
         .collect::<Vec<_>>()
         .join(": ")
-}
-
-/// A clap parse error as one line, without clap's "error: " prefix and usage hints.
-fn clap_error(e: clap::Error) -> PyErr {
-    let text = e.to_string();
-    let line = text.lines().next().unwrap_or("invalid option");
-    value_error(line.strip_prefix("error: ").unwrap_or(line))
 }
 
 // ---------------------------------------------------------------------------------
@@ -210,16 +206,6 @@ fn verdict_name(v: Verdict) -> &'static str {
         Verdict::Converges => "converges",
         Verdict::Diverges => "diverges",
         Verdict::Marginal => "marginal",
-    }
-}
-
-/// −1 converges, 0 marginal, +1 diverges: the sign of the growth rate beyond the
-/// marginal tolerance.
-fn verdict_code(v: Verdict) -> i8 {
-    match v {
-        Verdict::Converges => -1,
-        Verdict::Marginal => 0,
-        Verdict::Diverges => 1,
     }
 }
 
@@ -417,19 +403,7 @@ fn random_baird(k: usize, dist: &str, seed: u64) -> PyResult<PyProblem> {
 }
 
 // ---------------------------------------------------------------------------------
-// Settings, through the CLI's own argument parser
-
-#[derive(Parser)]
-#[command(no_binary_name = true)]
-struct StressFlags {
-    #[command(flatten)]
-    sweep: SweepArgs,
-}
-
-/// A float as a flag value: Rust's shortest round-trip form, parsed back to the same bits.
-fn flag_f64(v: f64) -> String {
-    format!("{v}")
-}
+// Settings: the keywords as the library's typed settings
 
 /// The phase-diagram settings of the keyword arguments (None: the library's default,
 /// which is the CLI's), validated by the library with the CLI's messages.
@@ -490,7 +464,8 @@ fn param_kw(py: Python<'_>, p: Param, obj: Option<&Bound<'_, PyAny>>) -> PyResul
         return Ok(ParamKw::Absent);
     };
     if let Ok(s) = obj.cast::<PyString>() {
-        let (v, log) = crossnorm::linear::parse_range(p.flag(), &s.to_cow()?).map_err(value_error)?;
+        let (v, log) =
+            crossnorm::linear::parse_range(p.flag(), &s.to_cow()?).map_err(value_error)?;
         return Ok(ParamKw::Range(v, log));
     }
     if let Ok(x) = obj.extract::<f64>() {
@@ -551,9 +526,9 @@ impl AlgorithmKw<'_> {
     }
 }
 
-/// The variant keywords of `phase_diagram` (the CLI's --scale, --feature-norm,
-/// --norm-eps, --l2, --lambda-star, --contraction), passed through the CLI's parser so
-/// that their defaults and errors are the CLI's.
+/// The variant keywords of `phase_diagram` and `stress` (the CLI's --scale,
+/// --feature-norm, --norm-eps, --l2, --lambda-star, --contraction); the library's
+/// defaults and validation are the CLI's.
 #[derive(Default)]
 struct VariantKw<'a> {
     scale: Option<&'a str>,
@@ -581,32 +556,6 @@ impl VariantKw<'_> {
             v.l2 = l;
         }
         Ok(v)
-    }
-
-    /// The stress command's variant flags (stress still goes through the CLI's parser).
-    fn argv(&self) -> PyResult<Vec<String>> {
-        let mut argv = Vec::new();
-        if let Some(s) = self.scale {
-            parse_enum::<Scale>("scale", s)?;
-            argv.push(format!("--scale={s}"));
-        }
-        if let Some(f) = self.feature_norm {
-            parse_enum::<FeatureNorm>("feature_norm", f)?;
-            argv.push(format!("--feature-norm={f}"));
-        }
-        if let Some(e) = self.norm_eps {
-            argv.push(format!("--norm-eps={}", flag_f64(e)));
-        }
-        if let Some(l) = self.l2 {
-            argv.push(format!("--l2={}", flag_f64(l)));
-        }
-        if self.lambda_star {
-            argv.push("--lambda-star".into());
-        }
-        if self.contraction {
-            argv.push("--contraction".into());
-        }
-        Ok(argv)
     }
 }
 
@@ -725,12 +674,17 @@ pub struct PyPhaseDiagram {
     /// Per-pixel floating-point floor: ln V̄ below it is noise.
     #[pyo3(get)]
     pixel_floor: Py<PyArray2<f64>>,
-    /// int8: −1 converges, 0 marginal, +1 diverges.
+    /// int8: ``CONVERGES`` 0, ``DIVERGES`` 1, ``MARGINAL`` 2 (the codes of a tile's
+    /// pixels.npy).
     #[pyo3(get)]
     verdict: Py<PyArray2<i8>>,
     /// The grid's floor (the summary's ``floor``).
     #[pyo3(get)]
     floor: f64,
+    /// Top of the heatmap's colour scale: the ``vmax`` given, or ln V̄ at θ₀ + 30 (the
+    /// summary's ``vmax``).
+    #[pyo3(get)]
+    vmax: f64,
     /// The CLI's summary.json as a dict.
     #[pyo3(get)]
     summary: Py<PyDict>,
@@ -751,6 +705,29 @@ pub struct PyPhaseDiagram {
 
 #[pymethods]
 impl PyPhaseDiagram {
+    /// The heatmap's colour range ``(lo, hi)`` of ln V̄, as the CLI's heatmap takes it:
+    /// from the grid's floor (or the smallest value above it) to the largest finite
+    /// value, capped at ``vmax`` (None: no cap). ``colour_range(res.vmax)`` is the
+    /// range of the CLI's heatmap.png.
+    #[pyo3(signature = (vmax = None))]
+    fn colour_range(&self, py: Python<'_>, vmax: Option<f64>) -> PyResult<(f64, f64)> {
+        let ln_v = self.ln_v.bind(py).readonly();
+        let floor = self.pixel_floor.bind(py).readonly();
+        let (ln_v, floor_px) = (ln_v.as_array(), floor.as_array());
+        if ln_v.shape() != floor_px.shape() {
+            return Err(value_error(format!(
+                "ln_v has shape {}, but pixel_floor {}",
+                shape_str(ln_v.shape()),
+                shape_str(floor_px.shape())
+            )));
+        }
+        Ok(crossnorm::plot::heatmap::colour_range_of(
+            ln_v.iter().copied().zip(floor_px.iter().copied()),
+            self.floor,
+            vmax,
+        ))
+    }
+
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
         let s = self.summary.bind(py);
         let get = |k: &str| -> PyResult<String> {
@@ -821,16 +798,22 @@ fn phase_diagram(
     let given = [
         (Param::Eta, param_kw(py, Param::Eta, eta)?),
         (Param::Gamma, param_kw(py, Param::Gamma, gamma)?),
-        (Param::TraceDecay, param_kw(py, Param::TraceDecay, trace_decay)?),
+        (
+            Param::TraceDecay,
+            param_kw(py, Param::TraceDecay, trace_decay)?,
+        ),
         (Param::L2, param_kw(py, Param::L2, l2)?),
         (Param::Tau, param_kw(py, Param::Tau, tau)?),
         (Param::EtaW, param_kw(py, Param::EtaW, eta_w)?),
     ];
     let value = |p: Param| -> Option<f64> {
-        given.iter().find(|(q, _)| *q == p).and_then(|(_, v)| match v {
-            ParamKw::Value(x) => Some(*x),
-            _ => None,
-        })
+        given
+            .iter()
+            .find(|(q, _)| *q == p)
+            .and_then(|(_, v)| match v {
+                ParamKw::Value(x) => Some(*x),
+                _ => None,
+            })
     };
     let other_axes: Vec<(Param, Vec<f64>, bool)> = given
         .iter()
@@ -849,7 +832,10 @@ fn phase_diagram(
         // α and β: 0 unless given; given as an axis they join the other axes.
         let mut ranges = Vec::new();
         let mut fixed = [0.0, 0.0];
-        for (i, (p, obj)) in [(Param::Alpha, alpha), (Param::Beta, beta)].into_iter().enumerate() {
+        for (i, (p, obj)) in [(Param::Alpha, alpha), (Param::Beta, beta)]
+            .into_iter()
+            .enumerate()
+        {
             match param_kw(py, p, obj)? {
                 ParamKw::Absent => {}
                 ParamKw::Value(v) => fixed[i] = v,
@@ -882,15 +868,27 @@ fn phase_diagram(
     };
     let on_axis = |p: Param| axes.as_ref().is_some_and(|a| a.has(p));
     let first = |p: Param| -> Option<f64> {
-        value(p).or_else(|| axes.as_ref().and_then(|a| {
-            if a.x == p { a.x_values.first().copied() } else if a.y == p { a.y_values.first().copied() } else { None }
-        }))
+        value(p).or_else(|| {
+            axes.as_ref().and_then(|a| {
+                if a.x == p {
+                    a.x_values.first().copied()
+                } else if a.y == p {
+                    a.y_values.first().copied()
+                } else {
+                    None
+                }
+            })
+        })
     };
     let kw = VariantKw {
         scale,
         feature_norm,
         norm_eps,
-        l2: if on_axis(Param::L2) { None } else { value(Param::L2) },
+        l2: if on_axis(Param::L2) {
+            None
+        } else {
+            value(Param::L2)
+        },
         lambda_star,
         contraction,
     };
@@ -902,8 +900,22 @@ fn phase_diagram(
         target_period,
     }
     .settings()?;
-    let gamma = if on_axis(Param::Gamma) { None } else { value(Param::Gamma) };
-    let mut settings = phase_settings(iters, first(Param::Eta), gamma, method, vmax, &kw, algo, alpha, beta)?;
+    let gamma = if on_axis(Param::Gamma) {
+        None
+    } else {
+        value(Param::Gamma)
+    };
+    let mut settings = phase_settings(
+        iters,
+        first(Param::Eta),
+        gamma,
+        method,
+        vmax,
+        &kw,
+        algo,
+        alpha,
+        beta,
+    )?;
     if axes.is_some() {
         settings.axes = axes;
         settings.validate().map_err(|e| value_error(chain(&e)))?;
@@ -945,8 +957,12 @@ fn phase_diagram(
         py.detach(|| output.write(dir))
             .map_err(|e| PyOSError::new_err(chain(&e)))?;
     }
-    let (result, extras, summary, solved) =
-        (&output.result, &output.extras, &output.summary, &output.problem);
+    let (result, extras, summary, solved) = (
+        &output.result,
+        &output.extras,
+        &output.summary,
+        &output.problem,
+    );
 
     let (nb, na) = (result.beta.len(), result.alpha.len());
     // One pass over the pixels into the five arrays, which NumPy then takes over.
@@ -963,7 +979,7 @@ fn phase_diagram(
         rate.push(p.rate);
         raw_rate.push(p.raw_rate);
         pixel_floor.push(p.floor);
-        verdict.push(verdict_code(p.verdict));
+        verdict.push(verdict_code(p.verdict) as i8);
     }
     let ln_v = grid_to_py(py, nb, na, ln_v).unbind();
     let rate = grid_to_py(py, nb, na, rate).unbind();
@@ -982,6 +998,7 @@ fn phase_diagram(
         pixel_floor,
         verdict,
         floor,
+        vmax: output.meta.vmax,
         summary,
         problem: Py::new(
             py,
@@ -1093,9 +1110,7 @@ fn solve(
         match algo_problem {
             None => (
                 Prepared::new(&solved).solve(alpha, beta, &settings),
-                theta.then(|| {
-                    iterate_theta(&solved, alpha, beta, settings.eta, settings.iters).0
-                }),
+                theta.then(|| iterate_theta(&solved, alpha, beta, settings.eta, settings.iters).0),
             ),
             Some(a) => (
                 a.solve(&solved, alpha, beta, &settings),
@@ -1188,6 +1203,10 @@ pub struct PyStressResult {
     /// family name → λ* per MDP and point, shape as `rates` (the CLI's
     /// lambda-FAMILY.npy); None unless ``lambda_star=True``.
     lambda_star: Option<Py<PyDict>>,
+    /// The counterexamples kept (the CLI's counterexamples/index.json): dicts with
+    /// ``file``, ``family``, ``index`` (the MDP), ``points`` (where it diverges) and
+    /// ``rates`` (its growth rates there).
+    counterexamples: Py<PyList>,
 }
 
 #[pymethods]
@@ -1208,34 +1227,56 @@ impl PyStressResult {
     }
 }
 
-fn flag_list(obj: &Bound<'_, PyAny>, join_pairs: bool) -> PyResult<String> {
+/// A non-negative integer keyword (the CLI's `flag`).
+fn non_negative(flag: &str, v: i64) -> PyResult<u64> {
+    u64::try_from(v).map_err(|_| {
+        value_error(format!(
+            "{flag}: value {v} is invalid, expected a non-negative integer"
+        ))
+    })
+}
+
+fn size(flag: &str, v: i64) -> PyResult<usize> {
+    let v = non_negative(flag, v)?;
+    usize::try_from(v).map_err(|_| value_error(format!("{flag}: value {v} is too large")))
+}
+
+/// The families of `family`: a comma-separated string or a list of names.
+fn families_of(obj: &Bound<'_, PyAny>) -> PyResult<Vec<crossnorm::stress::families::Family>> {
     if let Ok(s) = obj.cast::<PyString>() {
-        return Ok(s.to_cow()?.into_owned());
+        return parse_families(&s.to_cow()?).map_err(|e| value_error(chain(&e)));
     }
-    let mut parts = Vec::new();
+    let mut out = Vec::new();
     for item in obj.try_iter()? {
-        let item = item?;
-        if join_pairs {
-            let (a, b): (f64, f64) = item.extract()?;
-            parts.push(format!("{}:{}", flag_f64(a), flag_f64(b)));
-        } else {
-            parts.push(item.extract::<String>()?);
-        }
+        let name: String = item?.extract()?;
+        out.push(family(name.trim()).map_err(|e| value_error(chain(&e)))?);
     }
-    Ok(parts.join(","))
+    Ok(out)
+}
+
+/// The points of `points`: the CLI's "α:β,α:β" string or a list of (α, β) pairs.
+fn points_of(obj: &Bound<'_, PyAny>, line: usize) -> PyResult<Vec<(f64, f64)>> {
+    if let Ok(s) = obj.cast::<PyString>() {
+        return parse_pairs("--points", &s.to_cow()?, line).map_err(value_error);
+    }
+    obj.try_iter()?
+        .map(|item| item?.extract::<(f64, f64)>())
+        .collect()
 }
 
 /// Random-MDP stress sweep: growth rates of ``count`` MDPs per family at each point, as
-/// ``crossnorm stress`` computes them (same seeds, same rates bit for bit), and the
-/// summary the CLI writes. Options are the CLI's flags (None: the CLI's default):
-/// family ("dense", "sparse", "star", "near-on-policy", a comma-separated string or a
-/// list), states, features, count, actions, seed, points ("α:β,α:β" or a list of (α, β)
-/// pairs; (0, 0) is always included), line, feature_kind, feature_dist, concentration,
-/// reach, mix, eta, gamma, threads, and the variant flags scale, feature_norm,
-/// norm_eps, l2 and lambda_star (then ``lambda_star`` holds λ* per family, MDP and
-/// point, as the CLI's lambda-FAMILY.npy). No files are written. Ctrl-C interrupts.
+/// ``crossnorm stress`` computes them (the same request: same seeds, same rates bit for
+/// bit, the same counterexamples and summary). Options are the CLI's flags (None: the
+/// CLI's default): family ("dense", "sparse", "star", "near-on-policy", a comma-separated
+/// string or a list), states, features, count, actions, seed, points ("α:β,α:β" or a
+/// list of (α, β) pairs; (0, 0) is always included), line, feature_kind, feature_dist,
+/// concentration, reach, mix, eta, gamma, threads, max_counterexamples, and the variant
+/// flags scale, feature_norm, norm_eps, l2 and lambda_star (then ``lambda_star`` holds λ*
+/// per family, MDP and point, as the CLI's lambda-FAMILY.npy). With ``out`` the CLI's
+/// files are written there (rates-FAMILY.npy, counterexamples/, summary.json,
+/// stress.png); without it nothing is. Ctrl-C interrupts.
 #[pyfunction]
-#[pyo3(signature = (family, states, features, count, *, actions = None, seed = None, points = None, line = None, feature_kind = None, feature_dist = None, concentration = None, reach = None, mix = None, eta = None, gamma = None, threads = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false))]
+#[pyo3(signature = (family, states, features, count, *, actions = None, seed = None, points = None, line = None, feature_kind = None, feature_dist = None, concentration = None, reach = None, mix = None, eta = None, gamma = None, threads = None, max_counterexamples = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false, out = None))]
 #[allow(clippy::too_many_arguments)]
 fn stress(
     py: Python<'_>,
@@ -1255,74 +1296,89 @@ fn stress(
     eta: Option<f64>,
     gamma: Option<f64>,
     threads: Option<usize>,
+    max_counterexamples: Option<i64>,
     scale: Option<&str>,
     feature_norm: Option<&str>,
     norm_eps: Option<f64>,
     l2: Option<f64>,
     lambda_star: bool,
+    out: Option<PathBuf>,
 ) -> PyResult<PyStressResult> {
-    // `--flag=value`, so negative values are values, not flags.
-    let mut argv: Vec<String> = vec![
-        format!("--family={}", flag_list(family, false)?),
-        format!("--states={states}"),
-        format!("--features={features}"),
-        format!("--count={count}"),
-        // Required by the CLI; nothing is written.
-        "--out=.".into(),
-    ];
-    let mut opt = |flag: &str, v: Option<String>| {
-        if let Some(v) = v {
-            argv.push(format!("--{flag}={v}"));
-        }
-    };
-    opt("actions", actions.map(|v| v.to_string()));
-    opt("seed", seed.map(|v| v.to_string()));
-    opt("points", points.map(|p| flag_list(p, true)).transpose()?);
-    opt("line", line.map(|v| v.to_string()));
-    opt("feature-kind", feature_kind.map(str::to_string));
-    opt("feature-dist", feature_dist.map(str::to_string));
-    opt("concentration", concentration.map(flag_f64));
-    opt("reach", reach.map(|v| v.to_string()));
-    opt("mix", mix.map(flag_f64));
-    opt("eta", eta.map(flag_f64));
-    opt("gamma", gamma.map(flag_f64));
-    argv.extend(
-        VariantKw {
-            scale,
-            feature_norm,
-            norm_eps,
-            l2,
-            lambda_star,
-            contraction: false,
-        }
-        .argv()?,
+    // The settings, then the library's validation (the CLI's messages), before anything
+    // runs or `out` is touched.
+    let mut settings = StressSettings::new(
+        families_of(family)?,
+        size("--states", states)?,
+        size("--features", features)?,
+        non_negative("--count", count)?,
     );
-    let flags = StressFlags::try_parse_from(argv).map_err(clap_error)?;
-    let config = flags.sweep.config().map_err(|e| value_error(chain(&e)))?;
+    let mdp = &mut settings.mdp;
+    if let Some(v) = actions {
+        mdp.actions = size("--actions", v)?;
+    }
+    if let Some(v) = reach {
+        mdp.reach = size("--reach", v)?;
+    }
+    if let Some(k) = feature_kind {
+        mdp.feature_kind = parse_enum::<FeatureKind>("feature_kind", k)?;
+    }
+    if let Some(d) = feature_dist {
+        mdp.feature_dist = parse_enum::<FeatureDist>("feature_dist", d)?;
+    }
+    mdp.concentration = concentration.unwrap_or(mdp.concentration);
+    mdp.mix = mix.unwrap_or(mdp.mix);
+    mdp.gamma = gamma.unwrap_or(mdp.gamma);
+    settings.seed = seed.unwrap_or(settings.seed);
+    if let Some(v) = line {
+        settings.line = size("--line", v)?;
+    }
+    if let Some(p) = points {
+        settings.points = points_of(p, settings.line)?;
+    }
+    settings.eta = eta.unwrap_or(settings.eta);
+    if let Some(m) = max_counterexamples {
+        settings.max_counterexamples = size("--max-counterexamples", m)?;
+    }
+    settings.variant = VariantKw {
+        scale,
+        feature_norm,
+        norm_eps,
+        l2,
+        lambda_star,
+        contraction: false,
+    }
+    .variant()?;
+    settings.lambda_star = lambda_star;
+    let request = StressRequest { settings };
+    let mut job = request.prepare().map_err(|e| value_error(chain(&e)))?;
+    if let Some(dir) = &out {
+        crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
+    }
     let pool = thread_pool(threads)?;
 
-    let t0 = Instant::now();
-    let mut per_family: Vec<(Family, Vec<f64>, Option<Vec<f64>>)> = Vec::new();
-    for &fam in &config.families {
-        let (rates, lambdas) = sweep_family(py, &config, fam, pool.as_ref())?;
-        per_family.push((fam, rates, lambdas));
+    // The job in chunks of MDPs without the GIL, with a signal check between them. MDP
+    // i's rates depend only on (seed, i), so chunking changes nothing.
+    let mut len = 64u64;
+    while let Some((fam, lo, hi)) = job.next(len) {
+        let t = Instant::now();
+        let chunk = py.detach(|| in_pool(pool.as_ref(), || job.evaluate(fam, lo, hi)));
+        let seconds = t.elapsed().as_secs_f64();
+        py.detach(|| job.absorb(chunk))
+            .map_err(|e| value_error(chain(&e)))?;
+        py.check_signals()?;
+        len = next_chunk((hi - lo) as usize, seconds, usize::MAX) as u64;
     }
-    let seconds = t0.elapsed().as_secs_f64();
     let threads_used = pool
         .as_ref()
         .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
-    let summary = stress_summary(&config, &per_family, seconds, threads_used);
-
-    let np = config.points.len();
-    let rates = PyDict::new(py);
-    let lambdas = config.lambda_star.then(|| PyDict::new(py));
-    for (fam, r, l) in per_family {
-        let rows = r.len() / np;
-        rates.set_item(fam.name(), grid_to_py(py, rows, np, r))?;
-        if let (Some(d), Some(l)) = (&lambdas, l) {
-            d.set_item(fam.name(), grid_to_py(py, rows, np, l))?;
-        }
+    let output = job.finish(threads_used);
+    if let Some(dir) = &out {
+        py.detach(|| output.write(dir))
+            .map_err(|e| PyOSError::new_err(chain(&e)))?;
     }
+
+    let config = &output.config;
+    let np = config.points.len();
     let names = PyList::new(py, config.points.iter().map(|p| p.name.clone()))?;
     let values = Array2::from_shape_fn((np, 2), |(i, j)| {
         let p = &config.points[i];
@@ -1333,79 +1389,34 @@ fn stress(
         }
     })
     .into_pyarray(py);
-    let summary = serde_json::to_value(&summary).map_err(value_error)?;
+    let summary = serde_json::to_value(&output.summary).map_err(value_error)?;
+    let summary = json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind();
+    let counterexamples = serde_json::to_value(&output.counterexamples).map_err(value_error)?;
+    let counterexamples = json_to_py(py, &counterexamples)?
+        .cast_into::<PyList>()?
+        .unbind();
+    let rates = PyDict::new(py);
+    for (fam, r) in output.rates {
+        rates.set_item(fam.name(), grid_to_py(py, r.len() / np, np, r))?;
+    }
+    let lambdas = match output.lambdas {
+        None => None,
+        Some(all) => {
+            let d = PyDict::new(py);
+            for (fam, l) in all {
+                d.set_item(fam.name(), grid_to_py(py, l.len() / np, np, l))?;
+            }
+            Some(d.unbind())
+        }
+    };
     Ok(PyStressResult {
         rates: rates.unbind(),
         points: names.unbind(),
         point_values: values.unbind(),
-        summary: json_to_py(py, &summary)?.cast_into::<PyDict>()?.unbind(),
-        lambda_star: lambdas.map(Bound::unbind),
+        summary,
+        lambda_star: lambdas,
+        counterexamples,
     })
-}
-
-/// Rates of MDPs 0..count of one family (row-major MDP × point), without the GIL, in
-/// chunks of MDPs with a signal check between them. MDP i's rates depend only on
-/// (seed, i), so chunking changes nothing.
-fn sweep_family(
-    py: Python<'_>,
-    config: &SweepConfig,
-    family: Family,
-    pool: Option<&rayon::ThreadPool>,
-) -> PyResult<(Vec<f64>, Option<Vec<f64>>)> {
-    let mut rates = Vec::with_capacity(config.count as usize * config.points.len());
-    let mut lambdas = config.lambda_star.then(Vec::new);
-    let (mut at, mut len) = (0u64, 64u64);
-    while at < config.count {
-        let hi = (at + len).min(config.count);
-        let t = Instant::now();
-        let (r, l) = py.detach(|| in_pool(pool, || run_range_full(config, family, at, hi)));
-        let seconds = t.elapsed().as_secs_f64();
-        rates.extend(r);
-        if let (Some(all), Some(l)) = (&mut lambdas, l) {
-            all.extend(l);
-        }
-        py.check_signals()?;
-        len = next_chunk((hi - at) as usize, seconds, (config.count - hi) as usize) as u64;
-        at = hi;
-    }
-    Ok((rates, lambdas))
-}
-
-/// The CLI's stress summary.json for a whole (unsharded) sweep; no counterexample files
-/// are saved from Python, so `counterexamples_saved` is 0 (the counts are in `families`).
-fn stress_summary(
-    config: &SweepConfig,
-    per_family: &[(Family, Vec<f64>, Option<Vec<f64>>)],
-    seconds: f64,
-    threads: usize,
-) -> Summary {
-    let families: Vec<_> = per_family
-        .iter()
-        .map(|(f, r, l)| family_stats_with(config, *f, 0, r, l.as_deref()))
-        .collect();
-    let covered: u64 = families.iter().map(|f| f.mdps).sum();
-    let planned = config.count * config.families.len() as u64;
-    Summary {
-        kind: KIND.into(),
-        config: config.clone(),
-        shard: None,
-        index_range: [0, config.count],
-        mdps_covered: covered,
-        mdps_planned: planned,
-        complete: covered == planned,
-        families,
-        counterexamples_saved: 0,
-        timing: Timing {
-            seconds,
-            mdps_per_second: if seconds > 0.0 {
-                covered as f64 / seconds
-            } else {
-                0.0
-            },
-            threads,
-        },
-        crossnorm_version: CROSSNORM_VERSION.into(),
-    }
 }
 
 // ---------------------------------------------------------------------------------
@@ -1415,6 +1426,10 @@ fn _crossnorm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // One level of parallelism, as the CLI: rayon over pixels, faer inside sequential.
     faer::set_global_parallelism(faer::Par::Seq);
     m.add("__version__", CROSSNORM_VERSION)?;
+    // The codes of PhaseDiagram.verdict (and of a tile's pixels.npy).
+    m.add("CONVERGES", CONVERGES)?;
+    m.add("DIVERGES", DIVERGES)?;
+    m.add("MARGINAL", MARGINAL)?;
     m.add_class::<PyProblem>()?;
     m.add_class::<PyPhaseDiagram>()?;
     m.add_class::<PyPointResult>()?;

@@ -32,12 +32,24 @@ const BELOW_FLOOR: RGBColor = RGBColor(200, 200, 200);
 /// Colour range [lo, hi] of ln V̄: from the floor (or the smallest value) to the largest
 /// finite value, so the floor never takes colour.
 pub fn colour_range(grid: &GridResult, vmax: Option<f64>) -> (f64, f64) {
-    let floor = grid.floor();
-    let vals = grid
-        .pixels
-        .iter()
-        .filter(|p| p.ln_vbar.is_finite() && !(p.ln_vbar < p.floor))
-        .map(|p| p.ln_vbar);
+    colour_range_of(
+        grid.pixels.iter().map(|p| (p.ln_vbar, p.floor)),
+        grid.floor(),
+        vmax,
+    )
+}
+
+/// [`colour_range`] of the pixels' `(ln V̄, floor)` and the grid's `floor` (the Python
+/// `PhaseDiagram.colour_range` calls it on its arrays): pixels below their floor and
+/// non-finite values take no part; a finite `vmax` caps the top.
+pub fn colour_range_of(
+    pixels: impl Iterator<Item = (f64, f64)>,
+    floor: f64,
+    vmax: Option<f64>,
+) -> (f64, f64) {
+    let vals = pixels
+        .filter(|(v, f)| v.is_finite() && !(v < f))
+        .map(|(v, _)| v);
     let (mut lo, mut hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
         (a.min(v), b.max(v))
     });

@@ -209,7 +209,8 @@ def test_solve_is_the_grid_pixel_and_theta_gives_its_value():
     a, b = res.alpha[3], res.beta[5]
     pt = cn.solve(p, a, b)
     assert bits(pt.ln_v) == bits(res.ln_v[5, 3]) and bits(pt.rate) == bits(res.rate[5, 3])
-    assert pt.verdict == {-1: "converges", 0: "marginal", 1: "diverges"}[int(res.verdict[5, 3])]
+    names = {cn.CONVERGES: "converges", cn.DIVERGES: "diverges", cn.MARGINAL: "marginal"}
+    assert pt.verdict == names[int(res.verdict[5, 3])]
     # theta_T of the literal loop reproduces the iterate method's ln V-bar: V = (phi - m) theta.
     it = cn.solve(p, 0.5, 0.5, 5000, method="iterate", theta=True)
     m = p.moments()
