@@ -4,9 +4,10 @@
 //! directory. The CLI (`cli/`) and the Python package (`python/`) are thin shells that
 //! build these requests from their arguments; neither parses the other's.
 //!
-//! Built so far: the phase diagram ([`phase`]), the merge of its tiles ([`merge`]) and
-//! sampled TD ([`sampled`]). The other jobs (stress, train, features, fixed-buffer,
-//! report) are still driven from `cli/` directly.
+//! Built so far: the phase diagram ([`phase`]), the merge of its tiles ([`merge`]),
+//! the stress sweep ([`stress`]) and sampled TD ([`sampled`]). The other jobs (train,
+//! features, fixed-buffer, report, `stress merge`, `stress --search`) are still driven
+//! from `cli/` directly.
 
 pub mod merge;
 pub mod phase;
