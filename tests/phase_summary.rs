@@ -60,7 +60,7 @@ fn expected_merged_summary(one: &Path, merged: &Path, tiles: usize) -> Vec<u8> {
 
 #[test]
 fn merged_tiles_write_the_one_runs_files_byte_for_byte() {
-    let cases: [&[&str]; 3] = [
+    let cases: [&[&str]; 6] = [
         &[
             "phase-diagram",
             "--alpha=-1:2:11",
@@ -87,6 +87,29 @@ fn merged_tiles_write_the_one_runs_files_byte_for_byte() {
             "--iters=2000",
             "--algorithm=td-lambda",
             "--trace-decay=0.5",
+        ],
+        // Grids over two other parameters: η (log) and γ, with TDC's default η_w = 10 η
+        // fixed in the subtitle; ℓ2 and α; α and τ of a target network at a fixed β.
+        &[
+            "phase-diagram",
+            "--algorithm=tdc",
+            "--eta=log:1e-4:1e-2:6",
+            "--gamma=0.8:0.99:5",
+            "--iters=2000",
+        ],
+        &[
+            "phase-diagram",
+            "--l2=0:0.01:5",
+            "--alpha=0:1:6",
+            "--iters=2000",
+        ],
+        &[
+            "phase-diagram",
+            "--algorithm=target",
+            "--alpha=0:1:6",
+            "--tau=log:1e-3:0.1:7",
+            "--beta=0.2",
+            "--iters=2000",
         ],
     ];
     for (c, base) in cases.iter().enumerate() {
