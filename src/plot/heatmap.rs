@@ -47,8 +47,9 @@ pub fn colour_range_of(
     floor: f64,
     vmax: Option<f64>,
 ) -> (f64, f64) {
+    // Below its floor is noise; a NaN floor excludes nothing.
     let vals = pixels
-        .filter(|(v, f)| v.is_finite() && !(v < f))
+        .filter(|(v, f)| v.is_finite() && (f.is_nan() || v >= f))
         .map(|(v, _)| v);
     let (mut lo, mut hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
         (a.min(v), b.max(v))
@@ -64,7 +65,7 @@ pub fn colour_range_of(
     if let Some(v) = vmax.filter(|v| v.is_finite()) {
         hi = hi.min(v);
     }
-    if !(hi - lo >= 1e-9) {
+    if (hi - lo).is_nan() || hi - lo < 1e-9 {
         hi = lo + 1.0;
     }
     (lo, hi)

@@ -436,7 +436,7 @@ impl<'r> PhaseJob<'r> {
             pixels,
             inert_features: prepared.dropped(),
         };
-        let mut meta = RunMeta::new(&self.problem, prepared, settings, s.vmax, s.variant.clone());
+        let mut meta = RunMeta::new(&self.problem, prepared, settings, s.vmax, s.variant);
         meta.axes = s
             .axes
             .clone()

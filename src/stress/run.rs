@@ -525,10 +525,8 @@ fn check_summary(path: &Path, s: &Summary) -> Result<()> {
         );
     }
     let t = &s.timing;
-    if !(t.seconds.is_finite() && t.seconds >= 0.0)
-        || !(t.mdps_per_second.is_finite() && t.mdps_per_second >= 0.0)
-        || t.threads == 0
-    {
+    let time_ok = |x: f64| x.is_finite() && x >= 0.0;
+    if !time_ok(t.seconds) || !time_ok(t.mdps_per_second) || t.threads == 0 {
         bail!(
             "{p}: field `timing` is {{seconds: {}, mdps_per_second: {}, threads: {}}}, expected finite non-negative times and ≥ 1 thread",
             t.seconds,
