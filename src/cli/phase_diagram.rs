@@ -9,8 +9,8 @@ use clap::{Args as ClapArgs, Subcommand};
 use super::MergeArgs;
 
 use crate::linear::{
-    load::ProblemSpec, random::FeatureDist, variant, Axis, FeatureNorm,
-    GridResult, Method, Problem, Scale, SolveSettings, Variant, Verdict,
+    load::ProblemSpec, random::FeatureDist, variant, Axis, FeatureNorm, GridResult, Method,
+    Problem, Scale, SolveSettings, Variant, Verdict,
 };
 use crate::phase_diagram::RunMeta;
 use crate::run::phase::{PhaseRequest, PhaseSettings, PhaseSource, Tile};
@@ -481,6 +481,12 @@ pub fn run(args: Args) -> Result<()> {
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
     let (merged, out) = crate::run::merge::merge(dirs, out)?;
     let s = &merged.summary;
-    report(&merged.result, &merged.meta, s.solve_seconds, s.threads, &out);
+    report(
+        &merged.result,
+        &merged.meta,
+        s.solve_seconds,
+        s.threads,
+        &out,
+    );
     Ok(())
 }
