@@ -480,9 +480,11 @@ pub struct PhaseOutput {
     pub threads: usize,
 }
 
-/// Verdicts as a tile's `pixels.npy` stores them and the Python arrays hold them: 0
-/// converges, 1 diverges, 2 marginal ([`crate::phase_diagram::verdict_code`]).
-pub use crate::phase_diagram::verdict_code;
+/// Verdicts as a tile's `pixels.npy` stores them (float64): 0 converges, 1 diverges, 2
+/// marginal, the codes of [`crate::phase_diagram::verdict_code`].
+pub fn verdict_code(v: crate::linear::Verdict) -> f64 {
+    f64::from(crate::phase_diagram::verdict_code(v))
+}
 
 impl PhaseOutput {
     /// Write the run directory `out` (created if absent): every file staged and published
@@ -504,7 +506,7 @@ impl PhaseOutput {
                     .result
                     .pixels
                     .iter()
-                    .flat_map(|p| [p.raw_rate, p.floor, f64::from(verdict_code(p.verdict))])
+                    .flat_map(|p| [p.raw_rate, p.floor, verdict_code(p.verdict)])
                     .collect();
                 write_tile(
                     out,
