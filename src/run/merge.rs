@@ -2,9 +2,11 @@
 //! read into [`PhaseSummary`]s and arrays, validated, and joined into the files of one
 //! run (the very same arrays: every pixel was solved alone, from the same α and β).
 //!
-//!     let request = MergeRequest { dirs };
-//!     let merged = request.execute()?;   // reads and validates every tile: no writing
-//!     merged.write(out)?;                // the run directory, all at once
+//! ```text
+//! let request = MergeRequest { dirs };
+//! let merged = request.execute()?;   // reads and validates every tile: no writing
+//! merged.write(out)?;                // the run directory, all at once
+//! ```
 //!
 //! [`merge`] is the command: `--out` checked apart from the tiles, then both steps.
 //!

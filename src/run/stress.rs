@@ -2,10 +2,12 @@
 //! Python `stress()` both build, validate and execute (neither parses the other's
 //! arguments).
 //!
-//!     let settings = StressSettings { lambda_star: true, ..StressSettings::new(families, 6, 4, 1000) };
-//!     let request = StressRequest { settings };
-//!     let output = request.execute()?;   // rates, λ*, counterexamples, summary: no disk
-//!     output.write(out_dir)?;            // the output directory
+//! ```text
+//! let settings = StressSettings { lambda_star: true, ..StressSettings::new(families, 6, 4, 1000) };
+//! let request = StressRequest { settings };
+//! let output = request.execute()?;   // rates, λ*, counterexamples, summary: no disk
+//! output.write(out_dir)?;            // the output directory
+//! ```
 //!
 //! A shell that evaluates the MDPs in its own chunks (the CLI, to write a readable
 //! partial result after each; Python, to answer Ctrl-C between them) uses the steps of
