@@ -24,6 +24,7 @@ from ._crossnorm import (
     growth_rate,
     phase_diagram,
     random_baird,
+    sampled,
     solve,
     stress,
 )
@@ -43,6 +44,7 @@ __all__ = [
     "phase_diagram",
     "plot",
     "random_baird",
+    "sampled",
     "solve",
     "stress",
 ]

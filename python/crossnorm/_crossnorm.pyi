@@ -173,6 +173,28 @@ def solve(
     state after T updates of the literal loop: theta_T, followed by w (tdc, gtd2) or
     the target network (target with Polyak averaging)."""
 
+def sampled(
+    problem: Problem,
+    alpha: Optional[_Axis] = None,
+    beta: Optional[_Axis] = None,
+    *,
+    iters: Optional[int] = None,
+    eta: Optional[float] = None,
+    batch: Optional[int] = None,
+    seeds: Optional[int] = None,
+    run_seed: int = 0,
+    recenter: Optional[str] = None,
+    momentum: Optional[float] = None,
+    threshold: Optional[float] = None,
+    threads: Optional[int] = None,
+    out: Optional[_Path] = None,
+) -> Dict[str, Any]:
+    """Minibatch TD(0) with estimated recentering ("exact", "batch", "running",
+    "stats-batch:N") over an (alpha, beta) grid, seeds runs a pixel, beside the expected
+    update (crossnorm sampled; None means its default): a dict of [len(beta), len(alpha)]
+    arrays (divergence, divergence_lo, divergence_hi, ln_v_q25, ln_v_median, ln_v_q75,
+    expected_verdict, expected_ln_v), alpha, beta and summary."""
+
 def growth_rate(
     problem: Problem,
     alpha: float,

@@ -1155,6 +1155,82 @@ fn with_gamma(problem: &Problem, gamma: Option<f64>) -> PyResult<std::borrow::Co
     }
 }
 
+/// Minibatch TD(0) with estimated recentering over an (alpha, beta) grid, ``seeds``
+/// runs a pixel, beside the expected update (``crossnorm sampled``; None means its
+/// default). Returns a dict of arrays [len(beta), len(alpha)] (``divergence``,
+/// ``divergence_lo``, ``divergence_hi``, ``ln_v_q25``, ``ln_v_median``, ``ln_v_q75``,
+/// ``expected_verdict``, ``expected_ln_v``), ``alpha``, ``beta`` and ``summary`` (the
+/// CLI's summary.json); with ``out`` the CLI's files are written there too.
+#[pyfunction]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, threads = None, out = None))]
+#[allow(clippy::too_many_arguments)]
+fn sampled<'py>(
+    py: Python<'py>,
+    problem: &Bound<'py, PyProblem>,
+    alpha: Option<&Bound<'py, PyAny>>,
+    beta: Option<&Bound<'py, PyAny>>,
+    iters: Option<u64>,
+    eta: Option<f64>,
+    batch: Option<u64>,
+    seeds: Option<u64>,
+    run_seed: u64,
+    recenter: Option<&str>,
+    momentum: Option<f64>,
+    threshold: Option<f64>,
+    threads: Option<usize>,
+    out: Option<PathBuf>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use crossnorm::linear::sampled::{Recenter, SampledSettings};
+    use crossnorm::run::sampled as rs;
+    if let Some(dir) = &out {
+        crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
+    }
+    let settings = rs::SampledGridSettings {
+        alpha: axis_values(py, "alpha", alpha, rs::DEFAULT_AXIS)?,
+        beta: axis_values(py, "beta", beta, rs::DEFAULT_AXIS)?,
+        run: SampledSettings {
+            eta: eta.unwrap_or(rs::DEFAULT_ETA),
+            iters: iters.unwrap_or(rs::DEFAULT_ITERS),
+            batch: batch.unwrap_or(rs::DEFAULT_BATCH),
+            recenter: Recenter::parse(
+                recenter.unwrap_or(rs::DEFAULT_RECENTER),
+                momentum.unwrap_or(rs::DEFAULT_MOMENTUM),
+            )
+            .map_err(value_error)?,
+            threshold: threshold.unwrap_or(rs::DEFAULT_THRESHOLD),
+        },
+        seeds: seeds.unwrap_or(rs::DEFAULT_SEEDS),
+        seed: run_seed,
+    };
+    settings.validate().map_err(|e| value_error(chain(&e)))?;
+    let pool = thread_pool(threads)?;
+    let inner = &problem.get().inner;
+    let output = py
+        .detach(|| in_pool(pool.as_ref(), || rs::execute(inner, &settings, &|_| {})))
+        .map_err(|e| value_error(chain(&e)))?;
+    if let Some(dir) = &out {
+        output.write(dir).map_err(|e| value_error(chain(&e)))?;
+    }
+    let (nb, na) = (output.beta.len(), output.alpha.len());
+    let d = PyDict::new(py);
+    d.set_item("alpha", vec_to_py(py, &output.alpha))?;
+    d.set_item("beta", vec_to_py(py, &output.beta))?;
+    for (name, v) in [
+        ("divergence", &output.divergence),
+        ("divergence_lo", &output.divergence_lo),
+        ("divergence_hi", &output.divergence_hi),
+        ("ln_v_q25", &output.ln_v_q25),
+        ("ln_v_median", &output.ln_v_median),
+        ("ln_v_q75", &output.ln_v_q75),
+        ("expected_verdict", &output.expected_verdict),
+        ("expected_ln_v", &output.expected_ln_v),
+    ] {
+        d.set_item(name, grid_to_py(py, nb, na, v.clone()))?;
+    }
+    d.set_item("summary", json_to_py(py, &output.summary)?)?;
+    Ok(d)
+}
+
 /// The growth rate alone at one (α, β), without the T-step solve (what stress sweeps
 /// compute per MDP and point): ``(rate, raw_rate, verdict)``.
 #[pyfunction]
@@ -1440,5 +1516,6 @@ fn _crossnorm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(growth_rate, m)?)?;
     m.add_function(wrap_pyfunction!(stress, m)?)?;
+    m.add_function(wrap_pyfunction!(sampled, m)?)?;
     Ok(())
 }

@@ -15,22 +15,22 @@ pub struct Args {
     #[command(flatten)]
     pub source: ProblemArgs,
     /// α range LO:HI:COUNT.
-    #[arg(long, default_value = "-1:2:31", allow_hyphen_values = true)]
+    #[arg(long, default_value = crate::run::sampled::DEFAULT_AXIS, allow_hyphen_values = true)]
     pub alpha: String,
     /// β range LO:HI:COUNT.
-    #[arg(long, default_value = "-1:2:31", allow_hyphen_values = true)]
+    #[arg(long, default_value = crate::run::sampled::DEFAULT_AXIS, allow_hyphen_values = true)]
     pub beta: String,
     /// Updates T per run.
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_ITERS)]
     pub iters: u64,
     /// Step size η.
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_ETA)]
     pub eta: f64,
     /// Rows per minibatch B (drawn i ~ d with replacement).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_BATCH)]
     pub batch: u64,
     /// Seeds (runs) per pixel S.
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_SEEDS)]
     pub seeds: u64,
     /// The root seed of the sampling (`--seed` is random-baird's features): run (pixel
     /// p, seed s) draws from its own stream of (run seed, p, s).
@@ -39,13 +39,13 @@ pub struct Args {
     /// How m is estimated: exact, batch (this minibatch's means: CrossNorm), running
     /// (a running average of them: CrossRenorm) or stats-batch:N (a separate batch of N
     /// rows).
-    #[arg(long, default_value = "batch")]
+    #[arg(long, default_value = crate::run::sampled::DEFAULT_RECENTER)]
     pub recenter: String,
     /// κ of `--recenter running`: m̄ ← (1 − κ) m̄ + κ m̂.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_MOMENTUM)]
     pub momentum: f64,
     /// A run diverges if ln V̄ ends more than this above ln V̄(θ₀) (or θ overflows).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_THRESHOLD)]
     pub threshold: f64,
     /// Also write trace.npy: the row counts of every minibatch of run (pixel P, seed S)
     /// as a [T × rows] (stats-batch: 2T × rows, minibatch then statistics batch) array,

@@ -25,6 +25,16 @@ pub struct SampledGridSettings {
 /// The largest number of seeds per pixel.
 pub const MAX_SEEDS: u64 = 100_000;
 
+/// The defaults of `crossnorm sampled` and the Python `sampled()`.
+pub const DEFAULT_AXIS: &str = "-1:2:31";
+pub const DEFAULT_ITERS: u64 = 20_000;
+pub const DEFAULT_ETA: f64 = 1e-3;
+pub const DEFAULT_BATCH: u64 = 256;
+pub const DEFAULT_SEEDS: u64 = 16;
+pub const DEFAULT_RECENTER: &str = "batch";
+pub const DEFAULT_MOMENTUM: f64 = 0.01;
+pub const DEFAULT_THRESHOLD: f64 = 10.0;
+
 impl SampledGridSettings {
     pub fn validate(&self) -> Result<()> {
         for (name, v) in [("alpha", &self.alpha), ("beta", &self.beta)] {

@@ -176,3 +176,19 @@ def test_sampled_run_equals_a_numpy_replay_of_its_minibatches(cli, tmp_path, rec
     want = np.log(np.sum(d * np.abs((phi - m_exact) @ theta)))
     got = np.load(tmp_path / "ln_v_median.npy")[0, 0]
     assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
+
+
+def test_sampled_equals_the_cli_files(cli, tmp_path):
+    flags = ["--alpha=-1:2:4", "--beta=0:1:3", "--iters", "2000", "--batch", "32", "--seeds", "3",
+             "--recenter", "running", "--momentum", "0.1", "--run-seed", "5"]
+    cli("sampled", *flags, "--out", tmp_path / "cli")
+    res = cn.sampled(cn.baird(), alpha="-1:2:4", beta="0:1:3", iters=2000, batch=32, seeds=3,
+                     recenter="running", momentum=0.1, run_seed=5, out=tmp_path / "py")
+    for name in ["divergence", "ln_v_median", "ln_v_q25", "expected_ln_v", "expected_verdict"]:
+        assert np.array_equal(bits(res[name]), bits(np.load(tmp_path / "cli" / f"{name}.npy"))), name
+        assert (tmp_path / "cli" / f"{name}.npy").read_bytes() == (tmp_path / "py" / f"{name}.npy").read_bytes()
+    assert res["summary"]["recenter"] == "running"
+    with pytest.raises(ValueError, match="--batch: value 0 is invalid"):
+        cn.sampled(cn.baird(), batch=0)
+    with pytest.raises(ValueError, match="--recenter \"median\""):
+        cn.sampled(cn.baird(), recenter="median")
