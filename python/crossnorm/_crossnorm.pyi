@@ -230,6 +230,11 @@ def stress(
     l2: Optional[float] = None,
     lambda_star: bool = False,
     out: Optional[_Path] = None,
+    algorithm: Optional[str] = None,
+    trace_decay: Optional[float] = None,
+    eta_w: Optional[float] = None,
+    tau: Optional[float] = None,
+    target_period: Optional[int] = None,
 ) -> StressResult:
     """Random-MDP stress sweep: per-family growth rates [count, points], the
     counterexamples and the summary (the CLI's); the variant keywords are the CLI's flags

@@ -1352,7 +1352,7 @@ fn points_of(obj: &Bound<'_, PyAny>, line: usize) -> PyResult<Vec<(f64, f64)>> {
 /// files are written there (rates-FAMILY.npy, counterexamples/, summary.json,
 /// stress.png); without it nothing is. Ctrl-C interrupts.
 #[pyfunction]
-#[pyo3(signature = (family, states, features, count, *, actions = None, seed = None, points = None, line = None, feature_kind = None, feature_dist = None, concentration = None, reach = None, mix = None, eta = None, gamma = None, threads = None, max_counterexamples = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false, out = None))]
+#[pyo3(signature = (family, states, features, count, *, actions = None, seed = None, points = None, line = None, feature_kind = None, feature_dist = None, concentration = None, reach = None, mix = None, eta = None, gamma = None, threads = None, max_counterexamples = None, scale = None, feature_norm = None, norm_eps = None, l2 = None, lambda_star = false, out = None, algorithm = None, trace_decay = None, eta_w = None, tau = None, target_period = None))]
 #[allow(clippy::too_many_arguments)]
 fn stress(
     py: Python<'_>,
@@ -1379,6 +1379,11 @@ fn stress(
     l2: Option<f64>,
     lambda_star: bool,
     out: Option<PathBuf>,
+    algorithm: Option<&str>,
+    trace_decay: Option<f64>,
+    eta_w: Option<f64>,
+    tau: Option<f64>,
+    target_period: Option<i64>,
 ) -> PyResult<PyStressResult> {
     // The settings, then the library's validation (the CLI's messages), before anything
     // runs or `out` is touched.
@@ -1425,6 +1430,14 @@ fn stress(
     }
     .variant()?;
     settings.lambda_star = lambda_star;
+    settings.algorithm = AlgorithmKw {
+        algorithm,
+        trace_decay,
+        eta_w,
+        tau,
+        target_period,
+    }
+    .settings()?;
     let request = StressRequest { settings };
     let mut job = request.prepare().map_err(|e| value_error(chain(&e)))?;
     if let Some(dir) = &out {

@@ -192,3 +192,14 @@ def test_sampled_equals_the_cli_files(cli, tmp_path):
         cn.sampled(cn.baird(), batch=0)
     with pytest.raises(ValueError, match="--recenter \"median\""):
         cn.sampled(cn.baird(), recenter="median")
+
+
+def test_stress_algorithm_equals_cli(cli, tmp_path):
+    cli("stress", "--family", "dense", "--states", "7", "--features", "4", "--count", "200",
+        "--algorithm", "target", "--tau", "0.05", "--out", tmp_path)
+    res = cn.stress("dense", 7, 4, 200, algorithm="target", tau=0.05)
+    cli_rates = np.load(tmp_path / "rates-dense.npy")
+    assert np.array_equal(bits(res.rates["dense"]), bits(cli_rates))
+    assert res.summary["config"]["algorithm"] == {"name": "target", "tau": 0.05}
+    with pytest.raises(ValueError, match="--lambda-star: defined for --algorithm td0 only"):
+        cn.stress("dense", 7, 4, 10, algorithm="tdc", lambda_star=True)
