@@ -11,10 +11,16 @@ use common::crossnorm;
 
 fn phase(out: &Path, extra: &[&str]) -> Command {
     let mut c = crossnorm();
-    c.args(["phase-diagram", "--alpha=-1:2:9", "--beta=-1:2:8", "--iters", "3000"])
-        .args(extra)
-        .arg("--out")
-        .arg(out);
+    c.args([
+        "phase-diagram",
+        "--alpha=-1:2:9",
+        "--beta=-1:2:8",
+        "--iters",
+        "3000",
+    ])
+    .args(extra)
+    .arg("--out")
+    .arg(out);
     c.timeout(Duration::from_secs(120));
     c
 }
@@ -33,6 +39,17 @@ fn fails_with_2(mut cmd: Command) -> String {
         .next()
         .unwrap_or("")
         .to_string()
+}
+
+/// `phase-diagram merge TILES... --out OUT`, expected to succeed.
+fn merge(tiles: &[std::path::PathBuf], out: &Path) {
+    crossnorm()
+        .args(["phase-diagram", "merge"])
+        .args(tiles)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .success();
 }
 
 fn npy(path: &Path) -> Vec<u8> {
@@ -110,13 +127,7 @@ fn tiles_of_an_algorithm_merge_into_its_one_run_output() {
         tiles.push(t);
     }
     let merged = dir.path().join("merged");
-    crossnorm()
-        .args(["phase-diagram", "merge"])
-        .args(&tiles)
-        .arg("--out")
-        .arg(&merged)
-        .assert()
-        .success();
+    merge(&tiles, &merged);
     for f in ["grid.npy", "rate.npy", "problem.json"] {
         assert_eq!(npy(&whole.join(f)), npy(&merged.join(f)), "{f}");
     }
@@ -124,17 +135,25 @@ fn tiles_of_an_algorithm_merge_into_its_one_run_output() {
         serde_json::from_slice(&npy(&d.join("summary.json"))).unwrap()
     };
     let (w, m) = (summary(&whole), summary(&merged));
-    assert_eq!(w["algorithm"], serde_json::json!({"name": "target", "target_period": 10}));
+    assert_eq!(
+        w["algorithm"],
+        serde_json::json!({"name": "target", "target_period": 10})
+    );
     assert_eq!(w["algorithm"], m["algorithm"]);
     assert_eq!(w["points"], m["points"]);
     // A tile of another algorithm does not merge with these.
     let other = dir.path().join("other");
-    phase(&other, &["--algorithm", "tdc", "--tile", "2/3"]).assert().success();
+    phase(&other, &["--algorithm", "tdc", "--tile", "2/3"])
+        .assert()
+        .success();
     let mut mixed = tiles[..2].to_vec();
     mixed.push(other);
     let out = dir.path().join("mixed");
     let mut c = crossnorm();
-    c.args(["phase-diagram", "merge"]).args(&mixed).arg("--out").arg(&out);
+    c.args(["phase-diagram", "merge"])
+        .args(&mixed)
+        .arg("--out")
+        .arg(&out);
     let line = fails_with_2(c);
     assert!(line.contains("field `algorithm`"), "{line}");
     assert!(!out.exists());
@@ -202,7 +221,14 @@ fn any_two_parameters_as_axes() {
         c.assert().success();
     };
     let whole = dir.path().join("whole");
-    let axes = ["--eta", "log:1e-3:1e-1:5", "--tau", "0.01:0.5:4", "--alpha", "0.3"];
+    let axes = [
+        "--eta",
+        "log:1e-3:1e-1:5",
+        "--tau",
+        "0.01:0.5:4",
+        "--alpha",
+        "0.3",
+    ];
     run(&whole, &axes);
     let s = summary_of(&whole);
     assert_eq!(s["axes"][0]["name"], "eta");
@@ -215,7 +241,12 @@ fn any_two_parameters_as_axes() {
     assert_eq!(s["points"], serde_json::json!([]));
     let g = grid_of(&whole);
     assert_eq!(g.shape(), [4, 5]);
-    let etas: Vec<f64> = s["eta"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let etas: Vec<f64> = s["eta"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
     let taus: Vec<f64> = s["algorithm"]["tau"]
         .as_array()
         .unwrap()
@@ -228,9 +259,19 @@ fn any_two_parameters_as_axes() {
     for (iy, ix) in [(0, 0), (3, 4), (2, 1)] {
         let one = dir.path().join(format!("one-{iy}-{ix}"));
         let (eta, tau) = (format!("{:e}", etas[ix]), format!("{:e}", taus[iy]));
-        run(&one, &["--eta", &eta, "--tau", &tau, "--alpha", "0.3", "--beta", "0"]);
+        run(
+            &one,
+            &[
+                "--eta", &eta, "--tau", &tau, "--alpha", "0.3", "--beta", "0",
+            ],
+        );
         let v = grid_of(&one)[[0, 0]];
-        assert_eq!(v.to_bits(), g[[iy, ix]].to_bits(), "pixel ({iy}, {ix}): {v} vs {}", g[[iy, ix]]);
+        assert_eq!(
+            v.to_bits(),
+            g[[iy, ix]].to_bits(),
+            "pixel ({iy}, {ix}): {v} vs {}",
+            g[[iy, ix]]
+        );
     }
     let mut tiles = Vec::new();
     for i in 0..2 {
@@ -242,13 +283,7 @@ fn any_two_parameters_as_axes() {
         tiles.push(t);
     }
     let merged = dir.path().join("merged");
-    crossnorm()
-        .args(["phase-diagram", "merge"])
-        .args(&tiles)
-        .arg("--out")
-        .arg(&merged)
-        .assert()
-        .success();
+    merge(&tiles, &merged);
     assert_eq!(npy(&whole.join("grid.npy")), npy(&merged.join("grid.npy")));
     assert_eq!(npy(&whole.join("rate.npy")), npy(&merged.join("rate.npy")));
     let m = summary_of(&merged);
@@ -266,7 +301,15 @@ fn axis_errors_name_the_flags() {
             "error: --tau: 1 range given, expected exactly two parameters as ranges",
         ),
         (
-            vec!["--algorithm", "target", "--tau", "0.1:0.5:3", "--eta", "log:1e-3:1e-2:3", "--alpha=0:1:3"],
+            vec![
+                "--algorithm",
+                "target",
+                "--tau",
+                "0.1:0.5:3",
+                "--eta",
+                "log:1e-3:1e-2:3",
+                "--alpha=0:1:3",
+            ],
             "error: --alpha, --eta, --tau: 3 ranges given",
         ),
         (
@@ -282,7 +325,13 @@ fn axis_errors_name_the_flags() {
             "error: --tau: used only by --algorithm target, not by --algorithm td0",
         ),
         (
-            vec!["--eta", "log:1e-3:1e-2:3", "--gamma", "0.5:0.9:3", "--lambda-star"],
+            vec![
+                "--eta",
+                "log:1e-3:1e-2:3",
+                "--gamma",
+                "0.5:0.9:3",
+                "--lambda-star",
+            ],
             "error: --lambda-star / --contraction: defined over the (α, β) grid only",
         ),
         (vec!["--eta", "x"], "error: --eta \"x\": not a number"),
@@ -290,16 +339,36 @@ fn axis_errors_name_the_flags() {
     for (i, (args, want)) in cases.iter().enumerate() {
         let out = dir.path().join(format!("out{i}"));
         let mut c = crossnorm();
-        c.args(["phase-diagram", "--iters", "10"]).args(args).arg("--out").arg(&out);
+        c.args(["phase-diagram", "--iters", "10"])
+            .args(args)
+            .arg("--out")
+            .arg(&out);
         let line = fails_with_2(c);
         assert!(line.starts_with(want), "{args:?}: {line}");
         assert!(!out.exists());
     }
     // stress takes --l2 as one value.
     let mut c = crossnorm();
-    c.args(["stress", "--family", "dense", "--states", "3", "--features", "2", "--count", "2", "--l2", "0:1:3", "--out"]).arg(dir.path().join("stress"));
+    c.args([
+        "stress",
+        "--family",
+        "dense",
+        "--states",
+        "3",
+        "--features",
+        "2",
+        "--count",
+        "2",
+        "--l2",
+        "0:1:3",
+        "--out",
+    ])
+    .arg(dir.path().join("stress"));
     let line = fails_with_2(c);
-    assert!(line.starts_with("error: --l2 \"0:1:3\": a range is an axis of `phase-diagram` only"), "{line}");
+    assert!(
+        line.starts_with("error: --l2 \"0:1:3\": a range is an axis of `phase-diagram` only"),
+        "{line}"
+    );
 }
 
 /// `stress --algorithm`: the gradient-TD methods converge on every random MDP where
@@ -310,10 +379,20 @@ fn stress_over_algorithms() {
     let dir = tempfile::tempdir().unwrap();
     let stress = |out: &Path, extra: &[&str]| -> serde_json::Value {
         let mut c = crossnorm();
-        c.args(["stress", "--family", "dense", "--states", "7", "--features", "4", "--count", "300"])
-            .args(extra)
-            .arg("--out")
-            .arg(out);
+        c.args([
+            "stress",
+            "--family",
+            "dense",
+            "--states",
+            "7",
+            "--features",
+            "4",
+            "--count",
+            "300",
+        ])
+        .args(extra)
+        .arg("--out")
+        .arg(out);
         c.timeout(Duration::from_secs(120));
         c.assert().success();
         summary_of(out)
@@ -323,24 +402,53 @@ fn stress_over_algorithms() {
     };
     let td0 = stress(&dir.path().join("td0"), &[]);
     assert!(td0["config"].get("algorithm").is_none());
-    assert!(diverging_at_none(&td0) > 10, "{}", td0["families"][0]["points"][0]);
-    let tdc = stress(&dir.path().join("tdc"), &["--algorithm", "tdc", "--eta-w", "0.02"]);
-    assert_eq!(tdc["config"]["algorithm"], serde_json::json!({"name": "tdc", "eta_w": 0.02}));
+    assert!(
+        diverging_at_none(&td0) > 10,
+        "{}",
+        td0["families"][0]["points"][0]
+    );
+    let tdc = stress(
+        &dir.path().join("tdc"),
+        &["--algorithm", "tdc", "--eta-w", "0.02"],
+    );
+    assert_eq!(
+        tdc["config"]["algorithm"],
+        serde_json::json!({"name": "tdc", "eta_w": 0.02})
+    );
     assert_eq!(diverging_at_none(&tdc), 0);
     // TD(λ) at λ = 0 is TD(0): the same verdicts.
     let tdl = stress(&dir.path().join("tdl"), &["--algorithm", "td-lambda"]);
     assert_eq!(diverging_at_none(&tdl), diverging_at_none(&td0));
     for (args, want) in [
-        (vec!["--algorithm", "tdc", "--search"], "error: --search: climbs TD(0)'s growth rate only"),
-        (vec!["--algorithm", "etd", "--lambda-star"], "error: --lambda-star: defined for --algorithm td0 only"),
-        (vec!["--algorithm", "target", "--tau", "0.1:0.2:3"], "error: --tau \"0.1:0.2:3\": a range is an axis of `phase-diagram` only"),
+        (
+            vec!["--algorithm", "tdc", "--search"],
+            "error: --search: climbs TD(0)'s growth rate only",
+        ),
+        (
+            vec!["--algorithm", "etd", "--lambda-star"],
+            "error: --lambda-star: defined for --algorithm td0 only",
+        ),
+        (
+            vec!["--algorithm", "target", "--tau", "0.1:0.2:3"],
+            "error: --tau \"0.1:0.2:3\": a range is an axis of `phase-diagram` only",
+        ),
     ] {
         let out = dir.path().join("bad");
         let mut c = crossnorm();
-        c.args(["stress", "--family", "dense", "--states", "7", "--features", "4", "--count", "3"])
-            .args(&args)
-            .arg("--out")
-            .arg(&out);
+        c.args([
+            "stress",
+            "--family",
+            "dense",
+            "--states",
+            "7",
+            "--features",
+            "4",
+            "--count",
+            "3",
+        ])
+        .args(&args)
+        .arg("--out")
+        .arg(&out);
         let line = fails_with_2(c);
         assert!(line.starts_with(want), "{args:?}: {line}");
         assert!(!out.exists());

@@ -471,15 +471,7 @@ fn param_kw(py: Python<'_>, p: Param, obj: Option<&Bound<'_, PyAny>>) -> PyResul
     if let Ok(x) = obj.extract::<f64>() {
         return Ok(ParamKw::Value(x));
     }
-    let name = p.name();
-    let v = vec1(py, name, obj).map_err(|e| {
-        value_error(
-            e.to_string()
-                .replace(&format!("field \"{name}\""), name)
-                .replace("ValueError: ", ""),
-        )
-    })?;
-    Ok(ParamKw::Range(v, false))
+    Ok(ParamKw::Range(keyword_vec(py, p.name(), obj)?, false))
 }
 
 /// The algorithm keywords of `phase_diagram` and `solve` (the CLI's --algorithm,
@@ -579,14 +571,18 @@ fn axis_values(
     if let Ok(s) = obj.cast::<PyString>() {
         return from_str(&s.to_cow()?);
     }
-    let v = vec1(py, param, obj).map_err(|e| {
+    keyword_vec(py, param, obj)
+}
+
+/// A 1-D array keyword `param`, its errors naming the keyword (not a problem field).
+fn keyword_vec(py: Python<'_>, param: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    vec1(py, param, obj).map_err(|e| {
         value_error(
             e.to_string()
                 .replace(&format!("field \"{param}\""), param)
                 .replace("ValueError: ", ""),
         )
-    })?;
-    Ok(v)
+    })
 }
 
 fn thread_pool(threads: Option<usize>) -> PyResult<Option<rayon::ThreadPool>> {

@@ -38,8 +38,8 @@ use anyhow::{bail, Result};
 use crate::linear::mdp::MdpFile;
 use crate::linear::solve::PixelResult;
 use crate::linear::{
-    variant, AlgorithmProblem, AlgorithmSettings, FeatureNorm, Param, ParamAxes, ParamGrid,
-    PixelParams, Grid, GridResult, Prepared, Problem, SolveSettings, Variant,
+    variant, AlgorithmProblem, AlgorithmSettings, FeatureNorm, Grid, GridResult, Param, ParamAxes,
+    ParamGrid, PixelParams, Prepared, Problem, SolveSettings, Variant,
 };
 use crate::phase_diagram::{
     problem_json, write_run, write_tile, Extras, PhaseSummary, RunMeta, TileSummary,
@@ -58,7 +58,10 @@ pub struct Tile {
 impl Tile {
     /// The half-open β row range of this tile among `rows` rows.
     pub fn rows(&self, rows: usize) -> (usize, usize) {
-        (rows * self.index / self.count, rows * (self.index + 1) / self.count)
+        (
+            rows * self.index / self.count,
+            rows * (self.index + 1) / self.count,
+        )
     }
 }
 
@@ -112,7 +115,7 @@ impl Default for PhaseSettings {
 }
 
 /// `values` of axis `name` (`alpha` / `beta`) are non-empty, finite, strictly ascending.
-fn check_axis(name: &str, values: &[f64]) -> Result<()> {
+pub(crate) fn check_axis(name: &str, values: &[f64]) -> Result<()> {
     if values.is_empty() {
         bail!("--{name}: is empty, expected at least one value");
     }
@@ -141,11 +144,16 @@ fn check_param_values(p: Param, values: &[f64], base: &PixelParams) -> Result<()
     for (i, &v) in values.iter().enumerate() {
         let bad = |why: &str| anyhow::anyhow!("{flag}[{i}]: value {v} {why}");
         match p {
-            Param::Eta if !(v > 0.0) => return Err(bad("is invalid, expected a finite step size > 0")),
+            Param::Eta if !(v > 0.0) => {
+                return Err(bad("is invalid, expected a finite step size > 0"))
+            }
             Param::Gamma if !(0.0..=1.0).contains(&v) => return Err(bad("is outside [0, 1]")),
             Param::L2 if !(v >= 0.0) => return Err(bad("is invalid, expected λ ≥ 0")),
             Param::TraceDecay | Param::Tau | Param::EtaW => {
-                base.with(p, v).algorithm.validate().map_err(anyhow::Error::msg)?;
+                base.with(p, v)
+                    .algorithm
+                    .validate()
+                    .map_err(anyhow::Error::msg)?;
             }
             _ => {}
         }
@@ -186,7 +194,10 @@ impl PhaseSettings {
         if (a.x, a.y) == (Param::Alpha, Param::Beta) {
             bail!("--alpha and --beta: the default axes are given as alpha and beta, not as axes");
         }
-        for (name, v, p) in [("alpha", &self.alpha, Param::Alpha), ("beta", &self.beta, Param::Beta)] {
+        for (name, v, p) in [
+            ("alpha", &self.alpha, Param::Alpha),
+            ("beta", &self.beta, Param::Beta),
+        ] {
             if !a.has(p) && v.len() != 1 {
                 bail!(
                     "--{name}: {} values, expected one fixed value when the axes are {} and {}",
@@ -350,7 +361,9 @@ impl PhaseRequest {
         let job = self.prepare()?;
         let prepared = job.prepared();
         let t0 = Instant::now();
-        let result = job.grid().solve_prepared(&prepared, &job.solve_settings(), progress);
+        let result = job
+            .grid()
+            .solve_prepared(&prepared, &job.solve_settings(), progress);
         let solve_seconds = t0.elapsed().as_secs_f64();
         Ok(job.finish(
             &prepared,
@@ -519,5 +532,4 @@ impl PhaseOutput {
             }
         }
     }
-
 }

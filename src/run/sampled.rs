@@ -11,7 +11,6 @@ use serde_json::{json, Value};
 use crate::linear::sampled::{stream_seed, wilson, Recenter, SampledSettings, Sampler};
 use crate::linear::{Prepared, Problem, SolveSettings, Verdict};
 
-
 /// Everything a sampled grid is run with, apart from the problem.
 #[derive(Clone, Debug)]
 pub struct SampledGridSettings {
@@ -37,11 +36,8 @@ pub const DEFAULT_THRESHOLD: f64 = 10.0;
 
 impl SampledGridSettings {
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [("alpha", &self.alpha), ("beta", &self.beta)] {
-            if v.is_empty() || v.iter().any(|x| !x.is_finite()) {
-                bail!("--{name}: expected finite values");
-            }
-        }
+        crate::run::phase::check_axis("alpha", &self.alpha)?;
+        crate::run::phase::check_axis("beta", &self.beta)?;
         crate::limits::product_at_most(
             "--alpha/--beta",
             "the grid (α × β)",
@@ -50,7 +46,10 @@ impl SampledGridSettings {
         )?;
         let r = &self.run;
         if !(r.eta.is_finite() && r.eta > 0.0) {
-            bail!("--eta: value {} is invalid, expected a finite step size > 0", r.eta);
+            bail!(
+                "--eta: value {} is invalid, expected a finite step size > 0",
+                r.eta
+            );
         }
         if r.iters == 0 {
             bail!("--iters: value 0 is invalid, expected a positive number of updates");
@@ -64,7 +63,10 @@ impl SampledGridSettings {
         }
         crate::limits::at_most("--seeds", self.seeds, MAX_SEEDS)?;
         if !(r.threshold.is_finite() && r.threshold > 0.0) {
-            bail!("--threshold: value {} is invalid, expected a finite growth of ln V̄ > 0", r.threshold);
+            bail!(
+                "--threshold: value {} is invalid, expected a finite growth of ln V̄ > 0",
+                r.threshold
+            );
         }
         Ok(())
     }
@@ -124,7 +126,12 @@ pub fn execute(
             let mut lns = Vec::with_capacity(settings.seeds as usize);
             let mut diverged = 0u64;
             for s in 0..settings.seeds {
-                let r = sampler.run(ab, &settings.run, stream_seed(settings.seed, idx as u64, s), None);
+                let r = sampler.run(
+                    ab,
+                    &settings.run,
+                    stream_seed(settings.seed, idx as u64, s),
+                    None,
+                );
                 diverged += u64::from(r.diverged);
                 lns.push(r.ln_vbar);
             }
@@ -133,7 +140,14 @@ pub fn execute(
             if d.is_multiple_of(16) || d == na * nb {
                 progress(d);
             }
-            (diverged, [quantile(&lns, 0.25), quantile(&lns, 0.5), quantile(&lns, 0.75)])
+            (
+                diverged,
+                [
+                    quantile(&lns, 0.25),
+                    quantile(&lns, 0.5),
+                    quantile(&lns, 0.75),
+                ],
+            )
         })
         .collect();
     let seconds = t0.elapsed().as_secs_f64();
@@ -150,7 +164,10 @@ pub fn execute(
     let n = settings.seeds;
     let frac: Vec<f64> = pixels.iter().map(|p| p.0 as f64 / n as f64).collect();
     let ci: Vec<(f64, f64)> = pixels.iter().map(|p| wilson(p.0, n)).collect();
-    let expected_code: Vec<f64> = expected.iter().map(|p| crate::run::phase::verdict_code(p.verdict)).collect();
+    let expected_code: Vec<f64> = expected
+        .iter()
+        .map(|p| crate::run::phase::verdict_code(p.verdict))
+        .collect();
     let expected_exceeds: Vec<bool> = expected
         .iter()
         .zip(&pts)
@@ -260,7 +277,10 @@ impl SampledOutput {
                 beta: &self.beta,
                 values: &self.divergence,
                 range: (0.0, 1.0),
-                title: &format!("{} — fraction of seeds that diverge", s["problem"].as_str().unwrap_or("")),
+                title: &format!(
+                    "{} — fraction of seeds that diverge",
+                    s["problem"].as_str().unwrap_or("")
+                ),
                 subtitle: &subtitle,
                 bar_label: "fraction diverging",
                 boundary: Some((&expected_div, "expected TD(0): converge | diverge")),
@@ -287,7 +307,10 @@ impl SampledOutput {
                 beta: &self.beta,
                 values: &agreement,
                 range: (0.0, 3.0),
-                title: &format!("{} — sampled (majority of seeds) against expected verdict", s["problem"].as_str().unwrap_or("")),
+                title: &format!(
+                    "{} — sampled (majority of seeds) against expected verdict",
+                    s["problem"].as_str().unwrap_or("")
+                ),
                 subtitle: &subtitle,
                 bar_label: "agreement class",
                 boundary: None,
