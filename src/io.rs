@@ -302,7 +302,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         // PID 2^22 + 1 is above Linux's pid_max limit (2^22), so no process has it.
         let dead = dir.path().join(".heatmap.png.tmp-4194305");
-        let live = dir.path().join(format!(".grid.npy.tmp-{}", std::process::id()));
+        let live = dir
+            .path()
+            .join(format!(".grid.npy.tmp-{}", std::process::id()));
         let other = dir.path().join("grid.npy");
         for p in [&dead, &live, &other] {
             fs::write(p, b"x").unwrap();

@@ -10,10 +10,18 @@ use common::crossnorm;
 
 fn sampled(out: &Path, threads: &str, extra: &[&str]) -> Command {
     let mut c = crossnorm();
-    c.args(["--threads", threads, "sampled", "--alpha=-1:2:5", "--beta=-1:2:4", "--iters", "4000"])
-        .args(extra)
-        .arg("--out")
-        .arg(out);
+    c.args([
+        "--threads",
+        threads,
+        "sampled",
+        "--alpha=-1:2:5",
+        "--beta=-1:2:4",
+        "--iters",
+        "4000",
+    ])
+    .args(extra)
+    .arg("--out")
+    .arg(out);
     c.timeout(Duration::from_secs(120));
     c
 }
@@ -26,11 +34,21 @@ fn read(p: &Path) -> Vec<u8> {
 fn same_bytes_on_one_and_two_threads_for_every_recentering() {
     let dir = tempfile::tempdir().unwrap();
     for rec in ["exact", "batch", "running", "stats-batch:512"] {
-        let (a, b) = (dir.path().join(format!("{rec}-1")), dir.path().join(format!("{rec}-2")));
+        let (a, b) = (
+            dir.path().join(format!("{rec}-1")),
+            dir.path().join(format!("{rec}-2")),
+        );
         let flags = ["--recenter", rec, "--batch", "32", "--seeds", "3"];
         sampled(&a, "1", &flags).assert().success();
         sampled(&b, "2", &flags).assert().success();
-        for f in ["divergence.npy", "ln_v_median.npy", "ln_v_q25.npy", "expected_ln_v.npy", "divergence.png", "agreement.png"] {
+        for f in [
+            "divergence.npy",
+            "ln_v_median.npy",
+            "ln_v_q25.npy",
+            "expected_ln_v.npy",
+            "divergence.png",
+            "agreement.png",
+        ] {
             assert_eq!(read(&a.join(f)), read(&b.join(f)), "{rec}: {f}");
         }
         let s: serde_json::Value = serde_json::from_slice(&read(&a.join("summary.json"))).unwrap();
@@ -45,16 +63,35 @@ fn bad_flags_exit_2_and_write_nothing() {
     for (args, want) in [
         (vec!["--batch", "0"], "error: --batch: value 0 is invalid"),
         (vec!["--seeds", "0"], "error: --seeds: value 0 is invalid"),
-        (vec!["--recenter", "median"], "error: --recenter \"median\": expected exact, batch, running or stats-batch:N"),
-        (vec!["--recenter", "running", "--momentum", "2"], "error: --momentum: value 2 is outside (0, 1]"),
-        (vec!["--recenter", "stats-batch:0"], "error: --recenter \"stats-batch:0\""),
-        (vec!["--threshold", "nan"], "error: --threshold: value NaN is invalid"),
-        (vec!["--trace", "20/0", "--seeds", "3"], "error: --trace \"20/0\": expected P/S with pixel P < 20 and seed S < 3"),
+        (
+            vec!["--recenter", "median"],
+            "error: --recenter \"median\": expected exact, batch, running or stats-batch:N",
+        ),
+        (
+            vec!["--recenter", "running", "--momentum", "2"],
+            "error: --momentum: value 2 is outside (0, 1]",
+        ),
+        (
+            vec!["--recenter", "stats-batch:0"],
+            "error: --recenter \"stats-batch:0\"",
+        ),
+        (
+            vec!["--threshold", "nan"],
+            "error: --threshold: value NaN is invalid",
+        ),
+        (
+            vec!["--trace", "20/0", "--seeds", "3"],
+            "error: --trace \"20/0\": expected P/S with pixel P < 20 and seed S < 3",
+        ),
     ] {
         let out = dir.path().join("out");
         let o = sampled(&out, "2", &args).output().unwrap();
         assert_eq!(o.status.code(), Some(2), "{args:?}");
-        let line = String::from_utf8_lossy(&o.stderr).lines().next().unwrap_or("").to_string();
+        let line = String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .next()
+            .unwrap_or("")
+            .to_string();
         assert!(line.starts_with(want), "{args:?}: {line}");
         assert!(!out.exists(), "{args:?}");
     }
@@ -67,8 +104,21 @@ fn exact_recentering_with_a_large_batch_meets_the_expected_verdict() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("exact");
     let mut c = crossnorm();
-    c.args(["sampled", "--alpha=-1:2:5", "--beta=-1:2:4", "--iters", "30000", "--seeds", "2", "--recenter", "exact", "--batch", "4096", "--out"])
-        .arg(&out);
+    c.args([
+        "sampled",
+        "--alpha=-1:2:5",
+        "--beta=-1:2:4",
+        "--iters",
+        "30000",
+        "--seeds",
+        "2",
+        "--recenter",
+        "exact",
+        "--batch",
+        "4096",
+        "--out",
+    ])
+    .arg(&out);
     c.timeout(Duration::from_secs(300)).assert().success();
     let s: serde_json::Value = serde_json::from_slice(&read(&out.join("summary.json"))).unwrap();
     assert_eq!(s["agree"], 20, "{s}");

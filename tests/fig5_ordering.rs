@@ -20,7 +20,15 @@ fn fixed_buffer_plain_ddpg_grows_crossnorm_and_mean_only_stay_bounded() {
         .success();
     let out = tmp.path().join("fig5");
     crossnorm()
-        .args(["fixed-buffer", "--updates", "1000", "--seeds", "2", "--log-every", "250"])
+        .args([
+            "fixed-buffer",
+            "--updates",
+            "1000",
+            "--seeds",
+            "2",
+            "--log-every",
+            "250",
+        ])
         .args(["--critic-hidden", "64,64", "--buffer"])
         .arg(run.join("buffer"))
         .arg("--out")
@@ -52,7 +60,10 @@ fn fixed_buffer_plain_ddpg_grows_crossnorm_and_mean_only_stay_bounded() {
     // At the start ln mean |Q| ≈ −1.8 for all three (the same initial critic). Measured
     // at this size: plain ≈ 12.5 (|Q| ≈ 3·10⁵), CrossNorm ≈ 3.8, mean-only ≈ 1.8.
     for s in 0..2 {
-        assert!(plain[s] > 9.0, "seed {s}: plain DDPG should grow: {plain:?}");
+        assert!(
+            plain[s] > 9.0,
+            "seed {s}: plain DDPG should grow: {plain:?}"
+        );
         for (name, v) in [("crossnorm", &cross), ("crossnorm-mean-only", &mean_only)] {
             assert!(v[s] < 6.0, "seed {s}: {name} should stay bounded: {v:?}");
             assert!(

@@ -44,8 +44,8 @@ fn names(dir: &Path) -> Vec<String> {
 
 /// mdps/baird.json with `edit` applied, written into `dir`.
 fn baird_with(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> PathBuf {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/mdps/baird.json"))
-        .unwrap();
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/mdps/baird.json")).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     edit(&mut v);
     let p = dir.join("edited.json");
@@ -55,11 +55,17 @@ fn baird_with(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> PathBuf 
 
 fn phase(problem: &Path, out: &Path) -> Command {
     let mut c = crossnorm();
-    c.args(["phase-diagram", "--alpha=0:1:5", "--beta=0:1:4", "--iters", "500"])
-        .arg("--problem")
-        .arg(problem)
-        .arg("--out")
-        .arg(out);
+    c.args([
+        "phase-diagram",
+        "--alpha=0:1:5",
+        "--beta=0:1:4",
+        "--iters",
+        "500",
+    ])
+    .arg("--problem")
+    .arg(problem)
+    .arg("--out")
+    .arg(out);
     c
 }
 
@@ -81,7 +87,9 @@ fn overflowing_theta0_or_feature_is_refused_not_hung() {
     );
     assert!(!out.exists(), "nothing may be written");
 
-    let p = baird_with(dir.path(), |v| v["state_features"][2][7] = serde_json::json!(-1e200));
+    let p = baird_with(dir.path(), |v| {
+        v["state_features"][2][7] = serde_json::json!(-1e200)
+    });
     let line = fails_with_2(&mut phase(&p, &out));
     assert!(
         line.contains("field \"state_features[2][7]\": value -1e200 is above the magnitude limit"),
@@ -126,7 +134,12 @@ fn huge_sizes_are_refused_before_allocating() {
     let out = dir.path().join("out");
     let line = fails_with_2(
         crossnorm()
-            .args(["phase-diagram", "--problem", "baird", "--alpha=0:1:100000000000"])
+            .args([
+                "phase-diagram",
+                "--problem",
+                "baird",
+                "--alpha=0:1:100000000000",
+            ])
             .arg("--out")
             .arg(&out),
     );
@@ -137,14 +150,28 @@ fn huge_sizes_are_refused_before_allocating() {
     );
     let line = fails_with_2(
         crossnorm()
-            .args(["phase-diagram", "--problem", "baird", "--beta=0:1:18446744073709551615"])
+            .args([
+                "phase-diagram",
+                "--problem",
+                "baird",
+                "--beta=0:1:18446744073709551615",
+            ])
             .arg("--out")
             .arg(&out),
     );
-    assert!(line.starts_with("error: --beta \"0:1:18446744073709551615\": COUNT"), "{line}");
+    assert!(
+        line.starts_with("error: --beta \"0:1:18446744073709551615\": COUNT"),
+        "{line}"
+    );
     let line = fails_with_2(
         crossnorm()
-            .args(["phase-diagram", "--problem", "baird", "--alpha=0:1:100000", "--beta=0:1:100000"])
+            .args([
+                "phase-diagram",
+                "--problem",
+                "baird",
+                "--alpha=0:1:100000",
+                "--beta=0:1:100000",
+            ])
             .arg("--out")
             .arg(&out),
     );
@@ -155,7 +182,13 @@ fn huge_sizes_are_refused_before_allocating() {
     );
     let line = fails_with_2(
         crossnorm()
-            .args(["phase-diagram", "--problem", "random-baird", "--features", "100000000000"])
+            .args([
+                "phase-diagram",
+                "--problem",
+                "random-baird",
+                "--features",
+                "100000000000",
+            ])
             .arg("--out")
             .arg(&out),
     );
@@ -228,9 +261,15 @@ fn a_run_appears_whole_and_replaces_the_old_one_whole() {
 
     // A re-run with --iters 700 whose writes fail past 4 KiB (heatmap.png is larger).
     let mut cmd = std::process::Command::new(assert_cmd::cargo::cargo_bin("crossnorm"));
-    cmd.args(["phase-diagram", "--problem", "baird", "--alpha=0:1:5", "--beta=0:1:4"])
-        .args(["--iters", "700", "--out"])
-        .arg(&out);
+    cmd.args([
+        "phase-diagram",
+        "--problem",
+        "baird",
+        "--alpha=0:1:5",
+        "--beta=0:1:4",
+    ])
+    .args(["--iters", "700", "--out"])
+    .arg(&out);
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
         cmd.pre_exec(|| {
@@ -253,19 +292,39 @@ fn a_run_appears_whole_and_replaces_the_old_one_whole() {
         "{}",
         first_line(&failed)
     );
-    assert_eq!(contents(&out), before, "the failed run must leave the old result as it was");
+    assert_eq!(
+        contents(&out),
+        before,
+        "the failed run must leave the old result as it was"
+    );
 
     // A new run without --lambda-star: none of the old run's files stay.
     phase(baird, &out).assert().success();
     assert_eq!(
         names(&out),
-        ["grid.npy", "heatmap.png", "heatmap.svg", "problem.json", "rate.npy", "summary.json"]
+        [
+            "grid.npy",
+            "heatmap.png",
+            "heatmap.svg",
+            "problem.json",
+            "rate.npy",
+            "summary.json"
+        ]
     );
     // A tile into the same directory replaces the run with the tile's set.
-    phase(baird, &out).args(["--tile", "0/2"]).assert().success();
+    phase(baird, &out)
+        .args(["--tile", "0/2"])
+        .assert()
+        .success();
     assert_eq!(
         names(&out),
-        ["grid.npy", "pixels.npy", "problem.json", "rate.npy", "summary.json"]
+        [
+            "grid.npy",
+            "pixels.npy",
+            "problem.json",
+            "rate.npy",
+            "summary.json"
+        ]
     );
 }
 

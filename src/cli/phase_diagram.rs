@@ -142,8 +142,7 @@ impl ProblemArgs {
         Ok(match self.problem.as_str() {
             "baird" => ProblemSpec::Baird,
             "random-baird" => {
-                crate::linear::random::check_features(self.features)
-                    .map_err(anyhow::Error::msg)?;
+                crate::linear::random::check_features(self.features).map_err(anyhow::Error::msg)?;
                 ProblemSpec::RandomBaird {
                     features: self.features,
                     dist: self.feature_dist,
@@ -227,12 +226,20 @@ impl Args {
             (Param::Beta, arg(Param::Beta, self.beta.as_deref())?),
             (Param::Eta, arg(Param::Eta, Some(&self.eta))?),
             (Param::Gamma, arg(Param::Gamma, self.gamma.as_deref())?),
-            (Param::TraceDecay, arg(Param::TraceDecay, a.trace_decay.as_deref())?),
+            (
+                Param::TraceDecay,
+                arg(Param::TraceDecay, a.trace_decay.as_deref())?,
+            ),
             (Param::L2, arg(Param::L2, Some(&self.variant.l2))?),
             (Param::Tau, arg(Param::Tau, a.tau.as_deref())?),
             (Param::EtaW, arg(Param::EtaW, a.eta_w.as_deref())?),
         ];
-        let get = |p: Param| given.iter().find(|(q, _)| *q == p).and_then(|(_, v)| v.clone());
+        let get = |p: Param| {
+            given
+                .iter()
+                .find(|(q, _)| *q == p)
+                .and_then(|(_, v)| v.clone())
+        };
         let ranges: Vec<(Param, Vec<f64>, bool)> = given
             .iter()
             .filter_map(|(p, v)| match v {
@@ -307,10 +314,16 @@ impl Args {
                 method: self.method,
                 ..SolveSettings::default()
             },
-            gamma: if on_axis(Param::Gamma) { None } else { scalar(Param::Gamma) },
-            variant: self
-                .variant
-                .variant_with_l2(if on_axis(Param::L2) { 0.0 } else { scalar(Param::L2).unwrap_or(0.0) })?,
+            gamma: if on_axis(Param::Gamma) {
+                None
+            } else {
+                scalar(Param::Gamma)
+            },
+            variant: self.variant.variant_with_l2(if on_axis(Param::L2) {
+                0.0
+            } else {
+                scalar(Param::L2).unwrap_or(0.0)
+            })?,
             vmax: self.vmax,
             lambda_star: self.lambda_star,
             contraction: self.contraction,
@@ -329,7 +342,12 @@ impl Args {
 
     /// --gamma as one value (None: the problem's own).
     pub fn gamma_value(&self) -> Result<Option<f64>> {
-        match self.gamma.as_deref().map(|g| ParamArg::parse("--gamma", g)).transpose()? {
+        match self
+            .gamma
+            .as_deref()
+            .map(|g| ParamArg::parse("--gamma", g))
+            .transpose()?
+        {
             Some(ParamArg::Range(..)) => Ok(None),
             Some(ParamArg::Value(g)) => Ok(Some(g)),
             None => Ok(None),

@@ -81,9 +81,14 @@ impl Args {
 }
 
 fn parse_trace(s: &str, pixels: usize, seeds: u64) -> Result<(usize, u64)> {
-    let bad = || anyhow::anyhow!("--trace {s:?}: expected P/S with pixel P < {pixels} and seed S < {seeds}");
+    let bad = || {
+        anyhow::anyhow!("--trace {s:?}: expected P/S with pixel P < {pixels} and seed S < {seeds}")
+    };
     let (p, q) = s.split_once('/').ok_or_else(bad)?;
-    let (p, q): (usize, u64) = (p.trim().parse().map_err(|_| bad())?, q.trim().parse().map_err(|_| bad())?);
+    let (p, q): (usize, u64) = (
+        p.trim().parse().map_err(|_| bad())?,
+        q.trim().parse().map_err(|_| bad())?,
+    );
     if p >= pixels || q >= seeds {
         return Err(bad());
     }
@@ -113,7 +118,10 @@ pub fn run(args: Args) -> Result<()> {
         sampler.run(ab, &settings.run, stream, Some(&mut counts));
         let n = problem.rows.as_ref().map_or(1, |r| r.phi.nrows());
         let data: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
-        crate::io::write_atomic(&out.join("trace.npy"), &crate::io::npy_f64_2d(data.len() / n, n, &data))?;
+        crate::io::write_atomic(
+            &out.join("trace.npy"),
+            &crate::io::npy_f64_2d(data.len() / n, n, &data),
+        )?;
     }
     let s = &output.summary;
     println!(

@@ -121,13 +121,21 @@ impl ParamAxes {
             let p = Param::ALL
                 .into_iter()
                 .find(|p| p.name() == name)
-                .ok_or_else(|| format!("field `axes[{i}].name` is {}, expected a parameter name", a["name"]))?;
+                .ok_or_else(|| {
+                    format!(
+                        "field `axes[{i}].name` is {}, expected a parameter name",
+                        a["name"]
+                    )
+                })?;
             let values: Vec<f64> = a["values"]
                 .as_array()
                 .map(|xs| xs.iter().filter_map(|x| x.as_f64()).collect())
                 .unwrap_or_default();
             if values.is_empty() {
-                return Err(format!("field `axes[{i}].values` is {}, expected a list of numbers", a["values"]));
+                return Err(format!(
+                    "field `axes[{i}].values` is {}, expected a list of numbers",
+                    a["values"]
+                ));
             }
             Ok((p, values, a["log"].as_bool().unwrap_or(false)))
         };
@@ -170,7 +178,8 @@ pub fn parse_range(name: &str, s: &str) -> Result<(Vec<f64>, bool), String> {
     match s.strip_prefix("log:") {
         None => Ok((Axis::parse(name, s)?.values(), false)),
         Some(rest) => {
-            let a = Axis::parse(name, rest).map_err(|e| e.replace("LO:HI:COUNT", "log:LO:HI:COUNT"))?;
+            let a =
+                Axis::parse(name, rest).map_err(|e| e.replace("LO:HI:COUNT", "log:LO:HI:COUNT"))?;
             if !(a.lo > 0.0) {
                 return Err(format!(
                     "{name} {s:?}: LO {} is not positive, expected log:LO:HI:COUNT with 0 < LO < HI",

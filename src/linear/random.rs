@@ -53,7 +53,9 @@ impl FeatureDist {
 /// [`crate::limits::MAX_FEATURES`]), else the one-line error naming `--features`.
 pub fn check_features(k: usize) -> Result<usize, String> {
     if k == 0 {
-        return Err("--features: value 0 is invalid, expected a positive number of features".into());
+        return Err(
+            "--features: value 0 is invalid, expected a positive number of features".into(),
+        );
     }
     if k > crate::limits::MAX_FEATURES {
         return Err(format!(

@@ -45,7 +45,9 @@ impl Recenter {
     /// `exact`, `batch`, `running` (with `momentum`) or `stats-batch:N`.
     pub fn parse(s: &str, momentum: f64) -> Result<Recenter, String> {
         let bad = || {
-            format!("--recenter {s:?}: expected exact, batch, running or stats-batch:N (N ≥ 1 rows)")
+            format!(
+                "--recenter {s:?}: expected exact, batch, running or stats-batch:N (N ≥ 1 rows)"
+            )
         };
         Ok(match s {
             "exact" => Recenter::Exact,
@@ -137,7 +139,10 @@ impl<'a> Sampler<'a> {
         })?;
         let (n, k) = (rows.phi.nrows(), rows.phi.ncols());
         let flat = |m: &faer::Mat<f64>| -> Vec<f64> {
-            (0..n).flat_map(|i| (0..k).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect()
+            (0..n)
+                .flat_map(|i| (0..k).map(move |j| (i, j)))
+                .map(|(i, j)| m[(i, j)])
+                .collect()
         };
         let mut acc = 0.0;
         let cumulative = rows
@@ -298,7 +303,10 @@ impl<'a> Sampler<'a> {
                 if c == 0 {
                     continue;
                 }
-                let (row, nrow) = (&self.phi[i * k..(i + 1) * k], &self.next[i * k..(i + 1) * k]);
+                let (row, nrow) = (
+                    &self.phi[i * k..(i + 1) * k],
+                    &self.next[i * k..(i + 1) * k],
+                );
                 let mut v = 0.0;
                 let mut vn = 0.0;
                 for j in 0..k {
@@ -368,8 +376,14 @@ mod tests {
         let s = Sampler::new(&p).unwrap();
         let (a, b) = (0.3, 0.4);
         let r = s.run((a, b), &settings(Recenter::Exact, 1 << 20, 1), 7, None);
-        let expected = crate::linear::solve::iterate_theta(&p, a, b, 1e-3, 1).1.ln();
-        assert!((r.ln_vbar - expected).abs() < 1e-3, "{} vs {expected}", r.ln_vbar);
+        let expected = crate::linear::solve::iterate_theta(&p, a, b, 1e-3, 1)
+            .1
+            .ln();
+        assert!(
+            (r.ln_vbar - expected).abs() < 1e-3,
+            "{} vs {expected}",
+            r.ln_vbar
+        );
     }
 
     /// Counts of a minibatch sum to B and follow d (7 rows of weight 1/7).

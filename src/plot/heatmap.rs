@@ -160,7 +160,10 @@ where
     let mut i = 0;
     let stroke = colour.stroke_width((size / 12).max(1));
     while i < chars.len() {
-        let mark = chars.get(i + 1).copied().filter(|c| *c == MACRON || *c == CIRCUMFLEX);
+        let mark = chars
+            .get(i + 1)
+            .copied()
+            .filter(|c| *c == MACRON || *c == CIRCUMFLEX);
         let Some(mark) = mark else {
             piece.push(chars[i]);
             i += 1;
@@ -181,8 +184,11 @@ where
         // as low over a lower-case letter's ascender.
         let top = y - (size as f64 * 0.22).round() as i32;
         if mark == MACRON {
-            area.draw(&PathElement::new(vec![(x + 1, top), (x + w - 1, top)], stroke))
-                .map_err(draw_err)?;
+            area.draw(&PathElement::new(
+                vec![(x + 1, top), (x + w - 1, top)],
+                stroke,
+            ))
+            .map_err(draw_err)?;
         } else {
             let (mid, h) = (x + w / 2, (size as i32 / 6).max(2));
             area.draw(&PathElement::new(
@@ -195,7 +201,8 @@ where
         i += 2;
     }
     if !piece.is_empty() {
-        area.draw(&Text::new(piece, (x, y), font)).map_err(draw_err)?;
+        area.draw(&Text::new(piece, (x, y), font))
+            .map_err(draw_err)?;
     }
     Ok(())
 }
@@ -219,7 +226,11 @@ where
         .configure_mesh()
         .disable_mesh()
         .x_desc(axes.map_or("α  (weight of E[φ(s, a)], the replay batch)", |a| a.0))
-        .y_desc(axes.map_or("β  (weight of E[φ(s', π(s'))], the policy batch)", |a| a.1))
+        .y_desc(
+            axes.map_or("β  (weight of E[φ(s', π(s'))], the policy batch)", |a| {
+                a.1
+            }),
+        )
         .label_style(("sans-serif", 14))
         .axis_desc_style(("sans-serif", 16))
         .draw()

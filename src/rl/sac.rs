@@ -18,8 +18,8 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::update::{mean, stats_inputs, Core, UpdateBatch, UpdateStats};
 use super::presets::Config;
+use super::update::{mean, stats_inputs, Core, UpdateBatch, UpdateStats};
 use crate::nn::{hcat, rows_to_mat};
 use crate::nn::{Adam, AdamConfig, Optimizer};
 

@@ -6,8 +6,8 @@
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::update::{smooth, stats_inputs, Core, UpdateBatch, UpdateStats};
 use super::presets::Config;
+use super::update::{smooth, stats_inputs, Core, UpdateBatch, UpdateStats};
 
 /// A TD3 agent: the shared [`Core`] with twin critics, and the target smoothing noise
 /// and policy delay; built by [`Agent::new`](super::agent::Agent::new).
@@ -82,9 +82,9 @@ mod tests {
     use super::*;
     use crate::nn::Module;
     use crate::rl::agent::Agent;
-    use crate::rl::update::BatchMats;
     use crate::rl::buffer::Batch;
     use crate::rl::presets;
+    use crate::rl::update::BatchMats;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

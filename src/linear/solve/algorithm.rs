@@ -376,7 +376,8 @@ impl AlgorithmSettings {
                 })?),
             },
         };
-        s.validate().map_err(|e| format!("field `algorithm`: {e}"))?;
+        s.validate()
+            .map_err(|e| format!("field `algorithm`: {e}"))?;
         Ok(s)
     }
 
@@ -450,14 +451,22 @@ impl AlgorithmProblem {
                 return Err(none());
             };
             check_transition(problem, p)?;
-            Some(trace_weights(
-                p,
-                &rows.weights,
-                problem.gamma,
-                settings.lambda(),
-                algo == Algorithm::Etd,
+            Some(
+                trace_weights(
+                    p,
+                    &rows.weights,
+                    problem.gamma,
+                    settings.lambda(),
+                    algo == Algorithm::Etd,
+                )
+                .map_err(|why| {
+                    format!(
+                        "--algorithm {}: problem {}: {why}",
+                        algo.name(),
+                        problem.name
+                    )
+                })?,
             )
-            .map_err(|why| format!("--algorithm {}: problem {}: {why}", algo.name(), problem.name))?)
         } else {
             None
         };
@@ -476,7 +485,11 @@ impl AlgorithmProblem {
         beta: f64,
         settings: &SolveSettings,
     ) -> PixelResult {
-        self.solve_params(problem, &self.params(problem, alpha, beta, settings.eta), settings)
+        self.solve_params(
+            problem,
+            &self.params(problem, alpha, beta, settings.eta),
+            settings,
+        )
     }
 
     /// The parameters of pixel (α, β) at step size η: the problem's γ, this ℓ2 and
@@ -547,7 +560,9 @@ impl AlgorithmProblem {
         let params = self.params(problem, alpha, beta, settings.eta);
         let m = problem.moments.mixture(alpha, beta);
         let wz = self.trace_for(problem, &params);
-        let (rate, raw) = self.system(problem, &m, &params, wz.as_deref()).rates(params.eta);
+        let (rate, raw) = self
+            .system(problem, &m, &params, wz.as_deref())
+            .rates(params.eta);
         (rate, raw, super::verdict_of(rate, settings.marginal_tol))
     }
 
@@ -561,8 +576,8 @@ impl AlgorithmProblem {
         if !algo.needs_transitions() {
             return None;
         }
-        let same = params.gamma == problem.gamma
-            && params.algorithm.lambda() == self.settings.lambda();
+        let same =
+            params.gamma == problem.gamma && params.algorithm.lambda() == self.settings.lambda();
         match (&self.wz, same) {
             (Some(wz), true) => Some(std::borrow::Cow::Borrowed(wz)),
             _ => {
@@ -660,7 +675,11 @@ impl AlgorithmProblem {
                         }
                     })
                     .collect();
-                let z0 = theta0.iter().copied().chain(std::iter::repeat_n(0.0, k)).collect();
+                let z0 = theta0
+                    .iter()
+                    .copied()
+                    .chain(std::iter::repeat_n(0.0, k))
+                    .collect();
                 (2 * k, kmat, u, z0, 1, None)
             }
             Algorithm::Target => {
@@ -800,7 +819,9 @@ impl AlgorithmProblem {
                 let next_t = Mat::from_fn(n, k, |i, j| rows.next_phi[(i, j)] - m[j]);
                 for _ in 0..iters {
                     let delta: Vec<f64> = (0..n)
-                        .map(|i| rows.reward[i] + gamma * mv(&next_t, &theta, i) - mv(&phi_t, &theta, i))
+                        .map(|i| {
+                            rows.reward[i] + gamma * mv(&next_t, &theta, i) - mv(&phi_t, &theta, i)
+                        })
                         .collect();
                     let y: Vec<f64> = (0..n).map(|i| mv(wz, &delta, i)).collect();
                     let next: Vec<f64> = (0..k)
@@ -1037,7 +1058,12 @@ impl System {
             }
         });
         let mut base_scale = 0.0f64;
-        let mut z: Vec<f64> = self.z0.iter().copied().chain(std::iter::once(1.0)).collect();
+        let mut z: Vec<f64> = self
+            .z0
+            .iter()
+            .copied()
+            .chain(std::iter::once(1.0))
+            .collect();
         let mut z_scale = 0.0f64;
         let rescale = |z: &mut Vec<f64>, scale: &mut f64| {
             let mx = z.iter().fold(0.0f64, |a, v| a.max(v.abs()));
@@ -1079,7 +1105,11 @@ impl System {
                     .map(|i| if i < 2 * k { z[i % k] } else { z[k] })
                     .collect();
                 let after = apply(&mat_pow(g, r), &full);
-                z = after[..k].iter().copied().chain(std::iter::once(after[2 * k])).collect();
+                z = after[..k]
+                    .iter()
+                    .copied()
+                    .chain(std::iter::once(after[2 * k]))
+                    .collect();
                 rescale(&mut z, &mut z_scale);
             }
         }
@@ -1152,7 +1182,9 @@ mod tests {
     }
 
     fn solve(p: &Problem, a: AlgorithmSettings, ab: (f64, f64), s: &SolveSettings) -> PixelResult {
-        AlgorithmProblem::new(p, a, 0.0).unwrap().solve(p, ab.0, ab.1, s)
+        AlgorithmProblem::new(p, a, 0.0)
+            .unwrap()
+            .solve(p, ab.0, ab.1, s)
     }
 
     /// Power and the literal loop agree for every algorithm on Baird, at points that
@@ -1226,7 +1258,12 @@ mod tests {
                     r.ln_vbar,
                     td0.ln_vbar
                 );
-                assert!((r.rate - td0.rate).abs() < 1e-12, "{a:?} {ab:?}: rate {} vs {}", r.rate, td0.rate);
+                assert!(
+                    (r.rate - td0.rate).abs() < 1e-12,
+                    "{a:?} {ab:?}: rate {} vs {}",
+                    r.rate,
+                    td0.rate
+                );
                 assert_eq!(r.verdict, td0.verdict, "{a:?} {ab:?}");
             }
         }
@@ -1240,7 +1277,10 @@ mod tests {
         let p = baird::problem();
         let s = settings(50_000, Method::Power);
         let verdict = |a: AlgorithmSettings| solve(&p, a, (0.0, 0.0), &s).verdict;
-        assert_eq!(verdict(AlgorithmSettings::new(Algorithm::Td0)), Verdict::Diverges);
+        assert_eq!(
+            verdict(AlgorithmSettings::new(Algorithm::Td0)),
+            Verdict::Diverges
+        );
         for l in [0.0, 0.5, 0.9] {
             let a = AlgorithmSettings {
                 trace_decay: Some(l),
@@ -1248,8 +1288,14 @@ mod tests {
             };
             assert_eq!(verdict(a), Verdict::Diverges, "TD({l})");
         }
-        assert_eq!(verdict(AlgorithmSettings::new(Algorithm::Tdc)), Verdict::Converges);
-        assert_eq!(verdict(AlgorithmSettings::new(Algorithm::Etd)), Verdict::Converges);
+        assert_eq!(
+            verdict(AlgorithmSettings::new(Algorithm::Tdc)),
+            Verdict::Converges
+        );
+        assert_eq!(
+            verdict(AlgorithmSettings::new(Algorithm::Etd)),
+            Verdict::Converges
+        );
     }
 
     #[test]

@@ -358,7 +358,10 @@ impl<'a> Prepared<'a> {
                 .collect();
         }
         if let Some(a) = &self.algorithm {
-            return pts.iter().map(|&(al, be)| a.solve(p, al, be, settings)).collect();
+            return pts
+                .iter()
+                .map(|&(al, be)| a.solve(p, al, be, settings))
+                .collect();
         }
         let rule = Rule::new(
             arith::norm(&p.theta0),
