@@ -423,6 +423,11 @@ pub struct AlgorithmProblem {
     l2: f64,
     /// TD(λ) / ETD: W Z = W (I − γλP)⁻¹ (n × n) over the rows.
     wz: Option<Mat<f64>>,
+    /// The problem has rows and transitions P with PΦ = Φ′ (the lane path's reduced
+    /// maps need them; TDC, GTD2 and `target` themselves need only moments).
+    transitions_valid: bool,
+    /// P has full rank (σ_min > 10⁻⁸ σ_max): TDC then has no invisible modes (lane path).
+    transitions_full_rank: bool,
 }
 
 /// Largest |PΦ − Φ'| accepted, relative to max(1, max|Φ'|), before P is refused as not
@@ -470,11 +475,45 @@ impl AlgorithmProblem {
         } else {
             None
         };
-        Ok(AlgorithmProblem { settings, l2, wz })
+        let transitions_valid = match (&problem.rows, &problem.transition) {
+            (Some(_), Some(p)) => check_transition(problem, p).is_ok(),
+            _ => false,
+        };
+        let transitions_full_rank = transitions_valid
+            && problem.transition.as_ref().is_some_and(|p| {
+                p.singular_values().is_ok_and(|s| {
+                    let (hi, lo) = s
+                        .iter()
+                        .fold((0.0f64, f64::INFINITY), |(h, l), v| (h.max(*v), l.min(*v)));
+                    lo > 1e-8 * hi
+                })
+            });
+        Ok(AlgorithmProblem {
+            settings,
+            l2,
+            wz,
+            transitions_valid,
+            transitions_full_rank,
+        })
     }
 
     pub fn settings(&self) -> &AlgorithmSettings {
         &self.settings
+    }
+
+    /// The ℓ2 coefficient of the θ-step.
+    pub fn l2(&self) -> f64 {
+        self.l2
+    }
+
+    /// Whether the problem has rows and valid transitions (PΦ = Φ′).
+    pub(super) fn transitions_valid(&self) -> bool {
+        self.transitions_valid
+    }
+
+    /// Whether the valid transitions P have full rank.
+    pub(super) fn transitions_full_rank(&self) -> bool {
+        self.transitions_full_rank
     }
 
     /// One pixel: ln V̄ after `settings.iters` updates, rate, floor, verdict.
@@ -566,8 +605,17 @@ impl AlgorithmProblem {
         (rate, raw, super::verdict_of(rate, settings.marginal_tol))
     }
 
+    /// (rate, raw rate) of one pixel with every parameter given, from the dense map's
+    /// eigenvalues and eigenvectors (the reference the lane path falls back to).
+    pub(super) fn rates_params(&self, problem: &Problem, params: &PixelParams) -> (f64, f64) {
+        let m = problem.moments.mixture(params.alpha, params.beta);
+        let wz = self.trace_for(problem, params);
+        self.system(problem, &m, params, wz.as_deref())
+            .rates(params.eta)
+    }
+
     /// W Z for `params`: the prepared one when its γ and λ are the prepared ones.
-    fn trace_for<'s>(
+    pub(super) fn trace_for<'s>(
         &'s self,
         problem: &Problem,
         params: &PixelParams,

@@ -253,9 +253,9 @@ fn measure_lanes<const AVX512: bool>(batch: &Batch) -> BatchMeasure {
         }
         let (b0, b1) = bufs.split_at_mut(1);
         let e = if cur == 0 {
-            square::<AVX512>(&b0[0], n, &mut pend, &mut b1[0])
+            square::<AVX512, N>(&b0[0], n, &mut pend, &mut b1[0])
         } else {
-            square::<AVX512>(&b1[0], n, &mut pend, &mut b0[0])
+            square::<AVX512, N>(&b1[0], n, &mut pend, &mut b0[0])
         };
         cur = 1 - cur;
         for l in 0..LANES {
@@ -322,7 +322,7 @@ fn measure_lanes<const AVX512: bool>(batch: &Batch) -> BatchMeasure {
     }
     SCRATCH.set(scratch);
     hessenberg(&mut k, n);
-    let qr = hessenberg_qr::<AVX512>(&mut k, n);
+    let qr = hessenberg_qr::<AVX512, N>(&mut k, n);
     let (mut rate, mut raw) = (ZERO, ZERO);
     let mut rate_ok = [true; LANES];
     for (l, st) in qr.iter().enumerate() {
@@ -353,14 +353,14 @@ fn measure_lanes<const AVX512: bool>(batch: &Batch) -> BatchMeasure {
 
 /// z ← B̂ z per lane (B̂ = S · pend), rescaled by a power of two.
 #[inline(always)]
-fn apply(
-    s: &[[LaneVec; N]; N],
+pub(super) fn apply<const M: usize>(
+    s: &[[LaneVec; M]; M],
     pend: &LaneVec,
     b_exp: &[i64; LANES],
-    z: &mut [LaneVec; N],
+    z: &mut [LaneVec; M],
     z_exp: &mut [i64; LANES],
 ) {
-    let mut nz = [ZERO; N];
+    let mut nz = [ZERO; M];
     for (nzi, si) in nz.iter_mut().zip(s) {
         let mut acc = ZERO;
         for (sij, zj) in si.iter().zip(z.iter()) {
@@ -391,11 +391,11 @@ fn apply(
 /// all-but-vanishing square) out is scaled at once and pend = 1, so pend² never
 /// leaves the normal range. Entries beyond the system's size are zero and stay zero.
 #[inline(always)]
-fn square<const AVX512: bool>(
-    s: &[[LaneVec; N]; N],
+pub(super) fn square<const AVX512: bool, const M: usize>(
+    s: &[[LaneVec; M]; M],
     n: usize,
     pend: &mut LaneVec,
-    out: &mut [[LaneVec; N]; N],
+    out: &mut [[LaneVec; M]; M],
 ) -> [i64; LANES] {
     #[cfg(target_arch = "x86_64")]
     if AVX512 {
@@ -432,7 +432,12 @@ const PEND_MAX: f64 = 2.5822498780869086e120;
 /// it is (0, …, 0, c² · p2), the product the full sum would round to. Returns
 /// |c² · p2| per lane (rows beyond n are zero in both buffers and stay so).
 #[inline(always)]
-fn last_row(s: &[[LaneVec; N]; N], n: usize, p2: &LaneVec, out: &mut [[LaneVec; N]; N]) -> LaneVec {
+fn last_row<const M: usize>(
+    s: &[[LaneVec; M]; M],
+    n: usize,
+    p2: &LaneVec,
+    out: &mut [[LaneVec; M]; M],
+) -> LaneVec {
     let mut mx = ZERO;
     for l in 0..LANES {
         let c = s[n][n][l];
@@ -444,15 +449,15 @@ fn last_row(s: &[[LaneVec; N]; N], n: usize, p2: &LaneVec, out: &mut [[LaneVec; 
 
 /// out = S² · p2 per lane, rows 0..n by fused multiply-adds; returns the largest |entry| per lane (NaNs ignored).
 #[inline(always)]
-fn square_portable(
-    s: &[[LaneVec; N]; N],
+fn square_portable<const M: usize>(
+    s: &[[LaneVec; M]; M],
     n: usize,
     p2: &LaneVec,
-    out: &mut [[LaneVec; N]; N],
+    out: &mut [[LaneVec; M]; M],
 ) -> LaneVec {
     let mut mx = last_row(s, n, p2, out);
     for (out_row, s_row) in out.iter_mut().zip(s.iter()).take(n) {
-        let mut acc = [ZERO; N];
+        let mut acc = [ZERO; M];
         for (sik, s_k) in s_row.iter().zip(s.iter()).take(n) {
             for (a, skj) in acc.iter_mut().zip(s_k) {
                 for l in 0..LANES {
@@ -483,11 +488,11 @@ fn square_portable(
 /// fused operations in the same order, and exact scalings, so the same bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-fn square_avx512(
-    s: &[[LaneVec; N]; N],
+fn square_avx512<const M: usize>(
+    s: &[[LaneVec; M]; M],
     n: usize,
     pend: &mut LaneVec,
-    out: &mut [[LaneVec; N]; N],
+    out: &mut [[LaneVec; M]; M],
 ) -> [i64; LANES] {
     use avx512::LaneRegs;
     use std::arch::x86_64::*;
@@ -504,7 +509,7 @@ fn square_avx512(
         // are hoisted out of the row loop, and most of them spilled to the stack.
         let s = std::hint::black_box(s);
         let (out_i, s_i) = (&mut out[i], &s[i]);
-        let mut acc = [zero; N];
+        let mut acc = [zero; M];
         for (sik, s_k) in s_i.iter().zip(s.iter()).take(n) {
             let sik = LaneRegs::ld(sik);
             for (a, skj) in acc.iter_mut().zip(s_k) {
@@ -513,22 +518,30 @@ fn square_avx512(
         }
         // k = n, column n only (see `square_portable`); a select per column keeps
         // the accumulators in registers.
-        let last = LaneRegs::ld(&s_i[n]).fmadd(LaneRegs::ld(&s[n][n]), acc[n.min(N - 1)]);
+        let last = LaneRegs::ld(&s_i[n]).fmadd(LaneRegs::ld(&s[n][n]), acc[n.min(M - 1)]);
         for (j, a) in acc.iter_mut().enumerate() {
             if j == n {
                 *a = last;
             }
         }
-        let mut m = [zero; N];
+        let mut m = [zero; M];
         for ((o, a), mj) in out_i.iter_mut().zip(acc).zip(m.iter_mut()) {
             let v = a.mul(p2);
             v.st(o);
             // max(|v|, 0) is 0 where |v| is NaN: the row's maximum below ignores
-            // NaNs, like f64::max, in a tree instead of a chain.
+            // NaNs, like f64::max, in a tree instead of a chain (a maximum of
+            // non-NaN values is exact in any order).
             *mj = v.abs().max(zero);
         }
-        let m4 = [0, 1, 2, 3].map(|j| m[2 * j].max(m[2 * j + 1]));
-        mx = m4[0].max(m4[1]).max(m4[2].max(m4[3])).max(mx);
+        let mut width = M;
+        while width > 1 {
+            let half = width.div_ceil(2);
+            for j in 0..width / 2 {
+                m[j] = m[j].max(m[j + half]);
+            }
+            width = half;
+        }
+        mx = m[0].max(mx);
     }
     let mut inv = zero;
     let mut ea = [0i64; LANES];
@@ -577,7 +590,7 @@ fn square_avx512(
 
 /// `qr::eigenvalues`' Householder reduction per lane (lanes with nothing to reflect keep their values).
 #[inline(always)]
-fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
+pub(super) fn hessenberg<const M: usize>(a: &mut [[LaneVec; M]; M], n: usize) {
     for k in 0..n.saturating_sub(2) {
         let mut nsq = [sum_init(); LANES];
         for ai in &a[k + 1..n] {
@@ -585,7 +598,7 @@ fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
                 nsq[l] += ai[k][l].powi(2);
             }
         }
-        let mut v = [ZERO; N];
+        let mut v = [ZERO; M];
         let mut act = [false; LANES];
         let mut beta = ZERO;
         let mut vtv = [sum_init(); LANES];
@@ -612,7 +625,7 @@ fn hessenberg(a: &mut [[LaneVec; N]; N], n: usize) {
             continue;
         }
         // A ← (I − β v vᵀ) A.
-        let mut w = [ZERO; N];
+        let mut w = [ZERO; M];
         for (vi, ai) in v[k + 1..n].iter().zip(&a[k + 1..n]) {
             for (wj, aij) in w[..n].iter_mut().zip(&ai[..n]) {
                 for l in 0..LANES {
@@ -668,12 +681,12 @@ thread_local! {
 }
 
 /// One lane of a batch of matrices, as the QR bookkeeping sees it.
-struct Lane<'a> {
-    h: &'a mut [[LaneVec; N]; N],
+struct Lane<'a, const M: usize> {
+    h: &'a mut [[LaneVec; M]; M],
     l: usize,
 }
 
-impl Entries for Lane<'_> {
+impl<const M: usize> Entries for Lane<'_, M> {
     #[inline(always)]
     fn at(&self, i: usize, j: usize) -> f64 {
         self.h[i][j][self.l]
@@ -688,8 +701,11 @@ impl Entries for Lane<'_> {
 /// (scalar code), the bulge chase runs for all lanes at once. Each lane's
 /// eigenvalues and whether its QR failed are in its state.
 #[inline(always)]
-fn hessenberg_qr<const AVX512: bool>(h: &mut [[LaneVec; N]; N], n: usize) -> [QrState<N>; LANES] {
-    let mut st: [QrState<N>; LANES] =
+pub(super) fn hessenberg_qr<const AVX512: bool, const M: usize>(
+    h: &mut [[LaneVec; M]; M],
+    n: usize,
+) -> [QrState<M>; LANES] {
+    let mut st: [QrState<M>; LANES] =
         std::array::from_fn(|l| QrState::new(&Lane { h: &mut *h, l }, n));
     loop {
         let mut steps: [Option<Step>; LANES] = [None; LANES];
@@ -727,8 +743,8 @@ fn hessenberg_qr<const AVX512: bool>(h: &mut [[LaneVec; N]; N], n: usize) -> [Qr
         #[cfg(target_arch = "x86_64")]
         let (negate, row, lo_le): (
             avx512::LaneMask,
-            [avx512::LaneMask; N],
-            [avx512::LaneMask; N],
+            [avx512::LaneMask; M],
+            [avx512::LaneMask; M],
         ) = (
             lane_bits(|l| lo[l] != ms[l]),
             std::array::from_fn(|j| lane_bits(|l| j <= nus[l])),
@@ -868,16 +884,16 @@ fn hessenberg_qr<const AVX512: bool>(h: &mut [[LaneVec; N]; N], n: usize) -> [Qr
 
 /// Lane masks (bit l for lane l) of one bulge-chase position k, see [`hessenberg_qr`].
 #[cfg(target_arch = "x86_64")]
-struct StepMasks {
+struct StepMasks<const M: usize> {
     act: avx512::LaneMask,
     last: avx512::LaneMask,
     first: avx512::LaneMask,
     /// The first reflector negates h[k][k−1] (the step starts below the active block).
     negate: avx512::LaneMask,
     /// row[j]: column j is inside the lane's block (j ≤ nu).
-    row: [avx512::LaneMask; N],
+    row: [avx512::LaneMask; M],
     /// col[i]: row i is inside the lane's column update (lo ≤ i ≤ min(nu, k + 3)).
-    col: [avx512::LaneMask; N],
+    col: [avx512::LaneMask; M],
 }
 
 /// The bulge chase at position k of [`hessenberg_qr`] (reflector, row update, column
@@ -887,11 +903,11 @@ struct StepMasks {
 #[target_feature(enable = "avx512f,fma")]
 // j indexes three rows of h at once.
 #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
-fn bulge_step_avx512(
-    h: &mut [[LaneVec; N]; N],
+fn bulge_step_avx512<const M: usize>(
+    h: &mut [[LaneVec; M]; M],
     k: usize,
     kmax: usize,
-    m: &StepMasks,
+    m: &StepMasks<M>,
     p: &mut LaneVec,
     q: &mut LaneVec,
     r: &mut LaneVec,
@@ -1010,7 +1026,7 @@ pub(super) mod tests {
         h: &mut [[LaneVec; N]; N],
         n: usize,
     ) -> [Option<LaneEig>; LANES] {
-        let st = hessenberg_qr::<AVX512>(h, n);
+        let st = hessenberg_qr::<AVX512, N>(h, n);
         std::array::from_fn(|l| (!st[l].failed).then_some((st[l].values, st[l].count)))
     }
 
@@ -1118,9 +1134,9 @@ pub(super) mod tests {
             let run = |wide: bool| {
                 let (mut out, mut p) = ([[ZERO; N]; N], pend);
                 let e = if wide {
-                    square::<true>(&sm, n, &mut p, &mut out)
+                    square::<true, N>(&sm, n, &mut p, &mut out)
                 } else {
-                    square::<false>(&sm, n, &mut p, &mut out)
+                    square::<false, N>(&sm, n, &mut p, &mut out)
                 };
                 (out, p, e)
             };

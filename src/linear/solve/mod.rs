@@ -41,6 +41,7 @@
 //!   random-feature variants), with its lane type in `simd`. Lanes give the scalar
 //!   path's rates bit for bit; lanes whose rate needs eigenvectors are handed back
 //!   here and take the scalar rate.
+mod algo_lanes;
 pub mod algorithm;
 mod arith;
 mod lanes;
@@ -351,17 +352,18 @@ impl<'a> Prepared<'a> {
     /// α, β): a single pixel goes the same way as a grid of them.
     pub fn solve_many(&self, pts: &[(f64, f64)], settings: &SolveSettings) -> Vec<PixelResult> {
         let p: &Problem = &self.problem;
-        if let (Some(a), Some(g)) = (&self.algorithm, &self.params) {
-            return pts
-                .iter()
-                .map(|&(x, y)| a.solve_params(p, &g.base.with(g.x, x).with(g.y, y), settings))
-                .collect();
-        }
         if let Some(a) = &self.algorithm {
-            return pts
-                .iter()
-                .map(|&(al, be)| a.solve(p, al, be, settings))
-                .collect();
+            let params: Vec<algorithm::PixelParams> = match &self.params {
+                Some(g) => pts
+                    .iter()
+                    .map(|&(x, y)| g.base.with(g.x, x).with(g.y, y))
+                    .collect(),
+                None => pts
+                    .iter()
+                    .map(|&(al, be)| a.params(p, al, be, settings.eta))
+                    .collect(),
+            };
+            return self.solve_algorithm(a, &params, settings);
         }
         let rule = Rule::new(
             arith::norm(&p.theta0),
@@ -408,6 +410,60 @@ impl<'a> Prepared<'a> {
                 })
                 .collect()
         }
+    }
+
+    /// Pixels of an algorithm other than TD(0), each with all its parameters: runs of
+    /// consecutive pixels that share every parameter but (α, β) go through the lane
+    /// path where it applies ([`algo_lanes::fits`]), the others through the dense
+    /// reference path. A pixel's result depends only on its own parameters.
+    fn solve_algorithm(
+        &self,
+        a: &algorithm::AlgorithmProblem,
+        params: &[algorithm::PixelParams],
+        settings: &SolveSettings,
+    ) -> Vec<PixelResult> {
+        let p: &Problem = &self.problem;
+        let shared = |q: &algorithm::PixelParams| algorithm::PixelParams {
+            alpha: 0.0,
+            beta: 0.0,
+            ..*q
+        };
+        let rule = Rule::new(
+            algo_lanes::start_norm(p, a),
+            &DroppedFeatures::default(),
+            settings.iters,
+            settings.marginal_tol,
+        );
+        let mut out = Vec::with_capacity(params.len());
+        let mut start = 0;
+        while start < params.len() {
+            let base = shared(&params[start]);
+            let len = params[start..]
+                .iter()
+                .take_while(|q| shared(q) == base)
+                .count();
+            let run = &params[start..start + len];
+            start += len;
+            if settings.method != Method::Power || !algo_lanes::fits(p, a, &base) {
+                out.extend(run.iter().map(|q| a.solve_params(p, q, settings)));
+                continue;
+            }
+            let w = a.trace_for(p, &base);
+            let pts: Vec<(f64, f64)> = run.iter().map(|q| (q.alpha, q.beta)).collect();
+            for (c, qs) in pts.chunks(BATCH).zip(run.chunks(BATCH)) {
+                let lanes = algo_lanes::measure(p, a, &base, w.as_deref(), c, settings.iters);
+                out.extend(lanes.iter().zip(qs).map(|(lane, q)| {
+                    let rates = lane.rates.unwrap_or_else(|| a.rates_params(p, q));
+                    rule.result(Measured {
+                        ln_vbar: lane.ln_vbar,
+                        ln_theta: lane.ln_state,
+                        rates,
+                        max_phi: lane.max_phi,
+                    })
+                }));
+            }
+        }
+        out
     }
 }
 
