@@ -8,8 +8,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/algorithms}
-cargo build --release --quiet
-bin=target/release/crossnorm
+# CROSSNORM: a crossnorm binary to use instead of building one here.
+bin=${CROSSNORM:-}
+if [ -z "$bin" ]; then
+  cargo build --release --quiet
+  bin=target/release/crossnorm
+fi
 mkdir -p figures/algorithms
 runs=(
   "td0|"

@@ -12,8 +12,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/target-network}; walker=${2:-}; wgrid=${3:-11}
-cargo build --release --quiet
-bin=target/release/crossnorm
+# CROSSNORM: a crossnorm binary to use instead of building one here.
+bin=${CROSSNORM:-}
+if [ -z "$bin" ]; then
+  cargo build --release --quiet
+  bin=target/release/crossnorm
+fi
 run() { # NAME PROBLEM FLAGS...
   local name=$1 problem=$2
   shift 2
@@ -33,15 +37,21 @@ if [ -n "$walker" ]; then
   names+=(walker-target-eta-tau walker-target-alpha-tau)
 fi
 table=figures/algorithms/target-table.md
-{
-  echo "| diagram | converge | diverge | marginal | floor |"
-  echo "|---|---|---|---|---|"
-  for n in "${names[@]}"; do
-    python3 - "$out/$n/summary.json" "$n" <<'PY'
-import json, sys
-s = json.load(open(sys.argv[1]))
-print(f"| {sys.argv[2]} | {s['converging']} | {s['diverging']} | {s['marginal']} | {s['floor']:.1f} |")
+# Rows of diagrams not drawn by this invocation (the Walker2d ones without a problem
+# file) are kept from the existing table.
+python3 - "$table" "$out" "${names[@]}" <<'PY'
+import json, os, sys
+table, out, names = sys.argv[1], sys.argv[2], sys.argv[3:]
+rows = {}
+if os.path.exists(table):
+    for line in open(table).read().splitlines()[2:]:
+        rows[line.split("|")[1].strip()] = line
+for n in names:
+    s = json.load(open(os.path.join(out, n, "summary.json")))
+    rows[n] = f"| {n} | {s['converging']} | {s['diverging']} | {s['marginal']} | {s['floor']:.1f} |"
+with open(table + ".tmp", "w") as f:
+    f.write("| diagram | converge | diverge | marginal | floor |\n|---|---|---|---|---|\n")
+    f.write("".join(r + "\n" for r in rows.values()))
+os.replace(table + ".tmp", table)
 PY
-  done
-} >"$table"
 echo "figures/algorithms/*target*.png and $table updated from $out"

@@ -39,7 +39,7 @@ use super::algorithm::{Algorithm, AlgorithmProblem, PixelParams};
 use super::arith::sum_init;
 use super::lanes::{apply, hessenberg, hessenberg_qr, square};
 use super::rate::{eigenvalue_rates, raw_rate_floor, AMBIGUOUS, LN_ZERO, ZERO_TOL};
-use super::simd::{dot, dot_shared, LaneVec, LANES, ONE, ZERO};
+use super::simd::{dot, dot_shared, LaneVec, AVX2, AVX512, LANES, ONE, PORTABLE, ZERO};
 use faer::Mat;
 
 /// Storage size of a reduced matrix: the augmented 2n + 1 system fits for n ≤ 7.
@@ -151,11 +151,11 @@ fn measure_best_build(batch: &Batch) -> Vec<AlgoLaneResult> {
     {
         #[target_feature(enable = "avx512f,fma")]
         fn avx512(batch: &Batch) -> Vec<AlgoLaneResult> {
-            measure_lanes::<true>(batch)
+            measure_lanes::<AVX512>(batch)
         }
         #[target_feature(enable = "avx2,fma")]
         fn avx2(batch: &Batch) -> Vec<AlgoLaneResult> {
-            measure_lanes::<false>(batch)
+            measure_lanes::<AVX2>(batch)
         }
         let fma = std::is_x86_feature_detected!("fma");
         if fma && std::is_x86_feature_detected!("avx512f") {
@@ -167,13 +167,13 @@ fn measure_best_build(batch: &Batch) -> Vec<AlgoLaneResult> {
             return unsafe { avx2(batch) };
         }
     }
-    measure_lanes::<false>(batch)
+    measure_lanes::<PORTABLE>(batch)
 }
 
 type Mat16 = [[LaneVec; M]; M];
 
 #[inline(always)]
-fn measure_lanes<const AVX512: bool>(batch: &Batch) -> Vec<AlgoLaneResult> {
+fn measure_lanes<const KERNEL: u8>(batch: &Batch) -> Vec<AlgoLaneResult> {
     let Batch {
         problem,
         algorithm,
@@ -420,9 +420,9 @@ fn measure_lanes<const AVX512: bool>(batch: &Batch) -> Vec<AlgoLaneResult> {
         }
         let (b0, b1) = bufs.split_at_mut(1);
         let e = if cur == 0 {
-            square::<AVX512, M>(&b0[0], r, &mut pend, &mut b1[0])
+            square::<KERNEL, M>(&b0[0], r, &mut pend, &mut b1[0])
         } else {
-            square::<AVX512, M>(&b1[0], r, &mut pend, &mut b0[0])
+            square::<KERNEL, M>(&b1[0], r, &mut pend, &mut b0[0])
         };
         cur = 1 - cur;
         for l in 0..LANES {
@@ -478,10 +478,10 @@ fn measure_lanes<const AVX512: bool>(batch: &Batch) -> Vec<AlgoLaneResult> {
         }
     }
     hessenberg(&mut *k, r);
-    let qr = hessenberg_qr::<AVX512, M>(&mut *k, r);
+    let qr = hessenberg_qr::<KERNEL, M>(&mut *k, r);
     let dh_qr = if matches!(algo, Algorithm::Tdc | Algorithm::Gtd2) {
         hessenberg(&mut dh, n);
-        Some(hessenberg_qr::<AVX512, MS>(&mut dh, n))
+        Some(hessenberg_qr::<KERNEL, MS>(&mut dh, n))
     } else {
         None
     };

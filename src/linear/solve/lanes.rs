@@ -41,7 +41,9 @@ use super::qr::{Entries, QrState, Step};
 use super::rate::{eigenvalue_rates, raw_rate_floor, zero_band, LN_ZERO};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{avx512, lane_bits};
-use super::simd::{dot, dot_shared, max_abs_lanes, scales, LaneVec, LANES, ONE, ZERO};
+use super::simd::{
+    dot, dot_shared, max_abs_lanes, scales, LaneVec, AVX2, AVX512, LANES, ONE, PORTABLE, ZERO,
+};
 
 /// Storage size of a matrix: the augmented (r + 1) × (r + 1) system fits for r ≤ 7.
 const N: usize = 8;
@@ -132,11 +134,11 @@ fn measure_best_build(batch: &Batch) -> BatchMeasure {
     {
         #[target_feature(enable = "avx512f,fma")]
         fn avx512(batch: &Batch) -> BatchMeasure {
-            measure_lanes::<true>(batch)
+            measure_lanes::<AVX512>(batch)
         }
         #[target_feature(enable = "avx2,fma")]
         fn avx2(batch: &Batch) -> BatchMeasure {
-            measure_lanes::<false>(batch)
+            measure_lanes::<AVX2>(batch)
         }
         let fma = std::is_x86_feature_detected!("fma");
         if fma && std::is_x86_feature_detected!("avx512f") {
@@ -148,12 +150,12 @@ fn measure_best_build(batch: &Batch) -> BatchMeasure {
             return unsafe { avx2(batch) };
         }
     }
-    measure_lanes::<false>(batch)
+    measure_lanes::<PORTABLE>(batch)
 }
 
 /// `AVX512`: compiled for CPUs with AVX-512F and FMA (hand-written squaring).
 #[inline(always)]
-fn measure_lanes<const AVX512: bool>(batch: &Batch) -> BatchMeasure {
+fn measure_lanes<const KERNEL: u8>(batch: &Batch) -> BatchMeasure {
     let Batch {
         problem,
         ref alpha,
@@ -253,9 +255,9 @@ fn measure_lanes<const AVX512: bool>(batch: &Batch) -> BatchMeasure {
         }
         let (b0, b1) = bufs.split_at_mut(1);
         let e = if cur == 0 {
-            square::<AVX512, N>(&b0[0], n, &mut pend, &mut b1[0])
+            square::<KERNEL, N>(&b0[0], n, &mut pend, &mut b1[0])
         } else {
-            square::<AVX512, N>(&b1[0], n, &mut pend, &mut b0[0])
+            square::<KERNEL, N>(&b1[0], n, &mut pend, &mut b0[0])
         };
         cur = 1 - cur;
         for l in 0..LANES {
@@ -322,7 +324,7 @@ fn measure_lanes<const AVX512: bool>(batch: &Batch) -> BatchMeasure {
     }
     SCRATCH.set(scratch);
     hessenberg(&mut k, n);
-    let qr = hessenberg_qr::<AVX512, N>(&mut k, n);
+    let qr = hessenberg_qr::<KERNEL, N>(&mut k, n);
     let (mut rate, mut raw) = (ZERO, ZERO);
     let mut rate_ok = [true; LANES];
     for (l, st) in qr.iter().enumerate() {
@@ -391,21 +393,29 @@ pub(super) fn apply<const M: usize>(
 /// all-but-vanishing square) out is scaled at once and pend = 1, so pend² never
 /// leaves the normal range. Entries beyond the system's size are zero and stay zero.
 #[inline(always)]
-pub(super) fn square<const AVX512: bool, const M: usize>(
+pub(super) fn square<const KERNEL: u8, const M: usize>(
     s: &[[LaneVec; M]; M],
     n: usize,
     pend: &mut LaneVec,
     out: &mut [[LaneVec; M]; M],
 ) -> [i64; LANES] {
     #[cfg(target_arch = "x86_64")]
-    if AVX512 {
-        // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
+    if KERNEL == AVX512 {
+        // SAFETY: KERNEL is AVX512 only in the build for CPUs with AVX-512F and FMA.
         return unsafe { square_avx512(s, n, pend, out) };
     }
     let mut p2 = ZERO;
     for l in 0..LANES {
         p2[l] = pend[l] * pend[l];
     }
+    #[cfg(target_arch = "x86_64")]
+    let mx = if KERNEL == AVX2 {
+        // SAFETY: KERNEL is AVX2 only in the build for CPUs with AVX2 and FMA.
+        unsafe { square_avx2(s, n, &p2, out) }
+    } else {
+        square_portable(s, n, &p2, out)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
     let mx = square_portable(s, n, &p2, out);
     let (inv, e) = scales(&mx);
     let far: [bool; LANES] = std::array::from_fn(|l| !(PEND_MIN..=PEND_MAX).contains(&inv[l]));
@@ -422,6 +432,64 @@ pub(super) fn square<const AVX512: bool, const M: usize>(
         pend[l] = if far[l] { 1.0 } else { inv[l] };
     }
     e
+}
+
+/// Seconds per squaring of one batch ([`LANES`] pixels) of the augmented n-dimensional
+/// system (n + 1 rows, storage 8 for n ≤ 7 as TD(0)'s, 16 up to 15 as the algorithms'),
+/// with the kernel this CPU runs: the best of `reps` runs of 64 squarings (what `bench
+/// phase` turns into cycles per pixel-squaring). Also the multiply-adds per lane of one
+/// squaring as the kernel does them (whole blocks of eight columns for AVX2 and AVX-512,
+/// all storage columns for the portable code).
+pub fn time_squarings(n: usize, reps: usize) -> (f64, usize) {
+    assert!((1..16).contains(&n), "time_squarings: 1 ≤ n ≤ 15");
+    if n < N {
+        time_squarings_in::<N>(n, reps)
+    } else {
+        time_squarings_in::<16>(n, reps)
+    }
+}
+
+fn time_squarings_in<const M: usize>(n: usize, reps: usize) -> (f64, usize) {
+    let mut a = Box::new([[ZERO; M]; M]);
+    for i in 0..n {
+        for j in 0..=n {
+            for l in 0..LANES {
+                // I + a small irregular part: powers neither vanish nor overflow.
+                let x = ((i * 7 + j * 3 + l) % 11) as f64 * 1e-3 - 5e-3;
+                a[i][j][l] = x + if i == j { 1.0 } else { 0.0 };
+            }
+        }
+    }
+    a[n][n] = ONE;
+    let kernel = super::simd::kernel_name();
+    let mut best = f64::INFINITY;
+    for _ in 0..reps.max(1) {
+        let mut bufs = Box::new([*a, [[ZERO; M]; M]]);
+        let mut pend = ONE;
+        let t = std::time::Instant::now();
+        for step in 0..64 {
+            let (b0, b1) = bufs.split_at_mut(1);
+            let (src, dst) = if step % 2 == 0 {
+                (&b0[0], &mut b1[0])
+            } else {
+                (&b1[0], &mut b0[0])
+            };
+            let e = match kernel {
+                "avx512" => square::<AVX512, M>(src, n, &mut pend, dst),
+                "avx2" => square::<AVX2, M>(src, n, &mut pend, dst),
+                _ => square::<PORTABLE, M>(src, n, &mut pend, dst),
+            };
+            std::hint::black_box(e);
+        }
+        best = best.min(t.elapsed().as_secs_f64() / 64.0);
+        std::hint::black_box(&bufs);
+    }
+    let cols = if kernel == "portable" {
+        M
+    } else {
+        (n + 1).div_ceil(8) * 8
+    };
+    (best, n * n * cols + n)
 }
 
 /// The range of pending scales kept lazy (see [`square`]): 2^±400.
@@ -477,6 +545,59 @@ fn square_portable<const M: usize>(
                 let v = o[l].abs();
                 mx[l] = if v > mx[l] { v } else { mx[l] };
             }
+        }
+    }
+    mx
+}
+
+/// [`square_portable`] with AVX2 intrinsics, four lanes at a time: per output row and
+/// group of four lanes, the accumulators of eight columns stay in registers (8 of the
+/// 16 ymm), then the next eight. The same fused multiply-adds in the same order and
+/// the same maximum, so the same bits (columns beyond the system's come out zero, as
+/// in the portable squaring).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn square_avx2<const M: usize>(
+    s: &[[LaneVec; M]; M],
+    n: usize,
+    p2: &LaneVec,
+    out: &mut [[LaneVec; M]; M],
+) -> LaneVec {
+    use super::simd::avx2::{Quad, GROUPS};
+    const BLOCK: usize = 8;
+    const { assert!(M % BLOCK == 0) };
+    let mut mx = last_row(s, n, p2, out);
+    for i in 0..n {
+        for g in 0..GROUPS {
+            let p2g = Quad::ld(p2, g);
+            let mut mxg = Quad::ld(&mx, g);
+            // Whole blocks of eight columns (a constant count keeps them in
+            // registers); columns beyond n are zero in S and come out zero.
+            for cb in (0..=n).step_by(BLOCK) {
+                let mut acc = [Quad::splat(0.0); BLOCK];
+                for kk in 0..n {
+                    let sik = Quad::ld(&s[i][kk], g);
+                    let s_k = &s[kk][cb..cb + BLOCK];
+                    for (a, skj) in acc.iter_mut().zip(s_k) {
+                        *a = sik.fmadd(Quad::ld(skj, g), *a);
+                    }
+                }
+                // k = n, column n only (see `square_portable`); a select per column
+                // keeps the accumulators in registers.
+                let (sin, snn) = (Quad::ld(&s[i][n], g), Quad::ld(&s[n][n], g));
+                for (j, a) in acc.iter_mut().enumerate() {
+                    if cb + j == n {
+                        *a = sin.fmadd(snn, *a);
+                    }
+                }
+                for (a, o) in acc.iter().zip(&mut out[i][cb..cb + BLOCK]) {
+                    let v = a.mul(p2g);
+                    v.st(o, g);
+                    // max(|v|, mx): mx where |v| is NaN, as the portable comparison.
+                    mxg = v.abs().max(mxg);
+                }
+            }
+            mxg.st(&mut mx, g);
         }
     }
     mx
@@ -638,11 +759,20 @@ pub(super) fn hessenberg<const M: usize>(a: &mut [[LaneVec; M]; M], n: usize) {
                 wj[l] *= beta[l];
             }
         }
+        // Every lane active (the common case): the same update without the blend,
+        // which the compiler does not vectorize.
+        let all = act.iter().all(|x| *x);
         for (vi, ai) in v[k + 1..n].iter().zip(&mut a[k + 1..n]) {
             for (aij, wj) in ai[..n].iter_mut().zip(&w[..n]) {
-                for l in 0..LANES {
-                    let new = aij[l] - wj[l] * vi[l];
-                    aij[l] = if act[l] { new } else { aij[l] };
+                if all {
+                    for l in 0..LANES {
+                        aij[l] -= wj[l] * vi[l];
+                    }
+                } else {
+                    for l in 0..LANES {
+                        let new = aij[l] - wj[l] * vi[l];
+                        aij[l] = if act[l] { new } else { aij[l] };
+                    }
                 }
             }
         }
@@ -658,9 +788,15 @@ pub(super) fn hessenberg<const M: usize>(a: &mut [[LaneVec; M]; M], n: usize) {
                 s[l] *= beta[l];
             }
             for (aij, vj) in ai[k + 1..n].iter_mut().zip(&v[k + 1..n]) {
-                for l in 0..LANES {
-                    let new = aij[l] - s[l] * vj[l];
-                    aij[l] = if act[l] { new } else { aij[l] };
+                if all {
+                    for l in 0..LANES {
+                        aij[l] -= s[l] * vj[l];
+                    }
+                } else {
+                    for l in 0..LANES {
+                        let new = aij[l] - s[l] * vj[l];
+                        aij[l] = if act[l] { new } else { aij[l] };
+                    }
                 }
             }
         }
@@ -701,7 +837,7 @@ impl<const M: usize> Entries for Lane<'_, M> {
 /// (scalar code), the bulge chase runs for all lanes at once. Each lane's
 /// eigenvalues and whether its QR failed are in its state.
 #[inline(always)]
-pub(super) fn hessenberg_qr<const AVX512: bool, const M: usize>(
+pub(super) fn hessenberg_qr<const KERNEL: u8, const M: usize>(
     h: &mut [[LaneVec; M]; M],
     n: usize,
 ) -> [QrState<M>; LANES] {
@@ -760,7 +896,7 @@ pub(super) fn hessenberg_qr<const AVX512: bool, const M: usize>(
                 first[l] = k == ms[l];
             }
             #[cfg(target_arch = "x86_64")]
-            if AVX512 {
+            if KERNEL == AVX512 || KERNEL == AVX2 {
                 let near = |i: usize| if i <= k + 3 { avx512::LaneMask::MAX } else { 0 };
                 let masks = StepMasks {
                     act: lane_bits(|l| act[l]),
@@ -770,8 +906,14 @@ pub(super) fn hessenberg_qr<const AVX512: bool, const M: usize>(
                     row,
                     col: std::array::from_fn(|i| lo_le[i] & row[i] & near(i)),
                 };
-                // SAFETY: AVX512 is true only in the build for CPUs with AVX-512F and FMA.
-                unsafe { bulge_step_avx512(h, k, kmax, &masks, &mut p, &mut q, &mut r) };
+                if KERNEL == AVX512 {
+                    // SAFETY: KERNEL is AVX512 only in the build for CPUs with AVX-512F
+                    // and FMA.
+                    unsafe { bulge_step_avx512(h, k, kmax, &masks, &mut p, &mut q, &mut r) };
+                } else {
+                    // SAFETY: KERNEL is AVX2 only in the build for CPUs with AVX2 and FMA.
+                    unsafe { bulge_step_avx2(h, k, kmax, &masks, &mut p, &mut q, &mut r) };
+                }
                 continue;
             }
             let (mut x, mut y, mut zz) = (ZERO, ZERO, ZERO);
@@ -999,6 +1141,110 @@ fn bulge_step_avx512<const M: usize>(
     }
 }
 
+/// [`bulge_step_avx512`] with AVX2 intrinsics, one group of four lanes at a time (the
+/// reflector and the three rows of a group fit in the 16 ymm registers): the same
+/// operations in the same order, unfused, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn bulge_step_avx2<const M: usize>(
+    h: &mut [[LaneVec; M]; M],
+    k: usize,
+    kmax: usize,
+    m: &StepMasks<M>,
+    p: &mut LaneVec,
+    q: &mut LaneVec,
+    r: &mut LaneVec,
+) {
+    use super::simd::avx2::{Mask, Quad, GROUPS};
+    let zero = Quad::splat(0.0);
+    let one = Quad::splat(1.0);
+    let km1 = k.saturating_sub(1);
+    for g in 0..GROUPS {
+        let bits = |b: avx512::LaneMask| Mask::of(b, g);
+        let (act, last, first, negate) = (bits(m.act), bits(m.last), bits(m.first), bits(m.negate));
+        let three = bits(!m.last);
+        let (hp, hq, hr) = (
+            Quad::ld(&h[k][km1], g),
+            Quad::ld(&h[k + 1][km1], g),
+            Quad::ld(&h[k + 2][km1], g),
+        );
+        let rn = Quad::blend(last, hr, zero);
+        let xn = hp.abs().add(hq.abs()).add(rn.abs());
+        let ix = one.div(xn);
+        let nz = xn.nonzero();
+        let pn = Quad::blend(nz, hp, hp.mul(ix));
+        let qn = Quad::blend(nz, hq, hq.mul(ix));
+        let rn = Quad::blend(nz, rn, rn.mul(ix));
+        let (p0, q0, r0) = (Quad::ld(p, g), Quad::ld(q, g), Quad::ld(r, g));
+        let pp = Quad::blend(first, pn, p0);
+        let qq = Quad::blend(first, qn, q0);
+        let rr = Quad::blend(first, rn, r0);
+        let xx = Quad::blend(first, xn, zero);
+        let s = pp
+            .mul(pp)
+            .add(qq.mul(qq))
+            .add(rr.mul(rr))
+            .sqrt()
+            .with_sign_of(pp);
+        let on = act.and(s.nonzero());
+        let hold = Quad::ld(&h[k][km1], g);
+        let hfirst = Quad::blend(negate, hold, hold.neg());
+        let hnew = Quad::blend(first, s.neg().mul(xx), hfirst);
+        Quad::blend(on, hold, hnew).st(&mut h[k][km1], g);
+        let p2 = pp.add(s);
+        let (is, ip) = (one.div(s), one.div(p2));
+        let x = p2.mul(is);
+        let y = qq.mul(is);
+        let zz = rr.mul(is);
+        let q2 = qq.mul(ip);
+        let r2 = rr.mul(ip);
+        let keep =
+            |old: Quad, held: Quad, new: Quad| Quad::blend(on, Quad::blend(act, old, held), new);
+        let (pv, qv, rv) = (keep(p0, pp, p2), keep(q0, qq, q2), keep(r0, rr, r2));
+        pv.st(p, g);
+        qv.st(q, g);
+        rv.st(r, g);
+        if !on.any() {
+            continue;
+        }
+        // Row update on rows k..k+2, columns k..=nu (per lane).
+        for j in k..=kmax {
+            let upd = on.and(bits(m.row[j]));
+            let (a0, a1, a2) = (
+                Quad::ld(&h[k][j], g),
+                Quad::ld(&h[k + 1][j], g),
+                Quad::ld(&h[k + 2][j], g),
+            );
+            let t = a0.add(qv.mul(a1));
+            let t = Quad::blend(three, t, t.add(rv.mul(a2)));
+            let n2 = a2.sub(t.mul(zz));
+            let n1 = a1.sub(t.mul(y));
+            let n0 = a0.sub(t.mul(x));
+            Quad::blend(upd.and(three), a2, n2).st(&mut h[k + 2][j], g);
+            Quad::blend(upd, a1, n1).st(&mut h[k + 1][j], g);
+            Quad::blend(upd, a0, n0).st(&mut h[k][j], g);
+        }
+        // Column update on columns k..k+2, rows lo..=min(nu, k + 3) (per lane).
+        for (i, hi) in h.iter_mut().enumerate().take((k + 4).min(kmax + 1)) {
+            let upd = on.and(bits(m.col[i]));
+            let (a0, a1, a2) = (
+                Quad::ld(&hi[k], g),
+                Quad::ld(&hi[k + 1], g),
+                Quad::ld(&hi[k + 2], g),
+            );
+            let t = x.mul(a0).add(y.mul(a1));
+            let t = Quad::blend(three, t, t.add(zz.mul(a2)));
+            let n2 = a2.sub(t.mul(rv));
+            let n1 = a1.sub(t.mul(qv));
+            let n0 = a0.sub(t);
+            Quad::blend(upd.and(three), a2, n2).st(&mut hi[k + 2], g);
+            Quad::blend(upd, a1, n1).st(&mut hi[k + 1], g);
+            Quad::blend(upd, a0, n0).st(&mut hi[k], g);
+        }
+    }
+}
+
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
@@ -1018,28 +1264,48 @@ pub(super) mod tests {
         pts
     }
 
-    /// Eigenvalues of one lane: up to N values and their count.
-    type LaneEig = ([(f64, f64); N], usize);
+    /// Eigenvalues of one lane: up to M values and their count.
+    type LaneEig<const M: usize> = ([(f64, f64); M], usize);
 
     /// Each lane's eigenvalues from [`hessenberg_qr`], None where its QR failed.
-    fn lane_qr<const AVX512: bool>(
-        h: &mut [[LaneVec; N]; N],
+    fn lane_qr<const KERNEL: u8, const M: usize>(
+        h: &mut [[LaneVec; M]; M],
         n: usize,
-    ) -> [Option<LaneEig>; LANES] {
-        let st = hessenberg_qr::<AVX512, N>(h, n);
+    ) -> [Option<LaneEig<M>>; LANES] {
+        let st = hessenberg_qr::<KERNEL, M>(h, n);
         std::array::from_fn(|l| (!st[l].failed).then_some((st[l].values, st[l].count)))
+    }
+
+    /// The SIMD kernels this CPU can run, to compare with the portable code (a skip
+    /// of a required one fails, see `avx2_kernels_testable`).
+    pub(in crate::linear::solve) fn simd_kernels(test: &str) -> Vec<u8> {
+        let mut k = Vec::new();
+        if super::super::simd::avx2_kernels_testable(test) {
+            k.push(AVX2);
+        }
+        if avx512_kernels_testable(test) {
+            k.push(AVX512);
+        }
+        k
     }
 
     /// The lockstep QR gives each lane exactly the eigenvalues of `qr::eigenvalues`, on
     /// matrices whose lanes deflate at different times (random, triangular, with
     /// repeated and zero eigenvalues, complex pairs).
+    /// Both at TD(0)'s size (8) and at the algorithms' (16); every SIMD kernel gives the
+    /// portable code's bits.
     #[test]
     fn lockstep_qr_equals_the_scalar_qr() {
-        let avx512 = avx512_kernels_testable("lockstep_qr_equals_the_scalar_qr");
+        let kernels = simd_kernels("lockstep_qr_equals_the_scalar_qr");
+        lockstep_case::<N>(&kernels, 30);
+        lockstep_case::<16>(&kernels, 8);
+    }
+
+    fn lockstep_case<const M: usize>(kernels: &[u8], trials: usize) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for n in 1..N {
-            for trial in 0..30 {
-                let mut a = [[ZERO; N]; N];
+        for n in 1..M {
+            for trial in 0..trials {
+                let mut a = [[ZERO; M]; M];
                 let mut flat = vec![vec![0.0; n * n]; LANES];
                 for l in 0..LANES {
                     let kind = (trial + l) % 5;
@@ -1068,12 +1334,17 @@ pub(super) mod tests {
                     }
                 }
                 hessenberg(&mut a, n);
-                let mut wide = a;
-                let got = lane_qr::<false>(&mut a, n);
-                if avx512 {
-                    let fast = lane_qr::<true>(&mut wide, n);
+                let start = a;
+                let got = lane_qr::<PORTABLE, M>(&mut a, n);
+                for &kernel in kernels {
+                    let mut wide = start;
+                    let fast = if kernel == AVX2 {
+                        lane_qr::<AVX2, M>(&mut wide, n)
+                    } else {
+                        lane_qr::<AVX512, M>(&mut wide, n)
+                    };
                     for (f, g) in fast.iter().zip(&got) {
-                        let bits = |e: &Option<LaneEig>| {
+                        let bits = |e: &Option<LaneEig<M>>| {
                             e.map(|(v, c)| {
                                 v[..c]
                                     .iter()
@@ -1081,7 +1352,11 @@ pub(super) mod tests {
                                     .collect::<Vec<_>>()
                             })
                         };
-                        assert_eq!(bits(f), bits(g), "n={n} trial {trial}: AVX-512 chase");
+                        assert_eq!(
+                            bits(f),
+                            bits(g),
+                            "n={n} trial {trial}: kernel {kernel} chase"
+                        );
                     }
                 }
                 for l in 0..LANES {
@@ -1111,15 +1386,20 @@ pub(super) mod tests {
         }
     }
 
-    /// The AVX-512 and portable squarings give the same bits, and out · pend = S² · p2 /
+    /// The AVX2, AVX-512 and portable squarings give the same bits (at sizes 8 and 16), and out · pend = S² · p2 /
     /// 2^e with the largest entry in [1, 2), also where the square all but vanishes
     /// (lanes 6 and 7: pend would leave 2^±400, so out is scaled at once).
     #[test]
     fn squaring_builds_agree_and_scale_exactly() {
-        let avx512 = avx512_kernels_testable("squaring_builds_agree_and_scale_exactly");
+        let kernels = simd_kernels("squaring_builds_agree_and_scale_exactly");
+        squaring_case::<N>(&kernels);
+        squaring_case::<16>(&kernels);
+    }
+
+    fn squaring_case<const M: usize>(kernels: &[u8]) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-        for n in 1..N {
-            let mut sm = [[ZERO; N]; N];
+        for n in 1..M {
+            let mut sm = [[ZERO; M]; M];
             let mut pend = ZERO;
             for l in 0..LANES {
                 let tiny = if l >= 6 { 1e-130 } else { 1.0 };
@@ -1131,21 +1411,21 @@ pub(super) mod tests {
                 sm[n][n][l] = tiny;
                 pend[l] = 2f64.powi(rng.random_range(-3..3));
             }
-            let run = |wide: bool| {
-                let (mut out, mut p) = ([[ZERO; N]; N], pend);
-                let e = if wide {
-                    square::<true, N>(&sm, n, &mut p, &mut out)
-                } else {
-                    square::<false, N>(&sm, n, &mut p, &mut out)
+            let run = |kernel: u8| {
+                let (mut out, mut p) = ([[ZERO; M]; M], pend);
+                let e = match kernel {
+                    AVX512 => square::<AVX512, M>(&sm, n, &mut p, &mut out),
+                    AVX2 => square::<AVX2, M>(&sm, n, &mut p, &mut out),
+                    _ => square::<PORTABLE, M>(&sm, n, &mut p, &mut out),
                 };
                 (out, p, e)
             };
-            let (out, p, e) = run(false);
-            if avx512 {
-                let (o2, p2, e2) = run(true);
-                assert_eq!((p, e), (p2, e2));
-                for i in 0..N {
-                    for j in 0..N {
+            let (out, p, e) = run(PORTABLE);
+            for &kernel in kernels {
+                let (o2, p2, e2) = run(kernel);
+                assert_eq!((p, e), (p2, e2), "kernel {kernel}");
+                for i in 0..M {
+                    for j in 0..M {
                         for l in 0..LANES {
                             assert_eq!(out[i][j][l].to_bits(), o2[i][j][l].to_bits());
                         }
@@ -1155,11 +1435,11 @@ pub(super) mod tests {
             for l in 0..LANES {
                 assert_eq!(p[l] == 1.0, l >= 6 || e[l] == 0, "lane {l}: pend {}", p[l]);
                 let mut mx = 0.0f64;
-                for i in 0..N {
-                    for j in 0..N {
+                for i in 0..M {
+                    for j in 0..M {
                         let pp = pend[l] * pend[l];
-                        let want: f64 = (0..N).map(|k| sm[i][k][l] * sm[k][j][l]).sum::<f64>() * pp;
-                        let size: f64 = (0..N)
+                        let want: f64 = (0..M).map(|k| sm[i][k][l] * sm[k][j][l]).sum::<f64>() * pp;
+                        let size: f64 = (0..M)
                             .map(|k| (sm[i][k][l] * sm[k][j][l]).abs())
                             .sum::<f64>()
                             * pp;
@@ -1194,7 +1474,7 @@ pub(super) mod tests {
                 iters: 50_000,
             };
             let fast = measure_best_build(&batch);
-            let base = measure_lanes::<false>(&batch);
+            let base = measure_lanes::<PORTABLE>(&batch);
             for (x, y) in [
                 (fast.ln_vbar, base.ln_vbar),
                 (fast.ln_theta, base.ln_theta),

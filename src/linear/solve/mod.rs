@@ -54,6 +54,9 @@ mod simd;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+pub use lanes::time_squarings;
+pub use simd::kernel_name;
+
 use serde::{Deserialize, Serialize};
 
 use super::problem::Problem;

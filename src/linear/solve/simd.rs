@@ -218,11 +218,174 @@ pub(super) mod avx512 {
     }
 }
 
+/// Which kernels a lane-path function is compiled with (its `KERNEL` parameter): the
+/// portable code, the AVX2 + FMA kernels, or the AVX-512F + FMA kernels. All three do
+/// the same operations in the same order and give the same bits.
+pub(super) const PORTABLE: u8 = 0;
+pub(super) const AVX2: u8 = 1;
+pub(super) const AVX512: u8 = 2;
+
+/// The kernel the lane paths run on this CPU (what `bench phase` reports): `avx512`,
+/// `avx2` or `portable`.
+pub fn kernel_name() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let fma = std::is_x86_feature_detected!("fma");
+        if fma && std::is_x86_feature_detected!("avx512f") {
+            return "avx512";
+        }
+        if fma && std::is_x86_feature_detected!("avx2") {
+            return "avx2";
+        }
+    }
+    "portable"
+}
+
+/// Lane vectors four at a time in AVX2 registers: with sixteen 256-bit registers, the
+/// kernels work on one group of four lanes at a time (an output row's accumulators, or
+/// a bulge-chase step's reflector and three rows, fit in registers), group after group.
+#[cfg(target_arch = "x86_64")]
+pub(super) mod avx2 {
+    use super::{LaneVec, LANES};
+    use std::arch::x86_64::*;
+    /// Lanes per register.
+    pub const WIDTH: usize = 4;
+    /// Register groups per lane vector.
+    pub const GROUPS: usize = LANES / WIDTH;
+
+    /// Lanes 4g..4g + 4 of a LaneVec. Every method is an intrinsic, usable only inlined
+    /// into code compiled for AVX2 and FMA.
+    #[derive(Clone, Copy)]
+    pub struct Quad(pub __m256d);
+    /// A lane mask in a register (all bits of a lane set or clear).
+    #[derive(Clone, Copy)]
+    pub struct Mask(pub __m256d);
+
+    // SAFETY (every method): callers are compiled for AVX2 and FMA, and a LaneVec
+    // holds LANES f64 aligned to 64 bytes (so 4g lanes on are 32-byte aligned).
+    impl Quad {
+        #[inline(always)]
+        pub fn ld(v: &LaneVec, g: usize) -> Quad {
+            debug_assert!(g < GROUPS);
+            Quad(unsafe { _mm256_load_pd(v.0.as_ptr().add(WIDTH * g)) })
+        }
+        #[inline(always)]
+        pub fn st(self, v: &mut LaneVec, g: usize) {
+            debug_assert!(g < GROUPS);
+            unsafe { _mm256_store_pd(v.0.as_mut_ptr().add(WIDTH * g), self.0) }
+        }
+        #[inline(always)]
+        pub fn splat(x: f64) -> Quad {
+            Quad(unsafe { _mm256_set1_pd(x) })
+        }
+        #[inline(always)]
+        pub fn add(self, o: Quad) -> Quad {
+            Quad(unsafe { _mm256_add_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn sub(self, o: Quad) -> Quad {
+            Quad(unsafe { _mm256_sub_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn mul(self, o: Quad) -> Quad {
+            Quad(unsafe { _mm256_mul_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn div(self, o: Quad) -> Quad {
+            Quad(unsafe { _mm256_div_pd(self.0, o.0) })
+        }
+        /// max(self, o) per lane: o where either is NaN (as `_mm512_max_pd`).
+        #[inline(always)]
+        pub fn max(self, o: Quad) -> Quad {
+            Quad(unsafe { _mm256_max_pd(self.0, o.0) })
+        }
+        /// self · b + c, rounded once.
+        #[inline(always)]
+        pub fn fmadd(self, b: Quad, c: Quad) -> Quad {
+            Quad(unsafe { _mm256_fmadd_pd(self.0, b.0, c.0) })
+        }
+        #[inline(always)]
+        pub fn sqrt(self) -> Quad {
+            Quad(unsafe { _mm256_sqrt_pd(self.0) })
+        }
+        #[inline(always)]
+        pub fn abs(self) -> Quad {
+            Quad(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
+        }
+        /// −self (the sign bit flipped).
+        #[inline(always)]
+        pub fn neg(self) -> Quad {
+            Quad(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+        }
+        /// |self| with the sign of `sign` (self's sign bit must be clear).
+        #[inline(always)]
+        pub fn with_sign_of(self, sign: Quad) -> Quad {
+            Quad(unsafe { _mm256_or_pd(self.0, _mm256_and_pd(sign.0, _mm256_set1_pd(-0.0))) })
+        }
+        /// Lane from `b` where `m` is set, else from `a`.
+        #[inline(always)]
+        pub fn blend(m: Mask, a: Quad, b: Quad) -> Quad {
+            Quad(unsafe { _mm256_blendv_pd(a.0, b.0, m.0) })
+        }
+        /// The lanes where self ≠ 0 (NaN included, like `!=`).
+        #[inline(always)]
+        pub fn nonzero(self) -> Mask {
+            Mask(unsafe { _mm256_cmp_pd::<_CMP_NEQ_UQ>(self.0, _mm256_setzero_pd()) })
+        }
+    }
+
+    impl Mask {
+        /// Lanes 4g..4g + 4 of a bit mask (bit l for lane l).
+        #[inline(always)]
+        pub fn of(bits: super::avx512::LaneMask, g: usize) -> Mask {
+            let b = i64::from((bits >> (WIDTH * g)) & 0xf);
+            unsafe {
+                let sel = _mm256_set_epi64x(8, 4, 2, 1);
+                let v = _mm256_and_si256(_mm256_set1_epi64x(b), sel);
+                Mask(_mm256_castsi256_pd(_mm256_cmpeq_epi64(v, sel)))
+            }
+        }
+        #[inline(always)]
+        pub fn and(self, o: Mask) -> Mask {
+            Mask(unsafe { _mm256_and_pd(self.0, o.0) })
+        }
+        /// Whether any lane is set.
+        #[inline(always)]
+        pub fn any(self) -> bool {
+            unsafe { _mm256_movemask_pd(self.0) != 0 }
+        }
+    }
+}
+
 /// The lanes where `f` holds, as bits (bit l for lane l).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(super) fn lane_bits(f: impl Fn(usize) -> bool) -> avx512::LaneMask {
     (0..LANES).fold(0, |m, l| m | (avx512::LaneMask::from(f(l)) << l))
+}
+
+/// Whether a test can compare the AVX2 kernels with the portable code on this CPU
+/// (AVX2 and FMA detected); as [`avx512_kernels_testable`], a skip fails where the
+/// comparison was required (`CROSSNORM_REQUIRE_SIMD_TESTS=1`, or `CI` on a CPU whose
+/// /proc/cpuinfo lists avx2).
+#[cfg(test)]
+pub(super) fn avx2_kernels_testable(test: &str) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        return true;
+    }
+    let env_set = |name: &str| std::env::var_os(name).is_some_and(|v| !v.is_empty());
+    let cpuinfo_lists = std::fs::read_to_string("/proc/cpuinfo")
+        .is_ok_and(|s| s.split_whitespace().any(|w| w == "avx2"));
+    let required = std::env::var("CROSSNORM_REQUIRE_SIMD_TESTS").is_ok_and(|v| v == "1")
+        || (env_set("CI") && cpuinfo_lists);
+    assert!(
+        !required,
+        "{test}: the AVX2 kernels were required to be tested (CROSSNORM_REQUIRE_SIMD_TESTS=1, \
+         or CI on a CPU listing avx2) but AVX2/FMA is not usable here"
+    );
+    eprintln!("{test}: SKIPPED the AVX2 comparison: this CPU has no AVX2/FMA");
+    false
 }
 
 /// Whether a test can compare the AVX-512 kernels with the portable code on this CPU
