@@ -137,7 +137,7 @@ pub fn phase(a: PhaseArgs) -> Result<()> {
 
 /// Core clock in Hz under the current load: a loop of dependent decrements, one cycle
 /// each (the decrement's latency; the branch fuses with it), timed for about 0.1 s.
-fn measured_clock_hz() -> f64 {
+pub fn measured_clock_hz() -> f64 {
     #[cfg(target_arch = "x86_64")]
     {
         let iters: u64 = 300_000_000;

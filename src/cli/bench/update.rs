@@ -174,8 +174,18 @@ pub fn gemm_flops(algo: Algo, hidden: &[usize], batch: usize, concatenated: bool
     critic_step + actor_step / actor_every
 }
 
-/// One core's nominal GEMM-bound limit used for the fraction reported (f32 AVX-512 FMA).
-pub const CORE_GFLOPS: f64 = 250.0;
+/// One core's f32 FMA peak, GFLOP/s: two FMA pipes of the detected SIMD width (512
+/// bits with AVX-512F, 256 with AVX2 + FMA, else 128) at the measured clock
+/// ([`super::phase::measured_clock_hz`]), 2 flops per FMA. An upper bound: cores whose
+/// AVX-512 runs on 256-bit pipes (Zen 4) reach half of it.
+pub fn core_peak_gflops() -> f64 {
+    let bits = match crate::linear::solve::kernel_name() {
+        "avx512" => 512.0,
+        "avx2" => 256.0,
+        _ => 128.0,
+    };
+    2.0 * (bits / 32.0) * 2.0 * super::phase::measured_clock_hz() / 1e9
+}
 
 /// faer's own single-thread f32 GEMM rate, GFLOP/s, measured here: (at 1024 × 1024 ×
 /// 1024, at the update's GEMM shapes). The second is the limit a trainer built on faer
@@ -274,12 +284,14 @@ pub fn run(a: UpdateArgs) -> Result<()> {
         if matches!(algo, Algo::Td3 | Algo::Ddpg) && (name == "td3" || name == "ddpg") {
             let flops = gemm_flops(algo, &a.hidden, a.batch_size, false);
             let gflops = r.wall * flops / 1e9;
+            let peak = core_peak_gflops();
             println!(
-                "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s GEMM limit of {threads} core(s), {:.0}% of faer's measured rate at these shapes on {threads} core(s))",
+                "crossnorm {name:<22} {:8.1} updates/s{cpu}  ({:.2} GFLOP per update, {gflops:.1} GFLOP/s, {:.0}% of the {:.0} GFLOP/s f32 FMA peak of {threads} core(s) ({} kernel width, 2 FMA pipes, measured clock), {:.0}% of faer's measured rate at these shapes on {threads} core(s))",
                 r.wall,
                 flops / 1e9,
-                100.0 * gflops / (CORE_GFLOPS * threads as f64),
-                CORE_GFLOPS * threads as f64,
+                100.0 * gflops / (peak * threads as f64),
+                peak * threads as f64,
+                crate::linear::solve::kernel_name(),
                 100.0 * gflops / (at_shapes * threads as f64),
             );
             if reference.is_none() {
