@@ -113,7 +113,7 @@ pub fn phase(a: PhaseArgs) -> Result<()> {
         hz / 1e9
     );
     for (what, n) in [("td0 baird", 7), ("tdc/gtd2/target baird", 14)] {
-        let (secs, fmas) = crate::linear::solve::time_squarings(n, a.repeat.max(3));
+        let (secs, fmas) = crate::linear::solve::time_squarings(n, 50 * a.repeat.max(1));
         let cycles = secs * hz / 16.0;
         let bound = fmas as f64 / (2.0 * width);
         println!(

@@ -484,12 +484,16 @@ fn time_squarings_in<const M: usize>(n: usize, reps: usize) -> (f64, usize) {
         best = best.min(t.elapsed().as_secs_f64() / 64.0);
         std::hint::black_box(&bufs);
     }
-    let cols = if kernel == "portable" {
-        M
-    } else {
-        (n + 1).div_ceil(8) * 8
+    // Multiply-adds per lane as each kernel loops: the portable code over all storage
+    // columns; AVX-512 over blocks of eight; AVX2 row pairs over blocks of four and an
+    // odd n's last row over blocks of eight.
+    let blocks = |rows: usize, width: usize| rows * n * (n + 1).div_ceil(width) * width;
+    let fmas = match kernel {
+        "portable" => n * n * M,
+        "avx2" => blocks(n - n % 2, 4) + blocks(n % 2, 8),
+        _ => blocks(n, 8),
     };
-    (best, n * n * cols + n)
+    (best, fmas + n)
 }
 
 /// The range of pending scales kept lazy (see [`square`]): 2^±400.
@@ -550,9 +554,10 @@ fn square_portable<const M: usize>(
     mx
 }
 
-/// [`square_portable`] with AVX2 intrinsics, four lanes at a time: per output row and
-/// group of four lanes, the accumulators of eight columns stay in registers (8 of the
-/// 16 ymm), then the next eight. The same fused multiply-adds in the same order and
+/// [`square_portable`] with AVX2 intrinsics, four lanes at a time: per pair of output
+/// rows and group of four lanes, the accumulators of four columns of both rows stay in
+/// registers (8 of the 16 ymm), then the next four (an odd n's last row: eight columns
+/// at a time). The same fused multiply-adds in the same order and
 /// the same maximum, so the same bits (columns beyond the system's come out zero, as
 /// in the portable squaring).
 #[cfg(target_arch = "x86_64")]
@@ -565,9 +570,48 @@ fn square_avx2<const M: usize>(
 ) -> LaneVec {
     use super::simd::avx2::{Quad, GROUPS};
     const BLOCK: usize = 8;
+    const PAIR_BLOCK: usize = 4;
     const { assert!(M % BLOCK == 0) };
     let mut mx = last_row(s, n, p2, out);
-    for i in 0..n {
+    let (snn, mut i) = (&s[n][n], 0);
+    // Rows two at a time, four columns per pass: each loaded S[k][j] serves both rows
+    // (six loads per eight multiply-adds instead of nine).
+    while i + 1 < n {
+        for g in 0..GROUPS {
+            let p2g = Quad::ld(p2, g);
+            let mut mxg = Quad::ld(&mx, g);
+            for cb in (0..=n).step_by(PAIR_BLOCK) {
+                let mut acc = [[Quad::splat(0.0); PAIR_BLOCK]; 2];
+                for kk in 0..n {
+                    let (a0, a1) = (Quad::ld(&s[i][kk], g), Quad::ld(&s[i + 1][kk], g));
+                    for (j, skj) in s[kk][cb..cb + PAIR_BLOCK].iter().enumerate() {
+                        let b = Quad::ld(skj, g);
+                        acc[0][j] = a0.fmadd(b, acc[0][j]);
+                        acc[1][j] = a1.fmadd(b, acc[1][j]);
+                    }
+                }
+                for (r, acc_r) in acc.iter_mut().enumerate() {
+                    // k = n, column n only (see `square_portable`).
+                    let (sin, snn) = (Quad::ld(&s[i + r][n], g), Quad::ld(snn, g));
+                    for (j, a) in acc_r.iter_mut().enumerate() {
+                        if cb + j == n {
+                            *a = sin.fmadd(snn, *a);
+                        }
+                    }
+                    for (a, o) in acc_r.iter().zip(&mut out[i + r][cb..cb + PAIR_BLOCK]) {
+                        let v = a.mul(p2g);
+                        v.st(o, g);
+                        // max(|v|, mx): mx where |v| is NaN, as the portable comparison.
+                        mxg = v.abs().max(mxg);
+                    }
+                }
+            }
+            mxg.st(&mut mx, g);
+        }
+        i += 2;
+    }
+    // The last row of an odd n: eight columns per pass.
+    while i < n {
         for g in 0..GROUPS {
             let p2g = Quad::ld(p2, g);
             let mut mxg = Quad::ld(&mx, g);
@@ -582,9 +626,9 @@ fn square_avx2<const M: usize>(
                         *a = sik.fmadd(Quad::ld(skj, g), *a);
                     }
                 }
-                // k = n, column n only (see `square_portable`); a select per column
-                // keeps the accumulators in registers.
-                let (sin, snn) = (Quad::ld(&s[i][n], g), Quad::ld(&s[n][n], g));
+                // k = n, column n only; a select per column keeps the accumulators in
+                // registers.
+                let (sin, snn) = (Quad::ld(&s[i][n], g), Quad::ld(snn, g));
                 for (j, a) in acc.iter_mut().enumerate() {
                     if cb + j == n {
                         *a = sin.fmadd(snn, *a);
@@ -593,12 +637,12 @@ fn square_avx2<const M: usize>(
                 for (a, o) in acc.iter().zip(&mut out[i][cb..cb + BLOCK]) {
                     let v = a.mul(p2g);
                     v.st(o, g);
-                    // max(|v|, mx): mx where |v| is NaN, as the portable comparison.
                     mxg = v.abs().max(mxg);
                 }
             }
             mxg.st(&mut mx, g);
         }
+        i += 1;
     }
     mx
 }
