@@ -79,6 +79,14 @@ fn check(name: &str, row: Row) {
     assert_eq!(c["start_steps"], Value::Null, "{name}: start steps by env");
     assert_eq!(c["eval_every"], 5000, "{name}");
     assert_eq!(c["eval_episodes"], 10, "{name}");
+    // PyTorch's Adam, no actor normalization, CleanRL's SAC log-std bounds: what CrossQ
+    // changes is not in the CrossNorm paper's rows.
+    assert_eq!(
+        (c["adam_beta1"].as_f64(), c["adam_beta2"].as_f64()),
+        (Some(0.9), Some(0.999))
+    );
+    assert_eq!(c["actor_norm"], "none", "{name}");
+    assert_eq!(c["sac_log_std"], "tanh", "{name}");
     let widths = if row.algo == "sac" {
         json!([256, 256])
     } else {
@@ -161,6 +169,75 @@ table1! {
         optimizer: "rmsprop", alpha: None };
 }
 
+/// CrossQ (Bhatt et al., ICLR 2024) as its official code runs it (adityab/CrossQ
+/// a318a26, `train.py -algo crossq`, sbx's SAC), at critic width `width`; not a row of
+/// Table 1, so none of the rows' shared settings.
+struct CrossQ {
+    width: u64,
+}
+
+fn check_crossq(name: &str, q: CrossQ) {
+    let c = preset_json(name, &[]);
+    assert_eq!(c["preset"], name);
+    let want = json!({
+        "preset": name,
+        "algo": "sac",
+        "actor_hidden": [256, 256],
+        "critic_hidden": [q.width, q.width],
+        "actor_lr": 1e-3,
+        "critic_lr": 1e-3,
+        "optimizer": "adam",
+        "adam_beta1": 0.5,
+        "adam_beta2": 0.999,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "tau": 1.0,
+        "target_networks": false,
+        "critic_norm": "crossrenorm",
+        "cross_alpha": 0.5,
+        "stats_batch": null,
+        "stats_grad": false,
+        "norm_eps": 1e-3,
+        "norm_momentum": 0.01,
+        "renorm_start": 100000,
+        "renorm_r_max": 3.0,
+        "renorm_d_max": 5.0,
+        "actor_norm": "batchrenorm",
+        "sac_log_std": "clip",
+        "exploration_noise": 0.0,
+        "policy_noise": 0.0,
+        "noise_clip": 0.0,
+        "policy_delay": 3,
+        "sac_init_alpha": 1.0,
+        "sac_alpha_lr": 1e-3,
+        "sac_autotune": true,
+        "start_steps": 5000,
+        "eval_every": 5000,
+        "eval_episodes": 10,
+        "buffer_capacity": 1000000,
+    });
+    assert_eq!(c, want, "{name}");
+    // One learning rate and 5000 learning starts on every env, Humanoid included.
+    for env in ["Humanoid-v5", "HalfCheetah-v5", "Hopper-v5"] {
+        assert_eq!(preset_json(name, &["--env", env]), want, "{name} on {env}");
+    }
+}
+
+macro_rules! crossq {
+    ($($test:ident: $name:literal => $q:expr;)*) => {$(
+        #[test]
+        fn $test() {
+            check_crossq($name, $q);
+        }
+    )*};
+}
+
+crossq! {
+    crossq_is_the_official_code: "crossq" => CrossQ { width: 2048 };
+    crossq_1024_is_sb3_contribs_default_width: "crossq-1024" => CrossQ { width: 1024 };
+    crossq_256_is_the_comparison_width: "crossq-256" => CrossQ { width: 256 };
+}
+
 /// Every preset `crossnorm presets --json` lists has a test above (a new preset needs
 /// its row here).
 #[test]
@@ -177,11 +254,12 @@ fn every_listed_preset_is_checked_against_the_table() {
     let here = include_str!("presets_cli.rs");
     for name in &listed {
         assert!(
-            here.contains(&format!("\"{name}\" => Row")),
-            "preset {name} has no Table 1 test in tests/presets_cli.rs"
+            here.contains(&format!("\"{name}\" => Row"))
+                || here.contains(&format!("\"{name}\" => CrossQ")),
+            "preset {name} has no Table 1 (or CrossQ) test in tests/presets_cli.rs"
         );
     }
-    assert_eq!(listed.len(), 16, "{listed:?}");
+    assert_eq!(listed.len(), 19, "{listed:?}");
 }
 
 /// The compact table: one line per preset with Table 1's columns.
@@ -191,7 +269,7 @@ fn the_table_has_one_line_per_preset_with_table1_columns() {
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines.len(), 1 + 16, "{text}");
+    assert_eq!(lines.len(), 1 + 19, "{text}");
     for col in [
         "preset",
         "fig",
@@ -228,6 +306,23 @@ fn the_table_has_one_line_per_preset_with_table1_columns() {
             "rmsprop",
             "400-300",
             "400-300"
+        ]
+    );
+    assert_eq!(
+        row("crossq-256"),
+        [
+            "crossq-256",
+            "–",
+            "sac",
+            "crossrenorm",
+            "0.5",
+            "1e-3/1e-3",
+            "no",
+            "TN",
+            "256",
+            "adam",
+            "256-256",
+            "256-256"
         ]
     );
     assert_eq!(

@@ -23,15 +23,13 @@ pub fn run(args: Args) -> Result<()> {
         None => PRESETS.iter().collect(),
     };
     let resolved = |p: &presets::Preset| -> Config {
-        let c = (p.build)();
         match &args.env {
             Some(env) => {
-                let start = c.start_steps_for(env);
-                let mut c = c.for_env(env);
-                c.start_steps = Some(start);
+                let mut c = p.for_env(env);
+                c.start_steps = Some(c.start_steps_for(env));
                 c
             }
-            None => c,
+            None => (p.build)(),
         }
     };
     if args.json {
@@ -44,7 +42,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     if args.name.is_some() {
         let p = chosen[0];
-        println!("{} (Fig. {}) — {}", p.name, figures(p.figures), p.source);
+        match p.paper {
+            presets::Paper::CrossNorm => {
+                println!("{} (Fig. {}) — {}", p.name, figures(p.figures), p.source)
+            }
+            presets::Paper::CrossQ => println!("{} (CrossQ) — {}", p.name, p.source),
+        }
         if let Some(env) = &args.env {
             println!("    resolved for {env}");
         }
@@ -115,7 +118,11 @@ fn alpha(c: &Config) -> String {
     }
 }
 
+/// The figures of the CrossNorm paper, comma-separated; "–" for none (CrossQ).
 fn figures(f: &[u32]) -> String {
+    if f.is_empty() {
+        return "–".into();
+    }
     f.iter().map(u32::to_string).collect::<Vec<_>>().join(",")
 }
 

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use clap::Args as ClapArgs;
 
-use crate::rl::presets::{self, Algo, Config, CriticNorm, OptimizerKind};
+use crate::rl::presets::{self, ActorNorm, Algo, Config, CriticNorm, LogStd, OptimizerKind};
 use crate::rl::train::{self, RunConfig, TrainOptions};
 
 /// Preset overrides: every field of a preset can be replaced from the command line.
@@ -64,6 +64,18 @@ pub struct Overrides {
     pub noise_clip: Option<f64>,
     #[arg(long)]
     pub policy_delay: Option<usize>,
+    /// Adam's β₁ for actor and critic.
+    #[arg(long)]
+    pub adam_beta1: Option<f64>,
+    /// Adam's β₂ for actor and critic.
+    #[arg(long)]
+    pub adam_beta2: Option<f64>,
+    /// Normalization of the actor (SAC only): none or batchrenorm.
+    #[arg(long, value_enum)]
+    pub actor_norm: Option<ActorNorm>,
+    /// SAC's log-std bounds: tanh (CleanRL, −5..2) or clip (SB3 and CrossQ, −20..2).
+    #[arg(long, value_enum)]
+    pub sac_log_std: Option<LogStd>,
     #[arg(long)]
     pub sac_init_alpha: Option<f64>,
     #[arg(long)]
@@ -111,6 +123,10 @@ impl Overrides {
             policy_noise,
             noise_clip,
             policy_delay,
+            adam_beta1,
+            adam_beta2,
+            actor_norm,
+            sac_log_std,
             sac_init_alpha,
             sac_alpha_lr,
             sac_autotune,

@@ -13,11 +13,11 @@
 use serde::{Deserialize, Serialize};
 
 pub use super::critic::{critic_config, Critics};
-use super::presets::{Algo, Config};
+use super::presets::{ActorNorm, Algo, Config};
 pub use super::update::UpdateStats;
 use super::update::{BatchMats, Core, UpdateBatch};
 use super::{ddpg::Ddpg, sac::Sac, td3::Td3};
-use crate::nn::{Activation, Mlp, MlpConfig};
+use crate::nn::{Activation, CrossNormConfig, Mlp, MlpConfig, Norm, RenormConfig};
 use crate::rl::buffer::Batch;
 
 /// A policy action in [−1, 1] mapped to the env's box: low + (a + 1)/2 · (high − low).
@@ -37,6 +37,29 @@ pub fn actor_config(obs_dim: usize, hidden: &[usize], out: usize, tanh: bool) ->
         output_activation: tanh.then_some(Activation::Tanh),
         norm: None,
         norm_input: false,
+    }
+}
+
+/// The actor's normalization layer for `config` ([`ActorNorm`]): batch
+/// renormalization is the CrossNorm layer at α = ½ (mean and variance of the whole
+/// batch, which is batch renormalization of it; the batch must have an even number of
+/// rows), with the critic's eps, momentum and renormalization settings, placed on the
+/// observation input and after every hidden activation. Each layer counts its own
+/// train-mode passes — one per actor update — for the renormalization start.
+pub fn actor_norm(config: &Config) -> Option<Norm> {
+    match config.actor_norm {
+        ActorNorm::None => None,
+        ActorNorm::BatchRenorm => Some(Norm::CrossNorm(CrossNormConfig {
+            alpha: 0.5,
+            eps: config.norm_eps,
+            momentum: config.norm_momentum,
+            renorm: Some(RenormConfig {
+                start: config.renorm_start,
+                r_max: config.renorm_r_max,
+                d_max: config.renorm_d_max,
+            }),
+            ..CrossNormConfig::default()
+        })),
     }
 }
 
@@ -65,7 +88,9 @@ impl Agent {
             Algo::Td3 => (action_dim, 2),
             Algo::Sac => (2 * action_dim, 2),
         };
-        let actor_mlp = actor_config(obs_dim, &config.actor_hidden, actor_out, deterministic);
+        let mut actor_mlp = actor_config(obs_dim, &config.actor_hidden, actor_out, deterministic);
+        actor_mlp.norm = actor_norm(config);
+        actor_mlp.norm_input = actor_mlp.norm.is_some();
         let actor = Mlp::new(&actor_mlp, rng);
         let critics = Critics::new(config, obs_dim + action_dim, critic_count, rng);
         let core = Core::new(config, actor, critics, deterministic);

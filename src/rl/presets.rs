@@ -91,6 +91,34 @@ pub enum OptimizerKind {
     Rmsprop,
 }
 
+/// Normalization of the actor (the policy net).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ActorNorm {
+    /// None (every preset of the CrossNorm paper).
+    #[default]
+    None,
+    /// Batch renormalization (CrossQ's `brn_actor`) on the observation input and after
+    /// every hidden activation, with the critic's settings (`norm_eps`,
+    /// `norm_momentum`, `renorm_start`, `renorm_r_max`, `renorm_d_max`). Train mode
+    /// only in the actor's own update, on its N observations; every other pass (acting,
+    /// evaluation, the next action of the TD target) runs in eval mode. SAC only.
+    #[value(alias = "batchrenorm")]
+    BatchRenorm,
+}
+
+/// SAC: how the policy net's raw log-std output r becomes log σ.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum LogStd {
+    /// CleanRL's bounds: log σ = −5 + 3.5 (tanh r + 1), in (−5, 2).
+    #[default]
+    Tanh,
+    /// Stable-Baselines3's and CrossQ's: log σ = clamp(r, −20, 2), zero gradient
+    /// outside.
+    Clip,
+}
+
 /// Every setting of a run. The defaults ([`Config::default`]) are paper-era TD3 with
 /// Table 1's Fig. 3 batch of 256 (the `td3` preset).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -145,8 +173,21 @@ pub struct Config {
     /// TD3 target policy smoothing: noise std and clip (units of half the action range).
     pub policy_noise: f64,
     pub noise_clip: f64,
-    /// Critic updates per actor (and target) update; 1 for DDPG and SAC.
+    /// Critic updates per actor (and target) update: TD3 2, DDPG 1; SAC 1 (the
+    /// actor and the temperature every update), CrossQ 3.
     pub policy_delay: usize,
+    /// Adam's β₁ and β₂ for actor and critic (not the temperature's, which keeps the
+    /// defaults). Absent from older config.json files, which mean PyTorch's 0.9, 0.999.
+    #[serde(default = "default_beta1")]
+    pub adam_beta1: f64,
+    #[serde(default = "default_beta2")]
+    pub adam_beta2: f64,
+    /// Normalization of the actor. Absent from older config.json files: none.
+    #[serde(default)]
+    pub actor_norm: ActorNorm,
+    /// SAC: the log-std bounds. Absent from older config.json files: CleanRL's tanh.
+    #[serde(default)]
+    pub sac_log_std: LogStd,
     /// SAC: initial temperature α.
     pub sac_init_alpha: f64,
     /// SAC: learning rate of log α.
@@ -190,6 +231,10 @@ impl Default for Config {
             policy_noise: 0.2,
             noise_clip: 0.5,
             policy_delay: 2,
+            adam_beta1: default_beta1(),
+            adam_beta2: default_beta2(),
+            actor_norm: ActorNorm::None,
+            sac_log_std: LogStd::Tanh,
             sac_init_alpha: 1.0,
             sac_alpha_lr: 3e-4,
             sac_autotune: true,
@@ -199,6 +244,14 @@ impl Default for Config {
             buffer_capacity: crate::rl::buffer::DEFAULT_CAPACITY,
         }
     }
+}
+
+fn default_beta1() -> f64 {
+    0.9
+}
+
+fn default_beta2() -> f64 {
+    0.999
 }
 
 /// Learning rate of actor and critic on Humanoid (paper appendix A.1).
@@ -423,6 +476,31 @@ impl Config {
         if self.policy_delay == 0 {
             return bad("policy_delay", "0".into(), "a positive integer");
         }
+        for (field, v) in [
+            ("adam_beta1", self.adam_beta1),
+            ("adam_beta2", self.adam_beta2),
+        ] {
+            if !(0.0..1.0).contains(&v) {
+                return bad(field, v.to_string(), "a number in [0, 1)");
+            }
+        }
+        if self.actor_norm != ActorNorm::None {
+            if self.algo != Algo::Sac {
+                return bad(
+                    "actor_norm",
+                    "batchrenorm".into(),
+                    "none unless algo is sac (a target actor would not track the running \
+                     statistics)",
+                );
+            }
+            if !self.batch_size.is_multiple_of(2) {
+                return bad(
+                    "batch_size",
+                    self.batch_size.to_string(),
+                    "an even number with actor_norm batchrenorm",
+                );
+            }
+        }
         if !(self.sac_init_alpha.is_finite() && self.sac_init_alpha > 0.0) {
             return bad(
                 "sac_init_alpha",
@@ -447,11 +525,12 @@ impl Config {
                 "an even number with critic_norm batchrenorm",
             );
         }
-        if matches!(
+        let renorm = matches!(
             self.critic_norm,
             CriticNorm::CrossRenorm | CriticNorm::BatchRenorm
-        ) && (self.renorm_r_max < 1.0 || self.renorm_d_max < 0.0)
-        {
+        ) || self.actor_norm == ActorNorm::BatchRenorm;
+        // Written so that NaN fails too.
+        if renorm && !(self.renorm_r_max >= 1.0 && self.renorm_d_max >= 0.0) {
             return bad(
                 "renorm_r_max/renorm_d_max",
                 format!("{}/{}", self.renorm_r_max, self.renorm_d_max),
@@ -462,13 +541,37 @@ impl Config {
     }
 }
 
-/// One named preset: its name, the figures it appears in (Table 1's "Fig." column, or
-/// the caption it comes from), where its values come from, and the settings.
+/// The paper a preset reproduces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Paper {
+    /// Bhatt et al. (2019), CrossNorm: Table 1 and the figure captions.
+    CrossNorm,
+    /// Bhatt et al. (ICLR 2024), CrossQ, as its official code (adityab/CrossQ) runs it.
+    CrossQ,
+}
+
+/// One named preset: its name, the figures of the CrossNorm paper it appears in (Table
+/// 1's "Fig." column, or the caption it comes from; none for CrossQ), the paper, where
+/// its values come from, and the settings.
 pub struct Preset {
     pub name: &'static str,
     pub figures: &'static [u32],
+    pub paper: Paper,
     pub source: &'static str,
     pub build: fn() -> Config,
+}
+
+impl Preset {
+    /// This preset as it runs on `env_id`: [`Config::for_env`] for the CrossNorm
+    /// paper's presets (Humanoid's learning rate is that paper's, appendix A.1); CrossQ
+    /// runs every env with the same settings (train.py sets no per-env learning rate).
+    pub fn for_env(&self, env_id: &str) -> Config {
+        let c = (self.build)();
+        match self.paper {
+            Paper::CrossNorm => c.for_env(env_id),
+            Paper::CrossQ => c,
+        }
+    }
 }
 
 /// OurDDPG.py (paper era, Table 1's DDPG rows): one critic on cat(s, a), the actor
@@ -565,18 +668,95 @@ fn batchrenorm(c: &mut Config) {
     renorm_settings(c);
 }
 
+/// CrossQ (Bhatt et al., ICLR 2024) as its official code runs it (adityab/CrossQ at
+/// a318a26: `train.py -algo crossq`, which builds `sbx.SAC`), with critic width
+/// `width`. Where each value comes from is in the [`PRESETS`] entry's `source`, field
+/// by field; docs/presets.md sets each against sb3-contrib's `CrossQ`.
+fn crossq_with(name: &str, width: usize) -> Config {
+    Config {
+        preset: name.into(),
+        algo: Algo::Sac,
+        actor_hidden: vec![256, 256],
+        critic_hidden: vec![width, width],
+        actor_lr: 1e-3,
+        critic_lr: 1e-3,
+        optimizer: OptimizerKind::Adam,
+        adam_beta1: 0.5,
+        adam_beta2: 0.999,
+        batch_size: 256,
+        gamma: 0.99,
+        // No target networks: τ = 1 (train.py sets tau = 1.0).
+        tau: 1.0,
+        target_networks: false,
+        // BatchRenorm over the joint batch: CrossNorm at α = ½ with renormalization.
+        critic_norm: CriticNorm::CrossRenorm,
+        cross_alpha: 0.5,
+        stats_batch: None,
+        stats_grad: false,
+        norm_eps: 1e-3,
+        norm_momentum: 0.01,
+        renorm_start: 100_000,
+        renorm_r_max: 3.0,
+        renorm_d_max: 5.0,
+        actor_norm: ActorNorm::BatchRenorm,
+        sac_log_std: LogStd::Clip,
+        // SAC explores by sampling its policy: no action noise, no target smoothing.
+        exploration_noise: 0.0,
+        policy_noise: 0.0,
+        noise_clip: 0.0,
+        policy_delay: 3,
+        sac_init_alpha: 1.0,
+        sac_alpha_lr: 1e-3,
+        sac_autotune: true,
+        start_steps: Some(5000),
+        ..Config::default()
+    }
+}
+
+/// Field-by-field sources of the CrossQ presets (`crossq`, `crossq-1024`,
+/// `crossq-256`; they differ only in the critic width). Files and lines of
+/// adityab/CrossQ at commit a318a26 (train.py, sbx/sac/policies.py, sbx/sac/sac.py).
+const CROSSQ_SOURCE: &str = "CrossQ (Bhatt et al., ICLR 2024), official code adityab/CrossQ \
+     a318a26, `train.py -algo crossq`. algo SAC with automatic entropy: train.py:172 \
+     (sbx SAC), sac.py:149-158 (ent_coef 'auto', initial α 1), target entropy −|A|: \
+     sac.py:175. actor 256-256: train.py:71; critic 2048-2048: train.py:131 (crossq-1024: \
+     sb3-contrib's default net_arch qf [1024, 1024], crossq/policies.py:406; crossq-256: \
+     the width of this project's comparison); 2 critics: train.py:129; ReLU: \
+     train.py:46, policies.py:302. lr 1e-3 actor and critic: train.py:50, 197-198; Adam \
+     β₁ 0.5, β₂ 0.999: train.py:127, 186-187; temperature Adam with default betas, lr \
+     1e-3: sac.py:169-171. batch 256: sac.py:58 (SAC default; the joint pass has 512 \
+     rows); γ 0.99: train.py:200; learning starts 5000: train.py:196; buffer 10⁶: \
+     train.py:202; UTD 1: train.py:130. policy delay 3 (actor and temperature at updates \
+     3, 6, …): train.py:128, sac.py:201, 473-484. no target networks (τ = 1): \
+     train.py:135, 67. BatchRenorm (bn_mode brn_actor): train.py:45, 132; critic on \
+     [s, a] and after each hidden ReLU: policies.py:207-230; actor on the observation \
+     and after each hidden ReLU: policies.py:286-306. momentum 0.99 in flax's convention \
+     (running = 0.99 running + 0.01 batch, here norm_momentum 0.01): train.py:133, \
+     policies.py:164-167; ε 1e-3: policies.py:72; r_max 3, d_max 5: policies.py:112-123; \
+     plain batch statistics while the layer's own train-mode pass counter is below \
+     100 000, then renorm with no ramp: policies.py:124-129, 159-168 (the critic's layers \
+     count critic updates, the actor's layers actor updates). log σ = clip(r, −20, 2): \
+     policies.py:273-274, 310. next action from the actor in eval mode: sac.py:268-271; \
+     the critic once in train mode on the concatenated batch: sac.py:311-323; \
+     stop-gradient target: sac.py:334; actor update with the actor in train mode and the \
+     critic in eval mode: sac.py:366-391. Evaluation: this project's protocol (every \
+     5000 steps, 10 episodes; train.py evaluates 1 episode every 16 666 steps, \
+     train.py:74, 215-221)";
+
 /// All presets, in Table 1 order (its Fig. 4 TD3 CrossRenorm row is `td3-crossrenorm`,
 /// the same settings as the Fig. 3 row), then the figure configurations.
 pub const PRESETS: &[Preset] = &[
     Preset {
         name: "ddpg",
         figures: &[1, 2],
+        paper: Paper::CrossNorm,
         source: "Table 1 rows DDPG (Figs. 1 and 2): 1e-3, τ 5e-3, batch 100, Adam",
         build: ddpg,
     },
     Preset {
         name: "ddpg-layernorm",
         figures: &[1],
+        paper: Paper::CrossNorm,
         source: "Table 1 row DDPG with LayerNorm (Fig. 1): 1e-3, τ 5e-3, batch 100, Adam",
         build: || {
             with("ddpg-layernorm", ddpg, |c| {
@@ -587,6 +767,7 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "ddpg-batchnorm",
         figures: &[1],
+        paper: Paper::CrossNorm,
         source: "Table 1 row DDPG with BatchNorm (Fig. 1): 1e-4, τ 5e-3, batch 100, RMSprop; \
                  separate training-mode passes for Q(s, a) and Q(s′, π(s′)) (Section 2.3)",
         build: || {
@@ -600,12 +781,14 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "ddpg-no-tn",
         figures: &[2],
+        paper: Paper::CrossNorm,
         source: "Table 1 row DDPG w/o TN (Fig. 2): 1e-3, no target networks, batch 100, Adam",
         build: || with("ddpg-no-tn", ddpg, |c| c.target_networks = false),
     },
     Preset {
         name: "ddpg-no-tn-layernorm",
         figures: &[2],
+        paper: Paper::CrossNorm,
         source: "Table 1 row DDPG w/o TN w/ LayerNorm (Fig. 2): 1e-3, no target networks, \
                  batch 100, Adam",
         build: || with("ddpg-no-tn-layernorm", ddpg, no_tn_layernorm),
@@ -614,6 +797,7 @@ pub const PRESETS: &[Preset] = &[
         name: "ddpg-crossnorm",
         // Fig. 8 compares batch renormalization against it.
         figures: &[2, 8],
+        paper: Paper::CrossNorm,
         source: "Table 1 row DDPG CrossNorm (Fig. 2): 1e-4, no target networks, batch 100, \
                  RMSprop, α = ½ (BatchNorm on the joint batch, momentum 1: appendix)",
         build: || {
@@ -626,12 +810,14 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "td3",
         figures: &[3],
+        paper: Paper::CrossNorm,
         source: "Table 1 row TD3 (Fig. 3): 1e-3, τ 5e-3, batch 256, Adam",
         build: || with("td3", td3, |_| {}),
     },
     Preset {
         name: "td3-no-tn-layernorm",
         figures: &[3],
+        paper: Paper::CrossNorm,
         source: "Table 1 row TD3 w/o TN w/ LayerNorm (Fig. 3): 1e-3, no target networks, \
                  batch 256, Adam",
         build: || with("td3-no-tn-layernorm", td3, no_tn_layernorm),
@@ -639,6 +825,7 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "td3-crossnorm",
         figures: &[3],
+        paper: Paper::CrossNorm,
         source: "Table 1 row TD3 CrossNorm (Fig. 3): 1e-3, no target networks, batch 256, \
                  RMSprop, α = ½ (momentum 1: appendix)",
         build: || with("td3-crossnorm", td3, crossnorm),
@@ -646,6 +833,7 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "td3-crossnorm-2048",
         figures: &[3],
+        paper: Paper::CrossNorm,
         source: "Table 1 row TD3 CrossNorm 2048 (Fig. 3): as TD3 CrossNorm, the normalization \
                  statistics from a forward pass over 2048 transitions, training on 256",
         build: || {
@@ -659,6 +847,7 @@ pub const PRESETS: &[Preset] = &[
         name: "td3-crossrenorm",
         // Fig. 7 compares α = 0.99 (this) with α = 1 and batch renormalization.
         figures: &[3, 4, 7],
+        paper: Paper::CrossNorm,
         source: "Table 1 rows TD3 CrossRenorm (Figs. 3 and 4): 1e-3, no target networks, \
                  batch 256, RMSprop, α = 0.99, renormalization after 5000 updates (appendix)",
         build: || with("td3-crossrenorm", td3, crossrenorm),
@@ -666,12 +855,14 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "td3-fig4",
         figures: &[4],
+        paper: Paper::CrossNorm,
         source: "Table 1 row TD3 (Fig. 4): 1e-3, τ 5e-3, batch 100, Adam (the rest as `td3`)",
         build: || with("td3-fig4", td3, |c| c.batch_size = 100),
     },
     Preset {
         name: "sac",
         figures: &[4],
+        paper: Paper::CrossNorm,
         source: "Table 1 row SAC (Fig. 4): 1e-3, τ 5e-3, batch 256, Adam. Follows the table, \
                  not Haarnoja's 3e-4 that the Fig. 4 caption's \"original hyperparameters\" \
                  suggest: the table is the paper's per-row statement of what was run",
@@ -680,6 +871,7 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "td3-crossrenorm-alpha1",
         figures: &[7],
+        paper: Paper::CrossNorm,
         source: "Fig. 7 caption: TD3 CrossRenorm with α = 1.0 (recentering by the replay \
                  half only), the rest as `td3-crossrenorm`",
         build: || {
@@ -692,6 +884,7 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "td3-batchrenorm-no-tn",
         figures: &[7],
+        paper: Paper::CrossNorm,
         source: "Fig. 7 caption: TD3 with batch renormalization on separate passes, without \
                  target networks; not in Table 1: settings of `td3-crossrenorm`",
         build: || with("td3-batchrenorm-no-tn", td3, batchrenorm),
@@ -699,6 +892,7 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "ddpg-batchrenorm-no-tn",
         figures: &[8],
+        paper: Paper::CrossNorm,
         source: "Fig. 8 caption: DDPG with batch renormalization on separate passes, without \
                  target networks; not in Table 1: settings of `ddpg-crossnorm` (1e-4, batch \
                  100, RMSprop) with CrossRenorm's renormalization",
@@ -708,6 +902,27 @@ pub const PRESETS: &[Preset] = &[
                 lr_1e4(c);
             })
         },
+    },
+    Preset {
+        name: "crossq",
+        figures: &[],
+        paper: Paper::CrossQ,
+        source: CROSSQ_SOURCE,
+        build: || crossq_with("crossq", 2048),
+    },
+    Preset {
+        name: "crossq-1024",
+        figures: &[],
+        paper: Paper::CrossQ,
+        source: CROSSQ_SOURCE,
+        build: || crossq_with("crossq-1024", 1024),
+    },
+    Preset {
+        name: "crossq-256",
+        figures: &[],
+        paper: Paper::CrossQ,
+        source: CROSSQ_SOURCE,
+        build: || crossq_with("crossq-256", 256),
     },
 ];
 
@@ -738,9 +953,9 @@ pub fn find(name: &str) -> Result<&'static Preset, ConfigError> {
         .ok_or_else(|| ConfigError::UnknownPreset(name.into()))
 }
 
-/// The preset called `name` as it runs on `env_id` ([`Config::for_env`]).
+/// The preset called `name` as it runs on `env_id` ([`Preset::for_env`]).
 pub fn resolve(name: &str, env_id: &str) -> Result<Config, ConfigError> {
-    preset(name).map(|c| c.for_env(env_id))
+    find(name).map(|p| p.for_env(env_id))
 }
 
 #[cfg(test)]
@@ -779,9 +994,137 @@ mod tests {
     fn humanoid_trains_at_5e_4_and_other_envs_keep_the_table() {
         for p in PRESETS {
             let h = resolve(p.name, "Humanoid-v5").unwrap();
-            assert_eq!((h.actor_lr, h.critic_lr), (5e-4, 5e-4), "{}", p.name);
+            let want = match p.paper {
+                Paper::CrossNorm => (5e-4, 5e-4),
+                // CrossQ's train.py has one learning rate for every env.
+                Paper::CrossQ => (1e-3, 1e-3),
+            };
+            assert_eq!((h.actor_lr, h.critic_lr), want, "{}", p.name);
             assert_eq!(resolve(p.name, "Walker2d-v5").unwrap(), (p.build)());
         }
+    }
+
+    /// Every resolved field of the CrossQ presets, written out from the official code
+    /// (the sources in [`CROSSQ_SOURCE`]); the three differ only in the critic width.
+    #[test]
+    fn crossq_presets_resolve_to_the_official_settings() {
+        for (name, width) in [("crossq", 2048), ("crossq-1024", 1024), ("crossq-256", 256)] {
+            let p = find(name).unwrap();
+            assert_eq!(p.paper, Paper::CrossQ);
+            assert!(p.figures.is_empty(), "{name}: not a CrossNorm figure");
+            let want = Config {
+                preset: name.into(),
+                algo: Algo::Sac,
+                actor_hidden: vec![256, 256],
+                critic_hidden: vec![width, width],
+                actor_lr: 1e-3,
+                critic_lr: 1e-3,
+                optimizer: OptimizerKind::Adam,
+                batch_size: 256,
+                gamma: 0.99,
+                tau: 1.0,
+                target_networks: false,
+                critic_norm: CriticNorm::CrossRenorm,
+                cross_alpha: 0.5,
+                stats_batch: None,
+                stats_grad: false,
+                norm_eps: 1e-3,
+                norm_momentum: 0.01,
+                renorm_start: 100_000,
+                renorm_r_max: 3.0,
+                renorm_d_max: 5.0,
+                exploration_noise: 0.0,
+                policy_noise: 0.0,
+                noise_clip: 0.0,
+                policy_delay: 3,
+                adam_beta1: 0.5,
+                adam_beta2: 0.999,
+                actor_norm: ActorNorm::BatchRenorm,
+                sac_log_std: LogStd::Clip,
+                sac_init_alpha: 1.0,
+                sac_alpha_lr: 1e-3,
+                sac_autotune: true,
+                start_steps: Some(5000),
+                eval_every: 5000,
+                eval_episodes: 10,
+                buffer_capacity: 1_000_000,
+            };
+            for env in ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Humanoid-v5"] {
+                let c = resolve(name, env).unwrap();
+                assert_eq!(c, want, "{name} on {env}");
+                assert_eq!(c.start_steps_for(env), 5000, "{name} on {env}");
+            }
+            // The joint pass: 2 × 256 rows through a critic normalized at α = ½.
+            assert!(want.cross());
+            want.validate().unwrap();
+        }
+    }
+
+    /// The settings CrossQ adds are checked: actor normalization only for SAC with an
+    /// even batch, Adam's betas in [0, 1), and renorm's bounds also for the actor.
+    #[test]
+    fn crossq_settings_are_validated() {
+        let base = preset("crossq-256").unwrap();
+        let field = |c: Config| match c.validate() {
+            Err(ConfigError::Invalid { field, .. }) => field,
+            other => panic!("expected an invalid field, got {other:?}"),
+        };
+        assert_eq!(
+            field(Config {
+                algo: Algo::Td3,
+                ..base.clone()
+            }),
+            "actor_norm"
+        );
+        assert_eq!(
+            field(Config {
+                batch_size: 255,
+                ..base.clone()
+            }),
+            "batch_size"
+        );
+        assert_eq!(
+            field(Config {
+                adam_beta1: 1.0,
+                ..base.clone()
+            }),
+            "adam_beta1"
+        );
+        assert_eq!(
+            field(Config {
+                adam_beta2: -0.1,
+                ..base.clone()
+            }),
+            "adam_beta2"
+        );
+        assert_eq!(
+            field(Config {
+                adam_beta2: f64::NAN,
+                ..base.clone()
+            }),
+            "adam_beta2"
+        );
+        let actor_only = Config {
+            critic_norm: CriticNorm::None,
+            renorm_r_max: 0.5,
+            ..base.clone()
+        };
+        assert_eq!(field(actor_only), "renorm_r_max/renorm_d_max");
+        assert_eq!(
+            field(Config {
+                renorm_d_max: f64::NAN,
+                ..base.clone()
+            }),
+            "renorm_r_max/renorm_d_max"
+        );
+        // An odd batch is fine without an actor normalization.
+        Config {
+            batch_size: 255,
+            actor_norm: ActorNorm::None,
+            ..preset("sac").unwrap()
+        }
+        .validate()
+        .unwrap();
     }
 
     #[test]

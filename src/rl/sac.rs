@@ -1,9 +1,12 @@
 //! Soft actor-critic (Haarnoja et al. 2018) with automatic entropy tuning, as in
 //! CleanRL's `sac_continuous_action.py`: tanh-squashed Gaussian policy, twin critics
-//! with (optional) Polyak targets, target entropy −|A|, actor updated every step.
+//! with (optional) Polyak targets, target entropy −|A|, actor and temperature updated
+//! every `policy_delay`-th update (1: every update, CleanRL's; CrossQ: 3).
 //!
 //! The policy net outputs (μ, r) per action dimension; log σ = −5 + 3.5 (tanh r + 1)
-//! (CleanRL's bounds −5, 2). With ε ~ N(0, I): u = μ + σ ε, a = tanh u and
+//! (CleanRL's bounds −5, 2; [`LogStd::Tanh`]) or log σ = clamp(r, −20, 2)
+//! (Stable-Baselines3's and CrossQ's; [`LogStd::Clip`]). With ε ~ N(0, I):
+//! u = μ + σ ε, a = tanh u and
 //!
 //! ```text
 //! log π(a|s) = Σⱼ [ −½ εⱼ² − log σⱼ − ½ log 2π − log(1 − aⱼ² + 10⁻⁶) ]
@@ -14,18 +17,59 @@
 //! dL/duⱼ = dL/daⱼ (1 − aⱼ²) + (α/N) · 2aⱼ(1 − aⱼ²)/(1 − aⱼ² + 10⁻⁶),
 //! dL/dμⱼ = dL/duⱼ, dL/dlog σⱼ = −α/N + dL/duⱼ σⱼ εⱼ.
 //! Temperature: L(log α) = −α · mean(log π + H̄) with log π detached, H̄ = −|A|.
+//!
+//! CrossQ (the `crossq*` presets) runs this update with its critic's concatenated
+//! train-mode pass (no target networks), an actor with batch renormalization
+//! ([`ActorNorm`](super::presets::ActorNorm)): the next action a′ ~ π(·|s′) comes from
+//! the actor in eval mode (running statistics), the actor's own update runs it in train
+//! mode (its batch statistics, with their gradient), and the critics are in eval mode
+//! in the actor loss.
 
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 
-use super::presets::Config;
+use super::presets::{Config, LogStd};
 use super::update::{mean, stats_inputs, Core, UpdateBatch, UpdateStats};
 use crate::nn::{hcat, rows_to_mat};
 use crate::nn::{Adam, AdamConfig, Optimizer};
 
+/// CleanRL's bounds of log σ ([`LogStd::Tanh`]).
 const LOG_STD_MIN: f32 = -5.0;
 const LOG_STD_MAX: f32 = 2.0;
+/// Stable-Baselines3's and CrossQ's clip of log σ ([`LogStd::Clip`]).
+const CLIP_LOG_STD_MIN: f32 = -20.0;
+const CLIP_LOG_STD_MAX: f32 = 2.0;
 const HALF_LN_2PI: f32 = 0.918_938_5;
+
+/// log σ from the raw output r.
+fn log_std(kind: LogStd, r: f32) -> f32 {
+    match kind {
+        LogStd::Tanh => LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (r.tanh() + 1.0),
+        LogStd::Clip => r.clamp(CLIP_LOG_STD_MIN, CLIP_LOG_STD_MAX),
+    }
+}
+
+/// dL/dr from dL/dlog σ = `d` at the raw output r.
+fn log_std_backward(kind: LogStd, r: f32, d: f32) -> f32 {
+    match kind {
+        LogStd::Tanh => {
+            let t = r.tanh();
+            d * 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (1.0 - t * t)
+        }
+        // torch.clamp's gradient: 1 on the closed interval, 0 outside.
+        LogStd::Clip => {
+            if (CLIP_LOG_STD_MIN..=CLIP_LOG_STD_MAX).contains(&r) {
+                d
+            } else {
+                0.0
+            }
+        }
+    }
+}
+
+fn one() -> usize {
+    1
+}
 
 /// A SAC agent: the shared [`Core`] (policy net, twin critics) and the temperature;
 /// built by [`Agent::new`](super::agent::Agent::new).
@@ -40,6 +84,13 @@ pub struct Sac {
     autotune: bool,
     target_entropy: f32,
     action_dim: usize,
+    /// The actor and the temperature step at updates d, 2d, … Absent from older
+    /// checkpoints, which mean 1.
+    #[serde(default = "one")]
+    policy_delay: usize,
+    /// Absent from older checkpoints, which mean CleanRL's tanh bounds.
+    #[serde(default)]
+    log_std: LogStd,
 }
 
 /// A squashed-Gaussian sample of a batch: actions, log-probabilities and what the
@@ -66,6 +117,8 @@ impl Sac {
             autotune: config.sac_autotune,
             target_entropy: -(action_dim as f32),
             action_dim,
+            policy_delay: config.policy_delay,
+            log_std: config.sac_log_std,
         }
     }
 
@@ -98,9 +151,7 @@ impl Sac {
             rng.sample::<f32, _>(rand_distr::StandardNormal)
         });
         let raw_log_std = Mat::from_fn(n, a, |i, j| out[(i, a + j)]);
-        let log_std = Mat::from_fn(n, a, |i, j| {
-            LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (raw_log_std[(i, j)].tanh() + 1.0)
-        });
+        let log_std = Mat::from_fn(n, a, |i, j| log_std(self.log_std, raw_log_std[(i, j)]));
         let std = Mat::from_fn(n, a, |i, j| log_std[(i, j)].exp());
         let action = Mat::from_fn(n, a, |i, j| {
             (out[(i, j)] + std[(i, j)] * eps[(i, j)]).tanh()
@@ -124,34 +175,16 @@ impl Sac {
         }
     }
 
-    /// One SAC update.
-    pub fn update(&mut self, input: &UpdateBatch, rng: &mut impl rand::Rng) -> UpdateStats {
-        self.core.updates += 1;
-        let (batch, m) = (input.batch, &input.mats);
-        let n = batch.size;
-        let alpha = self.alpha();
-
-        // Critic. a′ ~ π(·|s′) from the current policy (SAC keeps no target actor), the
-        // soft clipped double-Q target
-        //   y = r + γ · not_done · (min(Q₁′(s′, a′), Q₂′(s′, a′)) − α log π(a′|s′)),
-        // and L = Σₖ mean (Qₖ(s, a) − y)².
-        let out = self.core.target_action(&m.next_obs);
-        let next = self.squash(&out, rng);
-        let stats = stats_inputs(input.stats, |next_obs| {
-            let out = self.core.target_action(next_obs);
-            self.squash(&out, rng).action
-        });
-        let (q, q_next) = self.core.critic_values(m, &next.action, stats);
-        let gamma = self.core.gamma();
-        let y: Vec<f32> = (0..n)
-            .map(|i| {
-                let soft_q = q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i];
-                batch.reward[i] + gamma * batch.not_done[i] * soft_q
-            })
-            .collect();
-        let critic = self.core.critic_regression(&q, &y);
-
-        // Actor: L = mean(α log π(a|s) − min Q(s, a)), a = tanh(μ + σε).
+    /// The actor step (L = mean(α log π(a|s) − min Q(s, a)), a = tanh(μ + σε), the
+    /// actor in train mode, the critics in eval mode) and the temperature step, at the
+    /// temperature `alpha` of this update's start; returns the actor loss.
+    fn actor_and_temperature_step(
+        &mut self,
+        m: &super::update::BatchMats,
+        alpha: f32,
+        rng: &mut impl rand::Rng,
+    ) -> f64 {
+        let n = m.obs.nrows();
         let out = self.core.actor.forward_train(m.obs.as_ref());
         let s = self.squash(&out, rng);
         let sa = hcat(m.obs.as_ref(), s.action.as_ref());
@@ -177,8 +210,7 @@ impl Sac {
                     + alpha * inv_n * 2.0 * act * one_minus / (one_minus + 1e-6);
                 grad[(i, j)] = du;
                 let d_log_std = -alpha * inv_n + du * s.std[(i, j)] * s.eps[(i, j)];
-                let t = s.raw_log_std[(i, j)].tanh();
-                grad[(i, a + j)] = d_log_std * 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (1.0 - t * t);
+                grad[(i, a + j)] = log_std_backward(self.log_std, s.raw_log_std[(i, j)], d_log_std);
             }
         }
         self.core.actor_step(grad.as_ref());
@@ -192,9 +224,45 @@ impl Sac {
             let g = -alpha * (mean(&s.log_prob) as f32 + self.target_entropy);
             self.alpha_opt.update(0, &mut self.log_alpha, &[g]);
         }
+        actor_loss
+    }
+
+    /// One SAC update.
+    pub fn update(&mut self, input: &UpdateBatch, rng: &mut impl rand::Rng) -> UpdateStats {
+        self.core.updates += 1;
+        let (batch, m) = (input.batch, &input.mats);
+        let n = batch.size;
+        let alpha = self.alpha();
+
+        // Critic. a′ ~ π(·|s′) from the current policy in eval mode (SAC keeps no target
+        // actor), the soft clipped double-Q target
+        //   y = r + γ · not_done · (min(Q₁′(s′, a′), Q₂′(s′, a′)) − α log π(a′|s′)),
+        // and L = Σₖ mean (Qₖ(s, a) − y)².
+        let out = self.core.target_action(&m.next_obs);
+        let next = self.squash(&out, rng);
+        let stats = stats_inputs(input.stats, |next_obs| {
+            let out = self.core.target_action(next_obs);
+            self.squash(&out, rng).action
+        });
+        let (q, q_next) = self.core.critic_values(m, &next.action, stats);
+        let gamma = self.core.gamma();
+        let y: Vec<f32> = (0..n)
+            .map(|i| {
+                let soft_q = q_next[0][i].min(q_next[1][i]) - alpha * next.log_prob[i];
+                batch.reward[i] + gamma * batch.not_done[i] * soft_q
+            })
+            .collect();
+        let critic = self.core.critic_regression(&q, &y);
+
+        // Delayed actor and temperature (every update with d = 1).
+        let actor_loss = self
+            .core
+            .updates
+            .is_multiple_of(self.policy_delay as u64)
+            .then(|| self.actor_and_temperature_step(m, alpha, rng));
         self.core.polyak();
         UpdateStats {
-            actor_loss: Some(actor_loss),
+            actor_loss,
             alpha: Some(alpha as f64),
             ..critic
         }
@@ -235,14 +303,16 @@ mod gradient_tests {
     use crate::nn::{Mlp, Module};
     use crate::rl::agent::Agent;
     use crate::rl::buffer::Batch;
-    use crate::rl::presets::{self, CriticNorm};
+    use crate::rl::presets::{self, ActorNorm, CriticNorm};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
     const H: f64 = 1e-5;
     const REL_TOL: f64 = 1e-5;
 
-    /// One setting: rng seed, |S|, |A|, batch size, actor hidden widths, critic norm.
+    /// One setting: rng seed, |S|, |A|, batch size, actor hidden widths, critic norm,
+    /// actor norm, log-std bounds, and a bias added to the raw log-std output of action
+    /// dimension 0 (to put it beyond a clip: its gradient is then zero).
     struct Case {
         seed: u64,
         obs: usize,
@@ -250,9 +320,15 @@ mod gradient_tests {
         n: usize,
         hidden: &'static [usize],
         norm: CriticNorm,
+        actor_norm: ActorNorm,
+        log_std: LogStd,
+        log_std_bias: f32,
     }
 
-    const CASES: [Case; 4] = [
+    /// The settings of the CleanRL-style `sac` preset in the first four cases.
+    const SAC: (ActorNorm, LogStd, f32) = (ActorNorm::None, LogStd::Tanh, 0.0);
+
+    const CASES: [Case; 6] = [
         Case {
             seed: 1,
             obs: 3,
@@ -260,6 +336,9 @@ mod gradient_tests {
             n: 4,
             hidden: &[5],
             norm: CriticNorm::None,
+            actor_norm: SAC.0,
+            log_std: SAC.1,
+            log_std_bias: SAC.2,
         },
         Case {
             seed: 2,
@@ -268,6 +347,9 @@ mod gradient_tests {
             n: 6,
             hidden: &[6],
             norm: CriticNorm::LayerNorm,
+            actor_norm: SAC.0,
+            log_std: SAC.1,
+            log_std_bias: SAC.2,
         },
         Case {
             seed: 3,
@@ -276,6 +358,9 @@ mod gradient_tests {
             n: 5,
             hidden: &[4, 4],
             norm: CriticNorm::CrossNorm,
+            actor_norm: SAC.0,
+            log_std: SAC.1,
+            log_std_bias: SAC.2,
         },
         Case {
             seed: 4,
@@ -284,6 +369,36 @@ mod gradient_tests {
             n: 8,
             hidden: &[7],
             norm: CriticNorm::BatchNorm,
+            actor_norm: SAC.0,
+            log_std: SAC.1,
+            log_std_bias: SAC.2,
+        },
+        // CrossQ: batch renormalization in the actor (its batch statistics, in the
+        // warm-up before renormalization, with their gradient), the critic's joint
+        // pass at α = ½, log σ clipped to [−20, 2].
+        Case {
+            seed: 5,
+            obs: 3,
+            act: 2,
+            n: 6,
+            hidden: &[5, 4],
+            norm: CriticNorm::CrossRenorm,
+            actor_norm: ActorNorm::BatchRenorm,
+            log_std: LogStd::Clip,
+            log_std_bias: 0.0,
+        },
+        // The clip's flat side: dimension 0's raw log σ ≈ −30 < −20 (zero gradient),
+        // dimension 1's inside.
+        Case {
+            seed: 6,
+            obs: 4,
+            act: 2,
+            n: 8,
+            hidden: &[6],
+            norm: CriticNorm::None,
+            actor_norm: ActorNorm::BatchRenorm,
+            log_std: LogStd::Clip,
+            log_std_bias: -30.0,
         },
     ];
 
@@ -313,6 +428,7 @@ mod gradient_tests {
         eps: Mat<f64>,
         alpha: f64,
         critics: Vec<Mlp<f64>>,
+        log_std: LogStd,
     }
 
     fn run(case: &Case) -> Run {
@@ -321,10 +437,30 @@ mod gradient_tests {
         config.critic_hidden = vec![6, 5];
         config.critic_norm = case.norm;
         config.batch_size = case.n;
+        config.actor_norm = case.actor_norm;
+        config.sac_log_std = case.log_std;
+        if case.norm == CriticNorm::CrossRenorm {
+            // CrossQ's joint BatchRenorm (the warm-up: plain batch statistics).
+            config.cross_alpha = 0.5;
+            config.norm_eps = 1e-3;
+            config.norm_momentum = 0.01;
+            config.renorm_start = 100_000;
+        }
         // α large enough that the entropy terms weigh as much as Q's gradient.
         config.sac_init_alpha = 0.7;
+        config.validate().unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(case.seed);
         let mut agent = Agent::new(&config, case.obs, case.act, &mut rng);
+        if case.log_std_bias != 0.0 {
+            let Agent::Sac(sac) = &mut agent else {
+                unreachable!()
+            };
+            let last = sac.core.actor.layers_mut().last_mut().unwrap();
+            let p = last.params_mut();
+            // The last Linear's biases are its last 2|A| parameters: (μ, r) per dimension.
+            let r0 = p.len() - case.act;
+            p[r0] += case.log_std_bias;
+        }
         let (o, a, n) = (case.obs, case.act, case.n);
         let mut batch = Batch::new(n, o, a);
         let mut uniform = |v: &mut Vec<f32>, lo: f32, hi: f32| {
@@ -345,11 +481,13 @@ mod gradient_tests {
             unreachable!()
         };
 
+        // The ε depend on the shapes only.
         let obs32 = rows_to_mat(&batch.obs, n, o);
         let out = before.core.actor.forward_eval(obs32.as_ref());
         let _next = before.squash(&out, &mut replay);
         let sample = before.squash(&out, &mut replay);
         Run {
+            log_std: case.log_std,
             stats,
             obs: Mat::from_fn(n, o, |i, j| obs32[(i, j)] as f64),
             eps: Mat::from_fn(n, a, |i, j| sample.eps[(i, j)] as f64),
@@ -365,13 +503,18 @@ mod gradient_tests {
         fn log_pi_and_min_q(&self, actor: &Mlp<f64>) -> (Vec<f64>, Vec<f64>) {
             let (lo, hi) = (LOG_STD_MIN as f64, LOG_STD_MAX as f64);
             let (n, a) = self.eps.shape();
-            let out = actor.forward_eval(self.obs.as_ref());
+            // The actor in train mode, as in its update: a normalized actor's batch
+            // statistics are functions of θ (a clone: its running averages move).
+            let out = actor.clone().forward_train(self.obs.as_ref());
             let mut action = Mat::<f64>::zeros(n, a);
             let mut log_pi = vec![0.0; n];
             for i in 0..n {
                 for j in 0..a {
                     let (mu, r, e) = (out[(i, j)], out[(i, a + j)], self.eps[(i, j)]);
-                    let log_std = lo + 0.5 * (hi - lo) * (r.tanh() + 1.0);
+                    let log_std = match self.log_std {
+                        LogStd::Tanh => lo + 0.5 * (hi - lo) * (r.tanh() + 1.0),
+                        LogStd::Clip => r.clamp(CLIP_LOG_STD_MIN as f64, CLIP_LOG_STD_MAX as f64),
+                    };
                     let act = (mu + log_std.exp() * e).tanh();
                     action[(i, j)] = act;
                     let log_normal = -0.5 * e * e - 0.5 * (2.0 * std::f64::consts::PI).ln();
@@ -496,5 +639,153 @@ mod gradient_tests {
             let moved = run.after.log_alpha[0] - run.before.log_alpha[0];
             assert!(moved != 0.0 && (moved > 0.0) == (numeric < 0.0));
         }
+    }
+}
+
+/// The policy delay and the normalization counters of CrossQ's update: with d = 1, 2, 3
+/// the critics step at every update, the actor and the temperature only at updates
+/// d, 2d, … (which alone report an actor loss); every CrossNorm layer of the critics
+/// counts one train-mode pass per update (the joint pass), every one of the actor one
+/// per actor update — the counters that start each layer's renormalization.
+#[cfg(test)]
+mod delay_tests {
+    use super::*;
+    use crate::nn::{Layer, Mlp, Module};
+    use crate::rl::agent::Agent;
+    use crate::rl::buffer::Batch;
+    use crate::rl::presets;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn flat(nets: &[&Mlp<f32>]) -> Vec<f32> {
+        nets.iter()
+            .flat_map(|n| n.params().flatten().copied().collect::<Vec<_>>())
+            .collect()
+    }
+
+    /// The step counters of a network's CrossNorm layers, in order.
+    fn counters(net: &Mlp<f32>) -> Vec<u64> {
+        net.layers()
+            .iter()
+            .filter_map(|l| match l {
+                Layer::CrossNorm(c) => Some(c.steps()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn actor_and_temperature_step_every_d_updates_and_each_layer_counts_its_passes() {
+        for d in [1usize, 2, 3] {
+            let mut c = presets::preset("crossq-256").unwrap();
+            c.actor_hidden = vec![8, 8];
+            c.critic_hidden = vec![8, 8];
+            c.batch_size = 16;
+            c.policy_delay = d;
+            let mut rng = ChaCha8Rng::seed_from_u64(20 + d as u64);
+            let Agent::Sac(mut sac) = Agent::new(&c, 3, 2, &mut rng) else {
+                unreachable!()
+            };
+            // Input and two hidden layers in the actor; the same in each critic.
+            assert_eq!(counters(&sac.core.actor), [0, 0, 0]);
+            assert!(
+                sac.core.critics.targets.is_none(),
+                "CrossQ has no target networks"
+            );
+            let mut batch = Batch::new(16, 3, 2);
+            for v in [&mut batch.obs, &mut batch.action, &mut batch.next_obs] {
+                v.iter_mut()
+                    .for_each(|x| *x = rng.random_range(-1.0f32..1.0));
+            }
+            batch.reward.iter_mut().for_each(|x| *x = rng.random());
+            batch.not_done.fill(1.0);
+            let (mut actor_at, mut alpha_at, mut critic_at, mut loss_at) =
+                (vec![], vec![], vec![], vec![]);
+            for t in 1..=7u64 {
+                let actor = flat(&[&sac.core.actor]);
+                let critics = flat(&sac.core.critics.nets.iter().collect::<Vec<_>>());
+                let log_alpha = sac.log_alpha[0];
+                let input = UpdateBatch {
+                    batch: &batch,
+                    mats: super::super::update::BatchMats::new(&batch),
+                    stats: None,
+                };
+                let stats = sac.update(&input, &mut rng);
+                if actor != flat(&[&sac.core.actor]) {
+                    actor_at.push(t);
+                }
+                if critics != flat(&sac.core.critics.nets.iter().collect::<Vec<_>>()) {
+                    critic_at.push(t);
+                }
+                if log_alpha != sac.log_alpha[0] {
+                    alpha_at.push(t);
+                }
+                if stats.actor_loss.is_some() {
+                    loss_at.push(t);
+                }
+                let actor_updates = t / d as u64;
+                assert_eq!(
+                    counters(&sac.core.actor),
+                    [actor_updates; 3],
+                    "d = {d}, update {t}: actor counters"
+                );
+                for net in &sac.core.critics.nets {
+                    assert_eq!(
+                        counters(net),
+                        [t; 3],
+                        "d = {d}, update {t}: critic counters"
+                    );
+                }
+            }
+            let every_d: Vec<u64> = (1..=7).filter(|t| t % d as u64 == 0).collect();
+            assert_eq!(actor_at, every_d, "d = {d}: actor steps");
+            assert_eq!(alpha_at, every_d, "d = {d}: temperature steps");
+            assert_eq!(loss_at, every_d, "d = {d}: actor losses");
+            assert_eq!(
+                critic_at,
+                (1..=7).collect::<Vec<_>>(),
+                "d = {d}: critic steps"
+            );
+        }
+    }
+
+    /// Renormalization starts per layer from its own counter: with the start at 2,
+    /// after 4 updates at d = 3 the critics' layers renormalize (4 passes > 2) while
+    /// the actor's (1 pass) do not yet.
+    #[test]
+    fn renormalization_starts_from_each_layers_own_counter() {
+        let mut c = presets::preset("crossq-256").unwrap();
+        c.actor_hidden = vec![8];
+        c.critic_hidden = vec![8];
+        c.batch_size = 8;
+        c.renorm_start = 2;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let Agent::Sac(mut sac) = Agent::new(&c, 2, 1, &mut rng) else {
+            unreachable!()
+        };
+        let mut batch = Batch::new(8, 2, 1);
+        for v in [&mut batch.obs, &mut batch.action, &mut batch.next_obs] {
+            v.iter_mut()
+                .for_each(|x| *x = rng.random_range(-1.0f32..1.0));
+        }
+        for _ in 0..4 {
+            let input = UpdateBatch {
+                batch: &batch,
+                mats: super::super::update::BatchMats::new(&batch),
+                stats: None,
+            };
+            sac.update(&input, &mut rng);
+        }
+        let active = |net: &Mlp<f32>| -> Vec<bool> {
+            net.layers()
+                .iter()
+                .filter_map(|l| match l {
+                    Layer::CrossNorm(c) => Some(c.renorm_active()),
+                    _ => None,
+                })
+                .collect()
+        };
+        assert_eq!(active(&sac.core.actor), [false, false]);
+        assert_eq!(active(&sac.core.critics.nets[0]), [true, true]);
     }
 }

@@ -21,10 +21,13 @@ pub enum Optim {
 }
 
 impl Optim {
-    pub fn new(kind: OptimizerKind, lr: f64) -> Self {
-        match kind {
+    /// `config`'s optimizer (and, for Adam, its β₁, β₂) at learning rate `lr`.
+    pub fn new(config: &Config, lr: f64) -> Self {
+        match config.optimizer {
             OptimizerKind::Adam => Optim::Adam(Adam::new(AdamConfig {
                 lr,
+                beta1: config.adam_beta1,
+                beta2: config.adam_beta2,
                 ..AdamConfig::default()
             })),
             OptimizerKind::Rmsprop => Optim::RmsProp(RmsProp::new(RmsPropConfig {
@@ -72,8 +75,8 @@ impl Core {
             actor_target: (actor_target && config.target_networks).then(|| actor.clone()),
             actor,
             critics,
-            actor_opt: Optim::new(config.optimizer, config.actor_lr),
-            critic_opt: Optim::new(config.optimizer, config.critic_lr),
+            actor_opt: Optim::new(config, config.actor_lr),
+            critic_opt: Optim::new(config, config.critic_lr),
             gamma: config.gamma,
             tau: config.tau,
             updates: 0,
