@@ -1,14 +1,17 @@
 //! `crossnorm bench train`: a real training run after the random phase (evaluations
 //! only with `--eval-every`) — env steps per second and where the time goes (env stepping, buffer
-//! sampling, gradient updates, the rest of the loop) — beside the Stable-Baselines3 TD3
-//! peer `benches/peers/sb3_td3.py` at the same network sizes, batch and learning rate,
-//! run in the same invocation.
+//! sampling, gradient updates, the rest of the loop) — beside a peer run in the same
+//! invocation: for the CrossQ presets (SAC with a batch-renormalized actor) sb3-contrib's
+//! CrossQ (`benches/peers/sb3_crossq.py`) with the preset's widths, batch, learning
+//! rate, Adam betas, policy delay and renormalization start; for every other preset the
+//! Stable-Baselines3 TD3 peer `benches/peers/sb3_td3.py` at the same network sizes, batch
+//! and learning rate.
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Args as ClapArgs;
 
-use crate::rl::presets;
+use crate::rl::presets::{self, ActorNorm, Algo, Config};
 use crate::rl::train::{self, RunConfig, TrainOptions};
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -89,7 +92,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let t = outcome.timings;
     let rate = t.steps as f64 / t.total;
     let pct = |v: f64| 100.0 * v / t.total;
-    let hidden = super::peer::widths(&config.critic_hidden);
+    let (actor, critic) = (
+        super::peer::widths(&config.actor_hidden),
+        super::peer::widths(&config.critic_hidden),
+    );
+    let hidden = if actor == critic {
+        critic
+    } else {
+        format!("actor {actor} critic {critic}")
+    };
     let threads = rayon::current_num_threads();
     println!(
         "bench train: {} on {}, hidden {hidden}, batch {}, {} random steps then {} training steps, {threads} thread(s)",
@@ -116,37 +127,61 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     let python = super::peer::peer_python(&a.python);
     if python != "none" {
-        let args: Vec<String> = [
-            "--env",
-            &a.env,
-            "--steps",
-            &a.steps.to_string(),
-            "--start",
-            &a.start_steps.to_string(),
-            "--hidden",
-            &hidden,
-            "--batch-size",
-            &config.batch_size.to_string(),
-            "--lr",
-            &config.actor_lr.to_string(),
-            "--threads",
-            &threads.to_string(),
-            "--seed",
-            &a.seed.to_string(),
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+        let (script, label, args) = peer(&a, &config, threads);
         let peer = super::peer::run_peer(
             &python,
-            &a.peer_dir.join("sb3_td3.py"),
+            &a.peer_dir.join(script),
             &args,
             "env_steps_per_second",
         )?;
-        println!(
-            "peer sb3_td3.py (Stable-Baselines3 TD3, {threads} thread(s)) {peer:8.1} env steps/s"
-        );
+        println!("peer {script} ({label}, {threads} thread(s)) {peer:8.1} env steps/s");
         println!("ratio (crossnorm / peer): {:.2}x", rate / peer);
     }
     Ok(())
+}
+
+/// The peer script of `config`, its label and its arguments: sb3-contrib's CrossQ for a
+/// CrossQ preset (SAC with a batch-renormalized actor), else Stable-Baselines3's TD3.
+fn peer(
+    a: &TrainArgs,
+    config: &Config,
+    threads: usize,
+) -> (&'static str, &'static str, Vec<String>) {
+    let mut args: Vec<String> = vec![
+        "--env".into(),
+        a.env.clone(),
+        "--steps".into(),
+        a.steps.to_string(),
+        "--start".into(),
+        a.start_steps.to_string(),
+        "--batch-size".into(),
+        config.batch_size.to_string(),
+        "--lr".into(),
+        config.actor_lr.to_string(),
+        "--threads".into(),
+        threads.to_string(),
+        "--seed".into(),
+        a.seed.to_string(),
+    ];
+    let widths = super::peer::widths;
+    if config.algo == Algo::Sac && config.actor_norm == ActorNorm::BatchRenorm {
+        args.extend([
+            "--actor-hidden".into(),
+            widths(&config.actor_hidden),
+            "--critic-hidden".into(),
+            widths(&config.critic_hidden),
+            "--beta1".into(),
+            config.adam_beta1.to_string(),
+            "--beta2".into(),
+            config.adam_beta2.to_string(),
+            "--policy-delay".into(),
+            config.policy_delay.to_string(),
+            "--renorm-start".into(),
+            config.renorm_start.to_string(),
+        ]);
+        ("sb3_crossq.py", "sb3-contrib CrossQ", args)
+    } else {
+        args.extend(["--hidden".into(), widths(&config.critic_hidden)]);
+        ("sb3_td3.py", "Stable-Baselines3 TD3", args)
+    }
 }
