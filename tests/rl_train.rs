@@ -333,6 +333,28 @@ fn bad_input_is_a_one_line_error_with_exit_2() {
         train(&out, "td3-crossnorm", 100, &["--stats-grad", "true"]),
         "`stats_grad` = true",
     );
+    // The CrossQ settings: an actor normalization only for SAC and an even batch,
+    // Adam's betas in [0, 1), renorm bounds that are numbers.
+    assert_exit_2(
+        train(&out, "crossq-256", 100, &["--algo", "td3"]),
+        "`actor_norm` = batchrenorm",
+    );
+    assert_exit_2(
+        train(&out, "crossq-256", 100, &["--batch-size", "255"]),
+        "`batch_size` = 255",
+    );
+    assert_exit_2(
+        train(&out, "crossq-256", 100, &["--adam-beta1", "1"]),
+        "`adam_beta1` = 1",
+    );
+    assert_exit_2(
+        train(&out, "crossq-256", 100, &["--renorm-r-max", "NaN"]),
+        "`renorm_r_max/renorm_d_max` = NaN/5",
+    );
+    assert_exit_2(
+        train(&out, "td3-crossrenorm", 100, &["--renorm-d-max", "NaN"]),
+        "`renorm_r_max/renorm_d_max` = 3/NaN",
+    );
 
     // A checkpoint from another preset is refused and left intact.
     train(&out, "td3", 600, &["--checkpoint-every", "100"]).success();
