@@ -1,6 +1,8 @@
 //! Every setting of a training run in one struct ([`Config`]), and the named presets:
 //! one per row of Table 1 of Bhatt et al. (2019, arXiv 1902.05605, appendix), plus the
-//! configurations of its Figures 7 and 8 (from their captions).
+//! configurations of its Figures 7 and 8 (from their captions), and CrossQ (Bhatt et
+//! al., ICLR 2024) as its official code runs it (`crossq`, `crossq-1024`,
+//! `crossq-256`; sources field by field in each preset's `source`, [`Paper::CrossQ`]).
 //!
 //! # Sources
 //!
