@@ -49,13 +49,19 @@ from sb3_contrib import CrossQ
 from stable_baselines3.common.callbacks import BaseCallback
 
 
+def fail(message):
+    """Bad input: one line on stderr, exit code 2 (as crossnorm and argparse)."""
+    print(f"sb3_crossq.py: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 def widths(text, flag):
     try:
         w = [int(h) for h in text.split(",")]
     except ValueError:
         w = []
     if not w or min(w) <= 0:
-        sys.exit(f"{flag}: value `{text}` is invalid, expected positive widths, comma-separated")
+        fail(f"{flag}: value `{text}` is invalid, expected positive widths, comma-separated")
     return w
 
 
@@ -84,9 +90,9 @@ for flag, v in [("--steps", args.steps), ("--batch-size", args.batch_size),
                 ("--threads", args.threads), ("--eval-every", args.eval_every),
                 ("--eval-episodes", args.eval_episodes)]:
     if v <= 0:
-        sys.exit(f"{flag}: value {v} is invalid, expected a positive integer")
+        fail(f"{flag}: value {v} is invalid, expected a positive integer")
 if args.start < 0:
-    sys.exit(f"--start: value {args.start} is invalid, expected an integer >= 0")
+    fail(f"--start: value {args.start} is invalid, expected an integer >= 0")
 
 torch.set_num_threads(args.threads)
 actor_hidden = widths(args.actor_hidden, "--actor-hidden")
@@ -208,7 +214,7 @@ if args.out:
     os.makedirs(args.out, exist_ok=True)
     for f in ["config.json", "evaluations.csv", "finished", "checkpoint.bin", "log.csv"]:
         if os.path.exists(os.path.join(args.out, f)):
-            sys.exit(f"--out {args.out}: already holds a run ({f}); use another --out")
+            fail(f"--out {args.out}: already holds a run ({f}); use another --out")
     config = {
         "env": args.env,
         "seed": args.seed,
