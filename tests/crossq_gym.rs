@@ -124,14 +124,11 @@ fn sigterm_and_resume_give_the_bytes_of_an_uninterrupted_run() {
         .and_then(|s| s.split(';').next())
         .and_then(|s| s.trim().parse().ok())
         .unwrap_or_else(|| panic!("no interruption step in: {stderr}"));
-    assert!(step >= 500 && step < STEPS, "interrupted at step {step}");
+    assert!((500..STEPS).contains(&step), "interrupted at step {step}");
 
     // The counters in the checkpoint: every critic layer counts the updates so far,
     // every actor layer the actor updates (updates 3, 6, …).
-    let (state, _meta) = {
-        let h = checkpoint_header(&part);
-        (h[0].clone(), h[1].clone())
-    };
+    let state = checkpoint_header(&part)[0].clone();
     assert_eq!(state["step"], step);
     let sac = &state["agent"]["Sac"];
     let updates = (step - START) as u64;

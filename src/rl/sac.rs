@@ -650,7 +650,7 @@ mod gradient_tests {
 #[cfg(test)]
 mod delay_tests {
     use super::*;
-    use crate::nn::{Layer, Mlp, Module};
+    use crate::nn::{Layer, Mlp};
     use crate::rl::agent::Agent;
     use crate::rl::buffer::Batch;
     use crate::rl::presets;
