@@ -33,12 +33,30 @@ fn read(p: &Path) -> Vec<u8> {
 #[test]
 fn same_bytes_on_one_and_two_threads_for_every_recentering() {
     let dir = tempfile::tempdir().unwrap();
-    for rec in ["exact", "batch", "running", "stats-batch:512"] {
+    for (i, (rec, scale)) in [
+        ("exact", "none"),
+        ("batch", "none"),
+        ("running", "none"),
+        ("stats-batch:512", "none"),
+        ("running", "joint-std"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
         let (a, b) = (
-            dir.path().join(format!("{rec}-1")),
-            dir.path().join(format!("{rec}-2")),
+            dir.path().join(format!("{i}-1")),
+            dir.path().join(format!("{i}-2")),
         );
-        let flags = ["--recenter", rec, "--batch", "32", "--seeds", "3"];
+        let flags = [
+            "--recenter",
+            rec,
+            "--scale",
+            scale,
+            "--batch",
+            "32",
+            "--seeds",
+            "3",
+        ];
         sampled(&a, "1", &flags).assert().success();
         sampled(&b, "2", &flags).assert().success();
         for f in [
@@ -53,6 +71,7 @@ fn same_bytes_on_one_and_two_threads_for_every_recentering() {
         }
         let s: serde_json::Value = serde_json::from_slice(&read(&a.join("summary.json"))).unwrap();
         assert_eq!(s["recenter"], rec);
+        assert_eq!(s["scale"], scale);
         assert_eq!(s["seeds"], 3);
     }
 }
@@ -78,6 +97,18 @@ fn bad_flags_exit_2_and_write_nothing() {
         (
             vec!["--threshold", "nan"],
             "error: --threshold: value NaN is invalid",
+        ),
+        (
+            vec!["--scale", "joint-std", "--norm-eps", "0"],
+            "error: --norm-eps: value 0 is invalid with --scale joint-std",
+        ),
+        (
+            vec!["--r-max", "0.5"],
+            "error: --r-max: value 0.5 is invalid, expected r_max ≥ 1",
+        ),
+        (
+            vec!["--d-max", "-1"],
+            "error: --d-max: value -1 is invalid, expected d_max ≥ 0",
         ),
         (
             vec!["--trace", "20/0", "--seeds", "3"],

@@ -186,12 +186,18 @@ def sampled(
     recenter: Optional[str] = None,
     momentum: Optional[float] = None,
     threshold: Optional[float] = None,
+    scale: Optional[str] = None,
+    norm_eps: Optional[float] = None,
+    r_max: Optional[float] = None,
+    d_max: Optional[float] = None,
     threads: Optional[int] = None,
     out: Optional[_Path] = None,
 ) -> Dict[str, Any]:
     """Minibatch TD(0) with estimated recentering ("exact", "batch", "running",
     "stats-batch:N") over an (alpha, beta) grid, seeds runs a pixel, beside the expected
-    update (crossnorm sampled; None means its default): a dict of [len(beta), len(alpha)]
+    update (crossnorm sampled; None means its default; scale="joint-std" divides by the
+    estimated joint std, running then clipping r, d by r_max, d_max as CrossRenorm):
+    a dict of [len(beta), len(alpha)]
     arrays (divergence, divergence_lo, divergence_hi, ln_v_q25, ln_v_median, ln_v_q75,
     expected_verdict, expected_ln_v), alpha, beta and summary."""
 

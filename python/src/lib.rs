@@ -1158,7 +1158,7 @@ fn with_gamma(problem: &Problem, gamma: Option<f64>) -> PyResult<std::borrow::Co
 /// ``expected_verdict``, ``expected_ln_v``), ``alpha``, ``beta`` and ``summary`` (the
 /// CLI's summary.json); with ``out`` the CLI's files are written there too.
 #[pyfunction]
-#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, threads = None, out = None))]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, scale = None, norm_eps = None, r_max = None, d_max = None, threads = None, out = None))]
 #[allow(clippy::too_many_arguments)]
 fn sampled<'py>(
     py: Python<'py>,
@@ -1173,10 +1173,14 @@ fn sampled<'py>(
     recenter: Option<&str>,
     momentum: Option<f64>,
     threshold: Option<f64>,
+    scale: Option<&str>,
+    norm_eps: Option<f64>,
+    r_max: Option<f64>,
+    d_max: Option<f64>,
     threads: Option<usize>,
     out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use crossnorm::linear::sampled::{Recenter, SampledSettings};
+    use crossnorm::linear::sampled::{Recenter, Renorm, SampledSettings};
     use crossnorm::run::sampled as rs;
     if let Some(dir) = &out {
         crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
@@ -1194,6 +1198,15 @@ fn sampled<'py>(
             )
             .map_err(value_error)?,
             threshold: threshold.unwrap_or(rs::DEFAULT_THRESHOLD),
+            scale: match scale {
+                Some(s) => parse_enum::<Scale>("scale", s)?,
+                None => Scale::None,
+            },
+            norm_eps: norm_eps.unwrap_or(crossnorm::linear::transform::DEFAULT_EPS),
+            renorm: Renorm {
+                r_max: r_max.unwrap_or(Renorm::default().r_max),
+                d_max: d_max.unwrap_or(Renorm::default().d_max),
+            },
         },
         seeds: seeds.unwrap_or(rs::DEFAULT_SEEDS),
         seed: run_seed,

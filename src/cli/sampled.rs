@@ -6,8 +6,8 @@ use anyhow::Result;
 use clap::Args as ClapArgs;
 
 use crate::cli::phase_diagram::ProblemArgs;
-use crate::linear::sampled::{Recenter, SampledSettings, Sampler};
-use crate::linear::Axis;
+use crate::linear::sampled::{Recenter, Renorm, SampledSettings, Sampler};
+use crate::linear::{Axis, Scale};
 use crate::run::sampled::{execute, SampledGridSettings};
 
 #[derive(ClapArgs, Debug, Clone)]
@@ -44,6 +44,20 @@ pub struct Args {
     /// κ of `--recenter running`: m̄ ← (1 − κ) m̄ + κ m̂.
     #[arg(long, default_value_t = crate::run::sampled::DEFAULT_MOMENTUM)]
     pub momentum: f64,
+    /// none, or joint-std: divide the recentered features by the joint batch's standard
+    /// deviation, as the CrossNorm layer does (exact: the expected one; batch,
+    /// stats-batch: the batch's own; running: CrossRenorm's r/d against running averages).
+    #[arg(long, value_enum, default_value_t = Scale::None)]
+    pub scale: Scale,
+    /// eps of joint-std: (x − m̂)/sqrt(σ̂² + eps).
+    #[arg(long, default_value_t = crate::linear::transform::DEFAULT_EPS, allow_hyphen_values = true)]
+    pub norm_eps: f64,
+    /// r_max of running with joint-std: r is clipped to [1/r_max, r_max] (inf: no clipping).
+    #[arg(long, default_value_t = Renorm::default().r_max, allow_hyphen_values = true)]
+    pub r_max: f64,
+    /// d_max of running with joint-std: d is clipped to [−d_max, d_max] (inf: no clipping).
+    #[arg(long, default_value_t = Renorm::default().d_max, allow_hyphen_values = true)]
+    pub d_max: f64,
     /// A run diverges if ln V̄ ends more than this above ln V̄(θ₀) (or θ overflows).
     #[arg(long, default_value_t = crate::run::sampled::DEFAULT_THRESHOLD)]
     pub threshold: f64,
@@ -71,6 +85,12 @@ impl Args {
                 recenter: Recenter::parse(&self.recenter, self.momentum)
                     .map_err(anyhow::Error::msg)?,
                 threshold: self.threshold,
+                scale: self.scale,
+                norm_eps: self.norm_eps,
+                renorm: Renorm {
+                    r_max: self.r_max,
+                    d_max: self.d_max,
+                },
             },
             seeds: self.seeds,
             seed: self.run_seed,

@@ -30,6 +30,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Binomial, Distribution};
 
+use super::transform::{joint_variance, Scale};
 use super::Problem;
 
 /// How the recentering mean is estimated at each update.
@@ -53,9 +54,7 @@ impl Recenter {
             "exact" => Recenter::Exact,
             "batch" => Recenter::Batch,
             "running" => {
-                if !(momentum > 0.0 && momentum <= 1.0) {
-                    return Err(format!("--momentum: value {momentum} is outside (0, 1]"));
-                }
+                check_momentum("--momentum", momentum)?;
                 Recenter::Running { momentum }
             }
             _ => {
@@ -81,8 +80,35 @@ impl Recenter {
     }
 }
 
+/// κ in (0, 1]; the error names `flag`.
+pub fn check_momentum(flag: &str, momentum: f64) -> Result<(), String> {
+    if !(momentum > 0.0 && momentum <= 1.0) {
+        return Err(format!("{flag}: value {momentum} is outside (0, 1]"));
+    }
+    Ok(())
+}
+
 /// The largest minibatch (and statistics batch).
 pub const MAX_BATCH: u64 = 1 << 20;
+
+/// CrossRenorm's clipping (Ioffe 2017) of `running` with `--scale joint-std`:
+/// r ∈ [1/r_max, r_max], d ∈ [−d_max, d_max]. The defaults are the CrossRenorm
+/// presets' (sb3-contrib's BatchRenorm as CrossQ uses it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Renorm {
+    pub r_max: f64,
+    pub d_max: f64,
+}
+
+impl Default for Renorm {
+    fn default() -> Self {
+        let c = crate::nn::crossnorm::RenormConfig::default();
+        Renorm {
+            r_max: c.r_max,
+            d_max: c.d_max,
+        }
+    }
+}
 
 /// The settings of one sampled run (a pixel's seeds share them).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -93,6 +119,12 @@ pub struct SampledSettings {
     pub recenter: Recenter,
     /// ln V̄_T − ln V̄₀ above this is a divergence.
     pub threshold: f64,
+    /// `joint-std`: divide the recentered features by the estimated joint standard
+    /// deviation (the CrossNorm layer's), sqrt(σ̂² + `norm_eps`).
+    pub scale: Scale,
+    pub norm_eps: f64,
+    /// r_max / d_max of `running` with joint-std.
+    pub renorm: Renorm,
 }
 
 /// What one (pixel, seed) run gives.
@@ -116,6 +148,9 @@ pub struct Sampler<'a> {
     reward: Vec<f64>,
     weights: Vec<f64>,
     cumulative: Vec<f64>,
+    /// σⱼ² of the joint batch under the problem's moments (what the expected
+    /// joint-std scales by); None without the on-policy second moment.
+    joint_var: Option<Vec<f64>>,
 }
 
 /// The seed of (pixel, seed index) from the run's seed: SplitMix64 of the three.
@@ -126,6 +161,88 @@ pub fn stream_seed(seed: u64, pixel: u64, index: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// Σ aⱼbⱼ in four partial sums (j mod 4), added as (s₀ + s₁) + (s₂ + s₃), then the
+/// tail: one fixed order, so SIMD of any width gives the same bits.
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s += x * y;
+    }
+    s
+}
+
+/// y += a x.
+#[inline(always)]
+fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
+    for (y, x) in y.iter_mut().zip(x) {
+        *y += a * x;
+    }
+}
+
+/// A minibatch as its distinct rows in ascending order with their counts.
+#[derive(Default)]
+struct Batch {
+    rows: Vec<usize>,
+    counts: Vec<u64>,
+    /// Scratch of the categorical draws.
+    draws: Vec<usize>,
+}
+
+/// Per-run buffers, allocated once per run (nothing is allocated per update).
+struct Work {
+    batch: Batch,
+    stats_batch: Batch,
+    /// mean φ, mean φ′ of the minibatch (or statistics batch).
+    mean: Vec<f64>,
+    mean_next: Vec<f64>,
+    /// m̂ = α mean φ + β mean φ′.
+    m_hat: Vec<f64>,
+    /// σ̂² of the joint batch (joint-std only).
+    var: Vec<f64>,
+    /// The recentered (and scaled) feature is a ⊙ φ + c.
+    a: Vec<f64>,
+    c: Vec<f64>,
+    /// θ ⊙ a and the gradient's Σ δ φ.
+    u: Vec<f64>,
+    g: Vec<f64>,
+    /// The running mean and variance of `running` (None until the first minibatch).
+    run_mean: Vec<f64>,
+    run_var: Vec<f64>,
+    running: bool,
+}
+
+impl Work {
+    fn new(k: usize) -> Work {
+        let z = || vec![0.0; k];
+        Work {
+            batch: Batch::default(),
+            stats_batch: Batch::default(),
+            mean: z(),
+            mean_next: z(),
+            m_hat: z(),
+            var: z(),
+            a: z(),
+            c: z(),
+            u: z(),
+            g: z(),
+            run_mean: z(),
+            run_var: z(),
+            running: false,
+        }
+    }
 }
 
 impl<'a> Sampler<'a> {
@@ -162,12 +279,36 @@ impl<'a> Sampler<'a> {
             reward: rows.reward.clone(),
             weights: rows.weights.clone(),
             cumulative,
+            joint_var: joint_variance(&problem.moments).ok(),
         })
     }
 
-    /// Row counts of a minibatch of `b` draws, into `counts` (length n).
-    fn draw(&self, rng: &mut ChaCha8Rng, b: u64, counts: &mut [u64]) {
-        counts.iter_mut().for_each(|c| *c = 0);
+    /// Whether runs with `s` can be made on this problem (joint-std needs the
+    /// on-policy second moment of the exact scale); the error names the field.
+    pub fn check(&self, s: &SampledSettings) -> Result<(), String> {
+        if s.scale == Scale::JointStd && self.joint_var.is_none() {
+            return Err(crate::linear::transform::VariantError::MissingNextSq.to_string());
+        }
+        Ok(())
+    }
+
+    /// The number of rows minibatches are drawn from.
+    pub fn rows(&self) -> usize {
+        self.n
+    }
+
+    /// D = diag 1/sqrt(σ² + eps) of the expected joint-std (ones without scaling).
+    fn exact_scale(&self, s: &SampledSettings) -> Vec<f64> {
+        match (s.scale, &self.joint_var) {
+            (Scale::JointStd, Some(v)) => v.iter().map(|v| 1.0 / (v + s.norm_eps).sqrt()).collect(),
+            _ => vec![1.0; self.k],
+        }
+    }
+
+    /// The rows of a minibatch of `b` draws, with their counts, into `batch`.
+    fn draw(&self, rng: &mut ChaCha8Rng, b: u64, batch: &mut Batch) {
+        batch.rows.clear();
+        batch.counts.clear();
         if (self.n as u64) <= b {
             // Multinomial by conditional binomials.
             let (mut left, mut mass) = (b, 1.0f64);
@@ -185,50 +326,123 @@ impl<'a> Sampler<'a> {
                 } else {
                     Binomial::new(left, p).expect("p in [0, 1]").sample(rng)
                 };
-                counts[i] = c;
+                if c > 0 {
+                    batch.rows.push(i);
+                    batch.counts.push(c);
+                }
                 left -= c;
                 mass -= self.weights[i];
             }
         } else {
             let total = *self.cumulative.last().unwrap_or(&1.0);
+            batch.draws.clear();
             for _ in 0..b {
                 let u: f64 = rng.random::<f64>() * total;
                 let i = self.cumulative.partition_point(|&c| c <= u).min(self.n - 1);
-                counts[i] += 1;
+                batch.draws.push(i);
+            }
+            batch.draws.sort_unstable();
+            for &i in &batch.draws {
+                if batch.rows.last() == Some(&i) {
+                    *batch.counts.last_mut().expect("a row was pushed") += 1;
+                } else {
+                    batch.rows.push(i);
+                    batch.counts.push(1);
+                }
             }
         }
     }
 
-    /// (mean φ, mean φ') of a minibatch's counts.
-    fn means(&self, counts: &[u64], b: u64, mean: &mut [f64], mean_next: &mut [f64]) {
+    /// Appends a minibatch's counts over all rows to `trace`.
+    fn trace_counts(&self, batch: &Batch, trace: &mut Vec<u64>) {
+        let at = trace.len();
+        trace.resize(at + self.n, 0);
+        for (&i, &c) in batch.rows.iter().zip(&batch.counts) {
+            trace[at + i] = c;
+        }
+    }
+
+    /// m̂ = α mean φ + β mean φ′ of a minibatch of `b` draws, and with `scaled` the
+    /// joint batch's variance about its ½–½ mean,
+    /// σ̂² = ½ Σ w (φ − m̄)² + ½ Σ w (φ′ − m̄)², m̄ = ½(mean φ + mean φ′).
+    fn stats(&self, b: u64, (alpha, beta): (f64, f64), scaled: bool, w: &mut Work) {
+        let batch = std::mem::take(&mut w.batch);
+        self.stats_of(&batch, b, (alpha, beta), scaled, w);
+        w.batch = batch;
+    }
+
+    /// [`Sampler::stats`] of another batch.
+    fn stats_of(
+        &self,
+        batch: &Batch,
+        b: u64,
+        (alpha, beta): (f64, f64),
+        scaled: bool,
+        w: &mut Work,
+    ) {
         let k = self.k;
-        mean.iter_mut().for_each(|v| *v = 0.0);
-        mean_next.iter_mut().for_each(|v| *v = 0.0);
-        for (i, &c) in counts.iter().enumerate() {
-            if c == 0 {
-                continue;
-            }
-            let w = c as f64 / b as f64;
+        w.mean.iter_mut().for_each(|v| *v = 0.0);
+        w.mean_next.iter_mut().for_each(|v| *v = 0.0);
+        for (&i, &c) in batch.rows.iter().zip(&batch.counts) {
+            let f = c as f64 / b as f64;
+            axpy(&mut w.mean, f, &self.phi[i * k..(i + 1) * k]);
+            axpy(&mut w.mean_next, f, &self.next[i * k..(i + 1) * k]);
+        }
+        for j in 0..k {
+            w.m_hat[j] = alpha * w.mean[j] + beta * w.mean_next[j];
+        }
+        if !scaled {
+            return;
+        }
+        // m̄ in `c` (scratch until the affine map is set).
+        for j in 0..k {
+            w.c[j] = 0.5 * (w.mean[j] + w.mean_next[j]);
+        }
+        w.var.iter_mut().for_each(|v| *v = 0.0);
+        for (&i, &cnt) in batch.rows.iter().zip(&batch.counts) {
+            let f = 0.5 * (cnt as f64 / b as f64);
+            let (row, nrow) = (
+                &self.phi[i * k..(i + 1) * k],
+                &self.next[i * k..(i + 1) * k],
+            );
             for j in 0..k {
-                mean[j] += w * self.phi[i * k + j];
-                mean_next[j] += w * self.next[i * k + j];
+                let (x, y) = (row[j] - w.c[j], nrow[j] - w.c[j]);
+                w.var[j] += f * (x * x + y * y);
             }
         }
     }
 
-    /// ln V̄(θ₀) at (α, β): the start every run's growth is measured from.
-    pub fn ln_v0(&self, alpha: f64, beta: f64) -> f64 {
-        let m = self.problem.moments.mixture(alpha, beta);
-        self.ln_vbar(&self.problem.theta0, &m)
+    /// The affine map of the batch's own statistics: a = 1/ŝ, c = −m̂/ŝ with
+    /// ŝ = sqrt(σ̂² + eps) (joint-std), else a = 1, c = −m̂.
+    fn set_batch_affine(scaled: bool, eps: f64, w: &mut Work) {
+        for j in 0..w.a.len() {
+            if scaled {
+                let s = (w.var[j] + eps).sqrt();
+                w.a[j] = 1.0 / s;
+                w.c[j] = -w.m_hat[j] / s;
+            } else {
+                w.a[j] = 1.0;
+                w.c[j] = -w.m_hat[j];
+            }
+        }
     }
 
-    /// ln V̄ of θ with the exact recentering m.
-    fn ln_vbar(&self, theta: &[f64], m: &[f64]) -> f64 {
+    /// ln V̄ at (α, β) of θ₀ (joint-std: with the exact scale of `s`): the start every
+    /// run's growth is measured from.
+    pub fn ln_v0(&self, alpha: f64, beta: f64, s: &SampledSettings) -> f64 {
+        let m = self.problem.moments.mixture(alpha, beta);
+        self.ln_vbar(&self.problem.theta0, &m, &self.exact_scale(s))
+    }
+
+    /// ln V̄ of θ with the exact recentering m and scale D: Σₑ wₑ |θᵀD(φₑ − m)|.
+    fn ln_vbar(&self, theta: &[f64], m: &[f64], d: &[f64]) -> f64 {
         let p = self.problem;
         let k = self.k;
         let v: f64 = (0..p.eval_phi.nrows())
             .map(|e| {
-                let dot: f64 = (0..k).map(|j| (p.eval_phi[(e, j)] - m[j]) * theta[j]).sum();
+                let dot: f64 = (0..k)
+                    .map(|j| (p.eval_phi[(e, j)] - m[j]) * d[j] * theta[j])
+                    .sum();
                 p.eval_weights[e] * dot.abs()
             })
             .sum();
@@ -251,92 +465,126 @@ impl<'a> Sampler<'a> {
         stream: u64,
         mut trace: Option<&mut Vec<u64>>,
     ) -> SampledRun {
-        let (n, k) = (self.n, self.k);
+        let k = self.k;
         let gamma = self.problem.gamma;
+        let scaled = s.scale == Scale::JointStd;
+        let eps = s.norm_eps;
         let m = self.problem.moments.mixture(alpha, beta);
+        let d_exact = self.exact_scale(s);
         let mut theta = self.problem.theta0.clone();
-        let ln_v0 = self.ln_vbar(&theta, &m);
+        let ln_v0 = self.ln_vbar(&theta, &m, &d_exact);
         let mut rng = ChaCha8Rng::seed_from_u64(stream);
-        let mut counts = vec![0u64; n];
-        let mut stats_counts = vec![0u64; n];
-        let (mut mean, mut mean_next) = (vec![0.0; k], vec![0.0; k]);
-        let mut m_hat = m.clone();
-        let mut running: Option<Vec<f64>> = None;
-        let mut grad = vec![0.0; k];
-        let mut phit = vec![0.0; k];
+        let mut w = Work::new(k);
+        // Exact: the expected recentering (and scale), a = D, c = −D m, throughout.
+        for j in 0..k {
+            w.a[j] = d_exact[j];
+            w.c[j] = -d_exact[j] * m[j];
+        }
+        // The joint batch of `running` has 2B rows: its variance enters the running
+        // average unbiased, × 2B/(2B − 1), as the layer's.
+        let unbias = 2.0 * s.batch as f64 / (2.0 * s.batch as f64 - 1.0);
         let mut updates = 0u64;
         for t in 0..s.iters {
-            self.draw(&mut rng, s.batch, &mut counts);
+            self.draw(&mut rng, s.batch, &mut w.batch);
             if let Some(tr) = trace.as_deref_mut() {
-                tr.extend_from_slice(&counts);
+                self.trace_counts(&w.batch, tr);
             }
             match s.recenter {
                 Recenter::Exact => {}
-                Recenter::Batch | Recenter::Running { .. } => {
-                    self.means(&counts, s.batch, &mut mean, &mut mean_next);
-                    for j in 0..k {
-                        m_hat[j] = alpha * mean[j] + beta * mean_next[j];
-                    }
-                    if let Recenter::Running { momentum } = s.recenter {
-                        let r = running.get_or_insert_with(|| m_hat.clone());
-                        if t > 0 {
-                            for j in 0..k {
-                                r[j] = (1.0 - momentum) * r[j] + momentum * m_hat[j];
-                            }
-                        }
-                        m_hat.copy_from_slice(r);
-                    }
+                Recenter::Batch => {
+                    self.stats(s.batch, (alpha, beta), scaled, &mut w);
+                    Self::set_batch_affine(scaled, eps, &mut w);
                 }
                 Recenter::StatsBatch { rows } => {
-                    self.draw(&mut rng, rows, &mut stats_counts);
+                    let mut sb = std::mem::take(&mut w.stats_batch);
+                    self.draw(&mut rng, rows, &mut sb);
                     if let Some(tr) = trace.as_deref_mut() {
-                        tr.extend_from_slice(&stats_counts);
+                        self.trace_counts(&sb, tr);
                     }
-                    self.means(&stats_counts, rows, &mut mean, &mut mean_next);
-                    for j in 0..k {
-                        m_hat[j] = alpha * mean[j] + beta * mean_next[j];
+                    self.stats_of(&sb, rows, (alpha, beta), scaled, &mut w);
+                    w.stats_batch = sb;
+                    Self::set_batch_affine(scaled, eps, &mut w);
+                }
+                Recenter::Running { momentum } => {
+                    self.stats(s.batch, (alpha, beta), scaled, &mut w);
+                    if !w.running {
+                        // Started at the first minibatch's statistics, used as they are.
+                        w.running = true;
+                        for j in 0..k {
+                            w.run_mean[j] = w.m_hat[j];
+                            w.run_var[j] = w.var[j] * unbias;
+                        }
+                        Self::set_batch_affine(scaled, eps, &mut w);
+                    } else {
+                        // The running statistics before this update's (the layer's
+                        // renorm): without scaling m̄ replaces m̂; with joint-std
+                        // x̂ = r (x − m̂)/ŝ + d, r = clip(ŝ/σ̄), d = clip((m̂ − m̄)/σ̄).
+                        let Renorm { r_max, d_max } = s.renorm;
+                        for j in 0..k {
+                            if scaled {
+                                let sb = (w.var[j] + eps).sqrt();
+                                let sr = (w.run_var[j] + eps).sqrt();
+                                let r = (sb / sr).clamp(1.0 / r_max, r_max);
+                                let d = ((w.m_hat[j] - w.run_mean[j]) / sr).clamp(-d_max, d_max);
+                                w.a[j] = r / sb;
+                                w.c[j] = d - r * w.m_hat[j] / sb;
+                            } else {
+                                w.a[j] = 1.0;
+                                w.c[j] = -w.run_mean[j];
+                            }
+                            w.run_mean[j] =
+                                (1.0 - momentum) * w.run_mean[j] + momentum * w.m_hat[j];
+                            if scaled {
+                                w.run_var[j] =
+                                    (1.0 - momentum) * w.run_var[j] + momentum * w.var[j] * unbias;
+                            }
+                        }
                     }
                 }
             }
-            grad.iter_mut().for_each(|g| *g = 0.0);
-            for (i, &c) in counts.iter().enumerate() {
-                if c == 0 {
-                    continue;
-                }
-                let (row, nrow) = (
-                    &self.phi[i * k..(i + 1) * k],
-                    &self.next[i * k..(i + 1) * k],
-                );
-                let mut v = 0.0;
-                let mut vn = 0.0;
-                for j in 0..k {
-                    phit[j] = row[j] - m_hat[j];
-                    v += phit[j] * theta[j];
-                    vn += (nrow[j] - m_hat[j]) * theta[j];
-                }
-                let delta = (c as f64 / s.batch as f64) * (self.reward[i] + gamma * vn - v);
-                for j in 0..k {
-                    grad[j] += delta * phit[j];
-                }
-            }
-            for j in 0..k {
-                theta[j] += s.eta * grad[j];
-            }
+            self.td_step(&mut theta, s, gamma, &mut w);
             updates = t + 1;
             // Stop a run that has run away (every 256 updates: the check costs a pass).
             if t % 256 == 255 {
-                let l = self.ln_vbar(&theta, &m);
+                let l = self.ln_vbar(&theta, &m, &d_exact);
                 if !(l < ln_v0 + 700.0) {
                     break;
                 }
             }
         }
-        let ln_vbar = self.ln_vbar(&theta, &m);
+        let ln_vbar = self.ln_vbar(&theta, &m, &d_exact);
         let finite = theta.iter().all(|v| v.is_finite());
         SampledRun {
             ln_vbar: if finite { ln_vbar } else { f64::INFINITY },
             diverged: !finite || !(ln_vbar <= ln_v0 + s.threshold),
             updates,
+        }
+    }
+
+    /// θ ← θ + η (1/B) Σ_b δ_b φ̃_b with φ̃ = a ⊙ φ + c: since φ̃ᵀθ = uᵀφ + cᵀθ with
+    /// u = a ⊙ θ, and Σ δ φ̃ = a ⊙ Σ δ φ + c Σ δ, each row costs three k-long passes.
+    #[inline(always)]
+    fn td_step(&self, theta: &mut [f64], s: &SampledSettings, gamma: f64, w: &mut Work) {
+        let k = self.k;
+        for j in 0..k {
+            w.u[j] = theta[j] * w.a[j];
+        }
+        let s0 = dot(theta, &w.c);
+        w.g.iter_mut().for_each(|v| *v = 0.0);
+        let mut sum_delta = 0.0;
+        for (&i, &c) in w.batch.rows.iter().zip(&w.batch.counts) {
+            let (row, nrow) = (
+                &self.phi[i * k..(i + 1) * k],
+                &self.next[i * k..(i + 1) * k],
+            );
+            let v = dot(&w.u, row) + s0;
+            let vn = dot(&w.u, nrow) + s0;
+            let delta = (c as f64 / s.batch as f64) * (self.reward[i] + gamma * vn - v);
+            axpy(&mut w.g, delta, row);
+            sum_delta += delta;
+        }
+        for j in 0..k {
+            theta[j] += s.eta * (w.a[j] * w.g[j] + w.c[j] * sum_delta);
         }
     }
 }
@@ -366,6 +614,9 @@ mod tests {
             batch,
             recenter,
             threshold: 10.0,
+            scale: Scale::None,
+            norm_eps: crate::linear::transform::DEFAULT_EPS,
+            renorm: Renorm::default(),
         }
     }
 
@@ -392,12 +643,15 @@ mod tests {
         let p = baird::problem();
         let s = Sampler::new(&p).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let mut counts = vec![0u64; 7];
+        let mut batch = Batch::default();
         let mut total = vec![0u64; 7];
         for _ in 0..2000 {
-            s.draw(&mut rng, 64, &mut counts);
-            assert_eq!(counts.iter().sum::<u64>(), 64);
-            total.iter_mut().zip(&counts).for_each(|(t, c)| *t += c);
+            s.draw(&mut rng, 64, &mut batch);
+            assert_eq!(batch.counts.iter().sum::<u64>(), 64);
+            assert!(batch.rows.windows(2).all(|w| w[0] < w[1]));
+            for (&i, &c) in batch.rows.iter().zip(&batch.counts) {
+                total[i] += c;
+            }
         }
         for t in total {
             let f = t as f64 / (2000.0 * 64.0);
@@ -429,6 +683,81 @@ mod tests {
         let st = settings(Recenter::Exact, 64, 60_000);
         assert!(s.run((0.0, 0.0), &st, 1, None).diverged);
         assert!(!s.run((0.5, 0.5), &st, 1, None).diverged);
+    }
+
+    /// joint-std: T = 1 with a huge batch is the expected joint-std update (the problem
+    /// with features Dφ, Dφ′), for the exact scale and for the batch's own statistics.
+    #[test]
+    fn joint_std_with_a_huge_batch_is_the_expected_joint_std_update() {
+        let p = baird::problem();
+        let s = Sampler::new(&p).unwrap();
+        let eps = crate::linear::transform::DEFAULT_EPS;
+        let scaled = crate::linear::transform::joint_std_scaled(&p, eps).unwrap();
+        let (a, b) = (0.3, 0.4);
+        let expected = crate::linear::solve::iterate_theta(&scaled, a, b, 1e-3, 1)
+            .1
+            .ln();
+        for (rec, tol) in [(Recenter::Exact, 1e-3), (Recenter::Batch, 1e-2)] {
+            let st = SampledSettings {
+                scale: Scale::JointStd,
+                ..settings(rec, 1 << 20, 1)
+            };
+            let r = s.run((a, b), &st, 7, None);
+            assert!(
+                (r.ln_vbar - expected).abs() < tol,
+                "{rec:?}: {} vs {expected}",
+                r.ln_vbar
+            );
+        }
+        // Without scaling, Baird's features are not standardized: a different update.
+        let plain = s.run((a, b), &settings(Recenter::Exact, 1 << 20, 1), 7, None);
+        assert!((plain.ln_vbar - expected).abs() > 0.1);
+    }
+
+    /// With r_max = 1 and d_max = 0 CrossRenorm's r and d are 1 and 0: `running` is
+    /// the batch's own normalization, bit for bit; with loose clipping it is not.
+    #[test]
+    fn renorm_clipped_to_nothing_is_batch_normalization() {
+        let p = baird::problem();
+        let s = Sampler::new(&p).unwrap();
+        let base = SampledSettings {
+            scale: Scale::JointStd,
+            ..settings(Recenter::Batch, 16, 2000)
+        };
+        let running = |renorm| SampledSettings {
+            recenter: Recenter::Running { momentum: 0.1 },
+            renorm,
+            ..base
+        };
+        let batch = s.run((0.5, 0.5), &base, 11, None);
+        let tight = s.run(
+            (0.5, 0.5),
+            &running(Renorm {
+                r_max: 1.0,
+                d_max: 0.0,
+            }),
+            11,
+            None,
+        );
+        assert_eq!(batch, tight);
+        let loose = s.run((0.5, 0.5), &running(Renorm::default()), 11, None);
+        assert_ne!(batch.ln_vbar, loose.ln_vbar);
+    }
+
+    /// joint-std needs the on-policy second moment; a moments file without it is an
+    /// error naming the field.
+    #[test]
+    fn joint_std_without_next_sq_is_an_error() {
+        let mut p = baird::problem();
+        p.moments.next_sq = None;
+        let s = Sampler::new(&p).unwrap();
+        let st = SampledSettings {
+            scale: Scale::JointStd,
+            ..settings(Recenter::Batch, 16, 10)
+        };
+        let e = s.check(&st).unwrap_err();
+        assert!(e.contains("moments.next_sq"), "{e}");
+        assert!(s.check(&settings(Recenter::Batch, 16, 10)).is_ok());
     }
 
     #[test]

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use serde_json::{json, Value};
 
 use crate::linear::sampled::{stream_seed, wilson, Recenter, SampledSettings, Sampler};
-use crate::linear::{Prepared, Problem, SolveSettings, Verdict};
+use crate::linear::{Prepared, Problem, Scale, SolveSettings, Variant, Verdict};
 
 /// Everything a sampled grid is run with, apart from the problem.
 #[derive(Clone, Debug)]
@@ -68,6 +68,24 @@ impl SampledGridSettings {
                 r.threshold
             );
         }
+        if r.scale == Scale::JointStd && !(r.norm_eps.is_finite() && r.norm_eps > 0.0) {
+            bail!(
+                "--norm-eps: value {} is invalid with --scale joint-std, expected a finite eps > 0",
+                r.norm_eps
+            );
+        }
+        if !(r.renorm.r_max >= 1.0) {
+            bail!(
+                "--r-max: value {} is invalid, expected r_max ≥ 1 (inf: no clipping)",
+                r.renorm.r_max
+            );
+        }
+        if !(r.renorm.d_max >= 0.0) {
+            bail!(
+                "--d-max: value {} is invalid, expected d_max ≥ 0 (inf: no clipping)",
+                r.renorm.d_max
+            );
+        }
         Ok(())
     }
 }
@@ -116,6 +134,7 @@ pub fn execute(
 ) -> Result<SampledOutput> {
     settings.validate()?;
     let sampler = Sampler::new(problem).map_err(anyhow::Error::msg)?;
+    sampler.check(&settings.run).map_err(anyhow::Error::msg)?;
     let (na, nb) = (settings.alpha.len(), settings.beta.len());
     let done = std::sync::atomic::AtomicUsize::new(0);
     let t0 = std::time::Instant::now();
@@ -160,7 +179,14 @@ pub fn execute(
     let pts: Vec<(f64, f64)> = (0..na * nb)
         .map(|idx| (settings.alpha[idx % na], settings.beta[idx / na]))
         .collect();
-    let expected = Prepared::new(problem).solve_many(&pts, &solve);
+    // joint-std: the expected update of the problem scaled by the exact joint std.
+    let variant = Variant {
+        scale: settings.run.scale,
+        norm_eps: settings.run.norm_eps,
+        ..Variant::default()
+    };
+    let expected_problem = variant.apply(problem)?;
+    let expected = Prepared::new(&expected_problem).solve_many(&pts, &solve);
     let n = settings.seeds;
     let frac: Vec<f64> = pixels.iter().map(|p| p.0 as f64 / n as f64).collect();
     let ci: Vec<(f64, f64)> = pixels.iter().map(|p| wilson(p.0, n)).collect();
@@ -171,7 +197,9 @@ pub fn execute(
     let expected_exceeds: Vec<bool> = expected
         .iter()
         .zip(&pts)
-        .map(|(e, &(a, b))| !(e.ln_vbar <= sampler.ln_v0(a, b) + settings.run.threshold))
+        .map(|(e, &(a, b))| {
+            !(e.ln_vbar <= sampler.ln_v0(a, b, &settings.run) + settings.run.threshold)
+        })
         .collect();
     let (mut agree, mut sampled_only, mut expected_only) = (0, 0, 0);
     for (f, x) in frac.iter().zip(&expected_exceeds) {
@@ -213,6 +241,22 @@ pub fn execute(
     });
     if let Some(m) = momentum {
         summary["momentum"] = json!(m);
+    }
+    summary["scale"] = json!(r.scale.name());
+    if r.scale == Scale::JointStd {
+        summary["norm_eps"] = json!(r.norm_eps);
+        if momentum.is_some() {
+            // inf (no clipping) as the string "inf": JSON has no infinity.
+            let num = |v: f64| {
+                if v.is_finite() {
+                    json!(v)
+                } else {
+                    json!("inf")
+                }
+            };
+            summary["r_max"] = num(r.renorm.r_max);
+            summary["d_max"] = num(r.renorm.d_max);
+        }
     }
     Ok(SampledOutput {
         alpha: settings.alpha.clone(),
@@ -266,8 +310,12 @@ impl SampledOutput {
         let s = &self.summary;
         let expected_div: Vec<bool> = self.expected_verdict.iter().map(|v| *v == 1.0).collect();
         let exceeds = &self.expected_exceeds;
+        let scale = match s["scale"].as_str() {
+            Some("joint-std") => " ÷ joint std",
+            _ => "",
+        };
         let subtitle = format!(
-            "minibatch TD(0), B = {}, recenter {}, {} seeds, T = {}, η = {}; divergence: ln V̄ grows by > {} (or overflows)",
+            "minibatch TD(0), B = {}, recenter {}{scale}, {} seeds, T = {}, η = {}; divergence: ln V̄ grows by > {} (or overflows)",
             s["batch"], s["recenter"].as_str().unwrap_or(""), s["seeds"], s["iters"], s["eta"], s["threshold"]
         );
         crate::plot::heatmap::write_value_map(

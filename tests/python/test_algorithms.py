@@ -143,55 +143,96 @@ def test_any_two_parameters_as_axes_equal_cli(cli, tmp_path):
                          tau=[0.1, 0.2], gamma=[0.5, 0.9])
 
 
-@pytest.mark.parametrize("recenter,extra", [("batch", []), ("running", ["--momentum", "0.1"]),
-                                            ("stats-batch:64", []), ("exact", [])])
+SAMPLED_CASES = [("batch", []), ("running", ["--momentum", "0.1"]), ("stats-batch:64", []),
+                 ("exact", []), ("exact", ["--scale", "joint-std"]),
+                 ("batch", ["--scale", "joint-std"]), ("stats-batch:64", ["--scale", "joint-std"]),
+                 ("running", ["--momentum", "0.1", "--scale", "joint-std"]),
+                 ("running", ["--momentum", "0.1", "--scale", "joint-std", "--r-max", "1.2",
+                              "--d-max", "0.3", "--norm-eps", "1e-3"])]
+
+
+@pytest.mark.parametrize("recenter,extra", SAMPLED_CASES)
 def test_sampled_run_equals_a_numpy_replay_of_its_minibatches(cli, tmp_path, recenter, extra):
     """One pixel's sampled trajectory, replayed in NumPy from the row counts `--trace`
-    exports: the same ln V̄ to 1e-12."""
+    exports: the same ln V̄ to 1e-12. joint-std divides by the joint batch's standard
+    deviation about its ½–½ mean; `running` with joint-std is CrossRenorm's renorm against
+    the running averages before the update (docs/method.md, "Sampled TD")."""
     iters, batch, eta, alpha, beta = 3000, 16, 2e-3, 0.3, 0.6
     cli("sampled", f"--alpha={alpha}:{alpha}:1", f"--beta={beta}:{beta}:1", "--iters", iters,
         "--batch", batch, "--eta", eta, "--seeds", 1, "--recenter", recenter, *extra,
         "--trace", "0/0", "--out", tmp_path)
+    flag = lambda name, default: float(extra[extra.index(name) + 1]) if name in extra else default
+    scaled = "joint-std" in extra
+    eps, r_max, d_max = flag("--norm-eps", 1e-5), flag("--r-max", 3.0), flag("--d-max", 5.0)
     counts = np.load(tmp_path / "trace.npy")
     phi, p, d, r, theta = baird_arrays()
     nxt = p @ phi
     m_exact = alpha * d @ phi + beta * d @ nxt
+    if scaled:
+        mbar = 0.5 * (d @ phi + d @ nxt)
+        var = 0.5 * d @ (phi - mbar) ** 2 + 0.5 * d @ (nxt - mbar) ** 2
+        scale_exact = 1 / np.sqrt(var + eps)
+    else:
+        scale_exact = np.ones(8)
     stats = recenter.startswith("stats-batch")
     assert counts.shape == ((2 if stats else 1) * iters, 7)
-    running = None
+    unbias = 2 * batch / (2 * batch - 1)
+    run_mean = run_var = None
     for t in range(iters):
         c = counts[2 * t] if stats else counts[t]
         if recenter == "exact":
-            m = m_exact
+            a, off = scale_exact, -scale_exact * m_exact
         else:
             sc = counts[2 * t + 1] if stats else c
             w = sc / sc.sum()
             m = alpha * w @ phi + beta * w @ nxt
+            mbar = 0.5 * (w @ phi + w @ nxt)
+            var = 0.5 * w @ (phi - mbar) ** 2 + 0.5 * w @ (nxt - mbar) ** 2
+            sd = np.sqrt(var + eps) if scaled else np.ones(8)
+            a, off = 1 / sd, -m / sd
             if recenter == "running":
-                running = m if running is None else 0.9 * running + 0.1 * m
-                m = running
-        ft, fn = phi - m, nxt - m
+                if run_mean is None:
+                    run_mean, run_var = m, var * unbias
+                else:
+                    if scaled:
+                        sr = np.sqrt(run_var + eps)
+                        rr = np.clip(sd / sr, 1 / r_max, r_max)
+                        dd = np.clip((m - run_mean) / sr, -d_max, d_max)
+                        a, off = rr / sd, dd - rr * m / sd
+                    else:
+                        a, off = np.ones(8), -run_mean
+                    run_mean = 0.9 * run_mean + 0.1 * m
+                    run_var = 0.9 * run_var + 0.1 * var * unbias
+        ft, fn = phi * a + off, nxt * a + off
         delta = r + GAMMA * fn @ theta - ft @ theta
         theta = theta + eta * ft.T @ (c / batch * delta)
-    want = np.log(np.sum(d * np.abs((phi - m_exact) @ theta)))
+    want = np.log(np.sum(d * np.abs(((phi - m_exact) * scale_exact) @ theta)))
     got = np.load(tmp_path / "ln_v_median.npy")[0, 0]
     assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
 
 
-def test_sampled_equals_the_cli_files(cli, tmp_path):
+@pytest.mark.parametrize("scale", [None, "joint-std"])
+def test_sampled_equals_the_cli_files(cli, tmp_path, scale):
     flags = ["--alpha=-1:2:4", "--beta=0:1:3", "--iters", "2000", "--batch", "32", "--seeds", "3",
              "--recenter", "running", "--momentum", "0.1", "--run-seed", "5"]
+    kw = {}
+    if scale:
+        flags += ["--scale", scale, "--r-max", "2", "--d-max", "1"]
+        kw = dict(scale=scale, r_max=2.0, d_max=1.0)
     cli("sampled", *flags, "--out", tmp_path / "cli")
     res = cn.sampled(cn.baird(), alpha="-1:2:4", beta="0:1:3", iters=2000, batch=32, seeds=3,
-                     recenter="running", momentum=0.1, run_seed=5, out=tmp_path / "py")
+                     recenter="running", momentum=0.1, run_seed=5, out=tmp_path / "py", **kw)
     for name in ["divergence", "ln_v_median", "ln_v_q25", "expected_ln_v", "expected_verdict"]:
         assert np.array_equal(bits(res[name]), bits(np.load(tmp_path / "cli" / f"{name}.npy"))), name
         assert (tmp_path / "cli" / f"{name}.npy").read_bytes() == (tmp_path / "py" / f"{name}.npy").read_bytes()
     assert res["summary"]["recenter"] == "running"
+    assert res["summary"]["scale"] == (scale or "none")
     with pytest.raises(ValueError, match="--batch: value 0 is invalid"):
         cn.sampled(cn.baird(), batch=0)
     with pytest.raises(ValueError, match="--recenter \"median\""):
         cn.sampled(cn.baird(), recenter="median")
+    with pytest.raises(ValueError, match="scale"):
+        cn.sampled(cn.baird(), scale="median")
 
 
 def test_stress_algorithm_equals_cli(cli, tmp_path):
