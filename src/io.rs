@@ -98,6 +98,14 @@ pub fn npy_f64_2d(rows: usize, cols: usize, data: &[f64]) -> Vec<u8> {
     npy_2d("npy_f64_2d", rows, cols, data)
 }
 
+/// Encode a 1-D float64 array as `.npy` bytes.
+pub fn npy_f64_1d(data: &[f64]) -> Vec<u8> {
+    let arr = ndarray::Array1::from_vec(data.to_vec());
+    let mut out = Vec::new();
+    ndarray_npy::WriteNpyExt::write_npy(&arr, &mut out).expect("writing to a Vec cannot fail");
+    out
+}
+
 /// Encode a 2-D float32 array (row-major) as `.npy` bytes.
 pub fn npy_f32_2d(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
     npy_2d("npy_f32_2d", rows, cols, data)

@@ -155,3 +155,195 @@ fn exact_recentering_with_a_large_batch_meets_the_expected_verdict() {
     assert_eq!(s["agree"], 20, "{s}");
     assert!(s["sampled_diverging_pixels"].as_u64().unwrap() > 0, "{s}");
 }
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&read(&dir.join("summary.json"))).unwrap()
+}
+
+fn npy(path: &Path) -> Vec<f64> {
+    let a: ndarray::Array2<f64> = ndarray_npy::read_npy(path).unwrap();
+    a.iter().copied().collect()
+}
+
+/// Any two of α, β, η, γ, B, κ as the axes: pixel (x, y) runs with those values (its
+/// expected update too: η and γ enter it, B and κ do not), and pixel 0 is the run of
+/// the same stream with the values given as scalars.
+#[test]
+fn batch_momentum_and_eta_gamma_axes() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, args: &[&str]| {
+        let out = dir.path().join(name);
+        let mut c = crossnorm();
+        c.args(["sampled", "--iters", "3000", "--seeds", "2"])
+            .args(args)
+            .arg("--out")
+            .arg(&out);
+        c.timeout(Duration::from_secs(120)).assert().success();
+        out
+    };
+    let bk = run(
+        "bk",
+        &[
+            "--recenter",
+            "running",
+            "--alpha",
+            "0.4",
+            "--beta",
+            "0.5",
+            "--batch",
+            "log:16:256:5",
+            "--momentum",
+            "0.01:0.1:3",
+        ],
+    );
+    let s = summary(&bk);
+    assert_eq!(s["axes"][0]["name"], "batch");
+    assert_eq!(
+        s["axes"][0]["values"],
+        serde_json::json!([16.0, 32.0, 64.0, 128.0, 256.0])
+    );
+    assert_eq!(s["axes"][0]["log"], true);
+    assert_eq!(s["axes"][1]["name"], "momentum");
+    assert!(s["batch"].is_null() && s["momentum"].is_null(), "{s}");
+    let med = npy(&bk.join("ln_v_median.npy"));
+    assert_eq!(med.len(), 15);
+    let one = run(
+        "one",
+        &[
+            "--recenter",
+            "running",
+            "--alpha",
+            "0.4",
+            "--beta",
+            "0.5",
+            "--batch",
+            "16",
+            "--momentum",
+            "0.01",
+        ],
+    );
+    assert_eq!(
+        npy(&one.join("ln_v_median.npy"))[0].to_bits(),
+        med[0].to_bits()
+    );
+    // B and κ leave the expected update alone.
+    let e = npy(&bk.join("expected_ln_v.npy"));
+    assert!(e.iter().all(|v| v.to_bits() == e[0].to_bits()));
+    assert_eq!(
+        npy(&one.join("expected_ln_v.npy"))[0].to_bits(),
+        e[0].to_bits()
+    );
+
+    let eg = run(
+        "eg",
+        &[
+            "--recenter",
+            "exact",
+            "--batch",
+            "64",
+            "--alpha",
+            "0.5",
+            "--beta",
+            "0.5",
+            "--eta",
+            "log:1e-3:1e-2:2",
+            "--gamma",
+            "0.5:0.99:2",
+        ],
+    );
+    let e = npy(&eg.join("expected_ln_v.npy"));
+    let med = npy(&eg.join("ln_v_median.npy"));
+    for (i, (eta, gamma)) in [
+        ("0.001", "0.5"),
+        ("0.01", "0.5"),
+        ("0.001", "0.99"),
+        ("0.01", "0.99"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let one = run(
+            &format!("eg{i}"),
+            &[
+                "--recenter",
+                "exact",
+                "--batch",
+                "64",
+                "--alpha",
+                "0.5",
+                "--beta",
+                "0.5",
+                "--eta",
+                eta,
+                "--gamma",
+                gamma,
+            ],
+        );
+        assert_eq!(
+            npy(&one.join("expected_ln_v.npy"))[0].to_bits(),
+            e[i].to_bits(),
+            "η = {eta}, γ = {gamma}"
+        );
+        if i == 0 {
+            assert_eq!(
+                npy(&one.join("ln_v_median.npy"))[0].to_bits(),
+                med[0].to_bits()
+            );
+        }
+    }
+    assert_ne!(e[0], e[3]);
+}
+
+#[test]
+fn bad_axes_exit_2_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, want) in [
+        (
+            vec!["--batch", "16:64:3", "--momentum", "0.01:0.1:3"],
+            "error: --momentum: a range is an axis of --recenter running only",
+        ),
+        (
+            vec!["--batch", "2.5"],
+            "error: --batch: value 2.5 is invalid, expected a whole number B ≥ 1 of rows",
+        ),
+        (
+            vec!["--batch", "10:11:3", "--eta", "log:1e-3:1e-2:2"],
+            "error: --batch[1]: value 10.5 is invalid, expected a whole number",
+        ),
+        (
+            vec![
+                "--batch",
+                "16:64:3",
+                "--eta",
+                "log:1e-3:1e-2:2",
+                "--gamma",
+                "0.5:0.9:2",
+            ],
+            "error: --eta, --gamma, --batch: 3 ranges given, expected exactly two",
+        ),
+        (
+            vec!["--batch", "16:64:3"],
+            "error: --batch: 1 range given, expected exactly two",
+        ),
+        (
+            vec!["--batch", "16:64:3", "--gamma", "0.5:1.5:2"],
+            "error: --gamma[1]: value 1.5 is outside [0, 1]",
+        ),
+    ] {
+        let out = dir.path().join("out");
+        let mut c = crossnorm();
+        c.args(["sampled", "--iters", "10"])
+            .args(&args)
+            .arg("--out")
+            .arg(&out);
+        let o = c.timeout(Duration::from_secs(60)).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let line = String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .next()
+            .unwrap_or("")
+            .to_string();
+        assert!(line.starts_with(want), "{args:?}: {line}");
+        assert!(!out.exists(), "{args:?}");
+    }
+}

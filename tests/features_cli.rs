@@ -371,3 +371,120 @@ fn bad_input_names_the_file_exits_2_and_writes_nothing() {
         .code(2);
     assert!(String::from_utf8_lossy(&a.get_output().stderr).contains("q3"));
 }
+
+/// `features --samples N`: N distinct buffer rows (all of them when N ≥ n) in .npy
+/// files beside problem.json; with every row their moments are the problem's; the same
+/// seed gives the same rows; `sampled` draws its minibatches from them; a damaged or
+/// missing sample file is exit 2 naming the field and the file.
+#[test]
+fn sampled_rows_of_the_buffer_feed_sampled_td() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    train_run(&run);
+    let features = |out: &Path, extra: &[&str]| {
+        crossnorm()
+            .args(["features", "--rewards", "real", "--run"])
+            .arg(&run)
+            .args(extra)
+            .arg("--out")
+            .arg(out)
+            .assert()
+            .success();
+    };
+    let all = tmp.path().join("all");
+    features(&all, &["--samples", "1000000"]);
+    let p = crossnorm::linear::load::load_file(&all.join("problem.json")).unwrap();
+    let rows = p.samples.as_ref().expect("sampled rows");
+    assert_eq!(rows.phi.nrows(), 1500);
+    assert!(p.rows.is_none());
+    // Every row: the rows' own moments are the streamed ones.
+    let m = Moments::from_rows(rows, Par::Seq);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-10 * (1.0 + b.abs());
+    for i in 0..p.k() {
+        assert!(close(m.mu[i], p.moments.mu[i]) && close(m.mu_next[i], p.moments.mu_next[i]));
+        assert!(close(m.b[i], p.moments.b[i]));
+        for j in 0..p.k() {
+            assert!(close(m.c[(i, j)], p.moments.c[(i, j)]));
+            assert!(close(m.x[(i, j)], p.moments.x[(i, j)]), "X[{i},{j}]");
+        }
+    }
+    assert!(close(m.rbar, p.moments.rbar) && m.rbar != 0.0);
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(all.join("features.json")).unwrap()).unwrap();
+    assert_eq!(meta["samples"], 1500);
+
+    // 200 rows: distinct, the same for the same seed, other rows for another.
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    features(&a, &["--samples", "200", "--seed", "3"]);
+    features(&b, &["--samples", "200", "--seed", "3"]);
+    features(&c, &["--samples", "200", "--seed", "4"]);
+    let bytes = |d: &Path| std::fs::read(d.join("samples_phi.npy")).unwrap();
+    assert_eq!(bytes(&a), bytes(&b));
+    assert_ne!(bytes(&a), bytes(&c));
+    let pa = crossnorm::linear::load::load_file(&a.join("problem.json")).unwrap();
+    let ra = pa.samples.as_ref().unwrap();
+    assert_eq!(ra.phi.nrows(), 200);
+    let idx = crossnorm::rl::features::sample_indices(1500, 200, 3);
+    assert!(idx.windows(2).all(|w| w[0] < w[1]));
+    for (r, &i) in idx.iter().enumerate().step_by(37) {
+        for j in 0..pa.k() {
+            assert!(
+                (ra.phi[(r, j)] - rows.phi[(i, j)]).abs() <= 1e-6 * (1.0 + rows.phi[(i, j)].abs())
+            );
+            let nx = rows.next_phi[(i, j)];
+            assert!((ra.next_phi[(r, j)] - nx).abs() <= 1e-6 * (1.0 + nx.abs()));
+        }
+    }
+
+    // Sampled TD on them; the expected update is the full buffer's.
+    let s = tmp.path().join("s");
+    crossnorm()
+        .args(["sampled", "--problem"])
+        .arg(a.join("problem.json"))
+        .args([
+            "--alpha", "0:1:2", "--beta", "0:1:2", "--iters", "300", "--seeds", "2",
+        ])
+        .args([
+            "--batch",
+            "64",
+            "--recenter",
+            "batch",
+            "--scale",
+            "joint-std",
+            "--out",
+        ])
+        .arg(&s)
+        .assert()
+        .success();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["rows"], 200);
+    assert_eq!(summary["features"], 25);
+
+    // Without --samples: no rows to draw; a damaged file names the field and the file.
+    let plain = tmp.path().join("plain");
+    features(&plain, &[]);
+    let sampled_fails = |problem: &Path, needle: &str| {
+        let out = tmp.path().join("fail");
+        let o = crossnorm()
+            .args(["sampled", "--problem"])
+            .arg(problem)
+            .args(["--iters", "10", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(err.lines().count() == 1 && err.contains(needle), "{err}");
+        assert!(!out.exists());
+    };
+    sampled_fails(&plain.join("problem.json"), "features --samples N");
+    std::fs::write(a.join("samples_weights.npy"), b"not an npy file").unwrap();
+    sampled_fails(&a.join("problem.json"), "samples.weights");
+    std::fs::remove_file(b.join("samples_next_phi.npy")).unwrap();
+    sampled_fails(&b.join("problem.json"), "samples_next_phi.npy");
+}

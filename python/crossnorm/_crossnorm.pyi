@@ -175,21 +175,23 @@ def solve(
 
 def sampled(
     problem: Problem,
-    alpha: Optional[_Axis] = None,
-    beta: Optional[_Axis] = None,
+    alpha: Optional[_Param] = None,
+    beta: Optional[_Param] = None,
     *,
     iters: Optional[int] = None,
-    eta: Optional[float] = None,
-    batch: Optional[int] = None,
+    eta: Optional[_Param] = None,
+    gamma: Optional[_Param] = None,
+    batch: Optional[_Param] = None,
     seeds: Optional[int] = None,
     run_seed: int = 0,
     recenter: Optional[str] = None,
-    momentum: Optional[float] = None,
+    momentum: Optional[_Param] = None,
     threshold: Optional[float] = None,
     scale: Optional[str] = None,
     norm_eps: Optional[float] = None,
     r_max: Optional[float] = None,
     d_max: Optional[float] = None,
+    trace: Optional[Tuple[int, int]] = None,
     threads: Optional[int] = None,
     out: Optional[_Path] = None,
 ) -> Dict[str, Any]:
@@ -199,7 +201,9 @@ def sampled(
     estimated joint std, running then clipping r, d by r_max, d_max as CrossRenorm):
     a dict of [len(beta), len(alpha)]
     arrays (divergence, divergence_lo, divergence_hi, ln_v_q25, ln_v_median, ln_v_q75,
-    expected_verdict, expected_ln_v), alpha, beta and summary."""
+    expected_verdict, expected_ln_v), alpha, beta and summary. alpha, beta, eta, gamma,
+    batch and momentum take a number, or a range string / array as an axis (any two);
+    trace=(P, S) adds "trace", the row counts of every minibatch of that run."""
 
 def growth_rate(
     problem: Problem,

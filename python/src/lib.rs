@@ -1153,12 +1153,16 @@ fn with_gamma(problem: &Problem, gamma: Option<f64>) -> PyResult<std::borrow::Co
 
 /// Minibatch TD(0) with estimated recentering over an (alpha, beta) grid, ``seeds``
 /// runs a pixel, beside the expected update (``crossnorm sampled``; None means its
-/// default). Returns a dict of arrays [len(beta), len(alpha)] (``divergence``,
+/// default). ``alpha``, ``beta``, ``eta``, ``gamma``, ``batch`` and ``momentum`` each take
+/// a number, or a range string / 1-D array as an axis (any two, as the CLI's flags).
+/// Returns a dict of arrays [rows, columns] (``divergence``,
 /// ``divergence_lo``, ``divergence_hi``, ``ln_v_q25``, ``ln_v_median``, ``ln_v_q75``,
-/// ``expected_verdict``, ``expected_ln_v``), ``alpha``, ``beta`` and ``summary`` (the
-/// CLI's summary.json); with ``out`` the CLI's files are written there too.
+/// ``expected_verdict``, ``expected_ln_v``), ``alpha``, ``beta`` (the columns' and rows'
+/// values) and ``summary`` (the CLI's summary.json, with ``axes``); with ``out`` the
+/// CLI's files are written there too. ``trace=(P, S)`` (the CLI's ``--trace P/S``) adds
+/// ``trace``: the row counts of every minibatch of run (pixel P, seed S), [T, rows].
 #[pyfunction]
-#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, scale = None, norm_eps = None, r_max = None, d_max = None, threads = None, out = None))]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, scale = None, norm_eps = None, r_max = None, d_max = None, trace = None, threads = None, out = None))]
 #[allow(clippy::too_many_arguments)]
 fn sampled<'py>(
     py: Python<'py>,
@@ -1166,17 +1170,19 @@ fn sampled<'py>(
     alpha: Option<&Bound<'py, PyAny>>,
     beta: Option<&Bound<'py, PyAny>>,
     iters: Option<u64>,
-    eta: Option<f64>,
-    batch: Option<u64>,
+    eta: Option<&Bound<'py, PyAny>>,
+    gamma: Option<&Bound<'py, PyAny>>,
+    batch: Option<&Bound<'py, PyAny>>,
     seeds: Option<u64>,
     run_seed: u64,
     recenter: Option<&str>,
-    momentum: Option<f64>,
+    momentum: Option<&Bound<'py, PyAny>>,
     threshold: Option<f64>,
     scale: Option<&str>,
     norm_eps: Option<f64>,
     r_max: Option<f64>,
     d_max: Option<f64>,
+    trace: Option<(usize, u64)>,
     threads: Option<usize>,
     out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -1185,18 +1191,49 @@ fn sampled<'py>(
     if let Some(dir) = &out {
         crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
     }
+    use rs::{ParamValue, SampledParam as P};
+    // Each parameter: absent, one number, or an axis (a range string or a 1-D array).
+    let kw = |p: P, obj: Option<&Bound<'py, PyAny>>| -> PyResult<Option<ParamValue>> {
+        let Some(obj) = obj.filter(|o| !o.is_none()) else {
+            return Ok(None);
+        };
+        if let Ok(s) = obj.cast::<PyString>() {
+            let (v, log) =
+                crossnorm::linear::parse_range(p.flag(), &s.to_cow()?).map_err(value_error)?;
+            return Ok(Some(ParamValue::Range(v, log)));
+        }
+        if let Ok(x) = obj.extract::<f64>() {
+            return Ok(Some(ParamValue::Value(x)));
+        }
+        Ok(Some(ParamValue::Range(
+            keyword_vec(py, p.name(), obj)?,
+            false,
+        )))
+    };
+    let or = |v: Option<ParamValue>, default: f64| v.or(Some(ParamValue::Value(default)));
+    let given = [
+        (P::Alpha, kw(P::Alpha, alpha)?),
+        (P::Beta, kw(P::Beta, beta)?),
+        (P::Eta, or(kw(P::Eta, eta)?, rs::DEFAULT_ETA)),
+        (P::Gamma, kw(P::Gamma, gamma)?),
+        (P::Batch, or(kw(P::Batch, batch)?, rs::DEFAULT_BATCH as f64)),
+        (
+            P::Momentum,
+            or(kw(P::Momentum, momentum)?, rs::DEFAULT_MOMENTUM),
+        ),
+    ];
+    let grid = rs::GridSpec::from_given(&given).map_err(|e| value_error(chain(&e)))?;
+    let value = |p: P| grid.value(p).expect("a default is given");
     let settings = rs::SampledGridSettings {
-        alpha: axis_values(py, "alpha", alpha, rs::DEFAULT_AXIS)?,
-        beta: axis_values(py, "beta", beta, rs::DEFAULT_AXIS)?,
+        alpha: grid.alpha.clone(),
+        beta: grid.beta.clone(),
         run: SampledSettings {
-            eta: eta.unwrap_or(rs::DEFAULT_ETA),
+            eta: value(P::Eta),
             iters: iters.unwrap_or(rs::DEFAULT_ITERS),
-            batch: batch.unwrap_or(rs::DEFAULT_BATCH),
-            recenter: Recenter::parse(
-                recenter.unwrap_or(rs::DEFAULT_RECENTER),
-                momentum.unwrap_or(rs::DEFAULT_MOMENTUM),
-            )
-            .map_err(value_error)?,
+            batch: rs::whole_rows("--batch", value(P::Batch))
+                .map_err(|e| value_error(chain(&e)))?,
+            recenter: Recenter::parse(recenter.unwrap_or(rs::DEFAULT_RECENTER), value(P::Momentum))
+                .map_err(value_error)?,
             threshold: threshold.unwrap_or(rs::DEFAULT_THRESHOLD),
             scale: match scale {
                 Some(s) => parse_enum::<Scale>("scale", s)?,
@@ -1207,9 +1244,12 @@ fn sampled<'py>(
                 r_max: r_max.unwrap_or(Renorm::default().r_max),
                 d_max: d_max.unwrap_or(Renorm::default().d_max),
             },
+            gamma: grid.value(P::Gamma),
         },
         seeds: seeds.unwrap_or(rs::DEFAULT_SEEDS),
         seed: run_seed,
+        axes: grid.axes,
+        trace: trace.map(|(pixel, seed)| rs::TraceRun { pixel, seed }),
     };
     settings.validate().map_err(|e| value_error(chain(&e)))?;
     let pool = thread_pool(threads)?;
@@ -1235,6 +1275,9 @@ fn sampled<'py>(
         ("expected_ln_v", &output.expected_ln_v),
     ] {
         d.set_item(name, grid_to_py(py, nb, na, v.clone()))?;
+    }
+    if let Some(t) = &output.trace {
+        d.set_item("trace", grid_to_py(py, t.rows, t.cols, t.data.clone()))?;
     }
     d.set_item("summary", json_to_py(py, &output.summary)?)?;
     Ok(d)

@@ -52,6 +52,12 @@ pub struct Args {
     /// eps of --feature-norm layernorm.
     #[arg(long, default_value_t = crate::linear::transform::DEFAULT_EPS)]
     pub norm_eps: f64,
+    /// Also write N sampled rows (φ, φ′, weight, reward) of the buffer's transitions
+    /// (distinct, seeded by --seed; all rows if N ≥ the buffer's), so that `crossnorm
+    /// sampled` can draw minibatches from them: samples_*.npy beside problem.json,
+    /// N × k × 2 × 8 bytes for φ and φ′.
+    #[arg(long, default_value_t = 0)]
+    pub samples: usize,
     /// Output directory: problem.json and features.json.
     #[arg(long)]
     pub out: PathBuf,
@@ -150,7 +156,18 @@ pub fn run(args: Args) -> Result<()> {
         seed: args.seed,
         rewards: args.rewards,
         gamma: args.gamma.unwrap_or(config.gamma),
+        samples: args.samples,
     };
+    let sample_rows = args.samples.min(buffer.len());
+    let bytes = crate::rl::features::samples_bytes(sample_rows, features.k());
+    if bytes > crate::limits::MAX_PROBLEM_BYTES {
+        bail!(
+            "--samples {}: {sample_rows} rows × k = {} × 2 × 8 bytes = {bytes} bytes of φ and φ′, above the limit of {} bytes (docs/cli.md, Limits)",
+            args.samples,
+            features.k(),
+            crate::limits::MAX_PROBLEM_BYTES
+        );
+    }
     let name = format!(
         "{}-{}{}{}-k{}",
         state.run.env,
@@ -162,7 +179,42 @@ pub fn run(args: Args) -> Result<()> {
     let (problem, stats) = critic_problem(&name, &buffer, &features, &options, &source)?;
     crate::io::create_out_dir(&args.out)?;
     crate::io::remove_stale_temps(&args.out);
-    crate::io::write_json(&args.out.join("problem.json"), &problem.to_json())?;
+    let mut file = problem.to_json();
+    let names = crate::linear::problem::SamplesFile::standard(0);
+    if let Some(rows) = &problem.samples {
+        // The rows first, so problem.json never names a file that is not there.
+        let (n, k) = (rows.phi.nrows(), rows.phi.ncols());
+        let flat = |m: &faer::Mat<f64>| -> Vec<f64> {
+            (0..n)
+                .flat_map(|i| (0..k).map(move |j| m[(i, j)]))
+                .collect()
+        };
+        let dir = &args.out;
+        crate::io::write_atomic(
+            &dir.join(&names.phi),
+            &crate::io::npy_f64_2d(n, k, &flat(&rows.phi)),
+        )?;
+        crate::io::write_atomic(
+            &dir.join(&names.next_phi),
+            &crate::io::npy_f64_2d(n, k, &flat(&rows.next_phi)),
+        )?;
+        crate::io::write_atomic(
+            &dir.join(&names.weights),
+            &crate::io::npy_f64_1d(&rows.weights),
+        )?;
+        crate::io::write_atomic(
+            &dir.join(&names.reward),
+            &crate::io::npy_f64_1d(&rows.reward),
+        )?;
+        file.samples = Some(crate::linear::problem::SamplesFile::standard(n));
+    }
+    crate::io::write_json(&args.out.join("problem.json"), &file)?;
+    if problem.samples.is_none() {
+        // An earlier run's rows, which this problem.json no longer names.
+        for name in [&names.phi, &names.next_phi, &names.weights, &names.reward] {
+            let _ = std::fs::remove_file(args.out.join(name));
+        }
+    }
     let mut meta = serde_json::json!({
         "run": args.run,
         "buffer": source,
@@ -180,6 +232,7 @@ pub fn run(args: Args) -> Result<()> {
         "k": stats.k,
         "eval_rows": stats.eval_rows,
         "mean_abs_q_eval": stats.mean_abs_q,
+        "samples": problem.samples.as_ref().map_or(0, |r| r.phi.nrows()),
         "seconds": stats.seconds,
     });
     if layernorm {
@@ -188,12 +241,16 @@ pub fn run(args: Args) -> Result<()> {
     }
     crate::io::write_json(&args.out.join("features.json"), &meta)?;
     println!(
-        "{}: {} rows → k = {} features in {:.2} s (mean |Q| on the evaluation sample {:.4})",
+        "{}: {} rows → k = {} features in {:.2} s (mean |Q| on the evaluation sample {:.4}){}",
         args.out.join("problem.json").display(),
         stats.rows,
         stats.k,
         stats.seconds,
-        stats.mean_abs_q
+        stats.mean_abs_q,
+        match &problem.samples {
+            Some(r) => format!("; {} sampled rows", r.phi.nrows()),
+            None => String::new(),
+        }
     );
     Ok(())
 }

@@ -5,30 +5,37 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args as ClapArgs;
 
+use crate::cli::phase_diagram::ParamArg;
 use crate::cli::phase_diagram::ProblemArgs;
 use crate::linear::sampled::{Recenter, Renorm, SampledSettings, Sampler};
-use crate::linear::{Axis, Scale};
+use crate::linear::Scale;
 use crate::run::sampled::{execute, SampledGridSettings};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
     #[command(flatten)]
     pub source: ProblemArgs,
-    /// α range LO:HI:COUNT.
-    #[arg(long, default_value = crate::run::sampled::DEFAULT_AXIS, allow_hyphen_values = true)]
-    pub alpha: String,
-    /// β range LO:HI:COUNT.
-    #[arg(long, default_value = crate::run::sampled::DEFAULT_AXIS, allow_hyphen_values = true)]
-    pub beta: String,
+    /// α: a range LO:HI:COUNT or one value [default: -1:2:31, or 0 when two other
+    /// parameters are the axes].
+    #[arg(long, allow_hyphen_values = true)]
+    pub alpha: Option<String>,
+    /// β: a range LO:HI:COUNT or one value [default: -1:2:31, or 0 when two other
+    /// parameters are the axes].
+    #[arg(long, allow_hyphen_values = true)]
+    pub beta: Option<String>,
     /// Updates T per run.
     #[arg(long, default_value_t = crate::run::sampled::DEFAULT_ITERS)]
     pub iters: u64,
-    /// Step size η.
-    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_ETA)]
-    pub eta: f64,
-    /// Rows per minibatch B (drawn i ~ d with replacement).
-    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_BATCH)]
-    pub batch: u64,
+    /// Step size η, or a range (LO:HI:COUNT, log:LO:HI:COUNT) as an axis.
+    #[arg(long, default_value = "0.001", allow_hyphen_values = true)]
+    pub eta: String,
+    /// Discount γ (default: the problem's own), or a range as an axis.
+    #[arg(long, allow_hyphen_values = true)]
+    pub gamma: Option<String>,
+    /// Rows per minibatch B (drawn i ~ d with replacement), or a range of whole numbers
+    /// as an axis (log:16:2048:8 gives 16, 32, …, 2048).
+    #[arg(long, default_value = "256", allow_hyphen_values = true)]
+    pub batch: String,
     /// Seeds (runs) per pixel S.
     #[arg(long, default_value_t = crate::run::sampled::DEFAULT_SEEDS)]
     pub seeds: u64,
@@ -41,9 +48,9 @@ pub struct Args {
     /// rows).
     #[arg(long, default_value = crate::run::sampled::DEFAULT_RECENTER)]
     pub recenter: String,
-    /// κ of `--recenter running`: m̄ ← (1 − κ) m̄ + κ m̂.
-    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_MOMENTUM)]
-    pub momentum: f64,
+    /// κ of `--recenter running`: m̄ ← (1 − κ) m̄ + κ m̂; or a range as an axis.
+    #[arg(long, default_value = "0.01", allow_hyphen_values = true)]
+    pub momentum: String,
     /// none, or joint-std: divide the recentered features by the joint batch's standard
     /// deviation, as the CrossNorm layer does (exact: the expected one; batch,
     /// stats-batch: the batch's own; running: CrossRenorm's r/d against running averages).
@@ -73,16 +80,32 @@ pub struct Args {
 
 impl Args {
     pub fn settings(&self) -> Result<SampledGridSettings> {
-        let alpha = Axis::parse("--alpha", &self.alpha).map_err(anyhow::Error::msg)?;
-        let beta = Axis::parse("--beta", &self.beta).map_err(anyhow::Error::msg)?;
+        use crate::run::sampled::{whole_rows, GridSpec, ParamValue, SampledParam as P};
+        let arg = |p: P, s: Option<&str>| -> Result<Option<ParamValue>> {
+            Ok(match s.map(|s| ParamArg::parse(p.flag(), s)).transpose()? {
+                None => None,
+                Some(ParamArg::Value(v)) => Some(ParamValue::Value(v)),
+                Some(ParamArg::Range(v, log)) => Some(ParamValue::Range(v, log)),
+            })
+        };
+        let given = [
+            (P::Alpha, arg(P::Alpha, self.alpha.as_deref())?),
+            (P::Beta, arg(P::Beta, self.beta.as_deref())?),
+            (P::Eta, arg(P::Eta, Some(&self.eta))?),
+            (P::Gamma, arg(P::Gamma, self.gamma.as_deref())?),
+            (P::Batch, arg(P::Batch, Some(&self.batch))?),
+            (P::Momentum, arg(P::Momentum, Some(&self.momentum))?),
+        ];
+        let grid = GridSpec::from_given(&given)?;
+        let value = |p: P| grid.value(p).expect("the flag has a default");
         let s = SampledGridSettings {
-            alpha: alpha.values(),
-            beta: beta.values(),
+            alpha: grid.alpha.clone(),
+            beta: grid.beta.clone(),
             run: SampledSettings {
-                eta: self.eta,
+                eta: value(P::Eta),
                 iters: self.iters,
-                batch: self.batch,
-                recenter: Recenter::parse(&self.recenter, self.momentum)
+                batch: whole_rows("--batch", value(P::Batch))?,
+                recenter: Recenter::parse(&self.recenter, value(P::Momentum))
                     .map_err(anyhow::Error::msg)?,
                 threshold: self.threshold,
                 scale: self.scale,
@@ -91,28 +114,20 @@ impl Args {
                     r_max: self.r_max,
                     d_max: self.d_max,
                 },
+                gamma: grid.value(P::Gamma),
             },
             seeds: self.seeds,
             seed: self.run_seed,
+            axes: grid.axes,
+            trace: self
+                .trace
+                .as_deref()
+                .map(crate::run::sampled::TraceRun::parse)
+                .transpose()?,
         };
         s.validate()?;
         Ok(s)
     }
-}
-
-fn parse_trace(s: &str, pixels: usize, seeds: u64) -> Result<(usize, u64)> {
-    let bad = || {
-        anyhow::anyhow!("--trace {s:?}: expected P/S with pixel P < {pixels} and seed S < {seeds}")
-    };
-    let (p, q) = s.split_once('/').ok_or_else(bad)?;
-    let (p, q): (usize, u64) = (
-        p.trim().parse().map_err(|_| bad())?,
-        q.trim().parse().map_err(|_| bad())?,
-    );
-    if p >= pixels || q >= seeds {
-        return Err(bad());
-    }
-    Ok((p, q))
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -121,34 +136,14 @@ pub fn run(args: Args) -> Result<()> {
     let settings = args.settings()?;
     let problem = args.source.spec()?.build()?;
     Sampler::new(&problem).map_err(|e| anyhow::anyhow!("{}: {e}", args.source.problem))?;
-    let pixels = settings.alpha.len() * settings.beta.len();
-    let trace = args
-        .trace
-        .as_deref()
-        .map(|t| parse_trace(t, pixels, settings.seeds))
-        .transpose()?;
     let output = execute(&problem, &settings, &|_| {})?;
     output.write(&out)?;
-    if let Some((p, s)) = trace {
-        let sampler = Sampler::new(&problem).map_err(anyhow::Error::msg)?;
-        let na = settings.alpha.len();
-        let ab = (settings.alpha[p % na], settings.beta[p / na]);
-        let mut counts = Vec::new();
-        let stream = crate::linear::sampled::stream_seed(settings.seed, p as u64, s);
-        sampler.run(ab, &settings.run, stream, Some(&mut counts));
-        let n = problem.rows.as_ref().map_or(1, |r| r.phi.nrows());
-        let data: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
-        crate::io::write_atomic(
-            &out.join("trace.npy"),
-            &crate::io::npy_f64_2d(data.len() / n, n, &data),
-        )?;
-    }
     let s = &output.summary;
     println!(
         "{}: {}×{} pixels × {} seeds in {:.2} s: {} pixels diverge on most seeds, {} by the expected update, {} agree; wrote {}",
         problem.name,
-        settings.alpha.len(),
-        settings.beta.len(),
+        output.alpha.len(),
+        output.beta.len(),
         settings.seeds,
         s["seconds"].as_f64().unwrap_or(0.0),
         s["sampled_diverging_pixels"],

@@ -106,8 +106,20 @@ pub fn load_file(path: &Path) -> Result<Problem, LoadError> {
             mdp.to_problem().map_err(invalid)
         }
         Some(FileKind::Problem) => {
-            let file: ProblemFile = serde_json::from_value(value).map_err(json)?;
-            file.into_problem().map_err(invalid)
+            let mut file: ProblemFile = serde_json::from_value(value).map_err(json)?;
+            let samples = file.samples.take();
+            if samples.is_some() && file.phi.is_some() {
+                return Err(invalid(super::problem::invalid(
+                    "samples",
+                    "given with phi; sampled rows belong to a moments problem (a tabular one is sampled from its rows)",
+                )));
+            }
+            let mut problem = file.into_problem().map_err(invalid)?;
+            if let Some(sf) = samples {
+                let rows = load_samples(path, &sf, problem.k())?;
+                problem.samples = Some(std::sync::Arc::new(rows));
+            }
+            Ok(problem)
         }
         None => Err(invalid(kind_error(&value))),
     }
@@ -117,6 +129,73 @@ pub fn load_file(path: &Path) -> Result<Problem, LoadError> {
 enum FileKind {
     Mdp,
     Problem,
+}
+
+/// The sampled rows a problem file names (`samples`), read from the .npy files beside
+/// it; errors name the problem file, the field and the .npy file.
+fn load_samples(
+    path: &Path,
+    sf: &super::problem::SamplesFile,
+    k: usize,
+) -> Result<super::Rows, LoadError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let bad = |field: &str, detail: String| LoadError::Invalid {
+        path: path.into(),
+        cause: super::problem::invalid(format!("samples.{field}"), detail),
+    };
+    // Plain names beside the problem file: a problem file names no other directory.
+    let file = |field: &str, name: &str| -> Result<PathBuf, LoadError> {
+        let p = Path::new(name);
+        if p.components().count() != 1
+            || !matches!(p.components().next(), Some(std::path::Component::Normal(_)))
+        {
+            return Err(bad(
+                field,
+                format!(
+                    "{name:?} is not a file name, expected a .npy file beside the problem file"
+                ),
+            ));
+        }
+        Ok(dir.join(p))
+    };
+    let read2 = |field: &str, name: &str| -> Result<faer::Mat<f64>, LoadError> {
+        let f = file(field, name)?;
+        let a: ndarray::Array2<f64> = ndarray_npy::read_npy(&f).map_err(|e| {
+            bad(
+                field,
+                format!("{}: {e}, expected float64 [N, k]", f.display()),
+            )
+        })?;
+        Ok(faer::Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[(i, j)]))
+    };
+    let read1 = |field: &str, name: &str| -> Result<Vec<f64>, LoadError> {
+        let f = file(field, name)?;
+        let a: ndarray::Array1<f64> = ndarray_npy::read_npy(&f)
+            .map_err(|e| bad(field, format!("{}: {e}, expected float64 [N]", f.display())))?;
+        Ok(a.to_vec())
+    };
+    let rows = super::Rows {
+        phi: read2("phi", &sf.phi)?,
+        next_phi: read2("next_phi", &sf.next_phi)?,
+        weights: read1("weights", &sf.weights)?,
+        reward: read1("reward", &sf.reward)?,
+    };
+    if rows.phi.nrows() != sf.rows {
+        return Err(bad(
+            "rows",
+            format!(
+                "is {}, but {} has {} rows",
+                sf.rows,
+                sf.phi,
+                rows.phi.nrows()
+            ),
+        ));
+    }
+    super::problem::check_samples(&rows, k).map_err(|cause| LoadError::Invalid {
+        path: path.into(),
+        cause,
+    })?;
+    Ok(rows)
 }
 
 /// Fields only an MDP file has, and only a reduced problem file has.

@@ -176,6 +176,10 @@ pub struct Problem {
     /// ([`crate::linear::mdp::MdpFile::to_problem`]): TD(λ) and emphatic TD need it.
     /// None for problem files, buffers and rows given without an MDP.
     pub transition: Option<Mat<f64>>,
+    /// Sampled rows of a moments problem (`features --samples N`): what sampled TD
+    /// draws its minibatches from when there are no `rows`. Shared, not copied, by
+    /// clones. The moments stay those of every row.
+    pub samples: Option<std::sync::Arc<Rows>>,
 }
 
 /// The cache behind [`Problem::row_major_moments`]. A clone starts empty: a clone may
@@ -422,6 +426,7 @@ impl Problem {
             eval_moments: None,
             row_major: RowMajorMoments::default(),
             transition: None,
+            samples: None,
         })
     }
 
@@ -520,6 +525,7 @@ impl Problem {
             eval_moments: Some((mu_e, c_e)),
             row_major: RowMajorMoments::default(),
             transition: None,
+            samples: None,
         })
     }
 
@@ -594,6 +600,7 @@ impl Problem {
                 .map(|(mu_e, c_e)| (pick(mu_e), sub(c_e))),
             row_major: RowMajorMoments::default(),
             transition: None,
+            samples: None,
         }
     }
 
@@ -633,6 +640,7 @@ impl Problem {
                 reward: Some(r.reward.clone()),
                 moments: None,
                 eval_phi: None,
+                samples: None,
             },
             None => ProblemFile {
                 name: self.name.clone(),
@@ -652,6 +660,7 @@ impl Problem {
                     next_sq: self.moments.next_sq.clone(),
                 }),
                 eval_phi: Some(mat(&self.eval_phi)),
+                samples: None,
             },
         }
     }
@@ -685,6 +694,74 @@ pub struct ProblemFile {
     pub moments: Option<MomentsFile>,
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub eval_phi: Option<Vec<Vec<f64>>>,
+    /// Sampled rows of a moments problem, in .npy files beside the problem file.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub samples: Option<SamplesFile>,
+}
+
+/// `samples` of a problem file: N sampled rows of a buffer (`features --samples N`) in
+/// four .npy files named relative to the problem file's directory: `phi` and
+/// `next_phi` float64 [N, k], `weights` and `reward` float64 [N].
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SamplesFile {
+    pub rows: usize,
+    pub phi: String,
+    pub next_phi: String,
+    pub weights: String,
+    pub reward: String,
+}
+
+impl SamplesFile {
+    /// The file names `features` writes.
+    pub fn standard(rows: usize) -> SamplesFile {
+        SamplesFile {
+            rows,
+            phi: "samples_phi.npy".into(),
+            next_phi: "samples_next_phi.npy".into(),
+            weights: "samples_weights.npy".into(),
+            reward: "samples_reward.npy".into(),
+        }
+    }
+}
+
+/// Check sampled rows against a problem of `k` features: shapes, finiteness, weights
+/// a distribution; errors name `samples.FIELD`.
+pub fn check_samples(rows: &Rows, k: usize) -> Result<(), ProblemError> {
+    let n = rows.phi.nrows();
+    if n == 0 {
+        return Err(invalid("samples.phi", "has 0 rows, expected at least one"));
+    }
+    for (field, m) in [
+        ("samples.phi", &rows.phi),
+        ("samples.next_phi", &rows.next_phi),
+    ] {
+        if m.nrows() != n || m.ncols() != k {
+            return Err(invalid(
+                field,
+                format!(
+                    "is {}×{}, expected {n}×{k} (rows × the problem's features)",
+                    m.nrows(),
+                    m.ncols()
+                ),
+            ));
+        }
+        check_finite(field, (0..n * k).map(|i| m[(i / k, i % k)]))?;
+    }
+    for (field, v) in [
+        ("samples.weights", &rows.weights),
+        ("samples.reward", &rows.reward),
+    ] {
+        if v.len() != n {
+            return Err(invalid(
+                field,
+                format!("has length {}, expected {n} (rows of samples.phi)", v.len()),
+            ));
+        }
+    }
+    check_distribution("samples.weights", &rows.weights)?;
+    check_finite("samples.reward", rows.reward.iter().copied())?;
+    Ok(())
 }
 
 #[derive(Serialize, Deserialize, Debug, Clone)]

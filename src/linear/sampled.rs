@@ -125,6 +125,8 @@ pub struct SampledSettings {
     pub norm_eps: f64,
     /// r_max / d_max of `running` with joint-std.
     pub renorm: Renorm,
+    /// Discount γ (None: the problem's own).
+    pub gamma: Option<f64>,
 }
 
 /// What one (pixel, seed) run gives.
@@ -246,14 +248,20 @@ impl Work {
 }
 
 impl<'a> Sampler<'a> {
-    /// A problem with rows (tabular, or `features --samples` rows); the error names it.
+    /// A problem with rows (tabular), or a moments problem with sampled rows (`features
+    /// --samples`: minibatches are drawn from those, the exact m and V̄ are the
+    /// problem's); the error names it.
     pub fn new(problem: &'a Problem) -> Result<Sampler<'a>, String> {
-        let rows = problem.rows.as_ref().ok_or_else(|| {
-            format!(
-                "problem {}: sampled TD draws rows, and this problem has only moments (a buffer problem without sampled rows)",
-                problem.name
-            )
-        })?;
+        let rows = problem
+            .rows
+            .as_ref()
+            .or(problem.samples.as_deref())
+            .ok_or_else(|| {
+                format!(
+                    "problem {}: sampled TD draws rows, and this problem has only moments (a buffer problem without sampled rows: make them with `crossnorm features --samples N`)",
+                    problem.name
+                )
+            })?;
         let (n, k) = (rows.phi.nrows(), rows.phi.ncols());
         let flat = |m: &faer::Mat<f64>| -> Vec<f64> {
             (0..n)
@@ -466,7 +474,7 @@ impl<'a> Sampler<'a> {
         mut trace: Option<&mut Vec<u64>>,
     ) -> SampledRun {
         let k = self.k;
-        let gamma = self.problem.gamma;
+        let gamma = s.gamma.unwrap_or(self.problem.gamma);
         let scaled = s.scale == Scale::JointStd;
         let eps = s.norm_eps;
         let m = self.problem.moments.mixture(alpha, beta);
@@ -617,6 +625,7 @@ mod tests {
             scale: Scale::None,
             norm_eps: crate::linear::transform::DEFAULT_EPS,
             renorm: Renorm::default(),
+            gamma: None,
         }
     }
 

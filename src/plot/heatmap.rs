@@ -598,6 +598,8 @@ pub struct ValueMap<'a> {
     pub bar_label: &'a str,
     pub boundary: Option<(&'a [bool], &'a str)>,
     pub legend: &'a [(&'a str, f64)],
+    /// The axis labels when the axes are not (α, β) (then no α + β = 1 line either).
+    pub axes: Option<(&'a str, &'a str)>,
 }
 
 fn draw_value_map<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &ValueMap) -> Result<()>
@@ -614,7 +616,7 @@ where
     };
     let (main, bar) = page(&root, v.title, v.subtitle)?;
     let c = Cells::of(v.alpha, v.beta);
-    let mut chart = map_chart(&main, c, None)?;
+    let mut chart = map_chart(&main, c, v.axes)?;
     let (na, nb) = (v.alpha.len(), v.beta.len());
     chart
         .draw_series(
@@ -665,7 +667,7 @@ where
     // α + β = 1, dashed, where it crosses the grid.
     let lo_x = c.xa.max(1.0 - c.yb);
     let hi_x = c.xb.min(1.0 - c.ya);
-    if lo_x < hi_x {
+    if lo_x < hi_x && v.axes.is_none() {
         chart
             .draw_series(DashedLineSeries::new(
                 vec![(lo_x, 1.0 - lo_x), (hi_x, 1.0 - hi_x)],

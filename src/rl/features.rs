@@ -57,6 +57,10 @@ pub struct FeatureOptions {
     pub seed: u64,
     pub rewards: RewardMode,
     pub gamma: f64,
+    /// Also keep this many sampled rows (φ, φ′, r) of the buffer's transitions
+    /// (`features --samples N`; 0: none; all rows when N ≥ n), drawn without
+    /// replacement by a ChaCha8 RNG of `seed` on its own stream.
+    pub samples: usize,
 }
 
 impl Default for FeatureOptions {
@@ -67,8 +71,29 @@ impl Default for FeatureOptions {
             seed: 0,
             rewards: RewardMode::Zero,
             gamma: 0.99,
+            samples: 0,
         }
     }
+}
+
+/// The rows `features --samples N` keeps: `count` distinct indices of `n` (all, in
+/// order, when `count ≥ n`), sorted, from a ChaCha8 RNG of `seed` on stream 1 (the
+/// evaluation sample is stream 0).
+pub fn sample_indices(n: usize, count: usize, seed: u64) -> Vec<usize> {
+    if count >= n {
+        return (0..n).collect();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    let mut idx = rand::seq::index::sample(&mut rng, n, count).into_vec();
+    idx.sort_unstable();
+    idx
+}
+
+/// Bytes the sampled rows of `features --samples N` take: φ and φ′, N × k × 2 × 8
+/// (weights and rewards add N × 16).
+pub fn samples_bytes(rows: usize, k: usize) -> u128 {
+    rows as u128 * k as u128 * 2 * 8 + rows as u128 * 16
 }
 
 /// The feature map of a critic: the layers before its final Linear, and that layer's
@@ -184,6 +209,61 @@ impl<'a> CriticFeatures<'a> {
             }
         });
         (self.phi(sa.as_ref()), self.phi(sa_next.as_ref()))
+    }
+}
+
+/// Rows `idx` of the buffer as the problem sees them (φ, φ′, r; with
+/// [`RewardMode::Real`] the rewards and not_done-masked φ′), weighted 1/|idx|, in
+/// chunks of `options.chunk` through the networks (rows in parallel pieces).
+pub fn sampled_rows(
+    buffer: &ReplayBuffer,
+    features: &CriticFeatures<'_>,
+    options: &FeatureOptions,
+    idx: &[usize],
+) -> crate::linear::Rows {
+    let (n, k) = (idx.len(), features.k());
+    let mut phi = Mat::zeros(n, k);
+    let mut next = Mat::zeros(n, k);
+    let chunk = options.chunk.max(1);
+    let threads = rayon::current_num_threads().max(1);
+    let mut lo = 0;
+    while lo < n {
+        let hi = (lo + chunk).min(n);
+        let piece = (hi - lo).div_ceil(threads);
+        let pieces: Vec<(usize, Mat<f64>, Mat<f64>)> = (lo..hi)
+            .step_by(piece)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .map(|p| {
+                let (a, b) = features.phi_pair(buffer, &idx[p..(p + piece).min(hi)]);
+                (p, a, b)
+            })
+            .collect();
+        for (p, a, b) in &pieces {
+            phi.as_mut().subrows_mut(*p, a.nrows()).copy_from(a);
+            next.as_mut().subrows_mut(*p, b.nrows()).copy_from(b);
+        }
+        lo = hi;
+    }
+    let (rewards, not_done) = (buffer.rewards(), buffer.not_done());
+    let reward = match options.rewards {
+        RewardMode::Zero => vec![0.0; n],
+        RewardMode::Real => {
+            for (i, &row) in idx.iter().enumerate() {
+                if not_done[row] == 0.0 {
+                    for j in 0..k {
+                        next[(i, j)] = 0.0;
+                    }
+                }
+            }
+            idx.iter().map(|&row| rewards[row] as f64).collect()
+        }
+    };
+    crate::linear::Rows {
+        weights: vec![1.0 / n as f64; n],
+        phi,
+        next_phi: next,
+        reward,
     }
 }
 
@@ -307,8 +387,15 @@ pub fn critic_problem(
         .sum::<f64>()
         / eval_phi.nrows() as f64;
     let eval_rows = eval_phi.nrows();
-    let problem = Problem::from_moments(name, options.gamma, moments, eval_phi, theta0)
+    let mut problem = Problem::from_moments(name, options.gamma, moments, eval_phi, theta0)
         .map_err(|e| anyhow::anyhow!("{}: {e}", source.display()))?;
+    if options.samples > 0 {
+        let idx = sample_indices(n, options.samples, options.seed);
+        let rows = sampled_rows(buffer, features, options, &idx);
+        check(&rows.phi, "φ (sampled rows)", 0)?;
+        check(&rows.next_phi, "φ′ (sampled rows)", 0)?;
+        problem.samples = Some(std::sync::Arc::new(rows));
+    }
     Ok((
         problem,
         FeatureStats {

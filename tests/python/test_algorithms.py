@@ -214,14 +214,18 @@ def test_sampled_run_equals_a_numpy_replay_of_its_minibatches(cli, tmp_path, rec
 @pytest.mark.parametrize("scale", [None, "joint-std"])
 def test_sampled_equals_the_cli_files(cli, tmp_path, scale):
     flags = ["--alpha=-1:2:4", "--beta=0:1:3", "--iters", "2000", "--batch", "32", "--seeds", "3",
-             "--recenter", "running", "--momentum", "0.1", "--run-seed", "5"]
+             "--recenter", "running", "--momentum", "0.1", "--run-seed", "5", "--trace", "3/1"]
     kw = {}
     if scale:
         flags += ["--scale", scale, "--r-max", "2", "--d-max", "1"]
         kw = dict(scale=scale, r_max=2.0, d_max=1.0)
     cli("sampled", *flags, "--out", tmp_path / "cli")
     res = cn.sampled(cn.baird(), alpha="-1:2:4", beta="0:1:3", iters=2000, batch=32, seeds=3,
-                     recenter="running", momentum=0.1, run_seed=5, out=tmp_path / "py", **kw)
+                     recenter="running", momentum=0.1, run_seed=5, trace=(3, 1), out=tmp_path / "py",
+                     **kw)
+    assert res["trace"].shape == (2000, 7)
+    assert np.array_equal(res["trace"], np.load(tmp_path / "cli" / "trace.npy"))
+    assert (tmp_path / "cli" / "trace.npy").read_bytes() == (tmp_path / "py" / "trace.npy").read_bytes()
     for name in ["divergence", "ln_v_median", "ln_v_q25", "expected_ln_v", "expected_verdict"]:
         assert np.array_equal(bits(res[name]), bits(np.load(tmp_path / "cli" / f"{name}.npy"))), name
         assert (tmp_path / "cli" / f"{name}.npy").read_bytes() == (tmp_path / "py" / f"{name}.npy").read_bytes()
@@ -233,6 +237,23 @@ def test_sampled_equals_the_cli_files(cli, tmp_path, scale):
         cn.sampled(cn.baird(), recenter="median")
     with pytest.raises(ValueError, match="scale"):
         cn.sampled(cn.baird(), scale="median")
+    with pytest.raises(ValueError, match="--trace \"12/0\": expected P/S with pixel P < 12"):
+        cn.sampled(cn.baird(), alpha="-1:2:4", beta="0:1:3", iters=10, trace=(12, 0))
+
+
+def test_sampled_axes_equal_the_cli(cli, tmp_path):
+    """B and κ as the axes, from the Python keywords as from the CLI's flags."""
+    cli("sampled", "--batch", "log:16:64:3", "--momentum", "0.05:0.2:2", "--recenter", "running",
+        "--alpha", "0.3", "--beta", "0.6", "--iters", "1000", "--seeds", "2", "--out", tmp_path)
+    res = cn.sampled(cn.baird(), batch=[16, 32, 64], momentum="0.05:0.2:2", recenter="running",
+                     alpha=0.3, beta=0.6, iters=1000, seeds=2)
+    assert res["divergence"].shape == (2, 3)
+    assert np.array_equal(res["alpha"], [16, 32, 64])
+    for name in ["ln_v_median", "expected_ln_v"]:
+        assert np.array_equal(bits(res[name]), bits(np.load(tmp_path / f"{name}.npy"))), name
+    assert [a["name"] for a in res["summary"]["axes"]] == ["batch", "momentum"]
+    with pytest.raises(ValueError, match="a range is an axis of --recenter running only"):
+        cn.sampled(cn.baird(), batch=[16, 32], momentum=[0.1, 0.2], iters=10)
 
 
 def test_stress_algorithm_equals_cli(cli, tmp_path):
