@@ -33,12 +33,13 @@ fn read(p: &Path) -> Vec<u8> {
 #[test]
 fn same_bytes_on_one_and_two_threads_for_every_recentering() {
     let dir = tempfile::tempdir().unwrap();
-    for (i, (rec, scale)) in [
-        ("exact", "none"),
-        ("batch", "none"),
-        ("running", "none"),
-        ("stats-batch:512", "none"),
-        ("running", "joint-std"),
+    for (i, (rec, scale, transitions)) in [
+        ("exact", "none", false),
+        ("batch", "none", false),
+        ("running", "none", false),
+        ("stats-batch:512", "none", false),
+        ("running", "joint-std", false),
+        ("batch", "joint-std", true),
     ]
     .into_iter()
     .enumerate()
@@ -47,7 +48,7 @@ fn same_bytes_on_one_and_two_threads_for_every_recentering() {
             dir.path().join(format!("{i}-1")),
             dir.path().join(format!("{i}-2")),
         );
-        let flags = [
+        let mut flags = vec![
             "--recenter",
             rec,
             "--scale",
@@ -57,6 +58,9 @@ fn same_bytes_on_one_and_two_threads_for_every_recentering() {
             "--seeds",
             "3",
         ];
+        if transitions {
+            flags.push("--transitions");
+        }
         sampled(&a, "1", &flags).assert().success();
         sampled(&b, "2", &flags).assert().success();
         for f in [
@@ -346,4 +350,72 @@ fn bad_axes_exit_2_and_write_nothing() {
         assert!(line.starts_with(want), "{args:?}: {line}");
         assert!(!out.exists(), "{args:?}");
     }
+}
+
+/// `--transitions` on Baird: full transitions with ρ = π/μ meet the expected verdict
+/// with the exact mean (9 pixels, both diverging and converging ones); on a problem
+/// file without its MDP the flag is exit 2 naming the problem.
+#[test]
+fn transitions_meet_the_expected_verdict_and_need_an_mdp() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tr");
+    let mut c = crossnorm();
+    c.args([
+        "sampled",
+        "--alpha=-0.5:1.5:3",
+        "--beta=-0.5:1.5:3",
+        "--iters",
+        "20000",
+        "--seeds",
+        "2",
+        "--recenter",
+        "exact",
+        "--batch",
+        "256",
+        "--transitions",
+        "--trace",
+        "4/1",
+        "--out",
+    ])
+    .arg(&out);
+    c.timeout(Duration::from_secs(300)).assert().success();
+    let s = summary(&out);
+    assert_eq!(s["transitions"], true);
+    assert_eq!(s["agree"], 9, "{s}");
+    let d = s["sampled_diverging_pixels"].as_u64().unwrap();
+    assert!(d > 0 && d < 9, "{s}");
+    let tr: ndarray::Array2<f64> = ndarray_npy::read_npy(out.join("trace.npy")).unwrap();
+    assert_eq!(tr.shape(), &[20000 * 256, 3]);
+
+    // A tabular problem.json (no MDP behind it).
+    let pd = dir.path().join("pd");
+    crossnorm()
+        .args([
+            "phase-diagram",
+            "--alpha",
+            "0",
+            "--beta",
+            "0",
+            "--iters",
+            "10",
+            "--out",
+        ])
+        .arg(&pd)
+        .assert()
+        .success();
+    let bad = dir.path().join("bad");
+    let o = crossnorm()
+        .args(["sampled", "--problem"])
+        .arg(pd.join("problem.json"))
+        .args(["--iters", "10", "--transitions", "--out"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.starts_with("error: --transitions: problem baird is not an MDP"),
+        "{err}"
+    );
+    assert!(!bad.exists());
 }

@@ -192,6 +192,7 @@ def sampled(
     r_max: Optional[float] = None,
     d_max: Optional[float] = None,
     trace: Optional[Tuple[int, int]] = None,
+    transitions: bool = False,
     threads: Optional[int] = None,
     out: Optional[_Path] = None,
 ) -> Dict[str, Any]:
@@ -203,7 +204,9 @@ def sampled(
     arrays (divergence, divergence_lo, divergence_hi, ln_v_q25, ln_v_median, ln_v_q75,
     expected_verdict, expected_ln_v), alpha, beta and summary. alpha, beta, eta, gamma,
     batch and momentum take a number, or a range string / array as an axis (any two);
-    trace=(P, S) adds "trace", the row counts of every minibatch of that run."""
+    trace=(P, S) adds "trace", the row counts of every minibatch of that run;
+    transitions=True (a problem from an MDP) draws full transitions s ~ d, a ~ mu,
+    s' ~ P with the importance ratio rho = pi/mu."""
 
 def growth_rate(
     problem: Problem,

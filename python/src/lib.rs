@@ -223,6 +223,9 @@ fn verdict_name(v: Verdict) -> &'static str {
 #[pyclass(name = "Problem", module = "crossnorm", frozen)]
 pub struct PyProblem {
     inner: Problem,
+    /// The MDP behind the problem (Baird, random-baird, an MDP file): what
+    /// ``sampled(transitions=True)`` draws from.
+    mdp: Option<crossnorm::linear::mdp::MdpFile>,
 }
 
 #[pymethods]
@@ -248,7 +251,7 @@ impl PyProblem {
         };
         let theta0 = vec1(py, "theta0", theta0)?;
         let inner = Problem::from_rows(name, gamma, rows, theta0).map_err(problem_error)?;
-        Ok(PyProblem { inner })
+        Ok(PyProblem { inner, mdp: None })
     }
 
     /// A tabular MDP file (the format of mdps/*.json), reduced as the CLI reduces it.
@@ -261,15 +264,20 @@ impl PyProblem {
                 cause,
             })
         })?;
-        Ok(PyProblem { inner })
+        Ok(PyProblem {
+            inner,
+            mdp: Some(mdp),
+        })
     }
 
     /// A problem.json (rows, or moments and evaluation rows) or an MDP file, as the CLI's
     /// ``--problem FILE`` reads it.
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
+        let spec = ProblemSpec::File(path.clone());
         Ok(PyProblem {
             inner: load_file(&path).map_err(load_error)?,
+            mdp: spec.mdp().map_err(load_error)?,
         })
     }
 
@@ -369,6 +377,7 @@ impl PyProblem {
 fn baird() -> PyProblem {
     PyProblem {
         inner: crossnorm::linear::baird::problem(),
+        mdp: Some(crossnorm::linear::baird::mdp()),
     }
 }
 
@@ -399,6 +408,7 @@ fn random_baird(k: usize, dist: &str, seed: u64) -> PyResult<PyProblem> {
     };
     Ok(PyProblem {
         inner: spec.build().map_err(load_error)?,
+        mdp: spec.mdp().map_err(load_error)?,
     })
 }
 
@@ -1000,6 +1010,7 @@ fn phase_diagram(
             py,
             PyProblem {
                 inner: solved.clone(),
+                mdp: None,
             },
         )?,
         lambda_star: extras
@@ -1161,8 +1172,10 @@ fn with_gamma(problem: &Problem, gamma: Option<f64>) -> PyResult<std::borrow::Co
 /// values) and ``summary`` (the CLI's summary.json, with ``axes``); with ``out`` the
 /// CLI's files are written there too. ``trace=(P, S)`` (the CLI's ``--trace P/S``) adds
 /// ``trace``: the row counts of every minibatch of run (pixel P, seed S), [T, rows].
+/// ``transitions=True`` (an MDP's problem: ``baird()``, ``random_baird()``,
+/// ``Problem.from_mdp``) draws full transitions with per-decision ρ = π/μ.
 #[pyfunction]
-#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, scale = None, norm_eps = None, r_max = None, d_max = None, trace = None, threads = None, out = None))]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, scale = None, norm_eps = None, r_max = None, d_max = None, trace = None, transitions = false, threads = None, out = None))]
 #[allow(clippy::too_many_arguments)]
 fn sampled<'py>(
     py: Python<'py>,
@@ -1183,6 +1196,7 @@ fn sampled<'py>(
     r_max: Option<f64>,
     d_max: Option<f64>,
     trace: Option<(usize, u64)>,
+    transitions: bool,
     threads: Option<usize>,
     out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -1245,6 +1259,7 @@ fn sampled<'py>(
                 d_max: d_max.unwrap_or(Renorm::default().d_max),
             },
             gamma: grid.value(P::Gamma),
+            transitions,
         },
         seeds: seeds.unwrap_or(rs::DEFAULT_SEEDS),
         seed: run_seed,
@@ -1253,9 +1268,13 @@ fn sampled<'py>(
     };
     settings.validate().map_err(|e| value_error(chain(&e)))?;
     let pool = thread_pool(threads)?;
-    let inner = &problem.get().inner;
+    let (inner, mdp) = (&problem.get().inner, problem.get().mdp.as_ref());
     let output = py
-        .detach(|| in_pool(pool.as_ref(), || rs::execute(inner, &settings, &|_| {})))
+        .detach(|| {
+            in_pool(pool.as_ref(), || {
+                rs::execute_mdp(inner, mdp, &settings, &|_| {})
+            })
+        })
         .map_err(|e| value_error(chain(&e)))?;
     if let Some(dir) = &out {
         output.write(dir).map_err(|e| value_error(chain(&e)))?;

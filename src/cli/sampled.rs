@@ -9,7 +9,7 @@ use crate::cli::phase_diagram::ParamArg;
 use crate::cli::phase_diagram::ProblemArgs;
 use crate::linear::sampled::{Recenter, Renorm, SampledSettings, Sampler};
 use crate::linear::Scale;
-use crate::run::sampled::{execute, SampledGridSettings};
+use crate::run::sampled::{execute_mdp, SampledGridSettings};
 
 #[derive(ClapArgs, Debug, Clone)]
 pub struct Args {
@@ -68,9 +68,15 @@ pub struct Args {
     /// A run diverges if ln V̄ ends more than this above ln V̄(θ₀) (or θ overflows).
     #[arg(long, default_value_t = crate::run::sampled::DEFAULT_THRESHOLD)]
     pub threshold: f64,
+    /// Draw full transitions (s ~ d, a ~ μ, s′ ~ P, per-decision ρ = π/μ; state-action
+    /// features: (s, a) ~ dμ, s′ ~ P, a′ ~ π) instead of rows with their expected next
+    /// features: MDP problems (Baird, random-baird, MDP files) with a behaviour policy.
+    #[arg(long)]
+    pub transitions: bool,
     /// Also write trace.npy: the row counts of every minibatch of run (pixel P, seed S)
-    /// as a [T × rows] (stats-batch: 2T × rows, minibatch then statistics batch) array,
-    /// for a replay outside crossnorm.
+    /// as a [T × rows] (stats-batch: 2T × rows, minibatch then statistics batch) array
+    /// (with --transitions each draw's (s, a, s′[, a′]), [T·B (+ T·N), 3 or 4]), for a
+    /// replay outside crossnorm.
     #[arg(long, value_name = "P/S")]
     pub trace: Option<String>,
     /// Output directory (created if absent).
@@ -115,6 +121,7 @@ impl Args {
                     d_max: self.d_max,
                 },
                 gamma: grid.value(P::Gamma),
+                transitions: self.transitions,
             },
             seeds: self.seeds,
             seed: self.run_seed,
@@ -134,9 +141,15 @@ pub fn run(args: Args) -> Result<()> {
     let out = args.out.clone().expect("--out is required");
     crate::io::check_out_dir(&out)?;
     let settings = args.settings()?;
-    let problem = args.source.spec()?.build()?;
+    let spec = args.source.spec()?;
+    let problem = spec.build()?;
     Sampler::new(&problem).map_err(|e| anyhow::anyhow!("{}: {e}", args.source.problem))?;
-    let output = execute(&problem, &settings, &|_| {})?;
+    let mdp = if settings.run.transitions {
+        spec.mdp()?
+    } else {
+        None
+    };
+    let output = execute_mdp(&problem, mdp.as_ref(), &settings, &|_| {})?;
     output.write(&out)?;
     let s = &output.summary;
     println!(

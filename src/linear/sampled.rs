@@ -127,6 +127,9 @@ pub struct SampledSettings {
     pub renorm: Renorm,
     /// Discount γ (None: the problem's own).
     pub gamma: Option<f64>,
+    /// Draw full transitions (s ~ d, a ~ μ, s′ ~ P, ρ = π/μ) instead of rows with
+    /// their expected next features: MDP problems ([`Sampler::with_mdp`]).
+    pub transitions: bool,
 }
 
 /// What one (pixel, seed) run gives.
@@ -153,6 +156,34 @@ pub struct Sampler<'a> {
     /// σⱼ² of the joint batch under the problem's moments (what the expected
     /// joint-std scales by); None without the on-policy second moment.
     joint_var: Option<Vec<f64>>,
+    /// The MDP's transitions, for `--transitions`.
+    mdp: Option<Transitions>,
+}
+
+/// What drawing full transitions needs, over the problem's rows: cumulative
+/// distributions of μ(·|s), π(·|s) and P(·|s, a), and ρ = π/μ.
+struct Transitions {
+    states: usize,
+    actions: usize,
+    /// Rows are states (ρ = π/μ for the action drawn), else (s, a) pairs (the action
+    /// is part of the row; a′ ~ π at s′, ρ = 1).
+    state_features: bool,
+    /// [s · A + a]: Σ_{b ≤ a} μ(b|s), Σ_{b ≤ a} π(b|s).
+    mu_cum: Vec<f64>,
+    pi_cum: Vec<f64>,
+    /// [(s · A + a) · S + t]: Σ_{u ≤ t} P(u|s, a).
+    p_cum: Vec<f64>,
+    /// [s · A + a]: π(a|s)/μ(a|s) (0 where π is 0), and r(s, a).
+    rho: Vec<f64>,
+    reward: Vec<f64>,
+}
+
+/// The index of the category a uniform u ∈ [0, 1) falls in, by the cumulative `cum`
+/// (its last entry the total mass): the first entry above u · total.
+#[inline(always)]
+fn categorical(cum: &[f64], u: f64) -> usize {
+    let total = *cum.last().unwrap_or(&1.0);
+    cum.partition_point(|&c| c <= u * total).min(cum.len() - 1)
 }
 
 /// The seed of (pixel, seed index) from the run's seed: SplitMix64 of the three.
@@ -199,8 +230,17 @@ fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
 struct Batch {
     rows: Vec<usize>,
     counts: Vec<u64>,
+    /// With transitions: the row of φ(s′) (or φ(s′, a′)) in φ, ρ = π/μ, r(s, a) of
+    /// each entry (entries are distinct (s, a, s′[, a′]), in order).
+    next: Vec<usize>,
+    rho: Vec<f64>,
+    reward: Vec<f64>,
     /// Scratch of the categorical draws.
     draws: Vec<usize>,
+    /// Scratch of the transition draws: (key, row, next) per draw.
+    keys: Vec<(u64, usize, usize)>,
+    /// Whether the entries are transitions (next rows of φ) or rows (of φ′).
+    transitions: bool,
 }
 
 /// Per-run buffers, allocated once per run (nothing is allocated per update).
@@ -288,7 +328,82 @@ impl<'a> Sampler<'a> {
             weights: rows.weights.clone(),
             cumulative,
             joint_var: joint_variance(&problem.moments).ok(),
+            mdp: None,
         })
+    }
+
+    /// [`Sampler::new`] of an MDP's problem (`mdp.to_problem()`), able to draw full
+    /// transitions. The error names the field: transitions need `behaviour_policy`, and
+    /// μ(a|s) > 0 wherever π(a|s) > 0 at a state of positive weight (else ρ = π/μ is
+    /// undefined and the sampled update misses the expected one).
+    pub fn with_mdp(
+        problem: &'a Problem,
+        mdp: &crate::linear::mdp::MdpFile,
+    ) -> Result<Sampler<'a>, String> {
+        let mut s = Self::new(problem)?;
+        let (n, na) = (mdp.states, mdp.actions);
+        let mu = mdp.behaviour_policy.as_ref().ok_or_else(|| {
+            format!(
+                "--transitions: field \"behaviour_policy\" of {} is missing; drawing a ~ μ(·|s) needs it",
+                mdp.name
+            )
+        })?;
+        let state_features = mdp.state_features.is_some();
+        let rows = if state_features { n } else { n * na };
+        if rows != s.n {
+            return Err(format!(
+                "--transitions: the MDP {} has {rows} rows, its problem {}",
+                mdp.name, s.n
+            ));
+        }
+        let d = mdp.behaviour_distribution().map_err(|e| e.to_string())?;
+        let pi = &mdp.target_policy;
+        if state_features {
+            for st in 0..n {
+                for a in 0..na {
+                    if d[st] > 0.0 && pi[st][a] > 0.0 && mu[st][a] <= 0.0 {
+                        return Err(format!(
+                            "--transitions: field \"behaviour_policy[{st}][{a}]\" is 0 where target_policy[{st}][{a}] = {}: ρ = π/μ is undefined (the behaviour never takes an action the target does)",
+                            pi[st][a]
+                        ));
+                    }
+                }
+            }
+        }
+        let cum = |v: &[f64]| -> Vec<f64> {
+            let mut acc = 0.0;
+            v.iter()
+                .map(|x| {
+                    acc += x;
+                    acc
+                })
+                .collect()
+        };
+        let mut t = Transitions {
+            states: n,
+            actions: na,
+            state_features,
+            mu_cum: Vec::with_capacity(n * na),
+            pi_cum: Vec::with_capacity(n * na),
+            p_cum: Vec::with_capacity(n * na * n),
+            rho: Vec::with_capacity(n * na),
+            reward: Vec::with_capacity(n * na),
+        };
+        for st in 0..n {
+            t.mu_cum.extend(cum(&mu[st]));
+            t.pi_cum.extend(cum(&pi[st]));
+            for a in 0..na {
+                t.p_cum.extend(cum(&mdp.transitions[st][a]));
+                t.rho.push(if pi[st][a] > 0.0 {
+                    pi[st][a] / mu[st][a]
+                } else {
+                    0.0
+                });
+                t.reward.push(mdp.rewards[st][a]);
+            }
+        }
+        s.mdp = Some(t);
+        Ok(s)
     }
 
     /// Whether runs with `s` can be made on this problem (joint-std needs the
@@ -297,12 +412,48 @@ impl<'a> Sampler<'a> {
         if s.scale == Scale::JointStd && self.joint_var.is_none() {
             return Err(crate::linear::transform::VariantError::MissingNextSq.to_string());
         }
+        if s.transitions && self.mdp.is_none() {
+            return Err(format!(
+                "--transitions: problem {} is not an MDP (Baird, random-baird or an MDP file): it has rows with expected next features, not transitions",
+                self.problem.name
+            ));
+        }
         Ok(())
     }
 
     /// The number of rows minibatches are drawn from.
     pub fn rows(&self) -> usize {
         self.n
+    }
+
+    /// Columns of a trace of runs with `s`: the row counts of each minibatch (one
+    /// column per row), or with transitions the (s, a, s′) of each draw (state
+    /// features; (s, a, s′, a′) for state-action features), one trace row per draw.
+    pub fn trace_columns(&self, s: &SampledSettings) -> usize {
+        match (&self.mdp, s.transitions) {
+            (Some(t), true) => {
+                if t.state_features {
+                    3
+                } else {
+                    4
+                }
+            }
+            _ => self.n,
+        }
+    }
+
+    /// Trace rows per update: a minibatch (and a statistics batch): counts (one row
+    /// each), or draws (B and N rows).
+    pub fn trace_rows_per_update(&self, s: &SampledSettings) -> u64 {
+        let stats = match s.recenter {
+            Recenter::StatsBatch { rows } => Some(rows),
+            _ => None,
+        };
+        if s.transitions {
+            s.batch + stats.unwrap_or(0)
+        } else {
+            1 + u64::from(stats.is_some())
+        }
     }
 
     /// D = diag 1/sqrt(σ² + eps) of the expected joint-std (ones without scaling).
@@ -313,8 +464,105 @@ impl<'a> Sampler<'a> {
         }
     }
 
+    /// A minibatch of `b` draws into `batch`: rows with their expected next features,
+    /// or with `transitions` full transitions; draws appended to `trace`.
+    fn draw(
+        &self,
+        rng: &mut ChaCha8Rng,
+        b: u64,
+        transitions: bool,
+        batch: &mut Batch,
+        trace: Option<&mut Vec<u64>>,
+    ) {
+        batch.transitions = transitions;
+        if transitions {
+            self.draw_transitions(rng, b, batch, trace);
+            return;
+        }
+        self.draw_rows(rng, b, batch);
+        if let Some(tr) = trace {
+            self.trace_counts(batch, tr);
+        }
+        batch.next.clear();
+        batch.next.extend_from_slice(&batch.rows);
+        batch.rho.clear();
+        batch.rho.resize(batch.rows.len(), 1.0);
+        batch.reward.clear();
+        batch
+            .reward
+            .extend(batch.rows.iter().map(|&i| self.reward[i]));
+    }
+
+    /// `b` transitions: state features s ~ d, a ~ μ(·|s), s′ ~ P(·|s, a), ρ = π(a|s)/μ(a|s),
+    /// next row s′; state-action features (s, a) ~ d μ, s′ ~ P(·|s, a), a′ ~ π(·|s′),
+    /// ρ = 1, next row (s′, a′). Three (four) uniforms per draw, in that order; equal
+    /// draws are merged into one entry with their count, entries in (row, next) order.
+    fn draw_transitions(
+        &self,
+        rng: &mut ChaCha8Rng,
+        b: u64,
+        batch: &mut Batch,
+        mut trace: Option<&mut Vec<u64>>,
+    ) {
+        let t = self.mdp.as_ref().expect("checked: the problem is an MDP");
+        let (ns, na) = (t.states, t.actions);
+        batch.keys.clear();
+        for _ in 0..b {
+            let u: f64 = rng.random();
+            let i = categorical(&self.cumulative, u);
+            let (st, a, row) = if t.state_features {
+                let u: f64 = rng.random();
+                (i, categorical(&t.mu_cum[i * na..(i + 1) * na], u), i)
+            } else {
+                (i / na, i % na, i)
+            };
+            let sa = st * na + a;
+            let u: f64 = rng.random();
+            let next_state = categorical(&t.p_cum[sa * ns..(sa + 1) * ns], u);
+            let next = if t.state_features {
+                next_state
+            } else {
+                let u: f64 = rng.random();
+                let a2 = categorical(&t.pi_cum[next_state * na..(next_state + 1) * na], u);
+                next_state * na + a2
+            };
+            if let Some(tr) = trace.as_deref_mut() {
+                tr.extend_from_slice(&[st as u64, a as u64, next_state as u64]);
+                if !t.state_features {
+                    tr.push((next % na) as u64);
+                }
+            }
+            // The entry is (row, action, next row): one key in (row, a, next) order.
+            let key = ((row * na + a) * self.n + next) as u64;
+            batch.keys.push((key, row, next));
+        }
+        batch.keys.sort_unstable_by_key(|k| k.0);
+        batch.rows.clear();
+        batch.counts.clear();
+        batch.next.clear();
+        batch.rho.clear();
+        batch.reward.clear();
+        let mut last = u64::MAX;
+        for &(key, row, next) in &batch.keys {
+            if key == last {
+                *batch.counts.last_mut().expect("an entry was pushed") += 1;
+                continue;
+            }
+            last = key;
+            let a = ((key / self.n as u64) % na as u64) as usize;
+            let sa = if t.state_features { row * na + a } else { row };
+            batch.rows.push(row);
+            batch.counts.push(1);
+            batch.next.push(next);
+            batch
+                .rho
+                .push(if t.state_features { t.rho[sa] } else { 1.0 });
+            batch.reward.push(t.reward[sa]);
+        }
+    }
+
     /// The rows of a minibatch of `b` draws, with their counts, into `batch`.
-    fn draw(&self, rng: &mut ChaCha8Rng, b: u64, batch: &mut Batch) {
+    fn draw_rows(&self, rng: &mut ChaCha8Rng, b: u64, batch: &mut Batch) {
         batch.rows.clear();
         batch.counts.clear();
         if (self.n as u64) <= b {
@@ -389,12 +637,15 @@ impl<'a> Sampler<'a> {
         w: &mut Work,
     ) {
         let k = self.k;
+        let table = self.next_table(batch);
         w.mean.iter_mut().for_each(|v| *v = 0.0);
         w.mean_next.iter_mut().for_each(|v| *v = 0.0);
-        for (&i, &c) in batch.rows.iter().zip(&batch.counts) {
-            let f = c as f64 / b as f64;
-            axpy(&mut w.mean, f, &self.phi[i * k..(i + 1) * k]);
-            axpy(&mut w.mean_next, f, &self.next[i * k..(i + 1) * k]);
+        for e in 0..batch.rows.len() {
+            let (i, j, c) = (batch.rows[e], batch.next[e], batch.counts[e] as f64);
+            axpy(&mut w.mean, c / b as f64, &self.phi[i * k..(i + 1) * k]);
+            // The on-policy half importance-weighted (ρ = 1 without transitions).
+            let f = c * batch.rho[e] / b as f64;
+            axpy(&mut w.mean_next, f, &table[j * k..(j + 1) * k]);
         }
         for j in 0..k {
             w.m_hat[j] = alpha * w.mean[j] + beta * w.mean_next[j];
@@ -407,16 +658,25 @@ impl<'a> Sampler<'a> {
             w.c[j] = 0.5 * (w.mean[j] + w.mean_next[j]);
         }
         w.var.iter_mut().for_each(|v| *v = 0.0);
-        for (&i, &cnt) in batch.rows.iter().zip(&batch.counts) {
-            let f = 0.5 * (cnt as f64 / b as f64);
-            let (row, nrow) = (
-                &self.phi[i * k..(i + 1) * k],
-                &self.next[i * k..(i + 1) * k],
-            );
+        for e in 0..batch.rows.len() {
+            let (i, n, c) = (batch.rows[e], batch.next[e], batch.counts[e] as f64);
+            let (f, fn_) = (0.5 * (c / b as f64), 0.5 * (c * batch.rho[e] / b as f64));
+            let (row, nrow) = (&self.phi[i * k..(i + 1) * k], &table[n * k..(n + 1) * k]);
             for j in 0..k {
                 let (x, y) = (row[j] - w.c[j], nrow[j] - w.c[j]);
-                w.var[j] += f * (x * x + y * y);
+                w.var[j] += f * (x * x) + fn_ * (y * y);
             }
+        }
+    }
+
+    /// Where the entries' next features are: the rows' expected φ′, or with
+    /// transitions the rows of φ (φ(s′) or φ(s′, a′)).
+    #[inline(always)]
+    fn next_table(&self, batch: &Batch) -> &[f64] {
+        if batch.transitions {
+            &self.phi
+        } else {
+            &self.next
         }
     }
 
@@ -493,10 +753,13 @@ impl<'a> Sampler<'a> {
         let unbias = 2.0 * s.batch as f64 / (2.0 * s.batch as f64 - 1.0);
         let mut updates = 0u64;
         for t in 0..s.iters {
-            self.draw(&mut rng, s.batch, &mut w.batch);
-            if let Some(tr) = trace.as_deref_mut() {
-                self.trace_counts(&w.batch, tr);
-            }
+            self.draw(
+                &mut rng,
+                s.batch,
+                s.transitions,
+                &mut w.batch,
+                trace.as_deref_mut(),
+            );
             match s.recenter {
                 Recenter::Exact => {}
                 Recenter::Batch => {
@@ -505,10 +768,7 @@ impl<'a> Sampler<'a> {
                 }
                 Recenter::StatsBatch { rows } => {
                     let mut sb = std::mem::take(&mut w.stats_batch);
-                    self.draw(&mut rng, rows, &mut sb);
-                    if let Some(tr) = trace.as_deref_mut() {
-                        self.trace_counts(&sb, tr);
-                    }
+                    self.draw(&mut rng, rows, s.transitions, &mut sb, trace.as_deref_mut());
                     self.stats_of(&sb, rows, (alpha, beta), scaled, &mut w);
                     w.stats_batch = sb;
                     Self::set_batch_affine(scaled, eps, &mut w);
@@ -580,14 +840,15 @@ impl<'a> Sampler<'a> {
         let s0 = dot(theta, &w.c);
         w.g.iter_mut().for_each(|v| *v = 0.0);
         let mut sum_delta = 0.0;
-        for (&i, &c) in w.batch.rows.iter().zip(&w.batch.counts) {
-            let (row, nrow) = (
-                &self.phi[i * k..(i + 1) * k],
-                &self.next[i * k..(i + 1) * k],
-            );
+        let b = &w.batch;
+        let table = self.next_table(b);
+        for e in 0..b.rows.len() {
+            let (i, n) = (b.rows[e], b.next[e]);
+            let (row, nrow) = (&self.phi[i * k..(i + 1) * k], &table[n * k..(n + 1) * k]);
             let v = dot(&w.u, row) + s0;
             let vn = dot(&w.u, nrow) + s0;
-            let delta = (c as f64 / s.batch as f64) * (self.reward[i] + gamma * vn - v);
+            let weight = b.counts[e] as f64 * b.rho[e] / s.batch as f64;
+            let delta = weight * (b.reward[e] + gamma * vn - v);
             axpy(&mut w.g, delta, row);
             sum_delta += delta;
         }
@@ -626,6 +887,7 @@ mod tests {
             norm_eps: crate::linear::transform::DEFAULT_EPS,
             renorm: Renorm::default(),
             gamma: None,
+            transitions: false,
         }
     }
 
@@ -655,7 +917,7 @@ mod tests {
         let mut batch = Batch::default();
         let mut total = vec![0u64; 7];
         for _ in 0..2000 {
-            s.draw(&mut rng, 64, &mut batch);
+            s.draw_rows(&mut rng, 64, &mut batch);
             assert_eq!(batch.counts.iter().sum::<u64>(), 64);
             assert!(batch.rows.windows(2).all(|w| w[0] < w[1]));
             for (&i, &c) in batch.rows.iter().zip(&batch.counts) {
@@ -767,6 +1029,137 @@ mod tests {
         let e = s.check(&st).unwrap_err();
         assert!(e.contains("moments.next_sq"), "{e}");
         assert!(s.check(&settings(Recenter::Batch, 16, 10)).is_ok());
+    }
+
+    /// The two-state, two-action MDP with state-action features of the mdp tests, with
+    /// rewards (so b̂ ≠ 0) and θ₀ ≠ 0.
+    fn state_action_mdp() -> crate::linear::mdp::MdpFile {
+        let one_hot = |i: usize| (0..4).map(|j| if i == j { 1.0 } else { 0.0 }).collect();
+        crate::linear::mdp::MdpFile {
+            name: "two".into(),
+            gamma: 0.9,
+            states: 2,
+            actions: 2,
+            transitions: vec![
+                vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+                vec![vec![0.0, 1.0], vec![1.0, 0.0]],
+            ],
+            rewards: vec![vec![1.0, 2.0], vec![3.0, 4.0]],
+            target_policy: vec![vec![1.0, 0.0], vec![0.25, 0.75]],
+            behaviour_policy: Some(vec![vec![0.5, 0.5], vec![0.5, 0.5]]),
+            state_distribution: Some(vec![0.4, 0.6]),
+            state_features: None,
+            state_action_features: Some(vec![
+                vec![one_hot(0), one_hot(1)],
+                vec![one_hot(2), one_hot(3)],
+            ]),
+            theta0: vec![1.0, -2.0, 0.5, 3.0],
+            comment: None,
+        }
+    }
+
+    /// Full transitions: T = 1 with a huge batch is the expected update, for state
+    /// features with ρ = π/μ (Baird: ρ = 0 or 7) and for state-action features (a′ ~ π),
+    /// with each recentering's estimate.
+    #[test]
+    fn transitions_with_a_huge_batch_are_the_expected_update() {
+        let baird = baird::mdp();
+        let two = state_action_mdp();
+        for mdp in [&baird, &two] {
+            let p = mdp.to_problem().unwrap();
+            let s = Sampler::with_mdp(&p, mdp).unwrap();
+            let (a, b) = (0.3, 0.4);
+            let expected = crate::linear::solve::iterate_theta(&p, a, b, 0.05, 1)
+                .1
+                .ln();
+            for rec in [
+                Recenter::Exact,
+                Recenter::Batch,
+                Recenter::StatsBatch { rows: 1 << 20 },
+            ] {
+                let st = SampledSettings {
+                    eta: 0.05,
+                    transitions: true,
+                    ..settings(rec, 1 << 20, 1)
+                };
+                let r = s.run((a, b), &st, 5, None);
+                assert!(
+                    (r.ln_vbar - expected).abs() < 5e-3,
+                    "{} {rec:?}: {} vs {expected}",
+                    mdp.name,
+                    r.ln_vbar
+                );
+            }
+            // Without transitions the same problem gives the same expectation.
+            let rows = s.run(
+                (a, b),
+                &SampledSettings {
+                    eta: 0.05,
+                    ..settings(Recenter::Exact, 1 << 20, 1)
+                },
+                5,
+                None,
+            );
+            assert!((rows.ln_vbar - expected).abs() < 5e-3);
+        }
+    }
+
+    /// Baird under transitions: TD without recentering diverges, the exact recentering
+    /// at (½, ½) converges; the trace holds B (s, a, s′) per update, with ρ's actions.
+    #[test]
+    fn baird_transitions_verdicts_and_trace() {
+        let mdp = baird::mdp();
+        let p = mdp.to_problem().unwrap();
+        let s = Sampler::with_mdp(&p, &mdp).unwrap();
+        let st = SampledSettings {
+            transitions: true,
+            ..settings(Recenter::Exact, 256, 60_000)
+        };
+        assert!(s.run((0.0, 0.0), &st, 1, None).diverged);
+        assert!(!s.run((0.5, 0.5), &st, 1, None).diverged);
+        let mut tr = Vec::new();
+        let short = SampledSettings { iters: 10, ..st };
+        s.run((0.5, 0.5), &short, 2, Some(&mut tr));
+        assert_eq!(s.trace_columns(&short), 3);
+        assert_eq!(tr.len(), 10 * 256 * 3);
+        for d in tr.chunks(3) {
+            let (st, a, next) = (d[0], d[1], d[2]);
+            assert!(st < 7 && a < 2);
+            // Solid goes to state 7; dashed to one of states 1–6.
+            assert!(if a == 1 { next == 6 } else { next < 6 }, "{d:?}");
+        }
+        let solid = tr.chunks(3).filter(|d| d[1] == 1).count() as f64 / 2560.0;
+        assert!((solid - 1.0 / 7.0).abs() < 0.03, "{solid}");
+    }
+
+    /// Transitions need the behaviour policy, and μ > 0 wherever π > 0; a problem
+    /// without its MDP cannot draw them. The errors name the field.
+    #[test]
+    fn transitions_errors_name_the_field() {
+        let mut mdp = baird::mdp();
+        mdp.state_distribution = Some(vec![1.0 / 7.0; 7]);
+        let p = mdp.to_problem().unwrap();
+        let mut no_mu = mdp.clone();
+        no_mu.behaviour_policy = None;
+        let e = Sampler::with_mdp(&p, &no_mu).err().unwrap();
+        assert!(
+            e.contains("behaviour_policy") && e.contains("missing"),
+            "{e}"
+        );
+        let mut blind = mdp.clone();
+        blind.behaviour_policy = Some(vec![vec![1.0, 0.0]; 7]);
+        let p2 = blind.to_problem().unwrap();
+        let e = Sampler::with_mdp(&p2, &blind).err().unwrap();
+        assert!(
+            e.contains("behaviour_policy[0][1]") && e.contains("ρ = π/μ"),
+            "{e}"
+        );
+        let s = Sampler::new(&p).unwrap();
+        let st = SampledSettings {
+            transitions: true,
+            ..settings(Recenter::Batch, 16, 10)
+        };
+        assert!(s.check(&st).unwrap_err().contains("--transitions"));
     }
 
     #[test]

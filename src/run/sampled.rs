@@ -481,7 +481,8 @@ pub struct SampledOutput {
     /// ln V̄(θ₀) + threshold): the like-for-like comparison at finite T.
     pub expected_exceeds: Vec<bool>,
     /// The draws of the `trace` run: a row per minibatch (and statistics batch), a
-    /// column per problem row, the row's count in it.
+    /// column per problem row, the row's count in it; with transitions a row per
+    /// draw, (s, a, s′) or (s, a, s′, a′).
     pub trace: Option<Trace>,
     pub summary: Value,
 }
@@ -515,20 +516,33 @@ pub fn execute(
     settings: &SampledGridSettings,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<SampledOutput> {
+    execute_mdp(problem, None, settings, progress)
+}
+
+/// [`execute`] with the MDP behind the problem (`problem` is `mdp.to_problem()`), which
+/// `--transitions` draws from; without it `--transitions` is an error naming the problem.
+pub fn execute_mdp(
+    problem: &Problem,
+    mdp: Option<&crate::linear::mdp::MdpFile>,
+    settings: &SampledGridSettings,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<SampledOutput> {
     settings.validate()?;
-    let sampler = Sampler::new(problem).map_err(anyhow::Error::msg)?;
+    let sampler = match mdp {
+        Some(m) if settings.run.transitions => Sampler::with_mdp(problem, m),
+        _ => Sampler::new(problem),
+    }
+    .map_err(anyhow::Error::msg)?;
     sampler.check(&settings.run).map_err(anyhow::Error::msg)?;
     let total = settings.pixels();
     if let Some(t) = settings.trace {
         let px = settings.pixel(t.pixel);
-        let batches = match px.run.recenter {
-            Recenter::StatsBatch { .. } => 2,
-            _ => 1,
-        };
-        let entries = (px.run.iters as u128) * batches * sampler.rows() as u128;
+        let entries = (px.run.iters as u128)
+            * sampler.trace_rows_per_update(&px.run) as u128
+            * sampler.trace_columns(&px.run) as u128;
         if entries > MAX_TRACE_ENTRIES as u128 {
             bail!(
-                "--trace {}/{}: T × rows = {entries} counts, above the limit of {MAX_TRACE_ENTRIES} (1 GiB); trace a shorter run",
+                "--trace {}/{}: {entries} entries (T × rows, or T × draws × 3 with transitions), above the limit of {MAX_TRACE_ENTRIES} (1 GiB); trace a shorter run",
                 t.pixel,
                 t.seed
             );
@@ -579,7 +593,7 @@ pub fn execute(
             stream_seed(settings.seed, t.pixel as u64, t.seed),
             Some(&mut counts),
         );
-        let cols = sampler.rows();
+        let cols = sampler.trace_columns(&px.run);
         Trace {
             rows: counts.len() / cols,
             cols,
@@ -629,6 +643,7 @@ pub fn execute(
         "gamma": fixed(SampledParam::Gamma, json!(r.gamma.unwrap_or(problem.gamma))),
         "batch": fixed(SampledParam::Batch, json!(r.batch)),
         "recenter": r.recenter.name(),
+        "transitions": r.transitions,
         "seeds": n,
         "seed": settings.seed,
         "threshold": r.threshold,

@@ -211,6 +211,54 @@ def test_sampled_run_equals_a_numpy_replay_of_its_minibatches(cli, tmp_path, rec
     assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
 
 
+@pytest.mark.parametrize("recenter,extra", [("exact", []), ("batch", ["--scale", "joint-std"]),
+                                            ("stats-batch:32", [])])
+def test_sampled_transitions_equal_a_numpy_replay(cli, tmp_path, recenter, extra):
+    """--transitions on Baird, replayed from the exported (s, a, s′) of every draw:
+    δ = r + γ φ̃(s′)ᵀθ − φ̃(s)ᵀθ weighted by ρ = π(a|s)/μ(a|s) (0 dashed, 7 solid), the
+    on-policy mean ρ-weighted; the same ln V̄ to 1e-12."""
+    iters, batch, eta, alpha, beta = 500, 16, 2e-3, 0.3, 0.6
+    cli("sampled", f"--alpha={alpha}", f"--beta={beta}:{beta}:1", "--iters", iters,
+        "--batch", batch, "--eta", eta, "--seeds", 1, "--recenter", recenter, *extra,
+        "--transitions", "--trace", "0/0", "--out", tmp_path)
+    draws = np.load(tmp_path / "trace.npy").astype(int)
+    phi, p, d, r, theta = baird_arrays()
+    nxt = p @ phi
+    m_exact = alpha * d @ phi + beta * d @ nxt
+    rho = np.array([0.0, 7.0])  # π/μ: dashed (6/7 → 0), solid (1/7 → 1)
+    scaled = "joint-std" in extra
+    n_stats = 32 if recenter.startswith("stats") else 0
+    assert draws.shape == (iters * (batch + n_stats), 3)
+    at = 0
+    for t in range(iters):
+        mb = draws[at:at + batch]
+        sb = draws[at + batch:at + batch + n_stats] if n_stats else mb
+        at += batch + n_stats
+        if recenter == "exact":
+            a, off = np.ones(8), -m_exact
+        else:
+            w_on = rho[sb[:, 1]] / len(sb)
+            mean, mean_next = phi[sb[:, 0]].mean(0), w_on @ phi[sb[:, 2]]
+            m = alpha * mean + beta * mean_next
+            sd = np.ones(8)
+            if scaled:
+                mbar = 0.5 * (mean + mean_next)
+                var = 0.5 * ((phi[sb[:, 0]] - mbar) ** 2).mean(0) + 0.5 * w_on @ (phi[sb[:, 2]] - mbar) ** 2
+                sd = np.sqrt(var + 1e-5)
+            a, off = 1 / sd, -m / sd
+        ft, fn = phi[mb[:, 0]] * a + off, phi[mb[:, 2]] * a + off
+        delta = rho[mb[:, 1]] * (GAMMA * fn @ theta - ft @ theta)
+        theta = theta + eta * ft.T @ delta / batch
+    scale = np.ones(8)
+    if scaled:
+        mbar = 0.5 * (d @ phi + d @ nxt)
+        scale = 1 / np.sqrt(0.5 * d @ (phi - mbar) ** 2 + 0.5 * d @ (nxt - mbar) ** 2 + 1e-5)
+    want = np.log(np.sum(d * np.abs(((phi - m_exact) * scale) @ theta)))
+    got = np.load(tmp_path / "ln_v_median.npy")[0, 0]
+    assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
+    assert json.loads((tmp_path / "summary.json").read_text())["transitions"] is True
+
+
 @pytest.mark.parametrize("scale", [None, "joint-std"])
 def test_sampled_equals_the_cli_files(cli, tmp_path, scale):
     flags = ["--alpha=-1:2:4", "--beta=0:1:3", "--iters", "2000", "--batch", "32", "--seeds", "3",
@@ -265,3 +313,16 @@ def test_stress_algorithm_equals_cli(cli, tmp_path):
     assert res.summary["config"]["algorithm"] == {"name": "target", "tau": 0.05}
     with pytest.raises(ValueError, match="--lambda-star: defined for --algorithm td0 only"):
         cn.stress("dense", 7, 4, 10, algorithm="tdc", lambda_star=True)
+
+
+def test_sampled_transitions_equal_the_cli(cli, tmp_path):
+    cli("sampled", "--alpha=0:1:2", "--beta=0:1:2", "--iters", "500", "--batch", "32", "--seeds", "2",
+        "--transitions", "--out", tmp_path)
+    res = cn.sampled(cn.baird(), alpha="0:1:2", beta="0:1:2", iters=500, batch=32, seeds=2,
+                     transitions=True)
+    assert np.array_equal(bits(res["ln_v_median"]), bits(np.load(tmp_path / "ln_v_median.npy")))
+    assert res["summary"]["transitions"] is True
+    custom = cn.Problem(weights=np.full(7, 1 / 7), phi=np.eye(7, 8), next_phi=np.eye(7, 8),
+                        reward=np.zeros(7), theta0=np.ones(8))
+    with pytest.raises(ValueError, match="--transitions: problem custom is not an MDP"):
+        cn.sampled(custom, iters=10, transitions=True)
