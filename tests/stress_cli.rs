@@ -365,3 +365,111 @@ fn search_finds_crossnorm_counterexamples_that_reload() {
         }
     }
 }
+
+/// `stress --sampled batch`: sampled TD per MDP and point against the exact mean on the
+/// same minibatches. The same bytes on one and two threads; at (0, 0) both recenter by
+/// 0, so the two columns agree; the summary's counts are those of sampled-FAMILY.npy;
+/// bad combinations are exit 2.
+#[test]
+fn sampled_stress_counts_what_the_estimate_breaks() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, threads: &str| {
+        let out = dir.path().join(name);
+        crossnorm()
+            .args(["--threads", threads])
+            .args([
+                "stress",
+                "--family",
+                "dense",
+                "--states",
+                "5",
+                "--features",
+                "4",
+            ])
+            .args([
+                "--count",
+                "12",
+                "--points",
+                "0.5:0.5,1:0",
+                "--sampled",
+                "batch",
+            ])
+            .args([
+                "--sampled-batch",
+                "16",
+                "--sampled-seeds",
+                "3",
+                "--sampled-iters",
+                "3000",
+            ])
+            .args(["--eta", "0.01", "--out"])
+            .arg(&out)
+            .assert()
+            .success();
+        out
+    };
+    let (a, b) = (run("a", "1"), run("b", "2"));
+    let bytes = |d: &Path| std::fs::read(d.join("sampled-dense.npy")).unwrap();
+    assert_eq!(bytes(&a), bytes(&b));
+    let s = summary(&a);
+    assert_eq!(comparable(s.clone()), comparable(summary(&b)));
+    assert_eq!(s["config"]["sampled"]["recenter"], "batch");
+    let x: ndarray::Array2<f64> = ndarray_npy::read_npy(a.join("sampled-dense.npy")).unwrap();
+    // Points: none, (½, ½), (1, 0); columns exact, estimated per point.
+    assert_eq!(x.shape(), &[12, 6]);
+    for i in 0..12 {
+        assert_eq!(x[(i, 0)], x[(i, 1)], "MDP {i} at (0, 0)");
+    }
+    let fam = &s["sampled"][0];
+    assert_eq!(fam["mdps"], 12);
+    for (p, pt) in fam["points"].as_array().unwrap().iter().enumerate() {
+        let (e, est) = (x.column(2 * p), x.column(2 * p + 1));
+        let stable = e.iter().filter(|v| **v <= 0.5).count() as u64;
+        let broken = e
+            .iter()
+            .zip(est.iter())
+            .filter(|(e, x)| **e <= 0.5 && **x > 0.5)
+            .count() as u64;
+        assert_eq!(pt["exact_stable"], stable, "{pt}");
+        assert_eq!(pt["broken"], broken, "{pt}");
+    }
+    for (args, want) in [
+        (vec!["--sampled", "exact"], "error: --sampled \"exact\""),
+        (vec!["--sampled", "median"], "error: --sampled \"median\""),
+        (
+            vec!["--sampled", "batch", "--shard", "0/2"],
+            "error: --shard 0/2: a sampled sweep",
+        ),
+        (
+            vec!["--sampled", "batch", "--l2", "0.1"],
+            "error: --sampled: not combined with",
+        ),
+        (
+            vec!["--sampled", "batch", "--sampled-seeds", "0"],
+            "error: --sampled-seeds: value 0",
+        ),
+    ] {
+        let out = dir.path().join("bad");
+        let o = crossnorm()
+            .args([
+                "stress",
+                "--family",
+                "dense",
+                "--states",
+                "5",
+                "--features",
+                "4",
+                "--count",
+                "3",
+            ])
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.starts_with(want), "{args:?}: {err}");
+        assert!(!out.exists());
+    }
+}

@@ -106,6 +106,28 @@ pub struct SweepArgs {
     pub lambda_star: bool,
     #[command(flatten)]
     pub algorithm: crate::cli::phase_diagram::AlgorithmArgs,
+    /// Also run sampled TD on every MDP and point: --sampled-seeds runs of
+    /// --sampled-iters minibatch updates with the exact mean and with this estimate
+    /// (batch, running or stats-batch:N), seed s of both on the same minibatches
+    /// (sampled-FAMILY.npy; how often the estimate breaks what the exact mean keeps
+    /// stable, in summary.json and the table).
+    #[arg(long, value_name = "RECENTER")]
+    pub sampled: Option<String>,
+    /// Rows per minibatch B of --sampled.
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_BATCH)]
+    pub sampled_batch: u64,
+    /// Seeds per MDP and point of --sampled.
+    #[arg(long, default_value_t = 8)]
+    pub sampled_seeds: u64,
+    /// Updates T per run of --sampled.
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_ITERS)]
+    pub sampled_iters: u64,
+    /// κ of --sampled running.
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_MOMENTUM)]
+    pub sampled_momentum: f64,
+    /// A sampled run diverges if ln V̄ ends more than this above ln V̄(θ₀) (or overflows).
+    #[arg(long, default_value_t = crate::run::sampled::DEFAULT_THRESHOLD)]
+    pub sampled_threshold: f64,
     /// Output directory (created if absent).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
@@ -149,6 +171,17 @@ impl SweepArgs {
             variant: self.variant.variant()?,
             lambda_star: self.lambda_star,
             algorithm: self.algorithm_settings()?,
+            sampled: self
+                .sampled
+                .as_ref()
+                .map(|r| crate::stress::sweep::SampledStress {
+                    recenter: r.clone(),
+                    momentum: self.sampled_momentum,
+                    batch: self.sampled_batch,
+                    seeds: self.sampled_seeds,
+                    iters: self.sampled_iters,
+                    threshold: self.sampled_threshold,
+                }),
         })
     }
 
@@ -216,6 +249,11 @@ fn search(args: &SweepArgs, settings: &StressSettings, out: &std::path::Path) ->
     }
     if settings.shard.is_some() {
         bail!("--shard: not available with --search (each search start is independent; run several seeds)");
+    }
+    if settings.sampled.is_some() {
+        bail!(
+            "--sampled: not available with --search (the search climbs the expected growth rate)"
+        );
     }
     if args.search_point.contains(',') {
         bail!(

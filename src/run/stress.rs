@@ -25,7 +25,7 @@ use crate::linear::{AlgorithmSettings, SolveSettings, Variant};
 use crate::stress::families::{Family, FeatureKind, MdpSettings};
 use crate::stress::run::{build_summary, find_counterexamples, Counterexample, SweepDir};
 use crate::stress::summary::{family_stats_with, Summary, Timing};
-use crate::stress::sweep::{points_of, run_range_full, shard_range, SweepConfig};
+use crate::stress::sweep::{points_of, run_range_full, shard_range, SampledStress, SweepConfig};
 
 /// The family named `name` (`dense`, `sparse`, `star`, `near-on-policy`).
 pub fn family(name: &str) -> Result<Family> {
@@ -95,6 +95,9 @@ pub struct StressSettings {
     /// The expected update whose growth rate is taken (`--algorithm` and its
     /// parameters; TD(0) by default).
     pub algorithm: AlgorithmSettings,
+    /// Also sampled TD per MDP and point, exact against estimated recentering
+    /// (`--sampled RECENTER`).
+    pub sampled: Option<SampledStress>,
 }
 
 /// The CLI's defaults of the MDP settings (`--actions 2 --feature-kind state
@@ -131,6 +134,7 @@ impl StressSettings {
             variant: Variant::default(),
             lambda_star: false,
             algorithm: AlgorithmSettings::default(),
+            sampled: None,
         }
     }
 
@@ -173,6 +177,46 @@ impl StressSettings {
                 bail!("--l2: not combined with --algorithm {name} in stress (phase-diagram takes both)");
             }
         }
+        if let Some(sc) = &self.sampled {
+            sc.estimate().map_err(anyhow::Error::msg)?;
+            if sc.batch == 0 {
+                bail!("--sampled-batch: value 0 is invalid, expected B ≥ 1 rows");
+            }
+            crate::limits::at_most(
+                "--sampled-batch",
+                sc.batch,
+                crate::linear::sampled::MAX_BATCH,
+            )?;
+            if sc.seeds == 0 {
+                bail!("--sampled-seeds: value 0 is invalid, expected S ≥ 1 seeds");
+            }
+            crate::limits::at_most("--sampled-seeds", sc.seeds, crate::run::sampled::MAX_SEEDS)?;
+            if sc.iters == 0 {
+                bail!("--sampled-iters: value 0 is invalid, expected a positive number of updates");
+            }
+            if !(sc.threshold.is_finite() && sc.threshold > 0.0) {
+                bail!(
+                    "--sampled-threshold: value {} is invalid, expected a finite growth of ln V̄ > 0",
+                    sc.threshold
+                );
+            }
+            let v = &self.variant;
+            if v.feature_norm != crate::linear::FeatureNorm::None || v.l2 != 0.0 {
+                bail!("--sampled: not combined with --feature-norm or --l2 (sampled TD takes --scale only)");
+            }
+            if !self.algorithm.is_td0() {
+                bail!(
+                    "--sampled: sampled TD is TD(0), not --algorithm {}",
+                    self.algorithm.algorithm.name()
+                );
+            }
+            if let Some(s) = self.shard {
+                bail!(
+                    "--shard {}: a sampled sweep (--sampled) is not sharded; run it whole",
+                    s.label()
+                );
+            }
+        }
         let config = SweepConfig {
             families,
             mdp: self.mdp,
@@ -185,6 +229,7 @@ impl StressSettings {
             variant: Some(self.variant).filter(|v| !v.is_default()),
             lambda_star: self.lambda_star,
             algorithm: Some(self.algorithm).filter(|a| !a.is_td0()),
+            sampled: self.sampled.clone(),
         };
         for &f in &config.families {
             config.spec(f).validate().map_err(anyhow::Error::msg)?;
@@ -237,6 +282,9 @@ pub struct Chunk {
     pub hi: u64,
     pub rates: Vec<f64>,
     pub lambdas: Option<Vec<f64>>,
+    /// With `--sampled`: per MDP and point the fractions of seeds diverging with the
+    /// exact and with the estimated mean (row-major, 2 columns per point).
+    pub sampled: Option<Vec<f64>>,
 }
 
 /// What one family's MDPs gave so far.
@@ -244,6 +292,7 @@ struct FamilyRun {
     family: Family,
     rates: Vec<f64>,
     lambdas: Vec<f64>,
+    sampled: Vec<f64>,
     saved: Vec<Counterexample>,
 }
 
@@ -354,6 +403,7 @@ impl StressJob {
                 family,
                 rates: Vec::new(),
                 lambdas: Vec::new(),
+                sampled: Vec::new(),
                 saved: Vec::new(),
             });
             self.at = self.range.0;
@@ -363,13 +413,26 @@ impl StressJob {
     /// The growth rates (and λ*) of MDPs `lo..hi` of `family` (rayon over the MDPs, in
     /// the current pool). Pure: it changes nothing, so a shell may run it anywhere.
     pub fn evaluate(&self, family: Family, lo: u64, hi: u64) -> Chunk {
+        use rayon::prelude::*;
         let (rates, lambdas) = run_range_full(&self.config, family, lo, hi);
+        let sampled = self.config.sampled.as_ref().map(|sc| {
+            let spec = self.config.spec(family);
+            (lo..hi)
+                .into_par_iter()
+                .flat_map_iter(|i| {
+                    let mdp = spec.generate(self.config.seed, i);
+                    let problem = mdp.to_problem().expect("family MDPs are valid");
+                    sc.fractions(&self.config, family, i, &problem)
+                })
+                .collect()
+        });
         Chunk {
             family,
             lo,
             hi,
             rates,
             lambdas,
+            sampled,
         }
     }
 
@@ -393,6 +456,9 @@ impl StressJob {
         run.rates.extend_from_slice(&chunk.rates);
         if let Some(l) = &chunk.lambdas {
             run.lambdas.extend_from_slice(l);
+        }
+        if let Some(x) = &chunk.sampled {
+            run.sampled.extend_from_slice(x);
         }
         self.done += chunk.hi - chunk.lo;
         self.at = chunk.hi;
@@ -428,14 +494,30 @@ impl StressJob {
             },
             threads,
         };
-        build_summary(
+        let mut summary = build_summary(
             &self.config,
             self.shard.clone(),
             self.range,
             &stats,
             self.planned(),
             timing,
-        )
+        );
+        if self.config.sampled.is_some() {
+            summary.sampled = Some(
+                self.runs
+                    .iter()
+                    .map(|r| {
+                        crate::stress::summary::sampled_stats(
+                            &self.config,
+                            r.family,
+                            &r.rates,
+                            &r.sampled,
+                        )
+                    })
+                    .collect(),
+            );
+        }
+        summary
     }
 
     /// The finished job (every family's rates; call once [`StressJob::next`] says so).
@@ -443,12 +525,15 @@ impl StressJob {
         assert!(self.next(1).is_none(), "finish: MDPs are left to evaluate");
         let summary = self.summary(threads);
         let lambda_star = self.config.lambda_star;
+        let sampled_on = self.config.sampled.is_some();
         let mut rates = Vec::new();
         let mut lambdas = Vec::new();
+        let mut sampled = Vec::new();
         let mut counterexamples = Vec::new();
         for r in self.runs {
             rates.push((r.family, r.rates));
             lambdas.push((r.family, r.lambdas));
+            sampled.push((r.family, r.sampled));
             counterexamples.extend(r.saved);
         }
         StressOutput {
@@ -456,6 +541,7 @@ impl StressJob {
             summary,
             rates,
             lambdas: lambda_star.then_some(lambdas),
+            sampled: sampled_on.then_some(sampled),
             counterexamples,
         }
     }
@@ -473,6 +559,9 @@ pub struct StressOutput {
     pub rates: Vec<(Family, Vec<f64>)>,
     /// λ* per family, the same layout (lambda-FAMILY.npy), when asked for.
     pub lambdas: Option<Vec<(Family, Vec<f64>)>>,
+    /// With `--sampled`, per family the fractions of seeds diverging per MDP and point,
+    /// exact then estimated (sampled-FAMILY.npy, [MDPs, 2 × points]).
+    pub sampled: Option<Vec<(Family, Vec<f64>)>>,
     /// counterexamples/index.json's entries.
     pub counterexamples: Vec<Counterexample>,
 }
@@ -500,6 +589,13 @@ impl StressOutput {
     /// The last step of a sweep written while it ran ([`SweepDir`]): the consolidated
     /// arrays, index.json and summary.json, the chunks removed (no figure).
     pub fn finish_writing(&self, dir: SweepDir) -> Result<()> {
+        let np = self.config.points.len();
+        for (family, x) in self.sampled.iter().flatten() {
+            crate::io::write_atomic(
+                &dir.path().join(format!("sampled-{}.npy", family.name())),
+                &crate::io::npy_f64_2d(x.len() / (2 * np), 2 * np, x),
+            )?;
+        }
         let saved: Vec<&Counterexample> = self.counterexamples.iter().collect();
         dir.finish(
             self.config.points.len(),

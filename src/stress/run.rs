@@ -188,6 +188,7 @@ pub fn build_summary(
         complete: covered == planned,
         families: fams.iter().map(|(f, _)| f.clone()).collect(),
         counterexamples_saved: fams.iter().map(|(_, s)| *s as u64).sum(),
+        sampled: None,
         timing,
         crossnorm_version: env!("CARGO_PKG_VERSION").into(),
     }
@@ -751,6 +752,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<SweepOutput> {
             );
         }
         check_summary(&d.join("summary.json"), &s)?;
+        if s.config.sampled.is_some() {
+            bail!(
+                "{}: a sampled sweep (--sampled), which is run whole, never sharded: nothing to merge",
+                d.join("summary.json").display()
+            );
+        }
         if let Some((first_dir, first)) = summaries.first() {
             if let Some(diff) = config_difference(&s.config, &first.config) {
                 bail!(

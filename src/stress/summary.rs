@@ -233,8 +233,100 @@ pub struct Summary {
     pub families: Vec<FamilyStats>,
     /// Counterexample files written under counterexamples/.
     pub counterexamples_saved: u64,
+    /// With `--sampled`: per family, the sampled runs against the exact recentering.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampled: Option<Vec<SampledFamilyStats>>,
     pub timing: Timing,
     pub crossnorm_version: String,
+}
+
+/// `--sampled` of one family: per point, how the estimated recentering fares on the MDPs
+/// the exact recentering stabilizes (under sampling, on the same minibatches).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampledFamilyStats {
+    pub family: Family,
+    pub mdps: u64,
+    pub points: Vec<SampledPointStats>,
+}
+
+/// An MDP "diverges" under sampling when most of its seeds do (θ overflows, or ln V̄
+/// grows by more than the threshold within T).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampledPointStats {
+    pub name: String,
+    pub alpha: f64,
+    pub beta: f64,
+    /// MDPs whose expected update converges at the point (rate < 0).
+    pub expected_converging: u64,
+    /// MDPs that most seeds of the exact recentering keep stable.
+    pub exact_stable: u64,
+    /// Of those, MDPs that most seeds of the estimated recentering break.
+    pub broken: u64,
+    /// broken / exact_stable, with its 95 % Wilson interval (null when none is stable).
+    pub broken_fraction: Option<f64>,
+    pub broken_ci95: [f64; 2],
+    /// MDPs the exact recentering does not keep stable but the estimate does.
+    pub rescued: u64,
+    /// Mean over the MDPs of the fraction of seeds diverging, exact and estimated.
+    pub mean_exact_divergence: f64,
+    pub mean_estimated_divergence: f64,
+}
+
+/// [`SampledFamilyStats`] of a family's `rates` (MDP × point) and `sampled` fractions
+/// (MDP × point × [exact, estimated]).
+pub fn sampled_stats(
+    config: &SweepConfig,
+    family: Family,
+    rates: &[f64],
+    sampled: &[f64],
+) -> SampledFamilyStats {
+    let np = config.points.len();
+    let mdps = sampled.len() / (2 * np);
+    let points = config
+        .points
+        .iter()
+        .enumerate()
+        .map(|(p, pt)| {
+            let at = |i: usize, j: usize| sampled[(i * np + p) * 2 + j];
+            let (mut exact_stable, mut broken, mut rescued, mut expected) = (0, 0, 0, 0);
+            let (mut se, mut sx) = (0.0, 0.0);
+            for i in 0..mdps {
+                let (e, x) = (at(i, 0), at(i, 1));
+                se += e;
+                sx += x;
+                if rates.get(i * np + p).is_some_and(|r| *r < 0.0) {
+                    expected += 1;
+                }
+                match (e > 0.5, x > 0.5) {
+                    (false, true) => {
+                        exact_stable += 1;
+                        broken += 1;
+                    }
+                    (false, false) => exact_stable += 1,
+                    (true, false) => rescued += 1,
+                    (true, true) => {}
+                }
+            }
+            SampledPointStats {
+                name: pt.name.clone(),
+                alpha: pt.alpha,
+                beta: pt.beta,
+                expected_converging: expected,
+                exact_stable,
+                broken,
+                broken_fraction: (exact_stable > 0).then(|| broken as f64 / exact_stable as f64),
+                broken_ci95: wilson95(broken, exact_stable),
+                rescued,
+                mean_exact_divergence: if mdps > 0 { se / mdps as f64 } else { 0.0 },
+                mean_estimated_divergence: if mdps > 0 { sx / mdps as f64 } else { 0.0 },
+            }
+        })
+        .collect();
+    SampledFamilyStats {
+        family,
+        mdps: mdps as u64,
+        points,
+    }
 }
 
 pub const KIND: &str = "crossnorm-stress";
@@ -315,6 +407,32 @@ pub fn table(summary: &Summary) -> String {
             f.family.name(),
             f.counterexamples
         ));
+    }
+    if let (Some(fams), Some(sc)) = (&summary.sampled, &c.sampled) {
+        s.push_str(&format!(
+            "sampled TD: B = {}, {} seeds, T = {}: {} recentering against the exact mean, on the same minibatches\n",
+            sc.batch, sc.seeds, sc.iters, sc.recenter
+        ));
+        s.push_str(&format!(
+            "{:<15} {:<12} {:>8} {:>12} {:>12} {:>24} {:>8}\n",
+            "family", "point", "mdps", "expected ok", "exact ok", "broken [95% CI]", "rescued"
+        ));
+        for f in fams {
+            for p in &f.points {
+                s.push_str(&format!(
+                    "{:<15} {:<12} {:>8} {:>12} {:>12} {:>6} ({:.2} – {:.2}%) {:>8}\n",
+                    f.family.name(),
+                    p.name,
+                    f.mdps,
+                    p.expected_converging,
+                    p.exact_stable,
+                    p.broken,
+                    100.0 * p.broken_ci95[0],
+                    100.0 * p.broken_ci95[1],
+                    p.rescued
+                ));
+            }
+        }
     }
     s
 }

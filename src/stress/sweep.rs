@@ -158,6 +158,100 @@ pub struct SweepConfig {
     /// summary.json, for TD(0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub algorithm: Option<AlgorithmSettings>,
+    /// Also sampled TD per MDP and point (`--sampled`): the exact recentering against
+    /// an estimated one, on the same minibatches. None, and absent, without.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampled: Option<SampledStress>,
+}
+
+/// `stress --sampled RECENTER`: S seeds of T minibatch TD(0) updates of B rows per MDP
+/// and point, with the exact mean and with `recenter` (`batch`, `running`,
+/// `stats-batch:N`), seed s of both on the same stream (the same minibatches).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampledStress {
+    pub recenter: String,
+    pub momentum: f64,
+    pub batch: u64,
+    pub seeds: u64,
+    pub iters: u64,
+    pub threshold: f64,
+}
+
+impl SampledStress {
+    /// The settings of its runs under `recenter` (η of the sweep; joint-std if the
+    /// sweep's variant has it).
+    pub fn settings(
+        &self,
+        recenter: crate::linear::sampled::Recenter,
+        eta: f64,
+        variant: Option<&crate::linear::Variant>,
+    ) -> crate::linear::sampled::SampledSettings {
+        crate::linear::sampled::SampledSettings {
+            eta,
+            iters: self.iters,
+            batch: self.batch,
+            recenter,
+            threshold: self.threshold,
+            scale: variant.map_or(crate::linear::Scale::None, |v| v.scale),
+            norm_eps: variant.map_or(crate::linear::transform::DEFAULT_EPS, |v| v.norm_eps),
+            renorm: Default::default(),
+            gamma: None,
+            transitions: false,
+        }
+    }
+
+    /// The estimated recentering, parsed.
+    pub fn estimate(&self) -> Result<crate::linear::sampled::Recenter, String> {
+        let r = crate::linear::sampled::Recenter::parse(&self.recenter, self.momentum)
+            .map_err(|e| e.replace("--recenter", "--sampled"))?;
+        if r == crate::linear::sampled::Recenter::Exact {
+            return Err(
+                "--sampled \"exact\": the exact recentering is the baseline every MDP runs; expected batch, running or stats-batch:N".into(),
+            );
+        }
+        Ok(r)
+    }
+
+    /// Per point of `config`, the fractions of seeds that diverge with the exact mean
+    /// and with the estimate, [exact₀, estimated₀, exact₁, …], for MDP `index` of
+    /// `family` reduced to `problem` (the raw reduction: no ℓ2 or layernorm).
+    pub fn fractions(
+        &self,
+        config: &SweepConfig,
+        family: super::families::Family,
+        index: u64,
+        problem: &Problem,
+    ) -> Vec<f64> {
+        use crate::linear::sampled::{stream_seed, Recenter, Sampler};
+        let sampler = Sampler::new(problem).expect("an MDP's problem has rows");
+        let estimate = self.estimate().expect("validated");
+        let variant = config.variant.as_ref();
+        let exact = self.settings(Recenter::Exact, config.eta, variant);
+        let est = self.settings(estimate, config.eta, variant);
+        // One stream family per (family, MDP), one stream per (point, seed).
+        let root = super::families::mdp_seed(config.seed, index)
+            ^ (family as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407);
+        let mut out = Vec::with_capacity(2 * config.points.len());
+        for (p, pt) in config.points.iter().enumerate() {
+            let (mut de, mut dx) = (0u64, 0u64);
+            for seed in 0..self.seeds {
+                let stream = stream_seed(root, p as u64, seed);
+                de += u64::from(
+                    sampler
+                        .run((pt.alpha, pt.beta), &exact, stream, None)
+                        .diverged,
+                );
+                dx += u64::from(
+                    sampler
+                        .run((pt.alpha, pt.beta), &est, stream, None)
+                        .diverged,
+                );
+            }
+            out.push(de as f64 / self.seeds as f64);
+            out.push(dx as f64 / self.seeds as f64);
+        }
+        out
+    }
 }
 
 impl SweepConfig {
