@@ -158,6 +158,193 @@ pub struct Sampler<'a> {
     joint_var: Option<Vec<f64>>,
     /// The MDP's transitions, for `--transitions`.
     mdp: Option<Transitions>,
+    /// Inversion tables of minibatch row counts, per minibatch size ([`CountTable`]).
+    tables: std::sync::Mutex<Vec<(u64, std::sync::Arc<CountTable>)>>,
+}
+
+/// Seeds run side by side in SIMD lanes (four float64: one AVX2 register).
+pub const LANES: usize = 4;
+
+/// The largest conditional-binomial table (entries over all rows and remainders):
+/// 2²² (48 MiB with its guide); larger minibatches draw their counts by BTPE.
+pub const MAX_TABLE_ENTRIES: usize = 1 << 22;
+
+/// The tables one run uses.
+struct DenseTables {
+    batch: Option<std::sync::Arc<CountTable>>,
+    stats: Option<std::sync::Arc<CountTable>>,
+}
+
+/// Tables of the multinomial row counts of a minibatch of `b` draws, drawn row by row
+/// as conditional binomials: row i's count given `left` draws not yet placed is
+/// Binomial(left, pᵢ), pᵢ = dᵢ/(dᵢ + … + dₙ) (the last row takes what is left). For
+/// every (i, left) the table holds Walker's alias table of that binomial over the
+/// counts whose probability exceeds 2⁻⁶⁴ (what is left out weighs less than 2⁻⁵⁵, below
+/// the resolution of the uniform that picks the count), so a count costs one uniform,
+/// two table reads and no loop.
+struct CountTable {
+    b: u64,
+    /// (first count, length, start in `prob`/`alias`) of (i, left), at i·(b + 1) + left.
+    spans: Vec<(u32, u32, u32)>,
+    /// Alias tables: keep slot j with probability prob[j], else take alias[j] (both
+    /// relative to the span's first count).
+    prob: Vec<f64>,
+    alias: Vec<u32>,
+}
+
+/// Row i's count of `left` draws (out of b) from the uniform u, by the alias table
+/// of (i, left) in (spans, prob, alias).
+#[inline(always)]
+fn count_of(
+    (spans, prob, alias): (&[(u32, u32, u32)], &[f64], &[u32]),
+    b: usize,
+    i: usize,
+    left: usize,
+    u: f64,
+) -> usize {
+    let (lo, len, at) = spans[i * (b + 1) + left];
+    let x = u * len as f64;
+    let j = (x as usize).min(len as usize - 1);
+    let at = at as usize + j;
+    let slot = if x - (j as f64) < prob[at] {
+        j as u32
+    } else {
+        alias[at]
+    };
+    (lo + slot) as usize
+}
+
+/// Uniforms drawn at once per lane by [`CountTable::draw_lanes`].
+const UNIFORMS: usize = 16;
+
+/// Counts whose binomial probability is below this are left out of the tables.
+const COUNT_TAIL: f64 = 5.421010862427522e-20; // 2⁻⁶⁴
+
+impl CountTable {
+    fn new(weights: &[f64], b: u64) -> CountTable {
+        let n = weights.len();
+        // pᵢ exactly as the BTPE path forms it.
+        let mut p = Vec::with_capacity(n);
+        let mut mass = 1.0f64;
+        for (i, &w) in weights.iter().enumerate() {
+            p.push(if i + 1 == n || mass <= 0.0 {
+                1.0
+            } else {
+                (w / mass).clamp(0.0, 1.0)
+            });
+            mass -= w;
+        }
+        let bu = b as usize;
+        // ln k! for k ≤ b.
+        let mut lf = vec![0.0f64; bu + 1];
+        for k in 1..=bu {
+            lf[k] = lf[k - 1] + (k as f64).ln();
+        }
+        let rows = n.saturating_sub(1);
+        let mut spans = Vec::with_capacity(rows * (bu + 1));
+        let (mut prob, mut alias) = (Vec::new(), Vec::new());
+        let mut pmf = vec![0.0f64; bu + 1];
+        let (mut small, mut large) = (Vec::new(), Vec::new());
+        for &pi in p.iter().take(rows) {
+            for left in 0..=bu {
+                // The support kept, [lo, hi].
+                let (lo, hi) = if left == 0 || pi <= 0.0 {
+                    pmf[0] = 1.0;
+                    (0, 0)
+                } else if pi >= 1.0 {
+                    pmf[left] = 1.0;
+                    (left, left)
+                } else {
+                    let (lp, lq) = (pi.ln(), (-pi).ln_1p());
+                    for x in 0..=left {
+                        pmf[x] = (lf[left] - lf[x] - lf[left - x]
+                            + x as f64 * lp
+                            + (left - x) as f64 * lq)
+                            .exp();
+                    }
+                    let lo = (0..=left).find(|&x| pmf[x] > COUNT_TAIL).unwrap_or(0);
+                    let hi = (0..=left)
+                        .rev()
+                        .find(|&x| pmf[x] > COUNT_TAIL)
+                        .unwrap_or(left);
+                    (lo, hi)
+                };
+                let len = hi - lo + 1;
+                let total: f64 = pmf[lo..=hi].iter().sum();
+                let at = prob.len();
+                spans.push((lo as u32, len as u32, at as u32));
+                // Vose's alias method on the scaled probabilities len·pmf/total.
+                prob.extend(pmf[lo..=hi].iter().map(|v| v * len as f64 / total));
+                alias.extend(0..len as u32);
+                small.clear();
+                large.clear();
+                for j in 0..len {
+                    if prob[at + j] < 1.0 {
+                        small.push(j);
+                    } else {
+                        large.push(j);
+                    }
+                }
+                while let (Some(&sj), Some(&lj)) = (small.last(), large.last()) {
+                    small.pop();
+                    alias[at + sj] = lj as u32;
+                    prob[at + lj] -= 1.0 - prob[at + sj];
+                    if prob[at + lj] < 1.0 {
+                        large.pop();
+                        small.push(lj);
+                    }
+                }
+                // What is left is 1 up to rounding.
+                for &j in small.iter().chain(&large) {
+                    prob[at + j] = 1.0;
+                }
+                pmf[..=left].iter_mut().for_each(|v| *v = 0.0);
+            }
+        }
+        CountTable {
+            b,
+            spans,
+            prob,
+            alias,
+        }
+    }
+
+    /// [`CountTable::draw`] of L lanes at once, row by row (lane l's uniforms in the
+    /// same order as alone).
+    #[inline(always)]
+    fn draw_lanes<const L: usize>(&self, rngs: &mut [ChaCha8Rng; L], counts: &mut [[u64; L]]) {
+        let n = counts.len();
+        let bu = self.b as usize;
+        let mut left = [bu; L];
+        // n − 1 uniforms per lane and minibatch, drawn at once (a row whose draws are
+        // all placed already takes its uniform too: the consumption is fixed).
+        let mut raw = [[0u64; UNIFORMS]; L];
+        let (spans, prob, alias) = (&self.spans[..], &self.prob[..], &self.alias[..]);
+        for (i0, block) in (0..n.saturating_sub(1)).step_by(UNIFORMS).map(|i| (i, i)) {
+            let m = UNIFORMS.min(n - 1 - i0);
+            for l in 0..L {
+                rngs[l].fill(&mut raw[l][..m]);
+            }
+            for (q, c) in counts[block..block + m].iter_mut().enumerate() {
+                let i = i0 + q;
+                for l in 0..L {
+                    let u = (raw[l][q] >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+                    let count = if left[l] == 0 {
+                        0
+                    } else {
+                        count_of((spans, prob, alias), bu, i, left[l], u)
+                    };
+                    c[l] = count as u64;
+                    left[l] -= count;
+                }
+            }
+        }
+        if let Some(last) = counts.last_mut() {
+            for l in 0..L {
+                last[l] = left[l] as u64;
+            }
+        }
+    }
 }
 
 /// What drawing full transitions needs, over the problem's rows: cumulative
@@ -223,6 +410,45 @@ fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
     for (y, x) in y.iter_mut().zip(x) {
         *y += a * x;
     }
+}
+
+/// a[l] += w[l] · x, lane by lane (one vector operation for L = 4 under AVX2).
+#[inline(always)]
+fn fma_lanes<const L: usize>(a: &mut [f64; L], w: &[f64; L], x: f64) {
+    for l in 0..L {
+        a[l] += w[l] * x;
+    }
+}
+
+/// a[j][l] += w[l] · row[j] for every feature j.
+#[inline(always)]
+fn axpy_lanes<const L: usize>(a: &mut [[f64; L]], w: &[f64; L], row: &[f64]) {
+    for (aj, &x) in a.iter_mut().zip(row) {
+        fma_lanes(aj, w, x);
+    }
+}
+
+/// Per lane l, Σⱼ x[j][l] y[j][l], summed in feature order (one vector accumulator:
+/// the lanes are the vector, the features its loop).
+#[inline(always)]
+fn lane_dot<const L: usize>(x: &[[f64; L]], y: &[[f64; L]]) -> [f64; L] {
+    let mut s = [0.0f64; L];
+    for (xj, yj) in x.iter().zip(y) {
+        for l in 0..L {
+            s[l] += xj[l] * yj[l];
+        }
+    }
+    s
+}
+
+/// Per lane l, Σⱼ u[j][l] row[j] ([`lane_dot`] with a row shared by the lanes).
+#[inline(always)]
+fn lane_dot_row<const L: usize>(u: &[[f64; L]], row: &[f64]) -> [f64; L] {
+    let mut s = [0.0f64; L];
+    for (uj, &x) in u.iter().zip(row) {
+        fma_lanes(&mut s, uj, x);
+    }
+    s
 }
 
 /// A minibatch as its distinct rows in ascending order with their counts.
@@ -329,6 +555,7 @@ impl<'a> Sampler<'a> {
             cumulative,
             joint_var: joint_variance(&problem.moments).ok(),
             mdp: None,
+            tables: Default::default(),
         })
     }
 
@@ -727,6 +954,411 @@ impl<'a> Sampler<'a> {
     /// row counts of every minibatch (and statistics batch) are appended to it, in order:
     /// what a NumPy replay needs to redo the run.
     pub fn run(
+        &self,
+        ab: (f64, f64),
+        s: &SampledSettings,
+        stream: u64,
+        trace: Option<&mut Vec<u64>>,
+    ) -> SampledRun {
+        if self.dense(s) {
+            let tables = self.tables_for(s);
+            let [r] = crate::simd::widest_simd(
+                #[inline(always)]
+                || self.run_dense::<1>(ab, s, [stream], &tables, trace),
+            );
+            r
+        } else {
+            self.run_entries(ab, s, stream, trace)
+        }
+    }
+
+    /// The runs of `streams` (a pixel's seeds): [`Sampler::run`] of each, the same bits,
+    /// four at a time in SIMD lanes where minibatches are row counts.
+    pub fn run_seeds(
+        &self,
+        ab: (f64, f64),
+        s: &SampledSettings,
+        streams: &[u64],
+    ) -> Vec<SampledRun> {
+        if !self.dense(s) {
+            return streams
+                .iter()
+                .map(|&st| self.run_entries(ab, s, st, None))
+                .collect();
+        }
+        let tables = self.tables_for(s);
+        let mut out = Vec::with_capacity(streams.len());
+        let mut quads = streams.chunks_exact(LANES);
+        for q in &mut quads {
+            let q: [u64; LANES] = q.try_into().expect("chunks of LANES");
+            out.extend(crate::simd::widest_simd(
+                #[inline(always)]
+                || self.run_dense::<LANES>(ab, s, q, &tables, None),
+            ));
+        }
+        for &st in quads.remainder() {
+            out.extend(crate::simd::widest_simd(
+                #[inline(always)]
+                || self.run_dense::<1>(ab, s, [st], &tables, None),
+            ));
+        }
+        out
+    }
+
+    /// Whether runs with `s` draw their minibatches as row counts (n ≤ B rows, no
+    /// transitions): the lane path, where every row is visited every update.
+    fn dense(&self, s: &SampledSettings) -> bool {
+        !s.transitions && self.n as u64 <= s.batch
+    }
+
+    /// The inversion tables of the minibatch (and statistics batch) sizes of `s`.
+    fn tables_for(&self, s: &SampledSettings) -> DenseTables {
+        let stats = match s.recenter {
+            Recenter::StatsBatch { rows } if self.n as u64 <= rows => self.table(rows),
+            _ => None,
+        };
+        DenseTables {
+            batch: self.table(s.batch),
+            stats,
+        }
+    }
+
+    /// The conditional-binomial tables of minibatches of `b` draws, built once per size
+    /// and kept; None where they would be too large ([`MAX_TABLE_ENTRIES`]).
+    fn table(&self, b: u64) -> Option<std::sync::Arc<CountTable>> {
+        let entries = (self.n as u128).saturating_sub(1) * (b as u128 + 1) * (b as u128 + 2) / 2;
+        if entries > MAX_TABLE_ENTRIES as u128 {
+            return None;
+        }
+        let mut cache = self.tables.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, t)) = cache.iter().find(|(size, _)| *size == b) {
+            return Some(t.clone());
+        }
+        let t = std::sync::Arc::new(CountTable::new(&self.weights, b));
+        cache.push((b, t.clone()));
+        Some(t)
+    }
+
+    /// Row counts (length n) of a minibatch of `b` draws without a table: conditional
+    /// binomials by BTPE when n ≤ b, else `b` categorical draws.
+    #[inline(always)]
+    fn draw_counts(&self, rng: &mut ChaCha8Rng, b: u64, counts: &mut [u64]) {
+        counts.iter_mut().for_each(|c| *c = 0);
+        if (self.n as u64) <= b {
+            let (mut left, mut mass) = (b, 1.0f64);
+            for i in 0..self.n {
+                if left == 0 {
+                    break;
+                }
+                let p = if i + 1 == self.n || mass <= 0.0 {
+                    1.0
+                } else {
+                    (self.weights[i] / mass).clamp(0.0, 1.0)
+                };
+                let c = if p >= 1.0 {
+                    left
+                } else {
+                    Binomial::new(left, p).expect("p in [0, 1]").sample(rng)
+                };
+                counts[i] = c;
+                left -= c;
+                mass -= self.weights[i];
+            }
+        } else {
+            for _ in 0..b {
+                let u: f64 = rng.random();
+                counts[categorical(&self.cumulative, u)] += 1;
+            }
+        }
+    }
+
+    /// Row counts of a minibatch of `b` draws in every lane, `counts[i][l]`: with a
+    /// table the lanes' draws interleaved row by row (independent chains side by side;
+    /// each lane still takes its uniforms in its own order), else lane by lane.
+    #[inline(always)]
+    fn draw_lanes<const L: usize>(
+        &self,
+        rngs: &mut [ChaCha8Rng; L],
+        b: u64,
+        table: Option<&CountTable>,
+        scratch: &mut [u64],
+        counts: &mut [[u64; L]],
+    ) {
+        match table {
+            Some(t) => t.draw_lanes(rngs, counts),
+            None => {
+                for (l, rng) in rngs.iter_mut().enumerate() {
+                    self.draw_counts(rng, b, scratch);
+                    for (c, &x) in counts.iter_mut().zip(scratch.iter()) {
+                        c[l] = x;
+                    }
+                }
+            }
+        }
+    }
+
+    /// L seeds at once (the lanes: `streams`), minibatches as row counts over all n rows
+    /// (n ≤ B). Every row is visited every update, a row drawn 0 times with weight 0, and
+    /// each lane's arithmetic is the same sequence of IEEE operations as in a lane of
+    /// its own: a seed's bits do not depend on the seeds beside it. State is one
+    /// [f64; L] per feature (a feature's lanes are one vector); nothing is allocated
+    /// after the start.
+    #[inline(always)]
+    fn run_dense<const L: usize>(
+        &self,
+        (alpha, beta): (f64, f64),
+        s: &SampledSettings,
+        streams: [u64; L],
+        tables: &DenseTables,
+        mut trace: Option<&mut Vec<u64>>,
+    ) -> [SampledRun; L] {
+        type V<const L: usize> = [f64; L];
+        let (n, k) = (self.n, self.k);
+        let gamma = s.gamma.unwrap_or(self.problem.gamma);
+        let scaled = s.scale == Scale::JointStd;
+        let eps = s.norm_eps;
+        let m = self.problem.moments.mixture(alpha, beta);
+        let d_exact = self.exact_scale(s);
+        let theta0 = &self.problem.theta0;
+        let ln_v0 = self.ln_vbar(theta0, &m, &d_exact);
+        let mut rngs: [ChaCha8Rng; L] = streams.map(ChaCha8Rng::seed_from_u64);
+        let z = |len: usize| vec![[0.0f64; L]; len];
+        let mut theta: Vec<V<L>> = theta0.iter().map(|&t| [t; L]).collect();
+        let mut a: Vec<V<L>> = d_exact.iter().map(|&d| [d; L]).collect();
+        let mut c: Vec<V<L>> = d_exact.iter().zip(&m).map(|(&d, &m)| [-d * m; L]).collect();
+        let (mut mean, mut mean_next, mut m_hat, mut var) = (z(k), z(k), z(k), z(k));
+        let (mut mbar, mut run_mean, mut run_var) = (z(k), z(k), z(k));
+        let (mut u, mut g) = (z(k), z(k));
+        // w[i][l]: row i's count / B in lane l (ws: of the statistics batch).
+        let (mut w, mut ws) = (z(n), z(n));
+        let mut counts = vec![0u64; n];
+        let mut lane_counts = vec![[0u64; L]; n];
+        let unbias = 2.0 * s.batch as f64 / (2.0 * s.batch as f64 - 1.0);
+        let mut running = false;
+        let mut out = [SampledRun {
+            ln_vbar: 0.0,
+            diverged: false,
+            updates: s.iters,
+        }; L];
+        let mut stopped = [false; L];
+        let mut lane_theta = vec![0.0; k];
+        let phi = &self.phi;
+        let next = &self.next;
+        let rows = || phi.chunks_exact(k).zip(next.chunks_exact(k));
+        let bf = s.batch as f64;
+        let lane_of = |theta: &[V<L>], l: usize, into: &mut Vec<f64>| {
+            for (x, t) in into.iter_mut().zip(theta) {
+                *x = t[l];
+            }
+        };
+        for t in 0..s.iters {
+            self.draw_lanes(
+                &mut rngs,
+                s.batch,
+                tables.batch.as_deref(),
+                &mut counts,
+                &mut lane_counts,
+            );
+            if let Some(tr) = trace.as_deref_mut() {
+                tr.extend(lane_counts.iter().map(|c| c[0]));
+            }
+            for (wi, ci) in w.iter_mut().zip(&lane_counts) {
+                for l in 0..L {
+                    wi[l] = ci[l] as f64 / bf;
+                }
+            }
+            if let Recenter::StatsBatch { rows } = s.recenter {
+                self.draw_lanes(
+                    &mut rngs,
+                    rows,
+                    tables.stats.as_deref(),
+                    &mut counts,
+                    &mut lane_counts,
+                );
+                if let Some(tr) = trace.as_deref_mut() {
+                    tr.extend(lane_counts.iter().map(|c| c[0]));
+                }
+                for (wi, ci) in ws.iter_mut().zip(&lane_counts) {
+                    for l in 0..L {
+                        wi[l] = ci[l] as f64 / rows as f64;
+                    }
+                }
+            }
+            if s.recenter != Recenter::Exact {
+                let wsrc = if matches!(s.recenter, Recenter::StatsBatch { .. }) {
+                    &ws
+                } else {
+                    &w
+                };
+                mean.iter_mut().for_each(|v| *v = [0.0; L]);
+                mean_next.iter_mut().for_each(|v| *v = [0.0; L]);
+                for ((row, nrow), wi) in rows().zip(wsrc) {
+                    axpy_lanes(&mut mean, wi, row);
+                    axpy_lanes(&mut mean_next, wi, nrow);
+                }
+                for ((h, mj), nj) in m_hat.iter_mut().zip(&mean).zip(&mean_next) {
+                    for l in 0..L {
+                        h[l] = alpha * mj[l] + beta * nj[l];
+                    }
+                }
+                if scaled {
+                    for ((b, mj), nj) in mbar.iter_mut().zip(&mean).zip(&mean_next) {
+                        for l in 0..L {
+                            b[l] = 0.5 * (mj[l] + nj[l]);
+                        }
+                    }
+                    var.iter_mut().for_each(|v| *v = [0.0; L]);
+                    for ((row, nrow), wi) in rows().zip(wsrc) {
+                        for ((vj, bj), (&x, &y)) in
+                            var.iter_mut().zip(&mbar).zip(row.iter().zip(nrow))
+                        {
+                            for l in 0..L {
+                                let f = 0.5 * wi[l];
+                                let (dx, dy) = (x - bj[l], y - bj[l]);
+                                vj[l] += f * (dx * dx) + f * (dy * dy);
+                            }
+                        }
+                    }
+                }
+                let renorm = match s.recenter {
+                    Recenter::Running { momentum } if running => Some(momentum),
+                    Recenter::Running { .. } => {
+                        // Started at the first minibatch's statistics, used as they are.
+                        running = true;
+                        for (((rm, rv), h), v) in run_mean
+                            .iter_mut()
+                            .zip(run_var.iter_mut())
+                            .zip(&m_hat)
+                            .zip(&var)
+                        {
+                            for l in 0..L {
+                                rm[l] = h[l];
+                                rv[l] = v[l] * unbias;
+                            }
+                        }
+                        None
+                    }
+                    _ => None,
+                };
+                match renorm {
+                    None => {
+                        for (((aj, cj), h), v) in
+                            a.iter_mut().zip(c.iter_mut()).zip(&m_hat).zip(&var)
+                        {
+                            for l in 0..L {
+                                if scaled {
+                                    let sd = (v[l] + eps).sqrt();
+                                    aj[l] = 1.0 / sd;
+                                    cj[l] = -h[l] / sd;
+                                } else {
+                                    aj[l] = 1.0;
+                                    cj[l] = -h[l];
+                                }
+                            }
+                        }
+                    }
+                    Some(momentum) => {
+                        let Renorm { r_max, d_max } = s.renorm;
+                        for (((aj, cj), (h, v)), (rm, rv)) in a
+                            .iter_mut()
+                            .zip(c.iter_mut())
+                            .zip(m_hat.iter().zip(&var))
+                            .zip(run_mean.iter_mut().zip(run_var.iter_mut()))
+                        {
+                            for l in 0..L {
+                                if scaled {
+                                    let sb = (v[l] + eps).sqrt();
+                                    let sr = (rv[l] + eps).sqrt();
+                                    let r = (sb / sr).clamp(1.0 / r_max, r_max);
+                                    let d = ((h[l] - rm[l]) / sr).clamp(-d_max, d_max);
+                                    aj[l] = r / sb;
+                                    cj[l] = d - r * h[l] / sb;
+                                } else {
+                                    aj[l] = 1.0;
+                                    cj[l] = -rm[l];
+                                }
+                                rm[l] = (1.0 - momentum) * rm[l] + momentum * h[l];
+                                if scaled {
+                                    rv[l] = (1.0 - momentum) * rv[l] + momentum * v[l] * unbias;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            // The TD step of every lane: `td_step`'s formulas.
+            for ((uj, tj), aj) in u.iter_mut().zip(&theta).zip(&a) {
+                for l in 0..L {
+                    uj[l] = tj[l] * aj[l];
+                }
+            }
+            let s0 = lane_dot(&theta, &c);
+            g.iter_mut().for_each(|v| *v = [0.0; L]);
+            let mut sum_delta = [0.0f64; L];
+            for (((row, nrow), wi), &ri) in rows().zip(&w).zip(&self.reward) {
+                let v = lane_dot_row(&u, row);
+                let vn = lane_dot_row(&u, nrow);
+                let mut delta = [0.0f64; L];
+                for l in 0..L {
+                    let (v, vn) = (v[l] + s0[l], vn[l] + s0[l]);
+                    delta[l] = wi[l] * (ri + gamma * vn - v);
+                    sum_delta[l] += delta[l];
+                }
+                axpy_lanes(&mut g, &delta, row);
+            }
+            for (((tj, aj), cj), gj) in theta.iter_mut().zip(&a).zip(&c).zip(&g) {
+                for l in 0..L {
+                    tj[l] += s.eta * (aj[l] * gj[l] + cj[l] * sum_delta[l]);
+                }
+            }
+            if t % 256 == 255 {
+                for l in 0..L {
+                    if stopped[l] {
+                        continue;
+                    }
+                    lane_of(&theta, l, &mut lane_theta);
+                    let lv = self.ln_vbar(&lane_theta, &m, &d_exact);
+                    if !(lv < ln_v0 + 700.0) {
+                        stopped[l] = true;
+                        out[l] = self.finish_run(&lane_theta, &m, &d_exact, ln_v0, s, t + 1);
+                    }
+                }
+                if stopped.iter().all(|x| *x) {
+                    break;
+                }
+            }
+        }
+        for l in 0..L {
+            if !stopped[l] {
+                lane_of(&theta, l, &mut lane_theta);
+                out[l] = self.finish_run(&lane_theta, &m, &d_exact, ln_v0, s, s.iters);
+            }
+        }
+        out
+    }
+
+    /// A run's result from its last θ.
+    fn finish_run(
+        &self,
+        theta: &[f64],
+        m: &[f64],
+        d: &[f64],
+        ln_v0: f64,
+        s: &SampledSettings,
+        updates: u64,
+    ) -> SampledRun {
+        let ln_vbar = self.ln_vbar(theta, m, d);
+        let finite = theta.iter().all(|v| v.is_finite());
+        SampledRun {
+            ln_vbar: if finite { ln_vbar } else { f64::INFINITY },
+            diverged: !finite || !(ln_vbar <= ln_v0 + s.threshold),
+            updates,
+        }
+    }
+
+    /// The entries path: any minibatch (sorted draws from more rows than B, or full
+    /// transitions), one seed at a time.
+    fn run_entries(
         &self,
         (alpha, beta): (f64, f64),
         s: &SampledSettings,
@@ -1160,6 +1792,84 @@ mod tests {
             ..settings(Recenter::Batch, 16, 10)
         };
         assert!(s.check(&st).unwrap_err().contains("--transitions"));
+    }
+
+    /// A pixel's seeds four at a time in SIMD lanes give each seed the bits of its own
+    /// run, for every recentering, with and without joint-std, from tables (B = 64) and
+    /// by BTPE (B = 4096, tables too large), and the remainder of a group of four.
+    #[test]
+    fn lanes_give_each_seed_the_bits_of_its_own_run() {
+        let p =
+            crate::linear::random::random_baird(8, crate::linear::random::FeatureDist::Uniform, 1)
+                .to_problem()
+                .unwrap();
+        let s = Sampler::new(&p).unwrap();
+        let streams: Vec<u64> = (0..6).map(|i| stream_seed(9, 3, i)).collect();
+        for batch in [64, 4096] {
+            for rec in [
+                Recenter::Exact,
+                Recenter::Batch,
+                Recenter::Running { momentum: 0.1 },
+                Recenter::StatsBatch { rows: 32 },
+                Recenter::StatsBatch { rows: 3 },
+            ] {
+                for scale in [Scale::None, Scale::JointStd] {
+                    let st = SampledSettings {
+                        eta: 5e-3,
+                        scale,
+                        ..settings(rec, batch, if batch > 1000 { 300 } else { 3000 })
+                    };
+                    let many = s.run_seeds((0.4, 0.7), &st, &streams);
+                    for (r, &st_) in many.iter().zip(&streams) {
+                        let one = s.run((0.4, 0.7), &st, st_, None);
+                        assert_eq!(
+                            r.ln_vbar.to_bits(),
+                            one.ln_vbar.to_bits(),
+                            "{batch} {rec:?} {scale:?}"
+                        );
+                        assert_eq!((r.diverged, r.updates), (one.diverged, one.updates));
+                    }
+                }
+            }
+        }
+        assert!(s.table(64).is_some() && s.table(4096).is_none());
+    }
+
+    /// The tables' counts follow the multinomial: per row the mean B·dᵢ and the
+    /// variance B·dᵢ(1 − dᵢ), on unequal weights; every minibatch sums to B.
+    #[test]
+    fn table_counts_are_multinomial() {
+        let w = [0.05, 0.3, 0.15, 0.4, 0.1];
+        let t = CountTable::new(&w, 64);
+        let mut rngs = [ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2)];
+        let mut counts = vec![[0u64; 2]; 5];
+        let (reps, mut sum, mut sq) = (40_000, [0.0; 5], [0.0; 5]);
+        for _ in 0..reps {
+            t.draw_lanes(&mut rngs, &mut counts);
+            for l in 0..2 {
+                assert_eq!(counts.iter().map(|c| c[l]).sum::<u64>(), 64);
+            }
+            for (i, c) in counts.iter().enumerate() {
+                for l in 0..2 {
+                    sum[i] += c[l] as f64;
+                    sq[i] += (c[l] * c[l]) as f64;
+                }
+            }
+        }
+        let n = 2.0 * reps as f64;
+        for i in 0..5 {
+            let mean = sum[i] / n;
+            let var = sq[i] / n - mean * mean;
+            let (m0, v0) = (64.0 * w[i], 64.0 * w[i] * (1.0 - w[i]));
+            assert!(
+                (mean - m0).abs() < 4.0 * (v0 / n).sqrt() + 1e-9,
+                "row {i}: mean {mean} vs {m0}"
+            );
+            assert!(
+                (var / v0 - 1.0).abs() < 0.03,
+                "row {i}: variance {var} vs {v0}"
+            );
+        }
     }
 
     #[test]

@@ -555,18 +555,13 @@ pub fn execute_mdp(
         .into_par_iter()
         .map(|idx| {
             let px = settings.pixel(idx);
-            let mut lns = Vec::with_capacity(settings.seeds as usize);
-            let mut diverged = 0u64;
-            for s in 0..settings.seeds {
-                let r = sampler.run(
-                    (px.alpha, px.beta),
-                    &px.run,
-                    stream_seed(settings.seed, idx as u64, s),
-                    None,
-                );
-                diverged += u64::from(r.diverged);
-                lns.push(r.ln_vbar);
-            }
+            let streams: Vec<u64> = (0..settings.seeds)
+                .map(|s| stream_seed(settings.seed, idx as u64, s))
+                .collect();
+            // Seeds side by side in SIMD lanes: each the bits of its own run.
+            let runs = sampler.run_seeds((px.alpha, px.beta), &px.run, &streams);
+            let diverged = runs.iter().filter(|r| r.diverged).count() as u64;
+            let mut lns: Vec<f64> = runs.iter().map(|r| r.ln_vbar).collect();
             lns.sort_by(f64::total_cmp);
             let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             if d.is_multiple_of(16) || d == total {

@@ -233,22 +233,15 @@ impl SampledStress {
             ^ (family as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407);
         let mut out = Vec::with_capacity(2 * config.points.len());
         for (p, pt) in config.points.iter().enumerate() {
-            let (mut de, mut dx) = (0u64, 0u64);
-            for seed in 0..self.seeds {
-                let stream = stream_seed(root, p as u64, seed);
-                de += u64::from(
-                    sampler
-                        .run((pt.alpha, pt.beta), &exact, stream, None)
-                        .diverged,
-                );
-                dx += u64::from(
-                    sampler
-                        .run((pt.alpha, pt.beta), &est, stream, None)
-                        .diverged,
-                );
-            }
-            out.push(de as f64 / self.seeds as f64);
-            out.push(dx as f64 / self.seeds as f64);
+            let streams: Vec<u64> = (0..self.seeds)
+                .map(|seed| stream_seed(root, p as u64, seed))
+                .collect();
+            let diverged = |s: &crate::linear::sampled::SampledSettings| {
+                let runs = sampler.run_seeds((pt.alpha, pt.beta), s, &streams);
+                runs.iter().filter(|r| r.diverged).count() as f64 / self.seeds as f64
+            };
+            out.push(diverged(&exact));
+            out.push(diverged(&est));
         }
         out
     }

@@ -11,6 +11,7 @@ pub mod env;
 pub mod lowrank;
 pub mod peer;
 pub mod phase;
+pub mod sampled;
 pub mod train;
 pub mod update;
 
@@ -33,6 +34,9 @@ pub enum Which {
     /// Environment steps/s through crossnorm's Env trait (gymnasium through pyo3, or
     /// the built-in PointMass-v0), fixed action, resets included. No peer.
     Env(EnvArgs),
+    /// Minibatch TD(0) with batch recentering on Baird (B = 256 by default), MDP steps/s
+    /// against benches/peers/sampled_numpy.py (NumPy, vectorized over the seeds).
+    Sampled(sampled::SampledArgs),
     /// One problem's N×N phase diagram by the full eigenvalue path (the peer), the
     /// low-rank rate path and the spectral path, in one invocation: times, the largest
     /// rate and ln V̄ differences from the full path, verdict agreement, and how many
@@ -47,5 +51,6 @@ pub fn run(which: Which) -> Result<()> {
         Which::Train(a) => train::run(a),
         Which::Env(a) => env::env_steps(a),
         Which::Lowrank(a) => lowrank::lowrank(a),
+        Which::Sampled(a) => sampled::sampled(a),
     }
 }
