@@ -223,6 +223,9 @@ fn verdict_name(v: Verdict) -> &'static str {
 #[pyclass(name = "Problem", module = "crossnorm", frozen)]
 pub struct PyProblem {
     inner: Problem,
+    /// The MDP behind the problem (Baird, random-baird, an MDP file): what
+    /// ``sampled(transitions=True)`` draws from.
+    mdp: Option<crossnorm::linear::mdp::MdpFile>,
 }
 
 #[pymethods]
@@ -248,7 +251,7 @@ impl PyProblem {
         };
         let theta0 = vec1(py, "theta0", theta0)?;
         let inner = Problem::from_rows(name, gamma, rows, theta0).map_err(problem_error)?;
-        Ok(PyProblem { inner })
+        Ok(PyProblem { inner, mdp: None })
     }
 
     /// A tabular MDP file (the format of mdps/*.json), reduced as the CLI reduces it.
@@ -261,15 +264,20 @@ impl PyProblem {
                 cause,
             })
         })?;
-        Ok(PyProblem { inner })
+        Ok(PyProblem {
+            inner,
+            mdp: Some(mdp),
+        })
     }
 
     /// A problem.json (rows, or moments and evaluation rows) or an MDP file, as the CLI's
     /// ``--problem FILE`` reads it.
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
+        let spec = ProblemSpec::File(path.clone());
         Ok(PyProblem {
             inner: load_file(&path).map_err(load_error)?,
+            mdp: spec.mdp().map_err(load_error)?,
         })
     }
 
@@ -369,6 +377,7 @@ impl PyProblem {
 fn baird() -> PyProblem {
     PyProblem {
         inner: crossnorm::linear::baird::problem(),
+        mdp: Some(crossnorm::linear::baird::mdp()),
     }
 }
 
@@ -399,6 +408,7 @@ fn random_baird(k: usize, dist: &str, seed: u64) -> PyResult<PyProblem> {
     };
     Ok(PyProblem {
         inner: spec.build().map_err(load_error)?,
+        mdp: spec.mdp().map_err(load_error)?,
     })
 }
 
@@ -1000,6 +1010,7 @@ fn phase_diagram(
             py,
             PyProblem {
                 inner: solved.clone(),
+                mdp: None,
             },
         )?,
         lambda_star: extras
@@ -1153,12 +1164,18 @@ fn with_gamma(problem: &Problem, gamma: Option<f64>) -> PyResult<std::borrow::Co
 
 /// Minibatch TD(0) with estimated recentering over an (alpha, beta) grid, ``seeds``
 /// runs a pixel, beside the expected update (``crossnorm sampled``; None means its
-/// default). Returns a dict of arrays [len(beta), len(alpha)] (``divergence``,
+/// default). ``alpha``, ``beta``, ``eta``, ``gamma``, ``batch`` and ``momentum`` each take
+/// a number, or a range string / 1-D array as an axis (any two, as the CLI's flags).
+/// Returns a dict of arrays [rows, columns] (``divergence``,
 /// ``divergence_lo``, ``divergence_hi``, ``ln_v_q25``, ``ln_v_median``, ``ln_v_q75``,
-/// ``expected_verdict``, ``expected_ln_v``), ``alpha``, ``beta`` and ``summary`` (the
-/// CLI's summary.json); with ``out`` the CLI's files are written there too.
+/// ``expected_verdict``, ``expected_ln_v``), ``alpha``, ``beta`` (the columns' and rows'
+/// values) and ``summary`` (the CLI's summary.json, with ``axes``); with ``out`` the
+/// CLI's files are written there too. ``trace=(P, S)`` (the CLI's ``--trace P/S``) adds
+/// ``trace``: the row counts of every minibatch of run (pixel P, seed S), [T, rows].
+/// ``transitions=True`` (an MDP's problem: ``baird()``, ``random_baird()``,
+/// ``Problem.from_mdp``) draws full transitions with per-decision ρ = π/μ.
 #[pyfunction]
-#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, threads = None, out = None))]
+#[pyo3(signature = (problem, alpha = None, beta = None, *, iters = None, eta = None, gamma = None, batch = None, seeds = None, run_seed = 0, recenter = None, momentum = None, threshold = None, scale = None, norm_eps = None, r_max = None, d_max = None, trace = None, transitions = false, threads = None, out = None))]
 #[allow(clippy::too_many_arguments)]
 fn sampled<'py>(
     py: Python<'py>,
@@ -1166,43 +1183,98 @@ fn sampled<'py>(
     alpha: Option<&Bound<'py, PyAny>>,
     beta: Option<&Bound<'py, PyAny>>,
     iters: Option<u64>,
-    eta: Option<f64>,
-    batch: Option<u64>,
+    eta: Option<&Bound<'py, PyAny>>,
+    gamma: Option<&Bound<'py, PyAny>>,
+    batch: Option<&Bound<'py, PyAny>>,
     seeds: Option<u64>,
     run_seed: u64,
     recenter: Option<&str>,
-    momentum: Option<f64>,
+    momentum: Option<&Bound<'py, PyAny>>,
     threshold: Option<f64>,
+    scale: Option<&str>,
+    norm_eps: Option<f64>,
+    r_max: Option<f64>,
+    d_max: Option<f64>,
+    trace: Option<(usize, u64)>,
+    transitions: bool,
     threads: Option<usize>,
     out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use crossnorm::linear::sampled::{Recenter, SampledSettings};
+    use crossnorm::linear::sampled::{Recenter, Renorm, SampledSettings};
     use crossnorm::run::sampled as rs;
     if let Some(dir) = &out {
         crossnorm::io::check_out_dir(dir).map_err(|e| value_error(chain(&e)))?;
     }
+    use rs::{ParamValue, SampledParam as P};
+    // Each parameter: absent, one number, or an axis (a range string or a 1-D array).
+    let kw = |p: P, obj: Option<&Bound<'py, PyAny>>| -> PyResult<Option<ParamValue>> {
+        let Some(obj) = obj.filter(|o| !o.is_none()) else {
+            return Ok(None);
+        };
+        if let Ok(s) = obj.cast::<PyString>() {
+            let (v, log) =
+                crossnorm::linear::parse_range(p.flag(), &s.to_cow()?).map_err(value_error)?;
+            return Ok(Some(ParamValue::Range(v, log)));
+        }
+        if let Ok(x) = obj.extract::<f64>() {
+            return Ok(Some(ParamValue::Value(x)));
+        }
+        Ok(Some(ParamValue::Range(
+            keyword_vec(py, p.name(), obj)?,
+            false,
+        )))
+    };
+    let or = |v: Option<ParamValue>, default: f64| v.or(Some(ParamValue::Value(default)));
+    let given = [
+        (P::Alpha, kw(P::Alpha, alpha)?),
+        (P::Beta, kw(P::Beta, beta)?),
+        (P::Eta, or(kw(P::Eta, eta)?, rs::DEFAULT_ETA)),
+        (P::Gamma, kw(P::Gamma, gamma)?),
+        (P::Batch, or(kw(P::Batch, batch)?, rs::DEFAULT_BATCH as f64)),
+        (
+            P::Momentum,
+            or(kw(P::Momentum, momentum)?, rs::DEFAULT_MOMENTUM),
+        ),
+    ];
+    let grid = rs::GridSpec::from_given(&given).map_err(|e| value_error(chain(&e)))?;
+    let value = |p: P| grid.value(p).expect("a default is given");
     let settings = rs::SampledGridSettings {
-        alpha: axis_values(py, "alpha", alpha, rs::DEFAULT_AXIS)?,
-        beta: axis_values(py, "beta", beta, rs::DEFAULT_AXIS)?,
+        alpha: grid.alpha.clone(),
+        beta: grid.beta.clone(),
         run: SampledSettings {
-            eta: eta.unwrap_or(rs::DEFAULT_ETA),
+            eta: value(P::Eta),
             iters: iters.unwrap_or(rs::DEFAULT_ITERS),
-            batch: batch.unwrap_or(rs::DEFAULT_BATCH),
-            recenter: Recenter::parse(
-                recenter.unwrap_or(rs::DEFAULT_RECENTER),
-                momentum.unwrap_or(rs::DEFAULT_MOMENTUM),
-            )
-            .map_err(value_error)?,
+            batch: rs::whole_rows("--batch", value(P::Batch))
+                .map_err(|e| value_error(chain(&e)))?,
+            recenter: Recenter::parse(recenter.unwrap_or(rs::DEFAULT_RECENTER), value(P::Momentum))
+                .map_err(value_error)?,
             threshold: threshold.unwrap_or(rs::DEFAULT_THRESHOLD),
+            scale: match scale {
+                Some(s) => parse_enum::<Scale>("scale", s)?,
+                None => Scale::None,
+            },
+            norm_eps: norm_eps.unwrap_or(crossnorm::linear::transform::DEFAULT_EPS),
+            renorm: Renorm {
+                r_max: r_max.unwrap_or(Renorm::default().r_max),
+                d_max: d_max.unwrap_or(Renorm::default().d_max),
+            },
+            gamma: grid.value(P::Gamma),
+            transitions,
         },
         seeds: seeds.unwrap_or(rs::DEFAULT_SEEDS),
         seed: run_seed,
+        axes: grid.axes,
+        trace: trace.map(|(pixel, seed)| rs::TraceRun { pixel, seed }),
     };
     settings.validate().map_err(|e| value_error(chain(&e)))?;
     let pool = thread_pool(threads)?;
-    let inner = &problem.get().inner;
+    let (inner, mdp) = (&problem.get().inner, problem.get().mdp.as_ref());
     let output = py
-        .detach(|| in_pool(pool.as_ref(), || rs::execute(inner, &settings, &|_| {})))
+        .detach(|| {
+            in_pool(pool.as_ref(), || {
+                rs::execute_mdp(inner, mdp, &settings, &|_| {})
+            })
+        })
         .map_err(|e| value_error(chain(&e)))?;
     if let Some(dir) = &out {
         output.write(dir).map_err(|e| value_error(chain(&e)))?;
@@ -1222,6 +1294,9 @@ fn sampled<'py>(
         ("expected_ln_v", &output.expected_ln_v),
     ] {
         d.set_item(name, grid_to_py(py, nb, na, v.clone()))?;
+    }
+    if let Some(t) = &output.trace {
+        d.set_item("trace", grid_to_py(py, t.rows, t.cols, t.data.clone()))?;
     }
     d.set_item("summary", json_to_py(py, &output.summary)?)?;
     Ok(d)
