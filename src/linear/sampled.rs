@@ -693,6 +693,7 @@ impl<'a> Sampler<'a> {
 
     /// A minibatch of `b` draws into `batch`: rows with their expected next features,
     /// or with `transitions` full transitions; draws appended to `trace`.
+    #[inline(always)]
     fn draw(
         &self,
         rng: &mut ChaCha8Rng,
@@ -724,6 +725,7 @@ impl<'a> Sampler<'a> {
     /// next row s′; state-action features (s, a) ~ d μ, s′ ~ P(·|s, a), a′ ~ π(·|s′),
     /// ρ = 1, next row (s′, a′). Three (four) uniforms per draw, in that order; equal
     /// draws are merged into one entry with their count, entries in (row, next) order.
+    #[inline(always)]
     fn draw_transitions(
         &self,
         rng: &mut ChaCha8Rng,
@@ -789,6 +791,7 @@ impl<'a> Sampler<'a> {
     }
 
     /// The rows of a minibatch of `b` draws, with their counts, into `batch`.
+    #[inline(always)]
     fn draw_rows(&self, rng: &mut ChaCha8Rng, b: u64, batch: &mut Batch) {
         batch.rows.clear();
         batch.counts.clear();
@@ -837,6 +840,7 @@ impl<'a> Sampler<'a> {
     }
 
     /// Appends a minibatch's counts over all rows to `trace`.
+    #[inline(always)]
     fn trace_counts(&self, batch: &Batch, trace: &mut Vec<u64>) {
         let at = trace.len();
         trace.resize(at + self.n, 0);
@@ -848,6 +852,7 @@ impl<'a> Sampler<'a> {
     /// m̂ = α mean φ + β mean φ′ of a minibatch of `b` draws, and with `scaled` the
     /// joint batch's variance about its ½–½ mean,
     /// σ̂² = ½ Σ w (φ − m̄)² + ½ Σ w (φ′ − m̄)², m̄ = ½(mean φ + mean φ′).
+    #[inline(always)]
     fn stats(&self, b: u64, (alpha, beta): (f64, f64), scaled: bool, w: &mut Work) {
         let batch = std::mem::take(&mut w.batch);
         self.stats_of(&batch, b, (alpha, beta), scaled, w);
@@ -855,6 +860,7 @@ impl<'a> Sampler<'a> {
     }
 
     /// [`Sampler::stats`] of another batch.
+    #[inline(always)]
     fn stats_of(
         &self,
         batch: &Batch,
@@ -909,6 +915,7 @@ impl<'a> Sampler<'a> {
 
     /// The affine map of the batch's own statistics: a = 1/ŝ, c = −m̂/ŝ with
     /// ŝ = sqrt(σ̂² + eps) (joint-std), else a = 1, c = −m̂.
+    #[inline(always)]
     fn set_batch_affine(scaled: bool, eps: f64, w: &mut Work) {
         for j in 0..w.a.len() {
             if scaled {
@@ -968,7 +975,10 @@ impl<'a> Sampler<'a> {
             );
             r
         } else {
-            self.run_entries(ab, s, stream, trace)
+            crate::simd::widest_simd(
+                #[inline(always)]
+                || self.run_entries(ab, s, stream, trace),
+            )
         }
     }
 
@@ -983,7 +993,7 @@ impl<'a> Sampler<'a> {
         if !self.dense(s) {
             return streams
                 .iter()
-                .map(|&st| self.run_entries(ab, s, st, None))
+                .map(|&st| self.run(ab, s, st, None))
                 .collect();
         }
         let tables = self.tables_for(s);
@@ -1358,6 +1368,7 @@ impl<'a> Sampler<'a> {
 
     /// The entries path: any minibatch (sorted draws from more rows than B, or full
     /// transitions), one seed at a time.
+    #[inline(always)]
     fn run_entries(
         &self,
         (alpha, beta): (f64, f64),
